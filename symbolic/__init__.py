@@ -1,0 +1,1 @@
+"""Symbolic layer: everything here depends on casadi and numpy only."""

@@ -1,0 +1,17 @@
+"""The one RK4 implementation.
+
+``rk4_step(f, x, u, dt, *args)`` returns ``x + dt/6 (k1 + 2 k2 + 2 k3 + k4)`` with
+``k1 = f(x, u, *args)``, ``k2 = f(x + dt/2 k1, u, *args)``, ... : the input ``u`` and the
+extra arguments are held constant over the step (zero-order hold). ``f`` may be a Python
+callable on CasADi expressions or a ``casadi.Function``.
+"""
+
+from __future__ import annotations
+
+
+def rk4_step(f, x, u, dt, *args):
+    k1 = f(x, u, *args)
+    k2 = f(x + 0.5 * dt * k1, u, *args)
+    k3 = f(x + 0.5 * dt * k2, u, *args)
+    k4 = f(x + dt * k3, u, *args)
+    return x + (dt / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)

@@ -1,0 +1,140 @@
+"""Vehicle parameters (:class:`QuadParams`), presets and TOML load/save.
+
+All quantities are SI: mass in kg, inertia in kg m^2 (body frame FLU), arm length in m,
+``yaw_coeff`` in m (rotor yaw torque = yaw_coeff * rotor thrust), rotor thrust limits in N,
+``motor_tau`` in s, ``drag`` as the diagonal of ``D`` in 1/s for the drag acceleration
+``a_drag = -R D R^T v`` (zero by default: the nominal model has no drag).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from metacal import MetacalError
+
+GRAVITY = 9.81
+"""Magnitude of gravity, m/s^2. World frame ENU: gravity vector is [0, 0, -GRAVITY]."""
+
+
+def _vec3(name: str, value) -> tuple[float, float, float]:
+    arr = np.asarray(value, dtype=float).reshape(-1)
+    if arr.shape != (3,):
+        raise MetacalError(f"{name} must have 3 entries, got {arr.size}")
+    return tuple(float(a) for a in arr)
+
+
+@dataclass(frozen=True)
+class QuadParams:
+    """Quadrotor parameters. Frozen; construct with keywords; validated on creation."""
+
+    mass: float = 0.83
+    inertia: tuple[float, float, float] = (3e-3, 3e-3, 4e-3)
+    arm_length: float = 0.15
+    yaw_coeff: float = 0.01
+    thrust_min: float = 0.0
+    thrust_max: float = 6.0
+    motor_tau: float = 0.0
+    drag: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    name: str = field(default="custom", compare=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "inertia", _vec3("inertia", self.inertia))
+        object.__setattr__(self, "drag", _vec3("drag", self.drag))
+        for key in ("mass", "arm_length", "yaw_coeff", "thrust_min", "thrust_max", "motor_tau"):
+            val = getattr(self, key)
+            if isinstance(val, bool) or not isinstance(val, int | float) or not math.isfinite(val):
+                raise MetacalError(f"{key} must be a finite number, got {val!r}")
+            object.__setattr__(self, key, float(val))
+        if self.mass <= 0:
+            raise MetacalError(f"mass must be positive, got {self.mass}")
+        if min(self.inertia) <= 0 or not all(math.isfinite(j) for j in self.inertia):
+            raise MetacalError(f"inertia must be positive definite, got {self.inertia}")
+        if self.arm_length <= 0:
+            raise MetacalError(f"arm_length must be positive, got {self.arm_length}")
+        if self.yaw_coeff <= 0:
+            raise MetacalError(f"yaw_coeff must be positive, got {self.yaw_coeff}")
+        if self.thrust_min < 0 or self.thrust_max <= self.thrust_min:
+            raise MetacalError(
+                f"need 0 <= thrust_min < thrust_max, got {self.thrust_min}, {self.thrust_max}")
+        if 4 * self.thrust_max <= self.mass * GRAVITY:
+            raise MetacalError("thrust_max too small to hover: 4*thrust_max <= mass*g")
+        if self.motor_tau < 0:
+            raise MetacalError(f"motor_tau must be >= 0, got {self.motor_tau}")
+        if min(self.drag) < 0:
+            raise MetacalError(f"drag coefficients must be >= 0, got {self.drag}")
+
+    @property
+    def J(self) -> np.ndarray:
+        """Inertia matrix, (3, 3), kg m^2, body frame."""
+        return np.diag(self.inertia)
+
+    @property
+    def hover_thrust(self) -> float:
+        """Per-rotor thrust that balances gravity, N."""
+        return self.mass * GRAVITY / 4.0
+
+    def replace(self, **changes) -> QuadParams:
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["inertia"] = list(self.inertia)
+        d["drag"] = list(self.drag)
+        return d
+
+    @classmethod
+    def from_dict(cls, data: dict) -> QuadParams:
+        if not isinstance(data, dict):
+            raise MetacalError("vehicle parameters must be a table")
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise MetacalError(f"unknown vehicle parameter(s): {', '.join(unknown)}")
+        return cls(**data)
+
+    def save_toml(self, path: str | Path) -> None:
+        import tomli_w
+
+        Path(path).write_text(tomli_w.dumps({"vehicle": self.to_dict()}))
+
+    @classmethod
+    def load_toml(cls, path: str | Path) -> QuadParams:
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text())
+        except FileNotFoundError:
+            raise MetacalError(f"parameter file not found: {path}") from None
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise MetacalError(f"{path}: not valid TOML ({exc})") from None
+        if set(data) != {"vehicle"}:
+            raise MetacalError(f"{path}: expected exactly one table [vehicle]")
+        try:
+            return cls.from_dict(data["vehicle"])
+        except TypeError as exc:
+            raise MetacalError(f"{path}: {exc}") from None
+        except MetacalError as exc:
+            raise MetacalError(f"{path}: {exc}") from None
+
+
+PRESETS: dict[str, QuadParams] = {
+    # REFERENCE.md section 1
+    "paper": QuadParams(name="paper", mass=0.83, inertia=(3e-3, 3e-3, 4e-3), arm_length=0.15,
+                        yaw_coeff=0.01, thrust_min=0.0, thrust_max=6.0, motor_tau=0.04),
+    # Crazyflie 2.x sized (public datasheet-order values)
+    "crazyflie": QuadParams(name="crazyflie", mass=0.032, inertia=(1.66e-5, 1.66e-5, 2.93e-5),
+                            arm_length=0.046, yaw_coeff=0.006, thrust_min=0.0,
+                            thrust_max=0.15, motor_tau=0.03),
+}
+
+
+def preset(name: str) -> QuadParams:
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise MetacalError(f"unknown vehicle preset {name!r}; choose from {sorted(PRESETS)}") from None

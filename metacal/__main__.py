@@ -1,0 +1,5 @@
+import sys
+
+from metacal.cli import main
+
+sys.exit(main())

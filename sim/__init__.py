@@ -1,0 +1,1 @@
+"""Simulation: trajectories, disturbances, sensors, batch closed-loop runner, benchmarks."""

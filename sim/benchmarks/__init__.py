@@ -1,0 +1,1 @@
+"""Benchmarks behind ``metacal bench TARGET``; each module has ``add_arguments`` and ``run``."""

@@ -1,0 +1,1 @@
+"""Datasets, encoder networks, meta-learning and export (the only subpackage importing torch)."""

@@ -1,0 +1,313 @@
+"""Estimator gains (:class:`Gains`) and their TOML file.
+
+All quantities are SI. The file has this schema (every section optional; missing sections
+and keys take the defaults shown; unknown keys are rejected)::
+
+    dt = 0.02                    # estimator sample time h, s
+    [observer]                   # FC observer and first-order DO
+    L = [4.0, 4.0, 4.0]          # diagonal (1/s) or a 3x3 nested list (general matrix gain)
+    discretization = "euler"     # "euler": K = h L ; "exact": K = I - expm(-h L)
+    [adaptive]                   # concurrent-learning law (meta-adapt*)
+    P = 4.0                      # scalar, or list of length 3k (diagonal); units 1/(s (m/s^2)^0)
+    n_c = 10                     # buffer length, samples
+    leakage = 0.0                # sigma, 1/s (pull toward theta0 = 0)
+    theta_max = 50.0             # projection radius on ||theta||_2
+    gamma_track = 0.0            # Gamma (tracking-error term), 0 = off
+    [l1]
+    a_s = -2.0                   # predictor pole, 1/s, negative
+    cutoff = 5.0                 # low-pass bandwidth, rad/s
+    [ls]                         # meta-ls-fc: regularised recursive least squares
+    lam = 0.01                   # ridge regularisation (dimensionless, on Phi^T Phi)
+    forgetting = 0.98            # per-sample forgetting factor in (0, 1]
+
+The discrete observer the estimators implement is ``w_{k+1} = w_k + K (d_meas_k - d_hat_k)``
+with ``K = ObserverGains.discrete_gain(h)``; see :mod:`metacal.symbolic.stability` for the
+certificates of these gains.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from metacal import MetacalError
+
+DISCRETIZATIONS = ("euler", "exact")
+
+
+def _number(name: str, value, *, integer: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise MetacalError(f"{name} must be a number, got {value!r}")
+    if integer:
+        if isinstance(value, float) and not value.is_integer():
+            raise MetacalError(f"{name} must be an integer, got {value!r}")
+        return int(value)
+    if math.isnan(value):
+        raise MetacalError(f"{name} must be a number, got nan")
+    return float(value)
+
+
+def _finite(name: str, value) -> float:
+    v = _number(name, value)
+    if not math.isfinite(v):
+        raise MetacalError(f"{name} must be finite, got {v}")
+    return v
+
+
+def expm(a: np.ndarray) -> np.ndarray:
+    """Matrix exponential of a square array (numpy only: scaling and squaring + Taylor)."""
+    a = np.asarray(a, dtype=float)
+    norm = np.linalg.norm(a, 1)
+    s = max(0, int(math.ceil(math.log2(norm / 0.25)))) if norm > 0.25 else 0
+    x = a / (2.0**s)
+    term = np.eye(a.shape[0])
+    out = term.copy()
+    for j in range(1, 20):  # ||x|| <= 0.25: truncation error < 0.25^20/20! ~ 1e-31
+        term = term @ x / j
+        out = out + term
+    for _ in range(s):
+        out = out @ out
+    return out
+
+
+def _gain_matrix(value) -> np.ndarray:
+    """Observer gain from a scalar, a length-3 diagonal or a 3x3 nested list; (3, 3), 1/s."""
+    if isinstance(value, bool):
+        raise MetacalError(f"observer.L must be numbers, got {value!r}")
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise MetacalError(f"observer.L must be 3 numbers or a 3x3 nested list, got {value!r}") from None
+    if arr.ndim == 0 or arr.shape == (3,):
+        if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+            raise MetacalError(f"observer.L diagonal entries must be positive and finite, got {value!r}")
+        mat = np.diag(np.broadcast_to(arr, (3,)))
+    elif arr.shape == (3, 3):
+        if not np.all(np.isfinite(arr)):
+            raise MetacalError("observer.L entries must be finite")
+        mat = arr.copy()
+    else:
+        raise MetacalError(f"observer.L must be 3 numbers or a 3x3 nested list, got shape {arr.shape}")
+    mat.setflags(write=False)
+    return mat
+
+
+@dataclass(frozen=True, eq=False)
+class ObserverGains:
+    """FC observer / first-order DO gain. ``L``: (3, 3) array, 1/s (read-only copy).
+
+    Accepts a scalar, 3 diagonal entries or a 3x3 matrix for ``L``.
+    """
+
+    L: np.ndarray = field(default_factory=lambda: np.diag([4.0, 4.0, 4.0]))
+    discretization: str = "euler"
+
+    def __post_init__(self):
+        object.__setattr__(self, "L", _gain_matrix(self.L))
+        if self.discretization not in DISCRETIZATIONS:
+            raise MetacalError(f"observer.discretization must be one of {list(DISCRETIZATIONS)}, "
+                               f"got {self.discretization!r}")
+
+    @property
+    def is_diagonal(self) -> bool:
+        return bool(np.all(self.L == np.diag(np.diag(self.L))))
+
+    def discrete_gain(self, dt: float) -> np.ndarray:
+        """Discrete gain K, (3, 3), dimensionless: ``dt L`` (euler) or ``I - expm(-dt L)``."""
+        dt = _finite("dt", dt)
+        if dt <= 0:
+            raise MetacalError(f"dt must be positive, got {dt}")
+        if self.discretization == "euler":
+            return dt * np.array(self.L)
+        return np.eye(3) - expm(-dt * np.array(self.L))
+
+    def __eq__(self, other):
+        return (isinstance(other, ObserverGains) and self.discretization == other.discretization
+                and np.array_equal(self.L, other.L))
+
+    def __hash__(self):
+        return hash((self.L.tobytes(), self.discretization))
+
+    def __repr__(self):
+        return f"ObserverGains(L={self.to_dict()['L']!r}, discretization={self.discretization!r})"
+
+    def to_dict(self) -> dict:
+        L = [float(v) for v in np.diag(self.L)] if self.is_diagonal else self.L.tolist()
+        return {"L": L, "discretization": self.discretization}
+
+
+@dataclass(frozen=True)
+class AdaptiveGains:
+    """Concurrent-learning law gains (SI; see module docstring for units)."""
+
+    P: float | tuple[float, ...] = 4.0
+    n_c: int = 10
+    leakage: float = 0.0
+    theta_max: float = 50.0
+    gamma_track: float = 0.0
+
+    def __post_init__(self):
+        if isinstance(self.P, list | tuple | np.ndarray):
+            p = tuple(_finite("adaptive.P", v) for v in np.asarray(self.P, dtype=object).reshape(-1))
+            if len(p) == 0 or len(p) % 3:
+                raise MetacalError(f"adaptive.P list must have length 3k (k >= 1), got {len(p)}")
+            if min(p) <= 0:
+                raise MetacalError("adaptive.P entries must be positive")
+        else:
+            p = _finite("adaptive.P", self.P)
+            if p <= 0:
+                raise MetacalError(f"adaptive.P must be positive, got {p}")
+        object.__setattr__(self, "P", p)
+        n_c = _number("adaptive.n_c", self.n_c, integer=True)
+        if n_c < 1:
+            raise MetacalError(f"adaptive.n_c must be >= 1, got {n_c}")
+        object.__setattr__(self, "n_c", n_c)
+        for key in ("leakage", "gamma_track"):
+            v = _finite(f"adaptive.{key}", getattr(self, key))
+            if v < 0:
+                raise MetacalError(f"adaptive.{key} must be >= 0, got {v}")
+            object.__setattr__(self, key, v)
+        tm = _number("adaptive.theta_max", self.theta_max)
+        if tm <= 0:
+            raise MetacalError(f"adaptive.theta_max must be positive (inf = no projection), got {tm}")
+        object.__setattr__(self, "theta_max", tm)
+
+    def P_matrix(self, n_theta: int) -> np.ndarray:
+        """Adaptation gain as a diagonal (n_theta, n_theta) array."""
+        if isinstance(self.P, tuple):
+            if len(self.P) != n_theta:
+                raise MetacalError(f"adaptive.P has {len(self.P)} entries, the model has "
+                                   f"{n_theta} parameters")
+            return np.diag(self.P)
+        return self.P * np.eye(n_theta)
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        if isinstance(self.P, tuple):
+            d["P"] = list(self.P)
+        return d
+
+
+@dataclass(frozen=True)
+class L1Gains:
+    """L1 adaptive estimator: predictor pole ``a_s`` (1/s, < 0), low-pass ``cutoff`` (rad/s)."""
+
+    a_s: float = -2.0
+    cutoff: float = 5.0
+
+    def __post_init__(self):
+        a_s, cutoff = _finite("l1.a_s", self.a_s), _finite("l1.cutoff", self.cutoff)
+        if a_s >= 0:
+            raise MetacalError(f"l1.a_s must be negative, got {a_s}")
+        if cutoff <= 0:
+            raise MetacalError(f"l1.cutoff must be positive, got {cutoff}")
+        object.__setattr__(self, "a_s", a_s)
+        object.__setattr__(self, "cutoff", cutoff)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class LSGains:
+    """Regularised recursive least squares: ridge ``lam`` (> 0), ``forgetting`` in (0, 1]."""
+
+    lam: float = 0.01
+    forgetting: float = 0.98
+
+    def __post_init__(self):
+        lam, lf = _finite("ls.lam", self.lam), _finite("ls.forgetting", self.forgetting)
+        if lam <= 0:
+            raise MetacalError(f"ls.lam must be positive, got {lam}")
+        if not 0 < lf <= 1:
+            raise MetacalError(f"ls.forgetting must be in (0, 1], got {lf}")
+        object.__setattr__(self, "lam", lam)
+        object.__setattr__(self, "forgetting", lf)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+_SECTIONS = {"observer": ObserverGains, "adaptive": AdaptiveGains, "l1": L1Gains, "ls": LSGains}
+
+
+@dataclass(frozen=True)
+class Gains:
+    """All estimator gains plus the sample time ``dt`` (s). Frozen; validated on creation."""
+
+    dt: float = 0.02
+    observer: ObserverGains = field(default_factory=ObserverGains)
+    adaptive: AdaptiveGains = field(default_factory=AdaptiveGains)
+    l1: L1Gains = field(default_factory=L1Gains)
+    ls: LSGains = field(default_factory=LSGains)
+
+    def __post_init__(self):
+        dt = _finite("dt", self.dt)
+        if dt <= 0:
+            raise MetacalError(f"dt must be positive, got {dt}")
+        object.__setattr__(self, "dt", dt)
+        for name, cls in _SECTIONS.items():
+            if not isinstance(getattr(self, name), cls):
+                raise MetacalError(f"{name} must be a {cls.__name__}")
+
+    def replace(self, **changes) -> Gains:
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        d: dict = {"dt": self.dt}
+        for name in _SECTIONS:
+            d[name] = getattr(self, name).to_dict()
+        return d
+
+    @classmethod
+    def from_dict(cls, data: dict) -> Gains:
+        if not isinstance(data, dict):
+            raise MetacalError("gains must be a table")
+        unknown = sorted(set(data) - {"dt", *_SECTIONS})
+        if unknown:
+            raise MetacalError(f"unknown gains key(s): {', '.join(unknown)}")
+        kwargs: dict = {}
+        if "dt" in data:
+            kwargs["dt"] = data["dt"]
+        for name, section in _SECTIONS.items():
+            if name not in data:
+                continue
+            table = data[name]
+            if not isinstance(table, dict):
+                raise MetacalError(f"[{name}] must be a table")
+            known = {f.name for f in dataclasses.fields(section)}
+            bad = sorted(set(table) - known)
+            if bad:
+                raise MetacalError(f"unknown key(s) in [{name}]: {', '.join(bad)}")
+            kwargs[name] = section(**table)
+        return cls(**kwargs)
+
+    def save_toml(self, path: str | Path) -> None:
+        import tomli_w
+
+        Path(path).write_text(tomli_w.dumps(self.to_dict()))
+
+    @classmethod
+    def load_toml(cls, path: str | Path) -> Gains:
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text())
+        except FileNotFoundError:
+            raise MetacalError(f"gains file not found: {path}") from None
+        except IsADirectoryError:
+            raise MetacalError(f"gains file is a directory: {path}") from None
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise MetacalError(f"{path}: not valid TOML ({exc})") from None
+        try:
+            return cls.from_dict(data)
+        except MetacalError as exc:
+            raise MetacalError(f"{path}: {exc}") from None
+
+
+DEFAULT_GAINS = Gains()
+"""The shipped defaults (the schema values in the module docstring)."""

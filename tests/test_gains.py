@@ -1,0 +1,81 @@
+import numpy as np
+import pytest
+import scipy.linalg as sl
+
+from metacal import MetacalError
+from metacal.symbolic.gains import (DEFAULT_GAINS, AdaptiveGains, Gains, ObserverGains,
+                                    expm)
+
+
+def test_defaults_match_schema():
+    g = DEFAULT_GAINS
+    assert g.dt == 0.02
+    assert np.array_equal(g.observer.L, np.diag([4.0, 4.0, 4.0]))
+    assert g.observer.discretization == "euler"
+    assert (g.adaptive.P, g.adaptive.n_c, g.adaptive.leakage) == (4.0, 10, 0.0)
+    assert (g.adaptive.theta_max, g.adaptive.gamma_track) == (50.0, 0.0)
+    assert (g.l1.a_s, g.l1.cutoff, g.ls.lam, g.ls.forgetting) == (-2.0, 5.0, 0.01, 0.98)
+
+
+def test_toml_round_trip(tmp_path):
+    g = DEFAULT_GAINS.replace(
+        dt=0.01, observer=ObserverGains([[3.0, 1.0, 0.0], [0.0, 4.0, 0.0], [0.0, 0.0, 5.0]], "exact"),
+        adaptive=AdaptiveGains(P=[1.0, 2.0, 3.0], n_c=5, leakage=0.1))
+    path = tmp_path / "g.toml"
+    g.save_toml(path)
+    assert Gains.load_toml(path) == g
+    assert Gains.load_toml(path) != DEFAULT_GAINS
+
+
+def test_missing_sections_take_defaults(tmp_path):
+    path = tmp_path / "g.toml"
+    path.write_text("dt = 0.01\n[observer]\nL = [1.0, 2.0, 3.0]\n")
+    g = Gains.load_toml(path)
+    assert g.dt == 0.01 and np.array_equal(np.diag(g.observer.L), [1, 2, 3])
+    assert g.adaptive == DEFAULT_GAINS.adaptive and g.ls == DEFAULT_GAINS.ls
+
+
+@pytest.mark.parametrize("text, match", [
+    ("dtt = 0.02", "unknown gains key"),
+    ("[observer]\nL = [1.0, 2.0]", "observer.L"),
+    ("[observer]\nL = [1.0, -2.0, 3.0]", "positive"),
+    ("[observer]\ndiscretization = 'rk4'", "discretization"),
+    ("[observer]\ngain = 2.0", "unknown key"),
+    ("[adaptive]\nn_c = 0", "n_c"),
+    ("[adaptive]\nP = [1.0, 2.0]", "3k"),
+    ("[adaptive]\nleakage = -1.0", "leakage"),
+    ("[l1]\na_s = 2.0", "negative"),
+    ("[ls]\nforgetting = 1.5", "forgetting"),
+    ("dt = 0", "dt must be positive"),
+    ("dt = 'fast'", "dt must be a number"),
+    ("observer = 3", "must be a table"),
+    ("dt = = 1", "not valid TOML"),
+])
+def test_bad_files_are_rejected_with_one_line(tmp_path, text, match):
+    path = tmp_path / "g.toml"
+    path.write_text(text)
+    with pytest.raises(MetacalError, match=match) as info:
+        Gains.load_toml(path)
+    assert "\n" not in str(info.value)
+
+
+def test_missing_file():
+    with pytest.raises(MetacalError, match="not found"):
+        Gains.load_toml("/nonexistent/gains.toml")
+
+
+def test_discrete_gain_euler_and_exact():
+    L = np.array([[3.0, 1.0, 0.0], [0.0, 4.0, 2.0], [0.5, 0.0, 5.0]])
+    h = 0.05
+    assert np.allclose(ObserverGains(L).discrete_gain(h), h * L)
+    exact = ObserverGains(L, "exact").discrete_gain(h)
+    assert np.allclose(exact, np.eye(3) - sl.expm(-h * L), atol=1e-14)
+    big = 30 * L
+    assert np.allclose(expm(big), sl.expm(big), rtol=1e-10)
+
+
+def test_P_matrix():
+    assert np.array_equal(AdaptiveGains(P=2.0).P_matrix(6), 2 * np.eye(6))
+    assert np.array_equal(AdaptiveGains(P=[1, 2, 3]).P_matrix(3), np.diag([1, 2, 3]))
+    with pytest.raises(MetacalError):
+        AdaptiveGains(P=[1, 2, 3]).P_matrix(9)

@@ -1,0 +1,124 @@
+"""``metacal simulate``: one closed-loop run of a named scenario; writes ``log.npz`` (flight-log
+format, DESIGN.md section 5, plus the true state), ``metrics.json`` and ``trajectory.png``."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from metacal import MetacalError
+from metacal.io import save_json, save_npz
+from metacal.sim import metrics, scenarios
+from metacal.sim.runner import RunConfig, run_closed_loop
+from metacal.sim.sensors import TRACKS, SensorConfig, Sensors
+from metacal.symbolic.params import PRESETS, QuadParams, preset
+
+CONTROLLERS = ("dfbc",)
+
+
+def positive_float(text: str) -> float:
+    try:
+        val = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not val > 0 or not np.isfinite(val):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
+    return val
+
+
+def nonneg_int(text: str) -> int:
+    try:
+        val = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if val < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {val}")
+    return val
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--scenario", required=True, choices=scenarios.SCENARIOS)
+    p.add_argument("--mismatch", default="paper", choices=scenarios.MISMATCHES,
+                   help="true-plant mismatch (default: paper, REFERENCE.md section 3)")
+    p.add_argument("--controller", default="dfbc", choices=CONTROLLERS)
+    p.add_argument("--estimator", default="none", help="disturbance estimator (default none)")
+    p.add_argument("--feedforward", action="store_true", help="feed d_hat to the controller")
+    p.add_argument("--sensing", default="imu", choices=TRACKS)
+    p.add_argument("--vehicle", default="paper",
+                   help=f"preset ({', '.join(PRESETS)}) or a vehicle TOML file")
+    p.add_argument("--seed", type=nonneg_int, default=0)
+    p.add_argument("--duration", type=positive_float, default=None, help="s")
+    p.add_argument("--out", type=Path, default=Path("results/simulate"))
+
+
+def load_vehicle(spec: str) -> QuadParams:
+    if spec in PRESETS:
+        return preset(spec)
+    path = Path(spec)
+    if path.suffix != ".toml":
+        raise MetacalError(f"--vehicle must be a preset ({', '.join(PRESETS)}) or a .toml file")
+    return QuadParams.load_toml(path)
+
+
+def build_controller(name: str, params: QuadParams, cfg: RunConfig):
+    if name == "dfbc":
+        from metacal.mpc.dfbc import DFBC
+
+        return DFBC(params, cfg.dt_inner)
+    raise MetacalError(f"unknown controller {name!r}")
+
+
+def build_estimator_by_name(name: str, params: QuadParams, cfg: RunConfig, track: str):
+    if name == "none":
+        from metacal.sim.runner import NoEstimator
+
+        return NoEstimator()
+    raise MetacalError(f"unknown estimator {name!r}")
+
+
+def run(args) -> int:
+    params = load_vehicle(args.vehicle)
+    sc = scenarios.build_scenario(args.scenario, params, args.mismatch)
+    cfg = RunConfig(duration=args.duration or sc.duration, feedforward=args.feedforward)
+    controller = build_controller(args.controller, params, cfg)
+    estimator = build_estimator_by_name(args.estimator, params, cfg, args.sensing)
+    t0 = time.perf_counter()
+    log = run_closed_loop(params, sc.trajectory, controller, estimator, x0=sc.x0, config=cfg,
+                          mismatch=sc.mismatch, force=sc.force,
+                          sensors=Sensors(SensorConfig(track=args.sensing)),
+                          seeds=np.array([args.seed]))
+    wall = time.perf_counter() - t0
+    fl = log.flight_log(0)
+    e_track = fl["x_true"][:, 0:3] - fl["p_ref"]
+    result = {
+        "tracking_rmse": float(metrics.rmse(e_track)),
+        "tracking_rmse_axes": metrics.rmse_axes(e_track),
+        "tracking_rmse_paper": float(metrics.paper_metric(e_track, metrics.PAPER_N_TRACKING)),
+        "saturation_fraction": float(np.mean(fl["saturated"])),
+        "wall_time_s": wall,
+        "config": {"scenario": args.scenario, "mismatch": args.mismatch,
+                   "controller": args.controller, "estimator": args.estimator,
+                   "feedforward": args.feedforward, "sensing": args.sensing,
+                   "seed": args.seed, "duration": cfg.duration, "dt": cfg.dt,
+                   "inner_substeps": cfg.inner_substeps, "vehicle": params.to_dict()},
+    }
+    if args.estimator != "none":
+        e_est = fl["d_hat"] - fl["d_true"]
+        result["estimation_rmse"] = float(metrics.rmse(e_est))
+        result["estimation_rmse_paper"] = float(
+            metrics.paper_metric(e_est, metrics.PAPER_N_ESTIMATION))
+    out: Path = args.out
+    save_npz(out / "log.npz", **fl)
+    save_json(out / "metrics.json", result)
+    from metacal.sim.plots import plot_tracking
+
+    plot_tracking(fl["t"], fl["x_true"][:, 0:3], fl["p_ref"], out / "trajectory.png",
+                  f"{args.scenario} / {args.controller} / {args.estimator} "
+                  f"(mismatch {args.mismatch})")
+    print(f"{args.scenario}: tracking RMSE {result['tracking_rmse']:.4f} m "
+          f"(paper metric {result['tracking_rmse_paper']:.4f}), "
+          f"saturated {100 * result['saturation_fraction']:.1f}% -> {out}")
+    return 0

@@ -1,0 +1,34 @@
+"""Error metrics (DESIGN.md section 7).
+
+- :func:`rmse`: per-axis RMSE ``sqrt(mean over axes and time of e^2)`` -- the primary metric.
+- :func:`rmse_axes`: the RMSE of each axis separately, (3,).
+- :func:`paper_metric`: ``mean_t ||e_t|| / sqrt(n)`` as in the paper's Table I, with
+  ``n = 12`` for estimation and ``n = 3`` for tracking (REFERENCE.md section 7).
+
+``e`` has time on axis -2 and the 3 axes on axis -1; leading axes (rollouts) are kept.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+PAPER_N_ESTIMATION = 12
+PAPER_N_TRACKING = 3
+
+
+def rmse(e: np.ndarray) -> np.ndarray:
+    e = np.asarray(e, dtype=float)
+    return np.sqrt(np.mean(e**2, axis=(-2, -1)))
+
+
+def rmse_axes(e: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.mean(np.asarray(e, dtype=float) ** 2, axis=-2))
+
+
+def paper_metric(e: np.ndarray, n: int) -> np.ndarray:
+    return np.mean(np.linalg.norm(np.asarray(e, dtype=float), axis=-1), axis=-1) / np.sqrt(n)
+
+
+def skip(t: np.ndarray, e: np.ndarray, t_skip: float) -> np.ndarray:
+    """Drop the samples with ``t < t_skip`` (time on axis -2)."""
+    return e[..., np.asarray(t) >= t_skip - 1e-12, :]

@@ -1,0 +1,178 @@
+"""Closed-loop runner, vectorized over a batch of rollouts (a single run is a batch of one).
+
+Timing, per control period ``dt`` (default 0.02 s, 50 Hz), at ``t_k = k dt``:
+
+1. the true plant reports, at the true state ``x_k`` with the input applied just before
+   ``t_k``, the true disturbance ``d_true_k`` and the true specific force;
+2. the sensors turn these into the measurement ``y_k`` (:class:`~metacal.symbolic.measurement.Measurement`);
+3. the estimator gets ``y_k`` and the mean rotor thrusts applied over ``[t_{k-1}, t_k)``
+   and returns ``d_hat_k`` (m/s^2, world);
+4. the controller's outer loop runs on the *measured* state with the reference at ``t_k`` and
+   ``d_hat_k`` (or zeros when ``feedforward`` is off);
+5. ``inner_substeps`` times (``dt_inner = dt / inner_substeps``): the controller's inner loop
+   (attitude and rate, on the true attitude and rate) gives rotor thrusts, held for one RK4 step
+   of the true plant (:func:`metacal.symbolic.quadrotor.build_plant_step`) under the external force.
+
+Controller interface: ``reset(batch)``, ``outer(t, x_meas (B,13), ref, d_hat (B,3)) -> command``,
+``inner(x_true (B,13), command) -> (u (B,4) N, saturated (B,) bool)``.
+Estimator interface: ``reset(batch)``, ``step(meas, u_prev (B,4) N) -> d_hat (B,3)``.
+
+The result is a :class:`RunLog` of ``(B, T, ...)`` arrays; :meth:`RunLog.flight_log` gives one
+rollout in the flight-log format of DESIGN.md section 5.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from metacal import MetacalError
+from metacal.sim.disturbances import ForceSignal, PlantMismatch, ZeroForce
+from metacal.sim.sensors import Sensors
+from metacal.symbolic import quadrotor as quad
+from metacal.symbolic.batch import BatchCache
+from metacal.symbolic.params import QuadParams
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    dt: float = 0.02              # control and estimator period, s
+    inner_substeps: int = 4       # inner-loop and plant steps per control period
+    duration: float = 7.5         # s
+    feedforward: bool = True      # feed d_hat to the controller
+
+    def __post_init__(self):
+        if not (self.dt > 0 and self.duration > 0):
+            raise MetacalError("dt and duration must be positive")
+        if int(self.inner_substeps) != self.inner_substeps or self.inner_substeps < 1:
+            raise MetacalError("inner_substeps must be a positive integer")
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.duration / self.dt))
+
+    @property
+    def dt_inner(self) -> float:
+        return self.dt / self.inner_substeps
+
+
+class NoEstimator:
+    """``d_hat = 0``."""
+
+    name = "none"
+
+    def reset(self, batch: int) -> None:
+        self.batch = batch
+
+    def step(self, meas, u_prev) -> np.ndarray:
+        return np.zeros((meas.batch, 3))
+
+
+@dataclass
+class RunLog:
+    """Arrays with leading (B, T). Measured signals under their flight-log names; truth
+    under ``x_true`` and ``d_true``."""
+
+    t: np.ndarray                 # (T,)
+    arrays: dict = field(default_factory=dict)
+    mass: float = 0.0             # nominal mass, kg
+    meta: dict = field(default_factory=dict)
+
+    def __getitem__(self, key):
+        return self.arrays[key]
+
+    @property
+    def batch(self) -> int:
+        return self.arrays["p"].shape[0]
+
+    def flight_log(self, b: int = 0) -> dict:
+        """Rollout ``b`` as a flight-log dict (DESIGN.md section 5)."""
+        out = {"t": self.t, "mass": np.array(self.mass)}
+        for key, arr in self.arrays.items():
+            if arr is not None:
+                out[key] = arr[b]
+        return out
+
+
+class PlantSim:
+    """The true plant, batched (one compiled, mapped Function per batch size)."""
+
+    def __init__(self, params: QuadParams, dt_inner: float):
+        self.params = params
+        self.step_fn = quad.build_plant_step(params, dt_inner)
+        self._step = BatchCache(self.step_fn)
+
+    def __call__(self, x, u, f_ext, mm: PlantMismatch):
+        """-> x_next (B,13), d_true (B,3), accel_b (B,3) (see build_plant_step)."""
+        return self._step(x, u, f_ext, mm.mass, mm.inertia, mm.drag)
+
+
+def run_closed_loop(params: QuadParams, trajectory, controller, estimator=None, *,
+                    x0: np.ndarray, config: RunConfig = RunConfig(),
+                    mismatch: PlantMismatch | None = None, force: ForceSignal | None = None,
+                    sensors: Sensors | None = None, seeds=None, plant: PlantSim | None = None,
+                    progress=None) -> RunLog:
+    """Run B rollouts (B = x0.shape[0]) in closed loop; see the module docstring.
+
+    params: nominal vehicle (controller and estimator model); mismatch: true plant
+    parameters per rollout (default nominal); force: external force signal (default zero);
+    seeds (B,) per-rollout sensor-noise seeds (default 0..B-1).
+    """
+    x = np.array(x0, dtype=float)
+    if x.ndim == 1:
+        x = x[None]
+    B = x.shape[0]
+    if x.shape[1] != quad.NX or not np.all(np.isfinite(x)):
+        raise MetacalError(f"x0 must be finite with shape (B, {quad.NX})")
+    estimator = estimator or NoEstimator()
+    mismatch = mismatch or PlantMismatch.nominal(params, B)
+    force = force or ZeroForce(B)
+    sensors = sensors or Sensors()
+    seeds = np.arange(B) if seeds is None else np.asarray(seeds)
+    if mismatch.batch != B or seeds.shape != (B,):
+        raise MetacalError("mismatch and seeds must match the batch size")
+    plant = plant or PlantSim(params, config.dt_inner)
+    T, n_sub, dt_in = config.n_steps, config.inner_substeps, config.dt_inner
+    sensors.reset(seeds, T)
+    controller.reset(B)
+    estimator.reset(B)
+
+    log = {k: np.zeros((B, T) + s) for k, s in (
+        ("p", (3,)), ("v", (3,)), ("q", (4,)), ("omega", (3,)), ("accel", (3,)),
+        ("x_true", (quad.NX,)), ("d_true", (3,)), ("d_hat", (3,)), ("p_ref", (3,)),
+        ("v_ref", (3,)), ("rotor_thrust", (4,)), ("thrust", ()), ("saturated", ()))}
+    mixer_T = quad.mixer_matrix(params)[0]
+    u_prev = np.tile(quad.hover_input(params), (B, 1))
+    zeros = np.zeros((B, 3))
+    steps = range(T) if progress is None else progress(range(T))
+    for k in steps:
+        t = k * config.dt
+        _, d_true, acc_b = plant(x, u_prev, force(t), mismatch)
+        meas = sensors.measure(t, x, acc_b)
+        d_hat = np.asarray(estimator.step(meas, u_prev), dtype=float)
+        ref = trajectory.evaluate(t)
+        cmd = controller.outer(t, meas.state(), ref, d_hat if config.feedforward else zeros)
+        u_sum = np.zeros((B, 4))
+        sat_any = np.zeros(B, dtype=bool)
+        x_k = x
+        for s in range(n_sub):
+            u, sat = controller.inner(x, cmd)
+            x, _, _ = plant(x, u, force(t + s * dt_in), mismatch)
+            u_sum += u
+            sat_any |= sat
+        u_prev = u_sum / n_sub
+        log["p"][:, k], log["v"][:, k] = meas.p, meas.v
+        log["q"][:, k], log["omega"][:, k] = meas.q, meas.omega
+        log["accel"][:, k] = meas.accel if meas.accel is not None else np.nan
+        log["x_true"][:, k], log["d_true"][:, k], log["d_hat"][:, k] = x_k, d_true, d_hat
+        log["p_ref"][:, k], log["v_ref"][:, k] = ref.p, ref.v
+        log["rotor_thrust"][:, k] = u_prev
+        log["thrust"][:, k] = u_prev @ mixer_T
+        log["saturated"][:, k] = sat_any
+        if not np.all(np.isfinite(x)):
+            raise MetacalError(f"simulation diverged at t = {t:.2f} s (non-finite state)")
+    if sensors.config.track == "velocity":
+        log["accel"] = None
+    return RunLog(t=np.arange(T) * config.dt, arrays=log, mass=params.mass,
+                  meta={"dt": config.dt, "inner_substeps": n_sub, "track": sensors.config.track})

@@ -1,0 +1,165 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from metacal.cli import main as cli_main
+from metacal.mpc.dfbc import DFBC
+from metacal.sim import metrics, scenarios
+from metacal.sim import trajectories as tr
+from metacal.sim.disturbances import FourierForce, RecordedForce
+from metacal.sim.runner import RunConfig, run_closed_loop
+from metacal.sim.sensors import SensorConfig, Sensors
+from metacal.symbolic import window
+from metacal.symbolic.params import preset
+
+P = preset("paper")
+
+
+def _fd_check(traj, t, h=1e-4):
+    s0 = traj.evaluate(t)
+    sp, sm = traj.evaluate(t + h), traj.evaluate(t - h)
+    names = ["p", "v", "a", "j", "s"]
+    for lo, hi in zip(names[:-1], names[1:]):
+        fd = (getattr(sp, lo) - getattr(sm, lo)) / (2 * h)
+        np.testing.assert_allclose(fd, getattr(s0, hi), rtol=1e-4, atol=1e-4)
+
+
+def test_sinusoid_trajectories_derivatives():
+    for traj in (tr.lemniscate(), tr.circle(), tr.hover()):
+        for t in (0.3, 1.7, 5.2):
+            _fd_check(traj, t)
+    s = tr.lemniscate().evaluate(0.0)
+    np.testing.assert_allclose(s.p[0], [0, 0, 0])
+    np.testing.assert_allclose(tr.lemniscate().evaluate(3.75 / 2).p[0, 2], 1.0)
+
+
+def test_waypoint_trajectories_smooth_and_at_rest():
+    rng = np.random.default_rng(0)
+    traj = tr.random_waypoint_trajectories(rng, 16)
+    for t in np.linspace(0.05, 9.9, 37):
+        _fd_check(traj, t, h=1e-5)
+    s0 = traj.evaluate(0.0)
+    np.testing.assert_allclose(s0.v, 0, atol=1e-12)
+    np.testing.assert_allclose(s0.a, 0, atol=1e-12)
+    end = traj.evaluate(traj.end_times)
+    np.testing.assert_allclose(end.v, 0, atol=1e-9)
+    np.testing.assert_allclose(end.p, traj.evaluate(traj.end_times + 3).p, atol=1e-12)
+    # passes through every waypoint at its knot time
+    for k in range(traj.knots.shape[1]):
+        np.testing.assert_allclose(traj.evaluate(traj.knots[:, k]).p, traj.waypoints[:, k],
+                                   atol=1e-9)
+
+
+def test_ring_buffer_holds_last_samples_in_order():
+    n, L = 3, 4
+    buf = window.fill(np.zeros(n), L)
+    for k in range(1, 10):
+        buf = window.push(buf, np.full(n, float(k)))
+        samples = window.as_samples(buf, n)[:, 0]
+        expect = [max(k - L + 1 + i, 0) for i in range(L)]
+        np.testing.assert_array_equal(samples, expect)
+        np.testing.assert_array_equal(window.newest(buf, n), np.full(n, float(k)))
+
+
+def test_ring_buffer_casadi_matches_numpy():
+    import casadi as ca
+
+    b = ca.DM(np.arange(12.0))
+    out = window.push(b, ca.DM([100.0, 101.0, 102.0]))
+    np.testing.assert_array_equal(np.array(out).ravel(),
+                                  window.push(np.arange(12.0), np.array([100.0, 101, 102])))
+
+
+def _lemniscate_run(mismatch, track="ideal", batch=1, seeds=None, duration=7.5):
+    sc = scenarios.build_scenario("lemniscate", P, mismatch, batch)
+    cfg = RunConfig(duration=duration)
+    return run_closed_loop(P, sc.trajectory, DFBC(P, cfg.dt_inner), x0=sc.x0, config=cfg,
+                           mismatch=sc.mismatch, force=sc.force,
+                           sensors=Sensors(SensorConfig(track=track)), seeds=seeds)
+
+
+def test_dfbc_tracks_nominal_lemniscate():
+    for track in ("ideal", "imu"):
+        log = _lemniscate_run("none", track)
+        e = log["x_true"][0, :, 0:3] - log["p_ref"][0]
+        assert metrics.rmse(metrics.skip(log.t, e, 0.5)) < 0.03
+        assert not log["saturated"].any()
+
+
+def test_dfbc_with_paper_mismatch_has_large_error():
+    log = _lemniscate_run("paper")
+    e = log["x_true"][0, :, 0:3] - log["p_ref"][0]
+    assert 0.7 <= metrics.paper_metric(e, 3) <= 0.8
+    # the true disturbance along the path matches REFERENCE.md section 3
+    np.testing.assert_allclose(metrics.rmse_axes(log["d_true"][0]), [1.8, 3.1, 3.2], atol=0.1)
+
+
+def test_batch_equals_single_runs():
+    B = 64
+    seeds = np.arange(100, 100 + B)
+    batch = _lemniscate_run("paper", "imu", B, seeds, duration=2.0)
+    for b in (0, 17, 63):
+        single = _lemniscate_run("paper", "imu", 1, seeds[b:b + 1], duration=2.0)
+        for key in ("x_true", "p", "v", "accel", "d_true", "rotor_thrust"):
+            np.testing.assert_allclose(batch[key][b], single[key][0], rtol=0, atol=1e-12)
+
+
+def test_fourier_and_recorded_force(tmp_path):
+    rng = np.random.default_rng(0)
+    f = FourierForce.random(rng, 5, [2, 2, 1, 0.5], [0.1, 0.25, 0.5])
+    assert f(0.3).shape == (5, 3)
+    assert np.all(np.abs(f(1.0)) <= 5.5 + 1e-12)
+    prof = np.stack([np.sin(np.arange(100) * 0.1)] * 3)
+    np.savez(tmp_path / "f.npz", force=prof)
+    rec = RecordedForce.load(tmp_path / "f.npz", 0.02)
+    np.testing.assert_allclose(rec(0.02 * 10)[0], prof[:, 10])
+    np.testing.assert_allclose(rec(0.03)[0], 0.5 * (prof[:, 1] + prof[:, 2]))
+
+
+def _run_cli(args, capsys):
+    code = cli_main(args)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_cli_simulate_writes_outputs(tmp_path, capsys):
+    code, out, _ = _run_cli(["simulate", "--scenario", "hover", "--duration", "2",
+                             "--mismatch", "none", "--out", str(tmp_path)], capsys)
+    assert code == 0 and "tracking RMSE" in out
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["tracking_rmse"] < 0.05 and m["config"]["scenario"] == "hover"
+    with np.load(tmp_path / "log.npz") as log:
+        assert log["p"].shape == (100, 3) and log["q"].shape == (100, 4)
+        assert log["thrust"].shape == (100,) and float(log["mass"]) == P.mass
+        assert log["d_true"].shape == (100, 3)
+    assert (tmp_path / "trajectory.png").stat().st_size > 1000
+
+
+@pytest.mark.parametrize("args", [
+    ["simulate", "--scenario", "spiral"],
+    ["simulate", "--scenario", "hover", "--duration", "abc"],
+    ["simulate", "--scenario", "hover", "--seed", "-3"],
+    ["simulate", "--scenario", "hover", "--vehicle", "nonexistent.toml"],
+    ["simulate", "--scenario", "hover", "--estimator", "magic"],
+    ["simulate"],
+])
+def test_cli_bad_input_one_line(args, tmp_path):
+    res = subprocess.run([sys.executable, "-m", "metacal", *args, "--out", str(tmp_path)]
+                         if args[-1] != "simulate" else [sys.executable, "-m", "metacal", *args],
+                         capture_output=True, text=True)
+    assert res.returncode == 2
+    assert len(res.stderr.strip().splitlines()) == 1, res.stderr
+    assert "Traceback" not in res.stderr
+
+
+def test_cli_bad_vehicle_file(tmp_path):
+    bad = tmp_path / "v.toml"
+    bad.write_text("[vehicle]\nmass = 0.0\n")
+    res = subprocess.run([sys.executable, "-m", "metacal", "simulate", "--scenario", "hover",
+                          "--vehicle", str(bad), "--out", str(tmp_path)],
+                         capture_output=True, text=True)
+    assert res.returncode == 2 and "mass must be positive" in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1

@@ -176,3 +176,11 @@ def vee(S):
         return ca.vertcat(S[2, 1], S[0, 2], S[1, 0])
     S = np.asarray(S)
     return np.stack([S[..., 2, 1], S[..., 0, 2], S[..., 1, 0]], axis=-1)
+
+
+def rotate(q, v_b):
+    """``R_wb(q) v_b``: a body vector in world coordinates (casadi (3,) or numpy (..., 3))."""
+    R = rotation_matrix_from_quaternion_wxyz(q)
+    if _is_casadi(q) or _is_casadi(v_b):
+        return ca.mtimes(R, v_b)
+    return np.einsum("...ij,...j->...i", R, np.asarray(v_b, dtype=float))

@@ -16,7 +16,7 @@ from metacal.sim.runner import RunConfig, run_closed_loop
 from metacal.sim.sensors import TRACKS, SensorConfig, Sensors
 from metacal.symbolic.params import PRESETS, QuadParams, preset
 
-CONTROLLERS = ("dfbc",)
+CONTROLLERS = ("dfbc", "mpc")
 
 
 def positive_float(text: str) -> float:
@@ -63,11 +63,16 @@ def load_vehicle(spec: str) -> QuadParams:
     return QuadParams.load_toml(path)
 
 
-def build_controller(name: str, params: QuadParams, cfg: RunConfig):
+def build_controller(name: str, params: QuadParams, cfg: RunConfig, trajectory=None):
     if name == "dfbc":
         from metacal.mpc.dfbc import DFBC
 
         return DFBC(params, cfg.dt_inner)
+    if name == "mpc":  # RTI-NMPC with the DFBC as hot-standby fallback (metacal.mpc.mpc)
+        from metacal.mpc.dfbc import DFBC
+        from metacal.mpc.mpc import BatchMPC
+
+        return BatchMPC(params, trajectory=trajectory, fallback=DFBC(params, cfg.dt_inner))
     raise MetacalError(f"unknown controller {name!r}")
 
 
@@ -83,7 +88,7 @@ def run(args) -> int:
     params = load_vehicle(args.vehicle)
     sc = scenarios.build_scenario(args.scenario, params, args.mismatch)
     cfg = RunConfig(duration=args.duration or sc.duration, feedforward=args.feedforward)
-    controller = build_controller(args.controller, params, cfg)
+    controller = build_controller(args.controller, params, cfg, sc.trajectory)
     estimator = build_estimator_by_name(args.estimator, params, cfg, args.sensing)
     t0 = time.perf_counter()
     log = run_closed_loop(params, sc.trajectory, controller, estimator, x0=sc.x0, config=cfg,

@@ -5,7 +5,9 @@ from __future__ import annotations
 import importlib
 
 # target -> module under metacal.sim.benchmarks (imported lazily)
-TARGETS: dict[str, str] = {}
+TARGETS: dict[str, str] = {
+    "mpc": "metacal.sim.benchmarks.mpc",
+}
 
 
 def add_arguments(parser) -> None:

@@ -1,0 +1,193 @@
+import casadi as ca
+import numpy as np
+import pytest
+import scipy.linalg
+
+from metacal import MetacalError
+from metacal.mpc.mpc import (STATUS_FALLBACK, STATUS_OK, STATUS_SHIFTED, MPC, BatchMPC,
+                             HorizonReference, MPCSettings, reduced_indices)
+from metacal.symbolic import quadrotor as quad
+from metacal.symbolic import rotations as rot
+from metacal.symbolic.params import preset
+
+P = preset("paper")
+S = MPCSettings()
+TIGHT = dict(qp_eps_abs=1e-8, qp_eps_rel=1e-8, qp_max_iter=20000, qp_polish=True)
+
+
+def perturbed_hover(dp=(0.1, -0.05, 0.08), dv=(0.05, 0.02, -0.03), rpy=(0.03, -0.02, 0.05),
+                    w=(0.1, -0.05, 0.02)):
+    x = quad.hover_state()
+    x[quad.STATE.p] += dp
+    x[quad.STATE.v] += dv
+    x[quad.STATE.q] = rot.quaternion_wxyz_from_euler_zyx(*rpy)
+    x[quad.STATE.omega] += w
+    return x
+
+
+def linear_hover_model(dt):
+    A, B, E = quad.linearize_hover(P, dt)
+    xh, uh = quad.hover_state(), quad.hover_input(P)
+    x, u, d = ca.SX.sym("x", 13), ca.SX.sym("u", 4), ca.SX.sym("d", 3)
+    xn = xh + ca.mtimes(ca.DM(A), x - xh) + ca.mtimes(ca.DM(B), u - uh) + ca.mtimes(ca.DM(E), d)
+    return ca.Function("linear_hover", [x, u, d], [xn])
+
+
+def test_first_input_equals_discrete_lqr_on_linear_model():
+    settings = S.replace(regularization=0.0, **TIGHT)
+    mpc = MPC(P, settings, model=linear_hover_model(settings.dt))
+    x0 = perturbed_hover()
+    r = mpc.step(x0, HorizonReference.hover(settings.horizon + 1), np.zeros(3))
+    assert r.status == STATUS_OK
+    # independent LQR on the reduced state z = [p, v, q_xyz, omega]; e_R ~ 2 q_xyz at hover
+    A, B, _ = quad.linearize_hover(P, settings.dt)
+    idx = reduced_indices()
+    Ar, Br = A[np.ix_(idx, idx)], B[idx]
+    w = settings.stage_weights
+    T = np.diag(np.r_[np.ones(6), 2 * np.ones(3), np.ones(3)])
+    Q, R = T @ np.diag(w[:12]) @ T, np.diag(w[12:])
+    Pare = scipy.linalg.solve_discrete_are(Ar, Br, Q, R)
+    K = np.linalg.solve(R + Br.T @ Pare @ Br, Br.T @ Pare @ Ar)
+    u_lqr = quad.hover_input(P) - K @ (x0 - quad.hover_state())[idx]
+    assert np.max(np.abs(u_lqr - quad.hover_input(P))) > 0.05      # a non-trivial input
+    np.testing.assert_allclose(r.u, u_lqr, atol=1e-6)
+
+
+def test_thrust_limits_never_exceeded_on_aggressive_reference():
+    mpc = MPC(P, S)
+    plant = quad.build_discrete_dynamics(P, 0.02)
+    x = quad.hover_state((0, 0, 1))
+    ref = HorizonReference.hover(S.horizon + 1, (4.0, -4.0, 3.0), yaw=1.0)
+    us = []
+    for _ in range(60):
+        r = mpc.step(x, ref, np.zeros(3), elapsed=0.02)
+        us.append(r.u)
+        x = np.array(plant(x, r.u, np.zeros(3))).ravel()
+    us = np.array(us)
+    assert np.all(us >= P.thrust_min - 1e-9) and np.all(us <= P.thrust_max + 1e-9)
+    assert us.max() > P.thrust_max - 1e-3 and us.min() < P.thrust_min + 1e-3   # limits active
+
+
+def test_repeated_rti_converges_to_ipopt_solution():
+    mpc = MPC(P, S.replace(regularization=0.0, **TIGHT))
+    x0 = perturbed_hover(dp=(0.6, -0.4, 0.3), rpy=(0.2, -0.15, 0.3))
+    x0[quad.STATE.p] += (0, 0, 1)
+    ref = HorizonReference.hover(S.horizon + 1, (0, 0, 1))
+    d = np.array([0.5, -0.3, 0.2])
+    U_ip, X_ip, st = mpc.solve_ipopt(x0, ref, d)
+    assert st["success"]
+    gaps = []
+    for _ in range(20):
+        mpc.iterate(x0, ref, d)
+        gaps.append(np.max(np.abs(mpc.U - U_ip)))
+    assert gaps[0] > 1e-2            # the first iterate is not yet the solution
+    assert gaps[-1] < 1e-6, gaps   # Gauss-Newton converges linearly
+    np.testing.assert_allclose(mpc.X, X_ip, atol=1e-6)
+
+
+def _hover_under_disturbance(d_true, d_hat, seconds=5.0):
+    mpc = MPC(P, S)
+    plant = quad.build_discrete_dynamics(P, 0.02)
+    target = np.array([0.0, 0.0, 1.0])
+    x = quad.hover_state(target)
+    ref = HorizonReference.hover(S.horizon + 1, target)
+    errs = []
+    for _ in range(int(seconds / 0.02)):
+        r = mpc.step(x, ref, d_hat, elapsed=0.02)
+        assert r.status == STATUS_OK
+        x = np.array(plant(x, r.u, d_true)).ravel()
+        errs.append(np.linalg.norm(x[quad.STATE.p] - target))
+    return np.mean(errs[-50:])       # last second
+
+
+def test_constant_disturbance_offset_vanishes_only_with_estimate():
+    d = np.array([1.0, -0.8, 0.6])
+    err_with = _hover_under_disturbance(d, d)
+    err_without = _hover_under_disturbance(d, np.zeros(3))
+    assert err_with < 2e-3, err_with
+    assert err_without > 0.03, err_without
+
+
+def test_failed_solve_triggers_shift_then_fallback():
+    calls = []
+
+    def fallback(x, ref, d):
+        calls.append(1)
+        return np.full(4, 1.234)
+
+    ref = HorizonReference.hover(S.horizon + 1, (0, 0, 1))
+    x = perturbed_hover(dp=(0.2, 0.1, 1.0))
+    # no previous solution: straight to the fallback controller
+    bad = MPC(P, S.replace(qp_max_iter=1), fallback=fallback)
+    r = bad.step(x, ref, np.zeros(3))
+    assert r.status == STATUS_FALLBACK and r.status_name == "fallback"
+    np.testing.assert_allclose(r.u, 1.234)
+    assert calls == [1]
+    # a good solve, then failures: shifted previous solution, then the fallback
+    mpc = MPC(P, S.replace(max_shifted=2), fallback=fallback)
+    good = mpc.step(x, ref, np.zeros(3))
+    assert good.status == STATUS_OK
+    U_prev = mpc.U.copy()
+    mpc._solver.update_settings(max_iter=1)
+    r1 = mpc.step(x, ref, np.zeros(3))
+    assert r1.status == STATUS_SHIFTED
+    np.testing.assert_allclose(r1.u, U_prev[1])
+    r2 = mpc.step(x, ref, np.zeros(3))
+    r3 = mpc.step(x, ref, np.zeros(3))
+    assert (r2.status, r3.status) == (STATUS_SHIFTED, STATUS_FALLBACK)
+    assert len(calls) == 2
+
+
+class _ConstantController:
+    def reset(self, batch):
+        self.batch = batch
+
+    def outer(self, t, x, ref, d_hat):
+        return np.full((x.shape[0], 4), 2.5)
+
+    def inner(self, x, cmd):
+        return cmd, np.zeros(x.shape[0], dtype=bool)
+
+
+class _Hover:
+    def evaluate(self, t):
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        z = np.zeros((t.size, 3))
+        p = z + [0.0, 0.0, 1.0]
+        from types import SimpleNamespace
+        return SimpleNamespace(p=p, v=z, a=z, j=z, s=z, yaw=np.zeros(t.size),
+                               yaw_rate=np.zeros(t.size))
+
+
+def test_batch_wrapper_runner_interface_and_fallback():
+    x = np.stack([perturbed_hover(dp=(0.1, 0, 1.0)), perturbed_hover(dp=(-0.2, 0.1, 0.9))])
+    c = BatchMPC(P, S, trajectory=_Hover(), batch=2)
+    single = MPC(P, S)
+    cmd = c.outer(0.0, x, None, np.zeros((2, 3)))
+    u, sat = c.inner(x, cmd)
+    assert u.shape == (2, 4) and sat.shape == (2,) and np.all(c.status == STATUS_OK)
+    r = single.step(x[1], HorizonReference.hover(S.horizon + 1, (0, 0, 1)), np.zeros(3))
+    np.testing.assert_allclose(u[1], r.u, atol=1e-9)
+    failing = BatchMPC(P, S.replace(qp_max_iter=1), trajectory=_Hover(),
+                       fallback=_ConstantController())
+    failing.reset(2)
+    u, _ = failing.inner(x, failing.outer(0.0, x, None, np.zeros((2, 3))))
+    assert np.all(failing.status == STATUS_FALLBACK)
+    np.testing.assert_allclose(u, 2.5)
+
+
+def test_bad_input_raises_metacal_error():
+    mpc = MPC(P, S)
+    ref = HorizonReference.hover(S.horizon + 1)
+    with pytest.raises(MetacalError):
+        mpc.step(np.zeros(12), ref, np.zeros(3))
+    with pytest.raises(MetacalError):
+        mpc.step(quad.hover_state(), HorizonReference.hover(5), np.zeros(3))
+    with pytest.raises(MetacalError):
+        mpc.step(quad.hover_state(), ref, np.array([np.nan, 0, 0]))
+    with pytest.raises(MetacalError):
+        MPCSettings(horizon=0)
+    with pytest.raises(MetacalError):
+        MPCSettings.from_dict({"horizn": 10})
+    with pytest.raises(MetacalError):
+        MPCSettings(w_position=(1, -1, 1))

@@ -14,6 +14,7 @@ from metacal.io import save_json, save_npz
 from metacal.sim import metrics, scenarios
 from metacal.sim.runner import RunConfig, run_closed_loop
 from metacal.sim.sensors import TRACKS, SensorConfig, Sensors
+from metacal.symbolic.estimators import build_estimator
 from metacal.symbolic.params import PRESETS, QuadParams, preset
 
 CONTROLLERS = ("dfbc", "mpc")
@@ -45,6 +46,9 @@ def add_arguments(p) -> None:
                    help="true-plant mismatch (default: paper, REFERENCE.md section 3)")
     p.add_argument("--controller", default="dfbc", choices=CONTROLLERS)
     p.add_argument("--estimator", default="none", help="disturbance estimator (default none)")
+    p.add_argument("--model", type=Path, default=None,
+                   help="representation artifact dir (default: the shipped model)")
+    p.add_argument("--gains", type=Path, default=None, help="estimator gains TOML")
     p.add_argument("--feedforward", action="store_true", help="feed d_hat to the controller")
     p.add_argument("--sensing", default="imu", choices=TRACKS)
     p.add_argument("--vehicle", default="paper",
@@ -63,6 +67,14 @@ def load_vehicle(spec: str) -> QuadParams:
     return QuadParams.load_toml(path)
 
 
+def load_gains(path):
+    if path is None:
+        return None
+    from metacal.symbolic.gains import Gains
+
+    return Gains.load_toml(path)
+
+
 def build_controller(name: str, params: QuadParams, cfg: RunConfig, trajectory=None):
     if name == "dfbc":
         from metacal.mpc.dfbc import DFBC
@@ -76,20 +88,13 @@ def build_controller(name: str, params: QuadParams, cfg: RunConfig, trajectory=N
     raise MetacalError(f"unknown controller {name!r}")
 
 
-def build_estimator_by_name(name: str, params: QuadParams, cfg: RunConfig, track: str):
-    if name == "none":
-        from metacal.sim.runner import NoEstimator
-
-        return NoEstimator()
-    raise MetacalError(f"unknown estimator {name!r}")
-
-
 def run(args) -> int:
     params = load_vehicle(args.vehicle)
     sc = scenarios.build_scenario(args.scenario, params, args.mismatch)
     cfg = RunConfig(duration=args.duration or sc.duration, feedforward=args.feedforward)
     controller = build_controller(args.controller, params, cfg, sc.trajectory)
-    estimator = build_estimator_by_name(args.estimator, params, cfg, args.sensing)
+    estimator = build_estimator(args.estimator, params, args.sensing,
+                                        load_gains(args.gains), args.model)
     t0 = time.perf_counter()
     log = run_closed_loop(params, sc.trajectory, controller, estimator, x0=sc.x0, config=cfg,
                           mismatch=sc.mismatch, force=sc.force,
@@ -123,7 +128,9 @@ def run(args) -> int:
     plot_tracking(fl["t"], fl["x_true"][:, 0:3], fl["p_ref"], out / "trajectory.png",
                   f"{args.scenario} / {args.controller} / {args.estimator} "
                   f"(mismatch {args.mismatch})")
-    print(f"{args.scenario}: tracking RMSE {result['tracking_rmse']:.4f} m "
+    est = (f"estimation RMSE {result['estimation_rmse']:.3f} m/s^2, "
+           if "estimation_rmse" in result else "")
+    print(f"{args.scenario}: {est}tracking RMSE {result['tracking_rmse']:.4f} m "
           f"(paper metric {result['tracking_rmse_paper']:.4f}), "
           f"saturated {100 * result['saturation_fraction']:.1f}% -> {out}")
     return 0

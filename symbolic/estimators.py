@@ -1,0 +1,121 @@
+"""Batched Python wrapper around the estimator step Functions of :mod:`metacal.symbolic.observers`.
+
+:class:`Estimator` implements the runner's estimator interface (``reset(batch)``,
+``step(meas, u_prev) -> d_hat``), builds the run-time parameter vector from
+:class:`~metacal.symbolic.gains.Gains` (one set for all rollouts, or one per rollout), turns
+missing samples (NaN) into ``valid = 0`` (the state is held, the last estimate repeated and
+``missing`` counts them) and resets consistently: every run starts from ``d_hat = 0``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from metacal import MetacalError
+from metacal.symbolic import observers as obs
+from metacal.symbolic.batch import BatchCache
+from metacal.symbolic.gains import DEFAULT_GAINS, Gains
+from metacal.symbolic.params import QuadParams
+
+
+def param_vector(spec: obs.EstimatorSpec, gains: Gains) -> np.ndarray:
+    """The run-time parameter vector of ``spec`` from ``gains`` (layout: spec.param_names)."""
+    out = []
+    for name, size in zip(spec.param_names, spec.param_sizes):
+        if name == "K":
+            val = gains.observer.discrete_gain(gains.dt).reshape(-1, order="F")
+        elif name == "P":
+            val = np.diag(gains.adaptive.P_matrix(size))
+        elif name == "leakage":
+            val = [gains.adaptive.leakage]
+        elif name == "theta_max":
+            val = [min(gains.adaptive.theta_max, 1e12)]
+        elif name == "a_s":
+            val = [gains.l1.a_s]
+        elif name == "lowpass_alpha":
+            val = [1 - np.exp(-gains.l1.cutoff * gains.dt)]
+        elif name == "lam":
+            val = [gains.ls.lam]
+        elif name == "forgetting":
+            val = [gains.ls.forgetting]
+        elif name == "p_max":
+            val = [10.0 / gains.ls.lam]
+        else:  # pragma: no cover - a new block without a mapping is a programming error
+            raise RuntimeError(f"no gain mapping for parameter block {name!r}")
+        val = np.asarray(val, dtype=float).reshape(-1)
+        if val.size != size:
+            raise MetacalError(f"gain block {name} has {val.size} entries, expected {size}")
+        out.append(val)
+    return np.concatenate(out) if out else np.zeros(0)
+
+
+class Estimator:
+    """A batched estimator. ``gains`` may be a single :class:`Gains` or a list (one per rollout,
+    set at :meth:`reset`)."""
+
+    def __init__(self, name: str, params: QuadParams, gains: Gains = DEFAULT_GAINS,
+                 track: str = "imu", *, representation=None, drag_model=None,
+                 form: str | None = None, compiled: bool | None = None):
+        self.name, self.params, self.track = name, params, track
+        self.gains = gains
+        self.spec = obs.build_estimator_step(name, params, gains.dt, track,
+                                             representation=representation,
+                                             drag_model=drag_model, n_c=gains.adaptive.n_c,
+                                             form=form)
+        self._step = BatchCache(self.spec.step, compiled)
+        self._needs_accel = track in ("imu", "ideal")
+        self.reset(1)
+
+    def reset(self, batch: int, gains: Gains | list[Gains] | None = None) -> None:
+        if gains is not None:
+            self.gains = gains
+        g = self.gains if isinstance(self.gains, list) else [self.gains] * batch
+        if len(g) != batch:
+            raise MetacalError(f"{len(g)} gain sets for a batch of {batch}")
+        for gi in g:
+            if gi.dt != g[0].dt or gi.adaptive.n_c != self.spec_n_c:
+                raise MetacalError("all gain sets of a batch must share dt and n_c with the "
+                                   "built estimator")
+        self.pvec = np.stack([param_vector(self.spec, gi) for gi in g])
+        self.state = np.tile(self.spec.x0, (batch, 1))
+        self.missing = np.zeros(batch, dtype=int)
+
+    @property
+    def spec_n_c(self) -> int:
+        g = self.gains[0] if isinstance(self.gains, list) else self.gains
+        return g.adaptive.n_c
+
+    def step(self, meas, u_prev) -> np.ndarray:
+        """meas: :class:`~metacal.symbolic.measurement.Measurement` (B rows); u_prev (B,4) N.
+        Returns d_hat (B,3) m/s^2 world."""
+        B = meas.batch
+        accel = meas.accel if meas.accel is not None else np.zeros((B, 3))
+        y = np.concatenate([meas.p, meas.v, meas.q, meas.omega, accel], axis=1)
+        u = np.asarray(u_prev, dtype=float)
+        needed = y if self._needs_accel else y[:, :13]
+        valid = np.all(np.isfinite(needed), axis=1) & np.all(np.isfinite(u), axis=1)
+        self.missing += ~valid
+        y = np.where(np.isfinite(y), y, 0.0)
+        u = np.where(np.isfinite(u), u, 0.0)
+        self.state, d_hat = self._step(self.state, y, u, self.pvec, valid.astype(float))
+        return d_hat
+
+
+def build_estimator(name: str, params: QuadParams, track: str = "imu", gains: Gains | None = None,
+                    model_dir=None, **kwargs) -> Estimator:
+    """An :class:`Estimator` by name (DESIGN.md section 6). The meta-* estimators load the
+    representation artifact ``model_dir`` (default: the shipped ``models/default``),
+    ``vanilla-nn`` the learned drag model next to it (``models/drag``)."""
+    if name not in obs.ESTIMATOR_NAMES:
+        raise MetacalError(f"unknown estimator {name!r}; choose from "
+                           f"{', '.join(obs.ESTIMATOR_NAMES)}")
+    rep = drag = None
+    if name in obs.NEEDS_MODEL or name == "vanilla-nn":
+        from metacal.symbolic import representation as rp
+
+        if name == "vanilla-nn":
+            drag = rp.load_drag_model(rp.default_drag_dir()).fn
+        else:
+            rep = rp.load_representation(model_dir or rp.default_model_dir())
+    return Estimator(name, params, gains or DEFAULT_GAINS, track, representation=rep,
+                     drag_model=drag, **kwargs)

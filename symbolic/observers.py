@@ -1,0 +1,371 @@
+"""Disturbance estimators as CasADi Functions with an explicit, fixed-size state.
+
+Every estimator is one ``casadi.Function``::
+
+    step(state, y, u_prev, params, valid) -> (state_next, d_hat)
+
+- ``y`` (16,) the measurement ``[p_w (3) m, v_w (3) m/s, q (4) wxyz, omega_b (3) rad/s,
+  accel_b (3) m/s^2]`` (accel ignored on the velocity track; see :data:`Y`);
+- ``u_prev`` (4,) rotor thrusts (N) applied over the last sample interval;
+- ``params`` the gains as a run-time vector (so one compiled Function serves any gains and a
+  batch may carry different gains per rollout; layouts in :class:`EstimatorSpec`);
+- ``valid`` 1 when the sample is usable, 0 when it is missing (NaN): the state is then held and
+  the last estimate repeated.
+
+The state always ends with the last estimate ``d_hat`` (3) and an "initialized" flag (1).
+The first valid sample initializes the windows consistently (filled with that sample) and
+the estimate starts at ``d_hat = 0``.
+
+Disturbance measurement (``d_meas``, :mod:`metacal.symbolic.dmeas`): on the IMU track from the
+specific force (no delay); on the velocity track from velocity differences through a first-order
+low-pass with cutoff ``VELOCITY_DMEAS_CUTOFF`` (rad/s) -- lag about 1/cutoff + h/2.
+
+Equations (h the sample time, ``K`` the discrete observer gain, ``h L`` for "euler" or
+``I - expm(-h L)`` for "exact", ``Phi_k = blockdiag(phi_k^T, phi_k^T, phi_k^T)``, theta ordered
+axis-major):
+
+- ``hold``: ``d_hat_k = d_meas_k``; ``mean-n``: mean of the last ``n`` values of ``d_meas``.
+- ``do`` (first-order disturbance observer) and the feedback-calibrated (FC) observer, with
+  ``w = d_hat - d_model``: accelerometer form ``w_k = w_{k-1} + K (d_meas_k - d_model_k - w_{k-1})``,
+  ``d_hat_k = d_model_k + w_k``; auxiliary-variable form (paper eq. 10, velocity only, no state
+  derivative): ``xi_k = xi_{k-1} - K (xi_{k-1} + d_model_{k-1} + (K/h) v_{k-1} + a_nom_{k-1})``,
+  ``d_hat_k = d_model_k + (K/h) v_k + xi_k`` where ``a_nom = g + (T/m) R e3``; with ``K = hL`` this
+  is the forward-Euler discretization of eq. 10. The DO is the FC observer with ``d_model = 0``.
+- ``l1``: velocity predictor ``v^_{k+1} = v^_k + h (a_nom_k + sigma_k + a_s (v^_k - v_k))``,
+  piecewise-constant adaptation ``sigma_k = -a_s e^{a_s h} / (e^{a_s h} - 1) (v^_k - v_k)``,
+  output ``d_hat`` = first-order low-pass of ``sigma`` with bandwidth ``cutoff``.
+- ``meta-adapt``: ``d_hat_k = Phi(z_k) theta_k`` with the concurrent-learning law (correct sign,
+  REFERENCE.md 8.6) over a buffer of the last ``n_c`` pairs ``(phi_i, d_meas_i)`` (the current one
+  included): ``theta_k = Proj(theta_{k-1} + h [P sum_i Phi_i^T (d_meas_i - Phi_i theta_{k-1})
+  - sigma theta_{k-1}])``, ``Proj`` scaling onto ``||theta|| <= theta_max``.
+- ``meta-adapt-fc``: the same, then the FC observer with ``d_model_k = Phi_k theta_k``.
+- ``meta-ls-fc``: theta from recursive ridge least squares with forgetting ``lambda_f`` and a
+  bounded covariance (trace <= ``p_max``), one ``k x k`` covariance shared by the three axes
+  (``Phi`` is block-diagonal), started at ``P_0 = I / lam``; then the FC observer.
+  ``meta-ls-window`` is the naive per-step ridge solve over the last ``n_c`` samples (the
+  authors' variant, REFERENCE.md 8.4), kept for comparison.
+- ``vanilla-nn``: the DO on top of a fixed learned model ``d_model = drag_model(x_meas)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from metacal import MetacalError
+from metacal.symbolic import dmeas, window
+from metacal.symbolic import rotations as rot
+from metacal.symbolic.params import QuadParams
+from metacal.symbolic.quadrotor import GRAVITY_W
+
+NY = 16
+Y = {"p": slice(0, 3), "v": slice(3, 6), "q": slice(6, 10), "omega": slice(10, 13),
+     "accel": slice(13, 16)}
+TRACKS = ("imu", "velocity", "ideal")
+VELOCITY_DMEAS_CUTOFF = 20.0   # rad/s
+D_MAX = 100.0                  # m/s^2: every estimate and observer state is clipped to this
+
+
+@dataclass(frozen=True)
+class EstimatorSpec:
+    """What a built estimator needs from the caller: sizes, param layout, the Function."""
+
+    name: str
+    step: ca.Function
+    n_state: int
+    param_names: tuple          # names of the param blocks, in order
+    param_sizes: tuple
+    x0: np.ndarray              # (n_state,) initial state
+
+
+class _Builder:
+    """Collects state blocks and builds the step Function with the hold/initialize logic."""
+
+    def __init__(self, name: str, params: QuadParams, dt: float, track: str):
+        if track not in TRACKS:
+            raise MetacalError(f"unknown sensing track {track!r}")
+        if not dt > 0:
+            raise MetacalError(f"estimator dt must be positive, got {dt}")
+        self.name, self.params, self.dt, self.track = name, params, dt, track
+        self.y = ca.SX.sym("y", NY)
+        self.u_prev = ca.SX.sym("u_prev", 4)
+        self.thrust = ca.sum1(self.u_prev)       # X mixer: collective thrust = sum of rotors
+        self.states, self.next, self.init_vals = [], [], []
+        self.pblocks = []
+        self.init = ca.SX.sym("initialized")
+
+    def state(self, name: str, n: int, init_value):
+        """A state block; ``init_value`` (expression of y) is its value at the first sample."""
+        s = ca.SX.sym(name, n)
+        self.states.append(s)
+        self.init_vals.append(init_value)
+        return s
+
+    def set_next(self, s, value):
+        self.next.append((s, value))
+
+    def param(self, name: str, n: int):
+        p = ca.SX.sym(name, n)
+        self.pblocks.append((name, p))
+        return p
+
+    def sig(self, key: str):
+        return self.y[Y[key]]
+
+    def a_nominal(self, q):
+        """``g + (T/m) R(q) e3`` with the last applied thrust, m/s^2 world."""
+        return ca.DM(GRAVITY_W) + rot.rotate(q, ca.vertcat(0, 0, self.thrust / self.params.mass))
+
+    def d_meas(self):
+        """The disturbance measurement of this track (see module docstring)."""
+        if self.track in ("imu", "ideal"):
+            return dmeas.from_imu(self.sig("q"), self.sig("accel"), self.thrust, self.params.mass)
+        v_prev = self.state("dm_v_prev", 3, self.sig("v"))
+        q_prev = self.state("dm_q_prev", 4, self.sig("q"))
+        filt = self.state("dm_filt", 3, ca.DM.zeros(3))
+        raw = dmeas.from_velocity(v_prev, self.sig("v"), q_prev, self.thrust, self.params.mass,
+                                  self.dt)
+        alpha = 1 - np.exp(-VELOCITY_DMEAS_CUTOFF * self.dt)
+        filt_next = filt + alpha * (raw - filt)
+        self.set_next(v_prev, self.sig("v"))
+        self.set_next(q_prev, self.sig("q"))
+        self.set_next(filt, filt_next)
+        return filt_next
+
+    def build(self, d_hat) -> EstimatorSpec:
+        d_last = ca.SX.sym("d_last", 3)
+        valid = ca.SX.sym("valid")
+        state = ca.vertcat(*self.states, d_last, self.init)
+        nexts = dict((id(s), v) for s, v in self.next)
+        missing = [s for s in self.states if id(s) not in nexts]
+        if missing:
+            raise RuntimeError(f"state blocks without update: {[str(m) for m in missing]}")
+        d_hat = ca.fmin(ca.fmax(d_hat, -D_MAX), D_MAX)
+        core_next = ca.vertcat(*[nexts[id(s)] for s in self.states], d_hat, 1)
+        # On the first valid sample the state blocks take their init values, then update.
+        first = 1 - self.init
+        init_vals = ca.vertcat(*[ca.DM(v) if isinstance(v, np.ndarray) else v
+                                 for v in self.init_vals]) if self.states else ca.SX(0, 1)
+        if self.states:
+            start = ca.vertcat(*self.states)
+            s_init = ca.if_else(first, init_vals, start)
+            core_next, d_hat = ca.substitute([core_next, d_hat], [start], [s_init])
+        held = ca.vertcat(*self.states, d_last, self.init)
+        state_next = ca.if_else(valid, core_next, held)
+        d_out = ca.if_else(valid, d_hat, d_last)
+        pvec = ca.vertcat(*[p for _, p in self.pblocks]) if self.pblocks else ca.SX.sym("params", 0)
+        fn = ca.Function(self.name.replace("-", "_"), [state, self.y, self.u_prev, pvec, valid],
+                         [state_next, d_out], ["state", "y", "u_prev", "params", "valid"],
+                         ["state_next", "d_hat"])
+        n_state = state.shape[0]
+        x0 = np.zeros(n_state)
+        return EstimatorSpec(self.name, fn, n_state, tuple(n for n, _ in self.pblocks),
+                             tuple(p.shape[0] for _, p in self.pblocks), x0)
+
+
+def _clip(x, lim=D_MAX):
+    return ca.fmin(ca.fmax(x, -lim), lim)
+
+
+def _observer(b: _Builder, d_model, d_model_prev=None, form: str = "accelerometer"):
+    """FC observer on top of ``d_model`` (zero for the DO). Returns d_hat_k."""
+    K = ca.reshape(b.param("K", 9), 3, 3)
+    if form == "auxiliary":
+        if b.track != "velocity":
+            raise MetacalError("the auxiliary-variable form is for the velocity track")
+        xi = b.state("xi", 3, -ca.mtimes(K, b.sig("v")) / b.dt)
+        v_prev = b.state("fc_v_prev", 3, b.sig("v"))
+        q_prev = b.state("fc_q_prev", 4, b.sig("q"))
+        dm_prev = b.state("fc_dmodel_prev", 3, d_model)
+        # u_prev is the thrust applied over [t_{k-1}, t_k): a_nom_{k-1} uses it with R_{k-1}
+        xi_k = xi - ca.mtimes(K, xi + dm_prev + ca.mtimes(K, v_prev) / b.dt
+                              + b.a_nominal(q_prev))
+        xi_k = _clip(xi_k, 1e6)
+        b.set_next(xi, xi_k)
+        b.set_next(v_prev, b.sig("v"))
+        b.set_next(q_prev, b.sig("q"))
+        b.set_next(dm_prev, d_model)
+        return d_model + ca.mtimes(K, b.sig("v")) / b.dt + xi_k
+    dm = b.d_meas()
+    w = b.state("w", 3, ca.DM.zeros(3))
+    w_k = _clip(w + ca.mtimes(K, dm - d_model - w))
+    b.set_next(w, w_k)
+    return d_model + w_k
+
+
+def _phi_window(b: _Builder, rep):
+    """Push the newest representation sample into the z window; return phi(z_k) (k,)."""
+    idx = []
+    for name in rep.signals:
+        if name not in Y:
+            raise MetacalError(f"representation signal {name!r} is not measured; "
+                               f"available: {', '.join(Y)}")
+        idx.extend(range(Y[name].start, Y[name].stop))
+    s_k = b.y[idx]
+    L = rep.history + 1
+    z = b.state("z", len(idx) * L, window.fill(s_k, L))
+    z_k = window.push(z, s_k)
+    b.set_next(z, z_k)
+    return rep.phi(z_k)
+
+
+def _Phi(phi):
+    """(3, 3k) block-diagonal ``blockdiag(phi^T, phi^T, phi^T)``."""
+    return ca.diagcat(phi.T, phi.T, phi.T)
+
+
+def _cl_theta(b: _Builder, rep, phi, dm):
+    """Concurrent-learning update; returns theta_k (3k,)."""
+    k = rep.k
+    n_c = b.n_c
+    P = b.param("P", 3 * k)
+    sigma = b.param("leakage", 1)
+    theta_max = b.param("theta_max", 1)
+    buf = b.state("cl_buffer", (k + 3) * n_c, ca.DM.zeros((k + 3) * n_c))
+    count = b.state("cl_count", 1, ca.DM.zeros(1))
+    theta = b.state("theta", 3 * k, ca.DM.zeros(3 * k))
+    buf_k = window.push(buf, ca.vertcat(phi, dm))
+    count_k = ca.fmin(count + 1, n_c)
+    samples = ca.reshape(buf_k, k + 3, n_c)           # columns: oldest .. newest
+    Phi_s, D_s = samples[:k, :].T, samples[k:, :].T   # (n_c, k), (n_c, 3)
+    # only the filled part of the buffer counts: mask older empty slots
+    mask = ca.vertcat(*[ca.if_else(n_c - i <= count_k, 1, 0) for i in range(n_c)])
+    Theta = ca.reshape(theta, k, 3)
+    resid = (D_s - ca.mtimes(Phi_s, Theta)) * ca.repmat(mask, 1, 3)
+    grad = ca.reshape(ca.mtimes(Phi_s.T, resid), 3 * k, 1)
+    theta_new = theta + b.dt * (P * grad - sigma * theta)
+    nrm = ca.norm_2(theta_new)
+    theta_new = theta_new * ca.fmin(1, theta_max / (nrm + 1e-12))
+    b.set_next(buf, buf_k)
+    b.set_next(count, count_k)
+    b.set_next(theta, theta_new)
+    return theta_new
+
+
+def _rls_theta(b: _Builder, rep, phi, dm):
+    """Recursive ridge least squares with forgetting and bounded covariance trace."""
+    k = rep.k
+    lam = b.param("lam", 1)
+    forget = b.param("forgetting", 1)
+    p_max = b.param("p_max", 1)
+    theta = b.state("theta", 3 * k, ca.DM.zeros(3 * k))
+    Pc = b.state("rls_cov", k * k, ca.DM.zeros(k * k))
+    Pm = ca.reshape(Pc, k, k)
+    Pm = ca.if_else(ca.trace(Pm) <= 0, ca.DM.eye(k) / lam, Pm)   # P_0 = I / lam at start
+    Theta = ca.reshape(theta, k, 3)
+    Pphi = ca.mtimes(Pm, phi)
+    gain = Pphi / (forget + ca.dot(phi, Pphi))
+    Theta_new = Theta + ca.mtimes(gain, (dm.T - ca.mtimes(phi.T, Theta)))
+    P_new = (Pm - ca.mtimes(gain, Pphi.T)) / forget
+    P_new = 0.5 * (P_new + P_new.T)
+    tr = ca.trace(P_new)
+    P_new = P_new * ca.fmin(1, p_max / tr)
+    b.set_next(theta, ca.reshape(Theta_new, 3 * k, 1))
+    b.set_next(Pc, ca.reshape(P_new, k * k, 1))
+    return ca.reshape(Theta_new, 3 * k, 1)
+
+
+def ridge_window(Phi_s, D_s, lam):
+    """Batch ridge per axis over samples: argmin ||Phi_s Theta - D_s||^2 + lam ||Theta||^2.
+    Phi_s (n, k), D_s (n, 3) -> Theta (k, 3). Works on CasADi and numpy."""
+    if isinstance(Phi_s, ca.SX | ca.MX | ca.DM):
+        k = Phi_s.shape[1]
+        return ca.solve(ca.mtimes(Phi_s.T, Phi_s) + lam * ca.DM.eye(k), ca.mtimes(Phi_s.T, D_s))
+    k = Phi_s.shape[-1]
+    G = np.swapaxes(Phi_s, -1, -2) @ Phi_s + lam * np.eye(k)
+    return np.linalg.solve(G, np.swapaxes(Phi_s, -1, -2) @ D_s)
+
+
+def _window_ls_theta(b: _Builder, rep, phi, dm):
+    k, n_c = rep.k, b.n_c
+    lam = b.param("lam", 1)
+    buf = b.state("ls_buffer", (k + 3) * n_c, ca.DM.zeros((k + 3) * n_c))
+    buf_k = window.push(buf, ca.vertcat(phi, dm))
+    samples = ca.reshape(buf_k, k + 3, n_c)
+    Theta = ridge_window(samples[:k, :].T, samples[k:, :].T, lam)
+    b.set_next(buf, buf_k)
+    return ca.reshape(Theta, 3 * k, 1)
+
+
+ESTIMATOR_NAMES = ("none", "hold", "mean-n", "do", "l1", "vanilla-nn", "meta-adapt",
+                   "meta-adapt-fc", "meta-ls-fc", "meta-ls-window")
+NEEDS_MODEL = ("meta-adapt", "meta-adapt-fc", "meta-ls-fc", "meta-ls-window")
+
+
+def build_estimator_step(name: str, params: QuadParams, dt: float, track: str, *,
+                         representation=None, drag_model: ca.Function | None = None,
+                         n_c: int = 10, form: str | None = None) -> EstimatorSpec:
+    """Build the step Function of estimator ``name`` (see module docstring).
+
+    representation: an object with ``phi`` (casadi Function z -> (k,)), ``history`` (M),
+    ``signals`` and ``k`` (e.g. :class:`metacal.symbolic.representation.Representation`);
+    drag_model: casadi Function x (13,) -> (3,) for ``vanilla-nn``; n_c: buffer length;
+    form: "auxiliary" (velocity track, paper eq. 10) or "accelerometer" for the observers.
+    """
+    if name not in ESTIMATOR_NAMES:
+        raise MetacalError(f"unknown estimator {name!r}; choose from {', '.join(ESTIMATOR_NAMES)}")
+    if name in NEEDS_MODEL and representation is None:
+        raise MetacalError(f"estimator {name!r} needs a representation (--model DIR)")
+    if name == "vanilla-nn" and drag_model is None:
+        raise MetacalError("estimator 'vanilla-nn' needs a learned drag model")
+    if int(n_c) != n_c or n_c < 1:
+        raise MetacalError(f"n_c must be a positive integer, got {n_c}")
+    form = form or ("auxiliary" if track == "velocity" else "accelerometer")
+    if form not in ("auxiliary", "accelerometer"):
+        raise MetacalError(f"unknown observer form {form!r}")
+    b = _Builder(name, params, dt, track)
+    b.n_c = int(n_c)
+    zero = ca.DM.zeros(3)
+    if name == "none":
+        return b.build(zero)
+    if name == "hold":
+        return b.build(b.d_meas())
+    if name == "mean-n":
+        dm = b.d_meas()
+        buf = b.state("mean_buffer", 3 * b.n_c, ca.DM.zeros(3 * b.n_c))
+        count = b.state("mean_count", 1, ca.DM.zeros(1))
+        buf_k, count_k = window.push(buf, dm), ca.fmin(count + 1, b.n_c)
+        b.set_next(buf, buf_k)
+        b.set_next(count, count_k)
+        total = ca.sum2(ca.reshape(buf_k, 3, b.n_c))
+        return b.build(total / count_k)
+    if name == "do":
+        return b.build(_observer(b, zero, form=form))
+    if name == "vanilla-nn":
+        x_meas = ca.vertcat(b.sig("p"), b.sig("v"), b.sig("q"), b.sig("omega"))
+        return b.build(_observer(b, drag_model(x_meas), form=form))
+    if name == "l1":
+        a_s = b.param("a_s", 1)
+        alpha = b.param("lowpass_alpha", 1)
+        v = b.sig("v")
+        v_hat = b.state("l1_v_hat", 3, v)
+        sig = b.state("l1_sigma", 3, ca.DM.zeros(3))
+        d_lp = b.state("l1_d", 3, ca.DM.zeros(3))
+        q_prev = b.state("l1_q_prev", 4, b.sig("q"))
+        v_prev = b.state("l1_v_prev", 3, v)
+        # predictor over the last interval with the input then applied
+        v_hat_k = v_hat + dt * (b.a_nominal(q_prev) + sig + a_s * (v_hat - v_prev))
+        e = v_hat_k - v
+        ea = ca.exp(a_s * dt)
+        sig_k = _clip(-a_s * ea / (ea - 1) * e)
+        d_k = _clip(d_lp + alpha * (sig_k - d_lp))
+        for s, val in ((v_hat, v_hat_k), (sig, sig_k), (d_lp, d_k), (q_prev, b.sig("q")),
+                       (v_prev, v)):
+            b.set_next(s, val)
+        return b.build(d_k)
+    # meta-* estimators
+    phi = _phi_window(b, representation)
+    if name in ("meta-adapt", "meta-adapt-fc"):
+        dm = b.d_meas()
+        theta = _cl_theta(b, representation, phi, dm)
+        d_model = ca.mtimes(_Phi(phi), theta)
+        if name == "meta-adapt":
+            return b.build(d_model)
+        return b.build(_observer(b, d_model, form="accelerometer" if track != "velocity"
+                                 else form))
+    dm = b.d_meas()
+    theta = (_rls_theta if name == "meta-ls-fc" else _window_ls_theta)(b, representation, phi, dm)
+    d_model = ca.mtimes(_Phi(phi), theta)
+    return b.build(_observer(b, d_model, form="accelerometer" if track != "velocity" else form))

@@ -99,7 +99,7 @@ import numpy as np
 from metacal import MetacalError
 from metacal.symbolic.gains import AdaptiveGains, Gains, ObserverGains
 
-_KAPPA_MAX = 1e6  # largest condition number allowed for a Lyapunov matrix
+_KAPPA_MAX = 1e4  # largest condition number allowed for a Lyapunov matrix
 
 
 # ---------------------------------------------------------------------------------------
@@ -197,7 +197,7 @@ def _solve(problem) -> None:
         pass
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        problem.solve(solver=cp.SCS, eps=1e-9, max_iters=200000)
+        problem.solve(solver=cp.SCS, eps=1e-7, max_iters=20000)
     if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
         raise MetacalError(f"LMI solvers failed (status {problem.status})")
 
@@ -283,6 +283,12 @@ def lmi_contraction(vertices: np.ndarray | Sequence[np.ndarray], *, tol: float =
     while hi - lo > tol * max(hi, 1e-3):
         mid = (lo + hi) / 2
         lo, hi = (lo, mid) if lmi.feasible(mid) else (mid, hi)
+    if lo < 1.0 <= hi and lmi.feasible(1.0 - 1e-7):  # slow but contracting: resolve 1 - rho
+        q_ok, q_bad = 1e-7, 1.0 - lo  # feasible at rho = 1 - q_ok, not at 1 - q_bad
+        while q_bad / q_ok > 1.0 + tol:
+            q = math.sqrt(q_ok * q_bad)
+            q_ok, q_bad = (q, q_bad) if lmi.feasible(1.0 - q) else (q_ok, q)
+        hi = 1.0 - q_ok
     lmi.feasible(hi)
     return hi, np.array(lmi.X.value)
 

@@ -19,6 +19,7 @@ from metacal import MetacalError, __version__
 COMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("metacal.sim.cli_simulate", "closed-loop simulation of one scenario"),
     "bench": ("metacal.sim.cli_bench", "benchmarks: print figures, write results.json"),
+    "datagen": ("metacal.sim.cli_datagen", "domain-randomized training data -> dataset .npz"),
     "verify": ("metacal.symbolic.cli_verify", "certify estimator gains (Lyapunov/LMI)"),
 }
 

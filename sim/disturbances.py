@@ -8,7 +8,9 @@ integration step. The resulting true disturbance in the nominal model's terms,
 
 Force signals: :class:`ConstantForce`, :class:`FourierForce` (random Fourier series, constant
 plus sines), :class:`RecordedForce` (a sampled profile, linearly interpolated, from ``.npz`` with
-an array ``force`` or ``.csv``; 3xT or Tx3, N, world ENU), and :class:`SumForce`.
+an array ``force`` or ``.csv``; 3xT or Tx3, N, world ENU), :class:`PendulumForce` (the tether
+force of a swinging payload), :class:`GustForce` (broadband gusts: low-pass filtered noise,
+precomputed per rollout on a time grid) and :class:`SumForce`.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from metacal import MetacalError
-from metacal.symbolic.params import QuadParams
+from metacal.symbolic.params import GRAVITY, QuadParams
 
 
 @dataclass(frozen=True)
@@ -54,6 +56,10 @@ class ForceSignal:
     def __call__(self, t: float) -> np.ndarray:  # pragma: no cover - interface
         raise NotImplementedError
 
+    def sample(self, times) -> np.ndarray:
+        """The signal at each of ``times`` (G,) s: (G, B, 3) N. Subclasses vectorize this."""
+        return np.stack([np.broadcast_to(self(float(t)), (self.batch, 3)) for t in times])
+
 
 class ConstantForce(ForceSignal):
     def __init__(self, force, batch: int = 1):
@@ -80,6 +86,18 @@ class FourierForce(ForceSignal):
     def __call__(self, t):
         return self.const + np.sum(
             self.amps * np.sin(2 * np.pi * self.freqs * t + self.phases), axis=-1)
+
+    def sample(self, times):
+        t = np.asarray(times, dtype=float)
+        f = self.freqs.reshape(-1, self.freqs.shape[-1])
+        if np.all(f == f[0]):
+            # shared frequencies: sin(a + phi) = sin a cos phi + cos a sin phi, as two products
+            arg = 2 * np.pi * t[:, None] * f[0]                   # (G, J)
+            return (self.const + np.einsum("gj,bij->gbi", np.sin(arg), self.amps * np.cos(
+                self.phases)) + np.einsum("gj,bij->gbi", np.cos(arg),
+                                          self.amps * np.sin(self.phases)))
+        return self.const + np.sum(self.amps * np.sin(
+            2 * np.pi * self.freqs * t[:, None, None, None] + self.phases), axis=-1)
 
     @staticmethod
     def random(rng: np.random.Generator, batch: int, bounds, freqs) -> FourierForce:
@@ -148,7 +166,123 @@ class SumForce(ForceSignal):
     def __call__(self, t):
         return sum(np.broadcast_to(s(t), (self.batch, 3)) for s in self.signals)
 
+    def sample(self, times):
+        return sum(np.broadcast_to(s.sample(times), (len(times), self.batch, 3))
+                   for s in self.signals)
+
 
 class ZeroForce(ConstantForce):
     def __init__(self, batch: int = 1):
         super().__init__(0.0, batch)
+
+
+class PendulumForce(ForceSignal):
+    """Tether force of a payload-like pendulum (N, world), prescribed (not coupled to the
+    vehicle's motion): payload mass ``m_p`` on a rope of length ``L`` swinging at
+    ``w = sqrt(g / L)`` in two planes with angles from the vertical
+
+        theta_i(t) = A_i exp(-zeta w t) sin(w t + phi_i),    i in {x, y}
+
+    and the rope pulling the vehicle towards the payload with the tension of the swing,
+    ``F = m_p (g + L |theta_dot|^2) [sin theta_x, sin theta_y, -c]``,
+    ``c = sqrt(1 - sin^2 theta_x - sin^2 theta_y)``. So the vehicle feels the payload's weight
+    plus a horizontal oscillation at ``w`` and a vertical ripple at ``2 w``.
+
+    mass (B,) kg (0 = no payload); length (B,) m; amp (B,2) rad (|amp| < 45 deg);
+    phase (B,2) rad; damping (B,) ratio zeta >= 0.
+    """
+
+    def __init__(self, mass, length, amp, phase, damping):
+        self.mass = np.asarray(mass, dtype=float)
+        self.length = np.asarray(length, dtype=float)
+        self.amp = np.asarray(amp, dtype=float)
+        self.phase = np.asarray(phase, dtype=float)
+        self.damping = np.asarray(damping, dtype=float)
+        self.batch = self.mass.shape[0]
+        if (self.length.shape != (self.batch,) or self.amp.shape != (self.batch, 2)
+                or self.phase.shape != (self.batch, 2) or self.damping.shape != (self.batch,)):
+            raise MetacalError("pendulum: mass, length, damping (B,) and amp, phase (B, 2)")
+        if np.any(self.length <= 0) or np.any(np.abs(self.amp) >= np.pi / 4):
+            raise MetacalError("pendulum: length must be > 0 and |amp| < 45 deg")
+        self.omega = np.sqrt(GRAVITY / self.length)
+
+    def __call__(self, t):
+        return self.sample(np.array([float(t)]))[0]
+
+    def sample(self, times):
+        t = np.asarray(times, dtype=float)[:, None, None]          # (G, 1, 1)
+        out = np.zeros((t.shape[0], self.batch, 3))
+        on = self.mass > 0                                         # rollouts with a payload
+        w = self.omega[on, None]
+        zeta = self.damping[on, None]
+        env = self.amp[on] * np.exp(-zeta * w * t)                 # (G, B_on, 2)
+        arg = w * t + self.phase[on]
+        sin_arg, cos_arg = np.sin(arg), np.cos(arg)
+        th = env * sin_arg
+        th_dot = env * w * (cos_arg - zeta * sin_arg)
+        s = np.sin(th)
+        c = np.sqrt(np.clip(1.0 - np.sum(s**2, axis=-1), 0.0, 1.0))
+        tension = self.mass[on] * (GRAVITY + self.length[on] * np.sum(th_dot**2, axis=-1))
+        out[:, on] = tension[..., None] * np.stack([s[..., 0], s[..., 1], -c], axis=-1)
+        return out
+
+
+class GridForce(ForceSignal):
+    """A force profile per rollout on a uniform time grid (B, G, 3) N world, sample time
+    ``dt``; linear interpolation, held after its end. :meth:`from_signal` tabulates any
+    signal once (vectorized over time) so that a long batched run pays one interpolation
+    per call instead of re-evaluating sums of sines."""
+
+    def __init__(self, grid, dt: float):
+        self.grid = np.asarray(grid, dtype=float)
+        if self.grid.ndim != 3 or self.grid.shape[2] != 3 or self.grid.shape[1] < 2:
+            raise MetacalError(f"gust grid must be (B, G>=2, 3), got {self.grid.shape}")
+        if not dt > 0:
+            raise MetacalError(f"gust sample time must be positive, got {dt}")
+        self.dt, self.batch = float(dt), self.grid.shape[0]
+
+    def __call__(self, t):
+        G = self.grid.shape[1]
+        s = min(max(t / self.dt, 0.0), G - 1.0)
+        i = min(int(s), G - 2)
+        a = s - i
+        return (1.0 - a) * self.grid[:, i] + a * self.grid[:, i + 1]
+
+    def sample(self, times):
+        G = self.grid.shape[1]
+        s = np.clip(np.asarray(times, dtype=float) / self.dt, 0.0, G - 1.0)
+        i = np.minimum(s.astype(int), G - 2)
+        a = (s - i)[:, None, None]
+        g = self.grid.transpose(1, 0, 2)                           # (G, B, 3)
+        return (1.0 - a) * g[i] + a * g[i + 1]
+
+    @staticmethod
+    def from_signal(signal: ForceSignal, duration: float, dt: float) -> GridForce:
+        """``signal`` tabulated at ``0, dt, ..., >= duration`` (exact at the grid times)."""
+        G = int(np.ceil(duration / dt - 1e-9)) + 2
+        return GridForce(signal.sample(np.arange(G) * dt).transpose(1, 0, 2), dt)
+
+
+class GustForce(GridForce):
+    """Broadband gusts: low-pass filtered white noise tabulated per rollout (:meth:`random`)."""
+
+    @staticmethod
+    def random(rng: np.random.Generator, batch: int, duration: float, std, cutoff,
+               dt: float = 0.01) -> GustForce:
+        """First-order low-pass (Ornstein-Uhlenbeck) white noise per rollout and axis,
+        stationary from t = 0: ``g_{n+1} = a g_n + sqrt(1 - a^2) std w_n``,
+        ``a = exp(-2 pi f_c dt)``. std (B,) N and cutoff f_c (B,) Hz (broadcast from
+        scalars); the spectrum is flat below f_c and falls at 20 dB/decade above."""
+        std = np.broadcast_to(np.asarray(std, dtype=float), (batch,))
+        cutoff = np.broadcast_to(np.asarray(cutoff, dtype=float), (batch,))
+        if np.any(std < 0) or np.any(cutoff <= 0):
+            raise MetacalError("gust std must be >= 0 and cutoff > 0")
+        G = int(np.ceil(duration / dt)) + 2
+        a = np.exp(-2 * np.pi * cutoff * dt)[:, None]
+        gain = (np.sqrt(1 - a**2) * std[:, None])
+        w = rng.standard_normal((G, batch, 3))
+        grid = np.empty((G, batch, 3))
+        grid[0] = std[:, None] * w[0]
+        for n in range(1, G):
+            grid[n] = a * grid[n - 1] + gain * w[n]
+        return GustForce(grid.transpose(1, 0, 2), dt)

@@ -1,0 +1,47 @@
+"""``metacal datagen``: domain-randomized rollouts -> dataset ``.npz`` (:mod:`metacal.sim.datagen`).
+
+The output is written atomically: a failed or interrupted run leaves any existing file intact.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from metacal.sim.cli_simulate import nonneg_int
+from metacal.sim.sensors import TRACKS
+
+
+def _positive_int(text: str) -> int:
+    val = nonneg_int(text)
+    if val < 1:
+        import argparse
+
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {val}")
+    return val
+
+
+def add_arguments(p) -> None:
+    from metacal.sim.datagen import PRESETS
+
+    p.add_argument("--preset", required=True, choices=tuple(PRESETS))
+    p.add_argument("--rollouts", type=_positive_int, default=None,
+                   help="number of rollouts (default: the preset's, 500 / 200)")
+    p.add_argument("--seed", type=nonneg_int, default=0)
+    p.add_argument("--sensing", default=None, choices=TRACKS, help="sensing track (default imu)")
+    p.add_argument("--out", type=Path, required=True, help="dataset .npz to write")
+
+
+def run(args) -> int:
+    from metacal import MetacalError
+    from metacal.sim.datagen import preset_config, run_datagen
+
+    if args.out.suffix != ".npz":
+        raise MetacalError(f"--out must be a .npz file, got {args.out}")
+    cfg = preset_config(args.preset, rollouts=args.rollouts, seed=args.seed, track=args.sensing)
+    from tqdm import tqdm
+
+    stats = run_datagen(cfg, args.out, progress=lambda it: tqdm(
+        it, desc=f"datagen {cfg.preset}", unit="step", leave=False))
+    print(f"datagen {cfg.preset}: {stats['rollouts']} rollouts, {stats['steps']} valid steps "
+          f"in {stats['seconds']:.2f} s (+{stats['write_seconds']:.2f} s write) -> {args.out}")
+    return 0

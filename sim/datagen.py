@@ -1,0 +1,338 @@
+"""Domain-randomized training data: batched DFBC closed-loop rollouts (DESIGN.md sections 2, 5).
+
+One call of :func:`generate` runs all rollouts of a preset as a single batch on
+:func:`metacal.sim.runner.run_closed_loop` (compiled CasADi plant and controller):
+
+- reference: random septic-spline trajectories through 2-4 waypoints in the box
+  ``x, y in [-3, 3] m, z in [-2, 2] m``, 4-10 s, from and to rest (REFERENCE.md section 5);
+  rollouts of different lengths share the batch: the batch runs to the longest, and
+  ``length[b]`` is the number of valid samples of rollout ``b`` (its trajectory's end);
+- initial state: on the reference, perturbed uniformly by up to ``pos_perturb`` m,
+  ``vel_perturb`` m/s, ``att_perturb_deg`` (each ZYX Euler angle) and ``rate_perturb`` rad/s;
+- true plant per rollout (:class:`~metacal.sim.disturbances.PlantMismatch`): mass error
+  uniform in ``+-mass_error`` (relative), inertia error ``+-inertia_error`` per axis, and with
+  probability ``p_drag`` a drag ``-R D R^T v`` with ``D_ii`` uniform in ``[0, drag_max_i]`` 1/s;
+- external force per rollout (N, world), the sum of
+  a random Fourier series (constant plus sines at ``fourier_freqs`` Hz, amplitudes uniform in
+  ``+-fourier_bounds``, REFERENCE.md section 5), with probability ``p_payload`` a swinging
+  payload (:class:`~metacal.sim.disturbances.PendulumForce`) and with probability ``p_gust``
+  broadband gusts (:class:`~metacal.sim.disturbances.GustForce`);
+- sensors: the benchmark sensor models (``imu`` track by default), noise seeded per rollout.
+
+Presets: ``meta-learn`` (500 rollouts; Fourier bounds [2, 2, 1, 0.5] N at 0.1, 0.25, 0.5 Hz)
+and ``shifted`` (200 rollouts; larger *and* faster: [3, 3, 1.5, 0.75] N at 0.3, 0.9, 2 Hz, and
+stronger, faster gusts).
+
+The measured disturbance (the label an estimator regresses on online) is stored as ``d_meas``:
+IMU track ``d_meas_k = from_imu(q_k, accel_k, thrust_{k-1}, m)``, velocity track
+``from_velocity(v_{k-1}, v_k, q_{k-1}, thrust_{k-1}, m, dt)`` (:mod:`metacal.symbolic.dmeas`),
+where ``thrust_{k-1}`` (``thrust_prev[:, k]``) is the collective thrust applied over
+``[t_{k-1}, t_k)`` (hover thrust before the first sample).
+
+Dataset ``.npz`` (written atomically; ``B`` rollouts, ``T`` samples at ``dt``):
+
+===============  ============  ================================================================
+key              shape         content
+===============  ============  ================================================================
+format, version  ()            ``"metacal-dataset"``, :data:`DATASET_VERSION`
+config           ()            JSON of the resolved :class:`DatagenConfig` (with the seed)
+seed, dt, mass   ()            master seed; sample time s; nominal mass kg
+track            ()            sensing track
+t                (T,)          s
+length           (B,)          valid samples per rollout (samples ``>= length[b]`` are padding)
+p v omega        (B,T,3)       measured position m, velocity m/s (world), gyro rad/s (body)
+q                (B,T,4)       measured attitude wxyz body->world
+accel            (B,T,3)       measured specific force m/s^2 body (NaN on the velocity track)
+thrust           (B,T)         collective thrust N applied over ``[t_k, t_{k+1})``
+thrust_prev      (B,T)         collective thrust N applied over ``[t_{k-1}, t_k)``
+rotor_thrust     (B,T,4)       mean rotor thrusts N over ``[t_k, t_{k+1})``
+x_true           (B,T,13)      true state
+d_true           (B,T,3)       true disturbance m/s^2 world at ``t_k``
+d_meas           (B,T,3)       measured disturbance m/s^2 world at ``t_k`` (see above)
+p_ref            (B,T,3)       reference position m
+saturated        (B,T)         any rotor clipped during the period
+plant_mass ...   (B,)/(B,3)    true mass, inertia, drag; payload mass; gust std (per rollout)
+===============  ============  ================================================================
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from metacal import MetacalError
+from metacal.io import save_npz
+from metacal.sim import trajectories as tr
+from metacal.sim.disturbances import (FourierForce, GridForce, GustForce, PendulumForce,
+                                      PlantMismatch, SumForce)
+from metacal.sim.runner import RunConfig, run_closed_loop
+from metacal.sim.scenarios import initial_states
+from metacal.sim.sensors import TRACKS, SensorConfig, Sensors
+from metacal.symbolic import dmeas
+from metacal.symbolic import quadrotor as quad
+from metacal.symbolic import rotations as rot
+from metacal.symbolic.params import QuadParams, preset
+
+DATASET_FORMAT = "metacal-dataset"
+DATASET_VERSION = 1
+
+
+@dataclass(frozen=True)
+class DatagenConfig:
+    """Resolved data-generation settings (units in the field comments)."""
+
+    preset: str = "meta-learn"
+    rollouts: int = 500
+    seed: int = 0
+    vehicle: str = "paper"
+    track: str = "imu"
+    dt: float = 0.02                                   # s
+    inner_substeps: int = 4
+    duration: tuple = (4.0, 10.0)                      # s, trajectory length range
+    n_waypoints: tuple = (2, 4)
+    box: tuple = ((-3.0, 3.0), (-3.0, 3.0), (-2.0, 2.0))  # m
+    pos_perturb: float = 0.1                           # m
+    vel_perturb: float = 0.5                           # m/s
+    att_perturb_deg: float = 45.0                      # deg, per ZYX Euler angle
+    rate_perturb: float = 5.0                          # rad/s
+    fourier_bounds: tuple = (2.0, 2.0, 1.0, 0.5)       # N: constant, then one per frequency
+    fourier_freqs: tuple = (0.1, 0.25, 0.5)            # Hz
+    mass_error: float = 0.3                            # relative, uniform +-
+    inertia_error: float = 0.2                         # relative, uniform +- per axis
+    p_drag: float = 0.75                               # probability of drag
+    drag_max: tuple = (0.6, 0.6, 0.2)                  # 1/s
+    p_payload: float = 0.4
+    payload_mass: tuple = (0.02, 0.15)                 # kg
+    payload_length: tuple = (0.3, 1.0)                 # m
+    payload_amp_deg: float = 25.0                      # deg
+    payload_damping: tuple = (0.0, 0.1)
+    p_gust: float = 0.5
+    gust_std: tuple = (0.2, 0.8)                       # N
+    gust_cutoff: tuple = (0.5, 2.0)                    # Hz
+
+    def __post_init__(self):
+        if self.track not in TRACKS:
+            raise MetacalError(f"unknown sensing track {self.track!r}; choose from {TRACKS}")
+        if int(self.rollouts) != self.rollouts or self.rollouts < 1:
+            raise MetacalError(f"rollouts must be a positive integer, got {self.rollouts}")
+        if len(self.fourier_bounds) != len(self.fourier_freqs) + 1:
+            raise MetacalError("fourier_bounds needs one entry more than fourier_freqs")
+        lo, hi = self.duration
+        if not 0 < lo <= hi:
+            raise MetacalError(f"duration range must satisfy 0 < lo <= hi, got {self.duration}")
+        for name in ("p_drag", "p_payload", "p_gust"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise MetacalError(f"{name} must be a probability")
+        if not 0 <= self.mass_error < 1 or not 0 <= self.inertia_error < 1:
+            raise MetacalError("mass_error and inertia_error must be in [0, 1)")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> DatagenConfig:
+        fields = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - fields)
+        if unknown:
+            raise MetacalError(f"unknown datagen config keys: {', '.join(unknown)}")
+        clean = {k: (tuple(tuple(x) if isinstance(x, list) else x for x in v)
+                     if isinstance(v, list) else v) for k, v in data.items()}
+        return cls(**clean)
+
+
+PRESETS: dict[str, dict] = {
+    "meta-learn": {},
+    "shifted": dict(rollouts=200, fourier_bounds=(3.0, 3.0, 1.5, 0.75),
+                    fourier_freqs=(0.3, 0.9, 2.0), gust_std=(0.4, 1.2), gust_cutoff=(1.0, 4.0)),
+}
+
+
+def preset_config(name: str, **overrides) -> DatagenConfig:
+    """The preset ``name`` with ``overrides`` (None values ignored)."""
+    if name not in PRESETS:
+        raise MetacalError(f"unknown datagen preset {name!r}; choose from {', '.join(PRESETS)}")
+    values = {"preset": name, **PRESETS[name]}
+    values.update({k: v for k, v in overrides.items() if v is not None})
+    return DatagenConfig(**values)
+
+
+def _perturbed_initial_states(rng, traj, cfg: DatagenConfig) -> np.ndarray:
+    x0 = initial_states(traj)
+    B = x0.shape[0]
+    x0[:, 0:3] += rng.uniform(-1, 1, (B, 3)) * cfg.pos_perturb
+    x0[:, 3:6] += rng.uniform(-1, 1, (B, 3)) * cfg.vel_perturb
+    ang = np.deg2rad(cfg.att_perturb_deg) * rng.uniform(-1, 1, (B, 3))
+    dq = rot.quaternion_wxyz_from_euler_zyx(ang[:, 0], ang[:, 1], ang[:, 2])
+    x0[:, 6:10] = rot.quat_normalize(rot.quat_multiply(x0[:, 6:10], dq))
+    x0[:, 10:13] += rng.uniform(-1, 1, (B, 3)) * cfg.rate_perturb
+    return x0
+
+
+def _randomize(rng, params: QuadParams, cfg: DatagenConfig, horizon: float):
+    """Per-rollout plant mismatch and external force (module docstring)."""
+    B = cfg.rollouts
+    mass = params.mass * (1 + rng.uniform(-cfg.mass_error, cfg.mass_error, B))
+    inertia = np.asarray(params.inertia) * (
+        1 + rng.uniform(-cfg.inertia_error, cfg.inertia_error, (B, 3)))
+    has_drag = rng.uniform(size=B) < cfg.p_drag
+    drag = rng.uniform(0, 1, (B, 3)) * np.asarray(cfg.drag_max) * has_drag[:, None]
+    mismatch = PlantMismatch(mass, inertia, drag)
+
+    fourier = FourierForce.random(rng, B, cfg.fourier_bounds, cfg.fourier_freqs)
+    has_payload = rng.uniform(size=B) < cfg.p_payload
+    pendulum = PendulumForce(
+        mass=rng.uniform(*cfg.payload_mass, B) * has_payload,
+        length=rng.uniform(*cfg.payload_length, B),
+        amp=np.deg2rad(cfg.payload_amp_deg) * rng.uniform(-1, 1, (B, 2)),
+        phase=rng.uniform(0, 2 * np.pi, (B, 2)),
+        damping=rng.uniform(*cfg.payload_damping, B))
+    has_gust = rng.uniform(size=B) < cfg.p_gust
+    gust = GustForce.random(rng, B, horizon + cfg.dt,
+                            std=rng.uniform(*cfg.gust_std, B) * has_gust,
+                            cutoff=rng.uniform(*cfg.gust_cutoff, B))
+    extra = {"payload_mass": pendulum.mass, "gust_std": np.std(gust.grid, axis=(1, 2))}
+    # tabulated at the plant's integration step: exact at every time the runner asks for
+    force = GridForce.from_signal(SumForce(fourier, pendulum, gust), horizon + cfg.dt,
+                                  cfg.dt / cfg.inner_substeps)
+    return mismatch, force, extra
+
+
+def generate(cfg: DatagenConfig, progress=None) -> dict:
+    """Run the preset; returns the dataset dict (module docstring). Deterministic in
+    ``cfg.seed``."""
+    params = preset(cfg.vehicle)
+    rng = np.random.default_rng(cfg.seed)
+    B = cfg.rollouts
+    traj = tr.random_waypoint_trajectories(rng, B, n_waypoints=cfg.n_waypoints,
+                                           duration=cfg.duration, box=cfg.box)
+    horizon = float(traj.end_times.max())
+    run_cfg = RunConfig(dt=cfg.dt, inner_substeps=cfg.inner_substeps, duration=horizon,
+                        feedforward=False)
+    T = run_cfg.n_steps
+    x0 = _perturbed_initial_states(rng, traj, cfg)
+    mismatch, force, extra = _randomize(rng, params, cfg, horizon)
+    seeds = rng.integers(0, 2**31 - 1, B)
+    from metacal.mpc.dfbc import DFBC
+
+    log = run_closed_loop(params, traj, DFBC(params, run_cfg.dt_inner), x0=x0, config=run_cfg,
+                          mismatch=mismatch, force=force,
+                          sensors=Sensors(SensorConfig(track=cfg.track)), seeds=seeds,
+                          progress=progress)
+    thrust = log["thrust"]
+    # the runner starts from the hover input: collective thrust of quad.hover_input
+    hover_collective = float(quad.mixer_matrix(params)[0] @ quad.hover_input(params))
+    thrust_prev = np.concatenate([np.full((B, 1), hover_collective), thrust[:, :-1]], axis=1)
+    if cfg.track == "velocity":
+        accel = np.full((B, T, 3), np.nan)
+        d_meas = np.empty((B, T, 3))
+        d_meas[:, 1:] = dmeas.from_velocity(log["v"][:, :-1], log["v"][:, 1:], log["q"][:, :-1],
+                                            thrust[:, :-1], params.mass, cfg.dt)
+        d_meas[:, 0] = d_meas[:, 1]
+    else:
+        accel = log["accel"]
+        d_meas = dmeas.from_imu(log["q"], accel, thrust_prev, params.mass)
+    length = np.minimum(np.round(traj.end_times / cfg.dt).astype(int) + 1, T)
+    return {
+        "format": np.array(DATASET_FORMAT), "version": np.array(DATASET_VERSION),
+        "config": np.array(json.dumps(cfg.to_dict())), "seed": np.array(cfg.seed),
+        "dt": np.array(cfg.dt), "mass": np.array(params.mass), "track": np.array(cfg.track),
+        "t": log.t, "length": length,
+        "p": log["p"], "v": log["v"], "q": log["q"], "omega": log["omega"], "accel": accel,
+        "thrust": thrust, "thrust_prev": thrust_prev, "rotor_thrust": log["rotor_thrust"],
+        "x_true": log["x_true"], "d_true": log["d_true"], "d_meas": d_meas,
+        "p_ref": log["p_ref"], "saturated": log["saturated"].astype(bool),
+        "plant_mass": mismatch.mass, "plant_inertia": mismatch.inertia,
+        "plant_drag": mismatch.drag, **extra,
+    }
+
+
+def save_dataset(path: str | Path, data: dict) -> None:
+    """Atomic: an existing file at ``path`` is replaced only by a complete dataset."""
+    save_npz(path, **data)
+
+
+# key -> trailing shape (after B, T) of the per-sample arrays every dataset must have
+_SAMPLE_KEYS = {"p": (3,), "v": (3,), "q": (4,), "omega": (3,), "accel": (3,), "thrust": (),
+                "thrust_prev": (), "x_true": (13,), "d_true": (3,), "d_meas": (3,)}
+
+
+@dataclass(frozen=True)
+class Dataset:
+    """A loaded, validated dataset: ``arrays`` under the keys of the module docstring,
+    ``config`` the generating config (dict)."""
+
+    arrays: dict
+    config: dict
+    path: str = ""
+
+    def __getitem__(self, key):
+        return self.arrays[key]
+
+    @property
+    def rollouts(self) -> int:
+        return int(self.arrays["length"].shape[0])
+
+    @property
+    def dt(self) -> float:
+        return float(self.arrays["dt"])
+
+    @property
+    def mass(self) -> float:
+        return float(self.arrays["mass"])
+
+
+def load_dataset(path: str | Path) -> Dataset:
+    """Load and validate a dataset; a one-line :class:`MetacalError` names what is wrong."""
+    path = Path(path)
+    if not path.is_file():
+        raise MetacalError(f"dataset not found: {path}")
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            arrays = {k: f[k] for k in f.files}
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
+        raise MetacalError(f"{path}: not a readable .npz dataset ({type(exc).__name__})"
+                           ) from None
+    if str(arrays.get("format", "")) != DATASET_FORMAT:
+        raise MetacalError(f"{path}: not a metacal dataset (no format '{DATASET_FORMAT}')")
+    if int(arrays.get("version", -1)) != DATASET_VERSION:
+        raise MetacalError(f"{path}: dataset version {arrays.get('version')} unsupported "
+                           f"(expected {DATASET_VERSION})")
+    missing = [k for k in (*_SAMPLE_KEYS, "t", "length", "dt", "mass", "track", "config")
+               if k not in arrays]
+    if missing:
+        raise MetacalError(f"{path}: dataset lacks {', '.join(missing)}")
+    length = arrays["length"]
+    B, T = length.shape[0], arrays["t"].shape[0]
+    for key, tail in _SAMPLE_KEYS.items():
+        if arrays[key].shape != (B, T) + tail:
+            raise MetacalError(f"{path}: array {key} has shape {arrays[key].shape}, "
+                               f"expected {(B, T) + tail}")
+    if length.ndim != 1 or B < 1 or np.any(length < 1) or np.any(length > T):
+        raise MetacalError(f"{path}: length must be (B,) with 1 <= length <= {T}")
+    valid = np.arange(T)[None] < length[:, None]
+    for key in ("v", "q", "d_true", "d_meas", "x_true"):
+        if not np.all(np.isfinite(arrays[key][valid])):
+            raise MetacalError(f"{path}: array {key} has non-finite valid samples")
+    try:
+        config = json.loads(str(arrays["config"]))
+    except json.JSONDecodeError:
+        raise MetacalError(f"{path}: config is not valid JSON") from None
+    return Dataset(arrays, config, str(path))
+
+
+def run_datagen(cfg: DatagenConfig, out: str | Path, progress=None) -> dict:
+    """Generate and write; returns timing figures ``{rollouts, steps, seconds, ...}``."""
+    t0 = time.perf_counter()
+    data = generate(cfg, progress=progress)
+    t1 = time.perf_counter()
+    save_dataset(out, data)
+    t2 = time.perf_counter()
+    return {"rollouts": cfg.rollouts, "steps": int(data["length"].sum()),
+            "simulated_steps": int(data["length"].shape[0] * data["t"].shape[0]),
+            "seconds": t1 - t0, "write_seconds": t2 - t1}

@@ -78,6 +78,7 @@ class EstimatorSpec:
     param_names: tuple          # names of the param blocks, in order
     param_sizes: tuple
     x0: np.ndarray              # (n_state,) initial state
+    state_slices: dict = None   # block name -> slice of the state vector
 
 
 class _Builder:
@@ -92,14 +93,15 @@ class _Builder:
         self.y = ca.SX.sym("y", NY)
         self.u_prev = ca.SX.sym("u_prev", 4)
         self.thrust = ca.sum1(self.u_prev)       # X mixer: collective thrust = sum of rotors
-        self.states, self.next, self.init_vals = [], [], []
+        self.states, self.names, self.next, self.init_vals = [], [], [], []
         self.pblocks = []
-        self.init = ca.SX.sym("initialized")
+        self.init = ca.SX.sym("initialized")  # 0 at the first valid sample, then 1
 
     def state(self, name: str, n: int, init_value):
         """A state block; ``init_value`` (expression of y) is its value at the first sample."""
         s = ca.SX.sym(name, n)
         self.states.append(s)
+        self.names.append(name)
         self.init_vals.append(init_value)
         return s
 
@@ -128,7 +130,8 @@ class _Builder:
         raw = dmeas.from_velocity(v_prev, self.sig("v"), q_prev, self.thrust, self.params.mass,
                                   self.dt)
         alpha = 1 - np.exp(-VELOCITY_DMEAS_CUTOFF * self.dt)
-        filt_next = filt + alpha * (raw - filt)
+        # no velocity difference exists at the first sample: the filter starts at 0
+        filt_next = filt + alpha * self.init * (raw - filt)
         self.set_next(v_prev, self.sig("v"))
         self.set_next(q_prev, self.sig("q"))
         self.set_next(filt, filt_next)
@@ -161,8 +164,13 @@ class _Builder:
                          ["state_next", "d_hat"])
         n_state = state.shape[0]
         x0 = np.zeros(n_state)
+        slices, off = {}, 0
+        for name, s in zip([*self.names, "d_last", "initialized"],
+                           [*self.states, d_last, self.init]):
+            slices[name] = slice(off, off + s.shape[0])
+            off += s.shape[0]
         return EstimatorSpec(self.name, fn, n_state, tuple(n for n, _ in self.pblocks),
-                             tuple(p.shape[0] for _, p in self.pblocks), x0)
+                             tuple(p.shape[0] for _, p in self.pblocks), x0, slices)
 
 
 def _clip(x, lim=D_MAX):
@@ -180,8 +188,8 @@ def _observer(b: _Builder, d_model, d_model_prev=None, form: str = "acceleromete
         q_prev = b.state("fc_q_prev", 4, b.sig("q"))
         dm_prev = b.state("fc_dmodel_prev", 3, d_model)
         # u_prev is the thrust applied over [t_{k-1}, t_k): a_nom_{k-1} uses it with R_{k-1}
-        xi_k = xi - ca.mtimes(K, xi + dm_prev + ca.mtimes(K, v_prev) / b.dt
-                              + b.a_nominal(q_prev))
+        xi_k = xi - b.init * ca.mtimes(K, xi + dm_prev + ca.mtimes(K, v_prev) / b.dt
+                                       + b.a_nominal(q_prev))
         xi_k = _clip(xi_k, 1e6)
         b.set_next(xi, xi_k)
         b.set_next(v_prev, b.sig("v"))
@@ -346,7 +354,7 @@ def build_estimator_step(name: str, params: QuadParams, dt: float, track: str, *
         q_prev = b.state("l1_q_prev", 4, b.sig("q"))
         v_prev = b.state("l1_v_prev", 3, v)
         # predictor over the last interval with the input then applied
-        v_hat_k = v_hat + dt * (b.a_nominal(q_prev) + sig + a_s * (v_hat - v_prev))
+        v_hat_k = v_hat + b.init * dt * (b.a_nominal(q_prev) + sig + a_s * (v_hat - v_prev))
         e = v_hat_k - v
         ea = ca.exp(a_s * dt)
         sig_k = _clip(-a_s * ea / (ea - 1) * e)

@@ -1,0 +1,238 @@
+"""Estimators (issue 3): observer theory, adaptive law, LS, robustness, determinism."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from metacal.mpc.dfbc import DFBC
+from metacal.sim import metrics, scenarios
+from metacal.sim.disturbances import ConstantForce, PlantMismatch
+from metacal.sim.runner import RunConfig, run_closed_loop
+from metacal.sim.sensors import SensorConfig, Sensors
+from metacal.symbolic.estimators import Estimator
+from metacal.symbolic.gains import DEFAULT_GAINS, AdaptiveGains, ObserverGains
+from metacal.symbolic.measurement import Measurement
+from metacal.symbolic.observers import ESTIMATOR_NAMES, ridge_window
+from metacal.symbolic.params import preset
+
+P = preset("paper")
+DT = 0.02
+
+
+class SyntheticRep:
+    """A state-dependent tanh basis on the velocity window (stands in for a trained one)."""
+
+    signals = ("v",)
+
+    def __init__(self, history=1, k=3, seed=0):
+        self.history, self.k = history, k
+        z = ca.SX.sym("z", 3 * (history + 1))
+        W = np.random.default_rng(seed).normal(size=(k, z.shape[0])) * 0.5
+        self.phi = ca.Function("phi", [z], [ca.tanh(ca.mtimes(ca.DM(W), z) + 0.2)])
+
+
+def _imu_stream(v, d, thrust=None):
+    """Measurements with q = identity so that d_meas = accel - (T/m) e3 exactly."""
+    T = len(v)
+    thrust = np.full(T, 4 * P.hover_thrust) if thrust is None else thrust
+    accel = d + np.stack([np.zeros(T), np.zeros(T), thrust / P.mass], axis=1)
+    q = np.tile([1.0, 0, 0, 0], (T, 1))
+    return [Measurement(k * DT, np.zeros((1, 3)), v[k:k + 1], q[k:k + 1], np.zeros((1, 3)),
+                        accel[k:k + 1]) for k in range(T)], np.tile(thrust[:, None] / 4, (1, 4))
+
+
+def _replay(est, meas, u):
+    est.reset(1)
+    out = []
+    for k, m in enumerate(meas):
+        out.append(est.step(m, u[k - 1:k] if k else u[:1])[0])
+    return np.array(out)
+
+
+def test_fc_observer_error_decay_and_theorem1_bound():
+    """d = Phi(z) theta* + gamma with theta = theta* fixed: e = d_hat - d decays at the rate
+    set by L and stays within sup|gamma_dot| / lambda_min(L) (paper Theorem 1)."""
+    rep = SyntheticRep(history=0)
+    theta_star = np.array([0.5, -1.0, 0.3, 1.2, 0.4, -0.2, 0.1, 0.6, 2.0])
+    x = ca.SX.sym("x", 13)
+    phi = rep.phi(x[3:6])
+    model = ca.Function("drag_model", [x], [ca.mtimes(ca.diagcat(phi.T, phi.T, phi.T),
+                                                        ca.DM(theta_star))])
+    T = 1500
+    t = np.arange(T) * DT
+    v = np.stack([np.sin(0.7 * t), np.cos(0.5 * t), 0.3 * np.sin(1.3 * t)], axis=1)
+    gamma = 1.5 + np.stack([0.8 * np.sin(2.0 * t), 0.5 * np.cos(1.0 * t), 0.3 * np.sin(3 * t)], 1)
+    gamma_dot_max = np.max(np.linalg.norm(np.diff(gamma, axis=0) / DT, axis=1))
+    d = np.array([np.array(model(np.r_[0, 0, 0, vk, 1, 0, 0, 0, 0, 0, 0])).ravel()
+                  for vk in v]) + gamma
+    L = 5.0
+    gains = DEFAULT_GAINS.replace(observer=ObserverGains(L=[L] * 3))
+    est = Estimator("vanilla-nn", P, gains, "imu", drag_model=model)
+    meas, u = _imu_stream(v, d)
+    e = np.linalg.norm(_replay(est, meas, u) - d, axis=1)
+    bound = gamma_dot_max / L
+    settled = t > 5 * (1 / L) + 0.5
+    assert np.all(e[settled] <= bound * 1.02), (e[settled].max(), bound)
+    # initial decay: e_k ~ (1 - hL)^k |gamma_0| while gamma_dot is small relative
+    k = 10
+    assert e[k] < (1 - DT * L) ** k * e[0] + k * DT * gamma_dot_max
+    # a gain outside the bound's assumptions: with L much smaller the bound is violated
+    slow = Estimator("vanilla-nn", P, DEFAULT_GAINS.replace(observer=ObserverGains(L=[0.2] * 3)),
+                     "imu", drag_model=model)
+    e_slow = np.linalg.norm(_replay(slow, meas, u) - d, axis=1)
+    assert e_slow[settled].max() > bound
+
+
+def test_do_equals_fc_observer_with_zero_model():
+    x = ca.SX.sym("x", 13)
+    zero = ca.Function("drag_model", [x], [ca.DM.zeros(3)])
+    rng = np.random.default_rng(0)
+    T = 200
+    v, d = rng.normal(size=(T, 3)), rng.normal(size=(T, 3))
+    meas, u = _imu_stream(v, d)
+    a = _replay(Estimator("do", P, DEFAULT_GAINS, "imu"), meas, u)
+    b = _replay(Estimator("vanilla-nn", P, DEFAULT_GAINS, "imu", drag_model=zero), meas, u)
+    np.testing.assert_allclose(a, b, atol=1e-14)
+
+
+def test_auxiliary_form_equals_velocity_difference_form():
+    """Paper eq. 10 (auxiliary variable, forward Euler) is the DO on unfiltered velocity
+    differences: d_hat_k - d_hat_{k-1} = hL (d_meas_k - d_hat_{k-1})."""
+    rng = np.random.default_rng(1)
+    T = 100
+    v = np.cumsum(rng.normal(size=(T, 3)) * 0.05, axis=0)
+    meas = [Measurement(k * DT, np.zeros((1, 3)), v[k:k + 1], np.array([[1.0, 0, 0, 0]]),
+                        np.zeros((1, 3)), None) for k in range(T)]
+    u = np.full((T, 4), P.hover_thrust * 1.1)
+    d_hat = _replay(Estimator("do", P, DEFAULT_GAINS, "velocity", form="auxiliary"), meas, u)
+    L = DEFAULT_GAINS.observer.L[0, 0]
+    a_nom = np.array([0, 0, -9.81 + 4 * P.hover_thrust * 1.1 / P.mass])
+    expect = np.zeros((T, 3))
+    for k in range(1, T):
+        d_meas = (v[k] - v[k - 1]) / DT - a_nom
+        expect[k] = expect[k - 1] + DT * L * (d_meas - expect[k - 1])
+    np.testing.assert_allclose(d_hat, expect, atol=1e-9)
+
+
+def test_concurrent_learning_converges_and_lyapunov_decreases():
+    rep = SyntheticRep(history=1)
+    theta_star = np.array([1.0, -2.0, 0.5, 0.3, 0.8, -1.1, 2.0, 0.1, -0.4])
+    T = 3000
+    t = np.arange(T) * DT
+    v = np.stack([np.sin(0.9 * t), np.sin(1.7 * t + 1), np.cos(1.1 * t)], axis=1)
+    z = np.concatenate([np.vstack([v[:1], v[:-1]]), v], axis=1)   # [v_{k-1}, v_k]
+    phis = np.array([np.array(rep.phi(zk)).ravel() for zk in z])
+    d = np.stack([phis @ theta_star[3 * a:3 * a + 3] for a in range(3)], axis=1)
+    gains = DEFAULT_GAINS.replace(adaptive=AdaptiveGains(P=0.5, n_c=10))
+    est = Estimator("meta-adapt", P, gains, "imu", representation=rep)
+    meas, u = _imu_stream(v, d)
+    est.reset(1)
+    sl = est.spec.state_slices["theta"]
+    V = []
+    for k, m in enumerate(meas):
+        est.step(m, u[:1])
+        err = est.state[0, sl] - theta_star
+        V.append(err @ err / 0.5)
+    V = np.array(V)
+    assert V[-1] < 1e-4 * V[0]
+    assert np.all(np.diff(V[10:]) <= 1e-12)  # non-increasing once the buffer is full
+    np.testing.assert_allclose(est.state[0, sl], theta_star, atol=1e-2)
+
+
+def test_windowed_ridge_equals_batch_block_diagonal_solve():
+    rng = np.random.default_rng(2)
+    n, k, lam = 9, 3, 0.01
+    phis, D = rng.normal(size=(n, k)), rng.normal(size=(n, 3))
+    # the block-diagonal regression of the paper, eq. (inner problem), done naively
+    Phi = np.vstack([np.kron(np.eye(3), phis[i][None, :]) for i in range(n)])  # (3n, 3k)
+    Delta = D.reshape(-1)
+    theta = np.linalg.solve(Phi.T @ Phi + lam * np.eye(3 * k), Phi.T @ Delta)
+    Theta_np = ridge_window(phis, D, lam)
+    np.testing.assert_allclose(Theta_np.T.reshape(-1), theta, atol=1e-12)
+    Theta_ca = np.array(ridge_window(ca.DM(phis), ca.DM(D), lam))
+    np.testing.assert_allclose(Theta_ca, Theta_np, atol=1e-12)
+
+
+def _hover_run(name, force, duration=8.0, track="ideal", rep=None, gains=DEFAULT_GAINS):
+    sc = scenarios.build_scenario("hover", P, "none")
+    cfg = RunConfig(duration=duration, feedforward=False)
+    est = Estimator(name, P, gains, track, representation=rep) if name != "vanilla-nn" else None
+    log = run_closed_loop(P, sc.trajectory, DFBC(P, cfg.dt_inner), est, x0=sc.x0, config=cfg,
+                          mismatch=PlantMismatch.nominal(P), force=force,
+                          sensors=Sensors(SensorConfig(track=track)))
+    return log
+
+
+SAFE_GAINS = DEFAULT_GAINS.replace(adaptive=AdaptiveGains(P=0.5, n_c=10))
+
+
+@pytest.mark.parametrize("name", [n for n in ESTIMATOR_NAMES if n not in ("none", "vanilla-nn")])
+def test_constant_force_at_hover_error_below_5_percent(name):
+    f = np.array([1.0, -0.8, 0.5])
+    gains = DEFAULT_GAINS.replace(adaptive=AdaptiveGains(P=2.0, n_c=10))
+    log = _hover_run(name, ConstantForce(f), duration=10.0, rep=SyntheticRep(), gains=gains)
+    d_true = log["d_true"][0]
+    settled = log.t >= 8.0
+    err = np.linalg.norm(log["d_hat"][0][settled] - d_true[settled], axis=1)
+    assert np.max(err) < 0.05 * np.linalg.norm(d_true[settled], axis=1).min()
+
+
+def _lag(t, est, truth):
+    lags = np.arange(0, 60)
+    errs = [np.mean((est[lag:] - truth[: len(truth) - lag]) ** 2) for lag in lags]
+    return lags[int(np.argmin(errs))] * (t[1] - t[0])
+
+
+@pytest.mark.parametrize("name", ["hold", "mean-n", "do", "l1", "meta-adapt-fc", "meta-ls-fc"])
+def test_sinusoidal_force_lag_reported(name, record_property):
+    from metacal.sim.disturbances import FourierForce
+
+    force = FourierForce(np.zeros((1, 3)), np.array([[[1.0], [0.0], [0.0]]]), [0.5],
+                         np.zeros((1, 3, 1)))
+    log = _hover_run(name, force, duration=10.0, rep=SyntheticRep(), gains=SAFE_GAINS)
+    lag = _lag(log.t, log["d_hat"][0, 100:, 0], log["d_true"][0, 100:, 0])
+    record_property("lag_s", lag)
+    print(f"{name}: lag {lag:.3f} s under a 0.5 Hz sinusoidal force")
+    assert lag < 0.6  # any estimator following a 0.5 Hz force at all lags less than this
+
+
+def test_two_runs_identical_after_reset():
+    sc = scenarios.build_scenario("lemniscate", P, "paper")
+    cfg = RunConfig(duration=2.0, feedforward=True)
+    est = Estimator("meta-adapt-fc", P, SAFE_GAINS, "imu", representation=SyntheticRep())
+    ctrl = DFBC(P, cfg.dt_inner)
+    logs = [run_closed_loop(P, sc.trajectory, ctrl, est, x0=sc.x0, config=cfg,
+                            mismatch=sc.mismatch, force=sc.force) for _ in range(2)]
+    np.testing.assert_array_equal(logs[0]["d_hat"], logs[1]["d_hat"])
+    np.testing.assert_array_equal(logs[0]["x_true"], logs[1]["x_true"])
+
+
+@pytest.mark.parametrize("track", ["imu", "velocity"])
+def test_nan_samples_do_not_poison_state(track):
+    sc = scenarios.build_scenario("lemniscate", P, "paper")
+    cfg = RunConfig(duration=4.0, feedforward=False)
+    log = run_closed_loop(P, sc.trajectory, DFBC(P, cfg.dt_inner), None, x0=sc.x0, config=cfg,
+                          mismatch=sc.mismatch, force=sc.force,
+                          sensors=Sensors(SensorConfig(track=track)))
+    fl = log.flight_log(0)
+    rng = np.random.default_rng(3)
+    bad = rng.random(len(fl["t"])) < 0.05
+    bad[0] = False
+    for key in ("v", "q"):
+        fl[key] = fl[key].copy()
+        fl[key][bad] = np.nan
+    for name in ("do", "l1", "meta-adapt-fc", "meta-ls-fc", "mean-n"):
+        est = Estimator(name, P, SAFE_GAINS, track, representation=SyntheticRep())
+        est.reset(1)
+        out = []
+        for k in range(len(fl["t"])):
+            m = Measurement(fl["t"][k], fl["p"][k:k + 1], fl["v"][k:k + 1], fl["q"][k:k + 1],
+                            fl["omega"][k:k + 1], fl["accel"][k:k + 1] if track == "imu" else None)
+            u = fl["rotor_thrust"][k - 1:k] if k else np.full((1, 4), P.hover_thrust)
+            out.append(est.step(m, u)[0])
+        out = np.array(out)
+        assert np.all(np.isfinite(out)), name
+        assert est.missing[0] == bad.sum()
+        # the estimate recovers: after the data returns it still follows the truth
+        err = metrics.rmse(out[100:] - fl["d_true"][100:])
+        assert err < 1.5, (name, err)

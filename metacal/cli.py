@@ -18,6 +18,7 @@ from metacal import MetacalError, __version__
 # so ``metacal simulate`` never imports torch.
 COMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("metacal.sim.cli_simulate", "closed-loop simulation of one scenario"),
+    "estimate": ("metacal.sim.cli_estimate", "run an estimator over a flight log"),
     "bench": ("metacal.sim.cli_bench", "benchmarks: print figures, write results.json"),
     "datagen": ("metacal.sim.cli_datagen", "domain-randomized training data -> dataset .npz"),
     "verify": ("metacal.symbolic.cli_verify", "certify estimator gains (Lyapunov/LMI)"),

@@ -236,3 +236,61 @@ def test_nan_samples_do_not_poison_state(track):
         # the estimate recovers: after the data returns it still follows the truth
         err = metrics.rmse(out[100:] - fl["d_true"][100:])
         assert err < 1.5, (name, err)
+
+
+def _write_log(tmp_path, nan_fraction=0.0, drop=None, reshape=None):
+    from metacal.io import save_npz
+
+    sc = scenarios.build_scenario("lemniscate", P, "paper")
+    cfg = RunConfig(duration=3.0, feedforward=False)
+    log = run_closed_loop(P, sc.trajectory, DFBC(P, cfg.dt_inner), None, x0=sc.x0, config=cfg,
+                          mismatch=sc.mismatch, force=sc.force)
+    fl = {k: np.array(v, dtype=float) for k, v in log.flight_log(0).items()}
+    if nan_fraction:
+        bad = np.random.default_rng(5).random(len(fl["t"])) < nan_fraction
+        bad[0] = False
+        for key in ("p", "v", "accel"):
+            fl[key][bad] = np.nan
+    if drop:
+        fl.pop(drop)
+    if reshape:
+        fl[reshape] = fl[reshape][:, :2]
+    path = tmp_path / "log.npz"
+    save_npz(path, **fl)
+    return path
+
+
+def test_estimate_cli_replays_log_with_nans(tmp_path, capsys):
+    import json
+
+    from metacal.cli import main
+
+    path = _write_log(tmp_path, nan_fraction=0.05)
+    for name in ("do", "l1", "mean-n", "hold"):
+        out = tmp_path / name
+        assert main(["estimate", "--log", str(path), "--estimator", name, "--out", str(out)]) == 0
+        with np.load(out / "estimates.npz") as data:
+            assert data["d_hat"].shape == (150, 3)
+            assert np.all(np.isfinite(data["d_hat"]))
+        m = json.loads((out / "metrics.json").read_text())
+        assert m["missing_samples"] > 0 and m["estimation_rmse"] < 2.0
+    assert "estimation RMSE" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("kind", ["missing", "shape", "notafile"])
+def test_estimate_cli_bad_logs_one_line(tmp_path, kind):
+    import subprocess
+    import sys
+
+    if kind == "missing":
+        path = _write_log(tmp_path, drop="q")
+    elif kind == "shape":
+        path = _write_log(tmp_path, reshape="v")
+    else:
+        path = tmp_path / "x.npz"
+        path.write_text("not an npz")
+    res = subprocess.run([sys.executable, "-m", "metacal", "estimate", "--log", str(path),
+                          "--estimator", "do", "--out", str(tmp_path / "o")],
+                         capture_output=True, text=True)
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
+    assert not (tmp_path / "o").exists()

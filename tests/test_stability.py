@@ -1,6 +1,7 @@
 import dataclasses
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -352,3 +353,40 @@ def test_cli_synthesize_writes_certified_gains(capsys, tmp_path):
     assert code == 0 and json.loads(out)["certified"]
     g = Gains.load_toml(out_path)
     assert np.diag(g.observer.L) == pytest.approx([15.0] * 3)
+
+
+# ---------------------------------------------------------------- notebooks and gains file
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def test_shipped_gains_file_equals_defaults():
+    assert Gains.load_toml(EXAMPLES / "gains_default.toml") == DEFAULT_GAINS
+
+
+@pytest.mark.parametrize("name", ["verify_observer_gain", "verify_adaptive_law",
+                                  "verify_sample_time"])
+def test_notebook_executes(name, monkeypatch):
+    jupytext = pytest.importorskip("jupytext")
+    nbclient = pytest.importorskip("nbclient")
+    monkeypatch.setenv("METACAL_SMOKE", "1")
+    monkeypatch.setenv("MPLBACKEND", "module://matplotlib_inline.backend_inline")
+    nb = jupytext.read(EXAMPLES / f"{name}.py")
+    nbclient.NotebookClient(nb, timeout=120, kernel_name="python3",
+                            resources={"metadata": {"path": str(EXAMPLES)}}).execute()
+    outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
+    assert not [o for o in outputs if o.get("output_type") == "error"]
+    assert any(o.get("output_type") == "display_data" for o in outputs)  # a plot was drawn
+
+
+@pytest.mark.parametrize("name", ["verify_observer_gain", "verify_adaptive_law",
+                                  "verify_sample_time"])
+def test_example_main_smoke(name, tmp_path, monkeypatch):
+    import importlib.util
+
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    spec = importlib.util.spec_from_file_location(f"_ex_{name}", EXAMPLES / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main(["--smoke", "--out", str(tmp_path)]) == 0
+    assert list(tmp_path.glob("*.png"))

@@ -8,6 +8,8 @@ import importlib
 TARGETS: dict[str, str] = {
     "estimators": "metacal.sim.benchmarks.estimators",
     "mpc": "metacal.sim.benchmarks.mpc",
+    "table1": "metacal.sim.benchmarks.table1",
+    "push": "metacal.sim.benchmarks.push",
 }
 
 

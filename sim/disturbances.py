@@ -269,20 +269,33 @@ class GustForce(GridForce):
     @staticmethod
     def random(rng: np.random.Generator, batch: int, duration: float, std, cutoff,
                dt: float = 0.01) -> GustForce:
-        """First-order low-pass (Ornstein-Uhlenbeck) white noise per rollout and axis,
-        stationary from t = 0: ``g_{n+1} = a g_n + sqrt(1 - a^2) std w_n``,
-        ``a = exp(-2 pi f_c dt)``. std (B,) N and cutoff f_c (B,) Hz (broadcast from
-        scalars); the spectrum is flat below f_c and falls at 20 dB/decade above."""
+        """Second-order low-pass filtered white noise per rollout and axis: two cascaded
+        first-order (Ornstein-Uhlenbeck) stages ``g_{n+1} = a g_n + sqrt(1 - a^2) u_n``,
+        ``a = exp(-2 pi f_c dt)``, the second driven by the first, scaled to standard
+        deviation ``std`` and started stationary. The spectrum is flat below the cutoff f_c
+        and falls at 40 dB/decade above it, so the force is continuous with a bounded rate
+        (a first-order filter would give a non-differentiable, sample-to-sample rough force).
+        std (B,) N and cutoff (B,) Hz (broadcast from scalars)."""
         std = np.broadcast_to(np.asarray(std, dtype=float), (batch,))
         cutoff = np.broadcast_to(np.asarray(cutoff, dtype=float), (batch,))
         if np.any(std < 0) or np.any(cutoff <= 0):
             raise MetacalError("gust std must be >= 0 and cutoff > 0")
         G = int(np.ceil(duration / dt)) + 2
         a = np.exp(-2 * np.pi * cutoff * dt)[:, None]
-        gain = (np.sqrt(1 - a**2) * std[:, None])
+        b = np.sqrt(1 - a**2)
         w = rng.standard_normal((G, batch, 3))
+        # start (near) stationary: a burn-in of 5 time constants of the slowest rollout
+        burn = int(np.ceil(5.0 / (2 * np.pi * cutoff.min() * dt)))
+        g1 = rng.standard_normal((batch, 3))
+        g2 = g1.copy()
+        for _ in range(burn):
+            g1 = a * g1 + b * rng.standard_normal((batch, 3))
+            g2 = a * g2 + b * g1
         grid = np.empty((G, batch, 3))
-        grid[0] = std[:, None] * w[0]
-        for n in range(1, G):
-            grid[n] = a * grid[n - 1] + gain * w[n]
-        return GustForce(grid.transpose(1, 0, 2), dt)
+        for n in range(G):
+            g1 = a * g1 + b * w[n]
+            g2 = a * g2 + b * g1
+            grid[n] = g2
+        # stationary variance of stage 2 (stage 1 has unit variance): (1 + a^2) / (1 - a^2)
+        scale = np.sqrt((1 + a**2) / (1 - a**2))
+        return GustForce((grid / scale * std[:, None]).transpose(1, 0, 2), dt)

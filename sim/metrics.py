@@ -32,3 +32,23 @@ def paper_metric(e: np.ndarray, n: int) -> np.ndarray:
 def skip(t: np.ndarray, e: np.ndarray, t_skip: float) -> np.ndarray:
     """Drop the samples with ``t < t_skip`` (time on axis -2)."""
     return e[..., np.asarray(t) >= t_skip - 1e-12, :]
+
+
+def best_lag(e_hat: np.ndarray, e_true: np.ndarray, dt: float, max_lag: float = 1.0,
+             min_lag: float = 0.0) -> np.ndarray:
+    """The delay (s) that best aligns an estimate with the truth: the shift ``s`` (whole
+    samples, ``min_lag <= s dt <= max_lag``) minimizing the per-axis RMSE of
+    ``e_hat[t] - e_true[t - s]`` over the overlapping samples. A positive lag means the
+    estimate trails the truth. e_hat, e_true (..., T, 3) -> (...,) s."""
+    e_hat, e_true = np.asarray(e_hat, dtype=float), np.asarray(e_true, dtype=float)
+    T = e_hat.shape[-2]
+    lo, hi = int(round(min_lag / dt)), int(round(max_lag / dt))
+    lags = [s for s in range(lo, hi + 1) if abs(s) < T]
+    scores = []
+    for s in lags:
+        if s >= 0:
+            scores.append(rmse(e_hat[..., s:, :] - e_true[..., :T - s, :]))
+        else:
+            scores.append(rmse(e_hat[..., :T + s, :] - e_true[..., -s:, :]))
+    best = np.argmin(np.stack(scores, axis=-1), axis=-1)
+    return np.asarray(lags, dtype=float)[best] * dt

@@ -1,0 +1,136 @@
+"""Shared pieces of the estimator benchmarks (``table1``, ``push``): the method list, loading
+the learned models once, building estimators, tuning or paper gains, summary statistics.
+
+Seeds (DESIGN.md section 7): evaluation seeds are ``0 .. K-1``; tuning seeds start at
+:data:`TUNING_SEED0`, so the two sets never overlap.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from metacal import MetacalError
+from metacal.sim import tuning
+from metacal.symbolic.estimators import Estimator
+from metacal.symbolic.gains import DEFAULT_GAINS, Gains
+
+METHODS = ("none", "hold", "mean-n", "do", "vanilla-nn", "l1", "meta-adapt", "meta-adapt-fc",
+           "meta-ls-fc")
+NEEDS_REPRESENTATION = ("meta-adapt", "meta-adapt-fc", "meta-ls-fc", "meta-ls-window")
+TUNING_SEED0 = 10_000
+GAINS_SOURCES = ("tuned", "paper")
+UNAVAILABLE = "model not available"
+
+
+def summary(values) -> dict:
+    """mean and spread (sample std, ddof = 1; 0 for one value) of finite values."""
+    v = np.asarray(values, dtype=float)
+    if v.size == 0 or not np.all(np.isfinite(v)):
+        return {"mean": None, "std": None}
+    return {"mean": float(np.mean(v)), "std": float(np.std(v, ddof=1)) if v.size > 1 else 0.0}
+
+
+def _repo_models_dir() -> Path:
+    return Path(__file__).resolve().parents[2] / "models"
+
+
+@dataclass
+class Models:
+    """The learned artifacts the model-based methods need, loaded once; ``errors`` says why a
+    model is missing (the methods that need it are then reported as not available)."""
+
+    params: object = None
+    representation: object = None
+    drag_model: object = None
+    model_dir: str | None = None
+    drag_dir: str | None = None
+    errors: dict = field(default_factory=dict)
+
+    @staticmethod
+    def load(params, model_dir=None, drag_dir=None) -> Models:
+        m = Models(params)
+        try:
+            from metacal.symbolic import representation as rp
+        except ImportError as exc:   # the representation module has not landed
+            m.errors = {"representation": str(exc), "drag": str(exc)}
+            return m
+        default_model = getattr(rp, "default_model_dir", lambda: _repo_models_dir() / "default")
+        default_drag = getattr(rp, "default_drag_dir", lambda: _repo_models_dir() / "drag")
+        md = Path(model_dir) if model_dir else Path(default_model())
+        dd = Path(drag_dir) if drag_dir else Path(default_drag())
+        m.model_dir, m.drag_dir = str(md), str(dd)
+        try:
+            m.representation = rp.load_representation(md)
+        except (MetacalError, OSError) as exc:
+            m.errors["representation"] = f"{md}: {exc}"
+        try:
+            fn = rp.load_drag_model(dd)
+            m.drag_model = getattr(fn, "fn", fn)
+        except (MetacalError, OSError) as exc:
+            m.errors["drag"] = f"{dd}: {exc}"
+        return m
+
+    def missing(self, method: str) -> str | None:
+        """Why ``method`` cannot run (None when it can)."""
+        if method in NEEDS_REPRESENTATION and self.representation is None:
+            return self.errors.get("representation", UNAVAILABLE)
+        if method == "vanilla-nn" and self.drag_model is None:
+            return self.errors.get("drag", UNAVAILABLE)
+        return None
+
+    def make_estimator(self, method: str, gains: Gains, track: str) -> Estimator:
+        return Estimator(method, self.params, gains, track,
+                         representation=self.representation if method in NEEDS_REPRESENTATION
+                         else None,
+                         drag_model=self.drag_model if method == "vanilla-nn" else None)
+
+    def describe(self) -> dict:
+        rep = self.representation
+        return {"model_dir": self.model_dir, "drag_dir": self.drag_dir,
+                "representation": None if rep is None else
+                {"k": rep.k, "history": rep.history, "signals": list(rep.signals)},
+                "drag_model": self.drag_model is not None, "errors": self.errors}
+
+
+def select_gains(method: str, models: Models, track: str, run_batch, *, source: str,
+                 scenario: str, seeds, grid: str, log=print) -> tuple[Gains, dict]:
+    """Tuned (module :mod:`metacal.sim.tuning`) or paper gains for ``method``; returns the
+    gains and a record for results.json."""
+    if source not in GAINS_SOURCES:
+        raise MetacalError(f"unknown gains source {source!r}; choose from {GAINS_SOURCES}")
+    if source == "paper":
+        vals, g = tuning.paper_gains(method, scenario, DEFAULT_GAINS)
+        return g, {"source": "paper (REFERENCE.md section 4)", "values": vals}
+    t0 = time.perf_counter()
+    res = tuning.tune(method, lambda m, g: models.make_estimator(m, g, track), run_batch, seeds,
+                      DEFAULT_GAINS, grid)
+    n = len(res.table)
+    if n > 1:
+        log(f"  tuned {method:14s} {n:3d} candidates in {time.perf_counter() - t0:5.1f} s: "
+            f"{res.best_values} (score {res.best_score:.3f})")
+    return res.best, {"source": f"tuned ({grid} grid)", "values": res.best_values,
+                      "tuning": res.to_dict()}
+
+
+def save_gains(out: Path, method: str, gains: Gains) -> str:
+    path = out / "gains" / f"{method}.toml"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    gains.save_toml(path)
+    return str(path.relative_to(out))
+
+
+def parse_methods(text: str | None) -> tuple:
+    if not text:
+        return METHODS
+    names = tuple(s.strip() for s in text.split(",") if s.strip())
+    from metacal.symbolic.observers import ESTIMATOR_NAMES
+
+    bad = [n for n in names if n not in ESTIMATOR_NAMES]
+    if bad:
+        raise MetacalError(f"unknown method(s) {', '.join(bad)}; choose from "
+                           f"{', '.join(ESTIMATOR_NAMES)}")
+    return names

@@ -299,3 +299,47 @@ class GustForce(GridForce):
         # stationary variance of stage 2 (stage 1 has unit variance): (1 + a^2) / (1 - a^2)
         scale = np.sqrt((1 + a**2) / (1 - a**2))
         return GustForce((grid / scale * std[:, None]).transpose(1, 0, 2), dt)
+
+
+def synthetic_push_profile(rng: np.random.Generator, duration: float = 42.0, dt: float = 0.02,
+                           n_pushes: int = 7, amplitude=(1.5, 2.8), push_duration=(0.3, 2.8),
+                           vertical_offset=(0.8, 1.7), max_rate: float = 14.0) -> np.ndarray:
+    """A push-rod-like force profile (T, 3) N, world ENU, one sample per ``dt`` s, in the
+    manner of the paper's recording (REFERENCE.md section 3; used by ``metacal bench push``).
+
+    - ``n_pushes`` pushes, one at a random time in each of ``n_pushes`` equal slots of
+      ``[2 s, duration - 3 s]``; amplitude uniform in ``amplitude`` (N); width at half
+      height uniform in ``push_duration`` (s); direction mostly horizontal (azimuth uniform,
+      elevation uniform in +-15 deg). Each push is a plateau between raised-cosine ramps
+      whose rise time keeps ``|dF/dt| <= max_rate`` (N/s), so the profile is smooth.
+    - A slowly drifting vertical offset between ``vertical_offset`` (N, magnitude; sign
+      random per profile): ``c + a sin(2 pi f t + phase)`` with ``f`` in [0.01, 0.04] Hz,
+      faded in with a raised cosine over the first 2 s.
+    """
+    T = int(round(duration / dt))
+    t = np.arange(T) * dt
+    force = np.zeros((T, 3))
+    lo, hi = 2.0, max(duration - 3.0, 2.5)
+    edges = np.linspace(lo, hi, n_pushes + 1)
+    for i in range(n_pushes):
+        amp = rng.uniform(*amplitude)
+        width = rng.uniform(*push_duration)
+        rise = max(np.pi * amp / (2 * max_rate), 0.05)   # raised cosine: peak rate pi A / (2 r)
+        plateau = max(width - rise, 0.0)                  # half height at the ramps' middles
+        total = plateau + 2 * rise
+        start = rng.uniform(edges[i], max(edges[i + 1] - total, edges[i]))
+        az, el = rng.uniform(0, 2 * np.pi), np.deg2rad(rng.uniform(-15, 15))
+        direction = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+        s = t - start
+        shape = np.where(s < 0, 0.0, np.where(
+            s < rise, 0.5 * (1 - np.cos(np.pi * s / rise)), np.where(
+                s < rise + plateau, 1.0, np.where(
+                    s < total, 0.5 * (1 + np.cos(np.pi * (s - rise - plateau) / rise)), 0.0))))
+        force += amp * shape[:, None] * direction
+    v_lo, v_hi = vertical_offset
+    centre, swing = 0.5 * (v_lo + v_hi), 0.5 * (v_hi - v_lo)
+    freq, phase = rng.uniform(0.01, 0.04), rng.uniform(0, 2 * np.pi)
+    sign = rng.choice([-1.0, 1.0])
+    fade = np.where(t < 2.0, 0.5 * (1 - np.cos(np.pi * np.minimum(t, 2.0) / 2.0)), 1.0)
+    force[:, 2] += sign * fade * (centre + swing * np.sin(2 * np.pi * freq * t + phase))
+    return force

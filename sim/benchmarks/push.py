@@ -36,7 +36,7 @@ from metacal.io import save_json, save_text
 from metacal.sim import metrics
 from metacal.sim import trajectories as tr
 from metacal.sim.benchmarks import common
-from metacal.sim.disturbances import (GustForce, PlantMismatch, RecordedForce,
+from metacal.sim.disturbances import (GridForce, PlantMismatch, RecordedForce,
                                       synthetic_push_profile)
 from metacal.sim.runner import RunConfig, run_closed_loop
 from metacal.sim.scenarios import initial_states
@@ -87,7 +87,7 @@ class _Runner:
     def force(self, seeds, synthetic: bool):
         B = len(seeds)
         if synthetic or self.recorded is None:
-            return GustForce(synthetic_forces(seeds, self.duration, 0.02), 0.02)
+            return GridForce(synthetic_forces(seeds, self.duration, 0.02), 0.02)
         return RecordedForce(self.recorded.force, self.recorded.dt, B)
 
     def __call__(self, est, gains_list, seeds, synthetic=True):

@@ -113,8 +113,8 @@ class DatagenConfig:
     payload_amp_deg: float = 25.0                      # deg
     payload_damping: tuple = (0.0, 0.1)
     p_gust: float = 0.5
-    gust_std: tuple = (0.2, 0.8)                       # N
-    gust_cutoff: tuple = (0.5, 2.0)                    # Hz
+    gust_std: tuple = (0.2, 0.6)                       # N
+    gust_cutoff: tuple = (0.2, 1.0)                    # Hz
 
     def __post_init__(self):
         if self.track not in TRACKS:
@@ -149,7 +149,7 @@ class DatagenConfig:
 PRESETS: dict[str, dict] = {
     "meta-learn": {},
     "shifted": dict(rollouts=200, fourier_bounds=(3.0, 3.0, 1.5, 0.75),
-                    fourier_freqs=(0.3, 0.9, 2.0), gust_std=(0.4, 1.2), gust_cutoff=(1.0, 4.0)),
+                    fourier_freqs=(0.3, 0.9, 2.0), gust_std=(0.3, 1.0), gust_cutoff=(0.5, 2.0)),
 }
 
 

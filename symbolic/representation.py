@@ -1,0 +1,330 @@
+"""The learned representation ``phi_t(z)`` and the learned drag model as CasADi Functions.
+
+Representation (paper eq. 7; DESIGN.md section 4). A window of ``M + 1`` samples of the
+selected measured signals (default: velocity), flat, *time-major, newest last*
+(:mod:`metacal.symbolic.window`)::
+
+    z_k = [s_{k-M}, ..., s_{k-1}, s_k],    s_k = [signal_1(t_k), signal_2(t_k), ...]
+
+(``z`` has ``n_z = signal_dim (M + 1)`` entries, raw SI units). The encoder is an MLP with
+the input normalization baked in::
+
+    h_0 = (z - z_mean) / z_std,    h_{i+1} = tanh(W_i h_i + b_i),    phi = h_L  (k,)
+
+and the disturbance model is ``d = Phi(z) theta`` with the block-diagonal regressor::
+
+    Phi(z) = blockdiag(phi^T, phi^T, phi^T)   (3, 3k)
+    theta  = [theta_x (k), theta_y (k), theta_z (k)]   (axis-major: theta[0:k] -> d_x,
+                                                         theta[k:2k] -> d_y, theta[2k:3k] -> d_z)
+
+Signals are named like the flight log (DESIGN.md section 5): ``p`` (3, m, world), ``v``
+(3, m/s, world), ``q`` (4, wxyz), ``omega`` (3, rad/s, body), ``accel`` (3, m/s^2, body
+specific force).
+
+Learned drag model (the ``vanilla-nn`` baseline): ``drag_model(x (13,)) -> d (3,)``, an MLP with
+tanh hidden layers and a linear output, input normalization baked in, d in m/s^2 world.
+
+Artifacts (DESIGN.md section 4): a directory with ``weights.npz`` (``W0, b0, W1, b1, ...``,
+``x_mean``, ``x_std``), ``meta.json`` and the exported Function (``phi.casadi`` or
+``drag_model.casadi``). The weights are the source of truth: loading rebuilds the Function from
+them, checks them against ``meta.json`` (format, version, shapes, SHA-256 of ``weights.npz``)
+and checks the stored ``.casadi`` file against the rebuilt Function; any mismatch is a
+one-line :class:`~metacal.MetacalError`.
+
+Everything here depends on casadi and numpy only (no torch).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from metacal import MetacalError, __version__
+from metacal.io import atomic_path, save_json
+
+ARTIFACT_FORMAT = "metacal-model"
+ARTIFACT_VERSION = 1
+SIGNALS: dict[str, int] = {"p": 3, "v": 3, "q": 4, "omega": 3, "accel": 3}
+WINDOW_CONVENTION = "time-major, newest last: z_k = [s_{k-M}, ..., s_k] (metacal.symbolic.window)"
+THETA_ORDER = "axis-major: theta[0:k] -> d_x, theta[k:2k] -> d_y, theta[2k:3k] -> d_z"
+ACTIVATIONS = ("tanh", "linear")
+
+
+def signal_dim(signals) -> int:
+    unknown = [s for s in signals if s not in SIGNALS]
+    if unknown or not signals:
+        raise MetacalError(f"unknown or empty input signals {list(signals)}; "
+                           f"choose from {', '.join(SIGNALS)}")
+    return sum(SIGNALS[s] for s in signals)
+
+
+def n_layers(weights: dict) -> int:
+    n = 0
+    while f"W{n}" in weights:
+        n += 1
+    return n
+
+
+def _mlp(h, weights: dict, hidden_act: str, output_act: str):
+    L = n_layers(weights)
+    for i in range(L):
+        h = ca.mtimes(ca.DM(weights[f"W{i}"]), h) + ca.DM(weights[f"b{i}"])
+        act = hidden_act if i < L - 1 else output_act
+        if act == "tanh":
+            h = ca.tanh(h)
+    return h
+
+
+def check_weights(weights: dict, n_in: int, n_out: int) -> list[int]:
+    """Validate an MLP weight dict; returns the layer sizes ``[n_in, h_1, ..., n_out]``."""
+    L = n_layers(weights)
+    if L < 1:
+        raise MetacalError("weights contain no layers (W0, b0, ...)")
+    sizes = [n_in]
+    for i in range(L):
+        W, b = np.asarray(weights[f"W{i}"]), np.asarray(weights.get(f"b{i}", np.zeros(0)))
+        if W.ndim != 2 or W.shape[1] != sizes[-1] or b.shape != (W.shape[0],):
+            raise MetacalError(f"layer {i}: W{i} {W.shape} / b{i} {b.shape} do not chain "
+                               f"from {sizes[-1]} inputs")
+        sizes.append(W.shape[0])
+    if sizes[-1] != n_out:
+        raise MetacalError(f"network outputs {sizes[-1]} values, expected {n_out}")
+    for key in ("x_mean", "x_std"):
+        if np.asarray(weights.get(key, np.zeros(0))).shape != (n_in,):
+            raise MetacalError(f"{key} must have shape ({n_in},)")
+    if np.any(np.asarray(weights["x_std"]) <= 0):
+        raise MetacalError("x_std must be positive")
+    for key, arr in weights.items():
+        if not np.all(np.isfinite(arr)):
+            raise MetacalError(f"weights {key} are not finite")
+    return sizes
+
+
+def build_phi(weights: dict, *, activation: str = "tanh", output_activation: str = "tanh",
+              name: str = "phi") -> ca.Function:
+    """``phi(z (n_z,)) -> phi (k,)`` from the weights (module docstring); ``z`` raw, unnormalized.
+    """
+    n_z = np.asarray(weights["x_mean"]).shape[0]
+    k = np.asarray(weights[f"W{n_layers(weights) - 1}"]).shape[0]
+    check_weights(weights, n_z, k)
+    z = ca.MX.sym("z", n_z)
+    h = (z - ca.DM(weights["x_mean"])) / ca.DM(weights["x_std"])
+    return ca.Function(name, [z], [_mlp(h, weights, activation, output_activation)],
+                       ["z"], ["phi"])
+
+
+def build_drag_model(weights: dict, name: str = "drag_model") -> ca.Function:
+    """``drag_model(x (13,)) -> d (3,)``: tanh hidden layers, linear output, m/s^2 world."""
+    check_weights(weights, 13, 3)
+    x = ca.MX.sym("x", 13)
+    h = (x - ca.DM(weights["x_mean"])) / ca.DM(weights["x_std"])
+    return ca.Function(name, [x], [_mlp(h, weights, "tanh", "linear")], ["x"], ["d"])
+
+
+def blockdiag_phi(phi):
+    """``blockdiag(phi^T, phi^T, phi^T)``: casadi (k,) -> (3, 3k); numpy (..., k) -> (..., 3, 3k)."""
+    if isinstance(phi, ca.SX | ca.MX | ca.DM):
+        row = ca.reshape(phi, 1, phi.numel())
+        return ca.diagcat(row, row, row)
+    phi = np.asarray(phi, dtype=float)
+    k = phi.shape[-1]
+    out = np.zeros(phi.shape[:-1] + (3, 3 * k))
+    for i in range(3):
+        out[..., i, i * k:(i + 1) * k] = phi
+    return out
+
+
+@dataclass(frozen=True)
+class Representation:
+    """A loaded representation (module docstring).
+
+    phi: ``casadi.Function`` ``phi(z (n_z,)) -> phi (k,)`` on the raw window;
+    history: M (the window holds M + 1 samples); signals: names of the per-sample signals in
+    order; signal_dim: entries per sample; k: basis size; ``n_theta = 3 k``.
+    """
+
+    phi: ca.Function
+    history: int
+    signals: tuple
+    signal_dim: int
+    k: int
+    meta: dict = field(default_factory=dict, compare=False, repr=False)
+
+    @property
+    def n_theta(self) -> int:
+        return 3 * self.k
+
+    @property
+    def window_length(self) -> int:
+        return self.history + 1
+
+    @property
+    def n_z(self) -> int:
+        return self.signal_dim * (self.history + 1)
+
+    def sample(self, meas):
+        """The per-sample signal vector ``s`` of one time step, ``(..., signal_dim)``.
+
+        ``meas``: a mapping or an object with attributes named like the flight log
+        (``p``, ``v``, ``q``, ``omega``, ``accel``), numpy arrays with components on the last
+        axis (e.g. ``(B, 3)`` or ``(T, 3)``), or CasADi column vectors (returns a column)."""
+        parts = []
+        for name in self.signals:
+            val = meas[name] if isinstance(meas, dict) else getattr(meas, name, None)
+            if val is None:
+                raise MetacalError(f"representation needs signal {name!r}, which is missing")
+            parts.append(val)
+        if any(isinstance(p, ca.SX | ca.MX | ca.DM) for p in parts):
+            return ca.vertcat(*parts)
+        parts = [np.asarray(p, dtype=float) for p in parts]
+        for name, p in zip(self.signals, parts):
+            if p.shape[-1] != SIGNALS[name]:
+                raise MetacalError(f"signal {name!r} must have {SIGNALS[name]} components, "
+                                   f"got shape {p.shape}")
+        lead = np.broadcast_shapes(*[p.shape[:-1] for p in parts])
+        return np.concatenate([np.broadcast_to(p, lead + p.shape[-1:]) for p in parts], axis=-1)
+
+    def features(self, z) -> np.ndarray:
+        """``phi`` of a batch of windows: numpy ``(..., n_z)`` -> ``(..., k)``."""
+        z = np.asarray(z, dtype=float)
+        if z.shape[-1] != self.n_z:
+            raise MetacalError(f"window must have {self.n_z} entries, got shape {z.shape}")
+        flat = z.reshape(-1, self.n_z)
+        if flat.shape[0] == 0:
+            return np.zeros(z.shape[:-1] + (self.k,))
+        out = np.asarray(self.phi.map(flat.shape[0])(flat.T)).T
+        return out.reshape(z.shape[:-1] + (self.k,))
+
+    def Phi(self, z):
+        """The regressor ``blockdiag(phi^T, phi^T, phi^T)``: casadi ``z (n_z,)`` -> ``(3, 3k)``;
+        numpy ``(..., n_z)`` -> ``(..., 3, 3k)``."""
+        if isinstance(z, ca.SX | ca.MX | ca.DM):
+            return blockdiag_phi(self.phi(z))
+        return blockdiag_phi(self.features(z))
+
+    def predict(self, z, theta):
+        """``d = Phi(z) theta`` (m/s^2 world): casadi, or numpy ``(..., n_z)``, ``(..., 3k)``."""
+        if isinstance(z, ca.SX | ca.MX | ca.DM) or isinstance(theta, ca.SX | ca.MX | ca.DM):
+            return ca.mtimes(self.Phi(z), theta)
+        phi = self.features(z)
+        theta = np.asarray(theta, dtype=float)
+        return np.einsum("...k,...ik->...i", phi, theta.reshape(theta.shape[:-1] + (3, self.k)))
+
+
+# ---------------------------------------------------------------------------------------- I/O
+
+def file_sha256(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def save_artifact(out: str | Path, weights: dict, meta: dict, fn: ca.Function) -> None:
+    """Write ``weights.npz``, ``<fn name>.casadi`` and ``meta.json`` (last, with the weights'
+    SHA-256), each atomically. A run that fails midway leaves a directory that
+    :func:`load_representation` rejects rather than a silently mixed one."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    with atomic_path(out / "weights.npz", ".npz") as tmp:
+        np.savez(tmp, **{k: np.asarray(v, dtype=float) for k, v in weights.items()})
+        digest = file_sha256(tmp)
+    with atomic_path(out / f"{fn.name()}.casadi", ".casadi") as tmp:
+        fn.save(str(tmp))
+    meta = {"format": ARTIFACT_FORMAT, "version": ARTIFACT_VERSION,
+            "metacal_version": __version__, **meta, "weights_sha256": digest}
+    save_json(out / "meta.json", meta)
+
+
+def _read_artifact(path: str | Path, kind: str):
+    path = Path(path)
+    if not path.is_dir():
+        raise MetacalError(f"model directory not found: {path}")
+    meta_path, w_path = path / "meta.json", path / "weights.npz"
+    for p in (meta_path, w_path):
+        if not p.is_file():
+            raise MetacalError(f"{path}: incomplete model artifact (no {p.name})")
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        raise MetacalError(f"{meta_path}: not valid JSON") from None
+    if not isinstance(meta, dict) or meta.get("format") != ARTIFACT_FORMAT:
+        raise MetacalError(f"{meta_path}: not a metacal model (format != {ARTIFACT_FORMAT!r})")
+    if meta.get("version") != ARTIFACT_VERSION:
+        raise MetacalError(f"{meta_path}: model version {meta.get('version')!r} unsupported "
+                           f"(expected {ARTIFACT_VERSION})")
+    if meta.get("kind") != kind:
+        raise MetacalError(f"{path}: model kind {meta.get('kind')!r}, expected {kind!r}")
+    if meta.get("weights_sha256") != file_sha256(w_path):
+        raise MetacalError(f"{w_path}: does not match meta.json (corrupt or from another run)")
+    try:
+        with np.load(w_path, allow_pickle=False) as f:
+            weights = {k: np.asarray(f[k], dtype=float) for k in f.files}
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
+        raise MetacalError(f"{w_path}: unreadable ({type(exc).__name__})") from None
+    return path, meta, weights
+
+
+def _check_exported(path: Path, fn: ca.Function, n_in: int, seed: int = 0) -> None:
+    """The stored ``.casadi`` must equal the Function rebuilt from the weights."""
+    file = path / f"{fn.name()}.casadi"
+    if not file.is_file():
+        raise MetacalError(f"{path}: incomplete model artifact (no {file.name})")
+    try:
+        stored = ca.Function.load(str(file))
+    except RuntimeError:
+        raise MetacalError(f"{file}: not a readable CasADi Function") from None
+    if (stored.n_in() != 1 or stored.n_out() != 1 or stored.nnz_in(0) != n_in
+            or stored.nnz_out(0) != fn.nnz_out(0)):
+        raise MetacalError(f"{file}: signature does not match the weights")
+    probe = np.random.default_rng(seed).normal(size=(n_in, 8))
+    a = np.asarray(stored.map(8)(probe))
+    b = np.asarray(fn.map(8)(probe))
+    if not np.allclose(a, b, rtol=1e-9, atol=1e-12):
+        raise MetacalError(f"{file}: values differ from the weights (corrupt or stale export)")
+
+
+def load_representation(path: str | Path) -> Representation:
+    """Load and validate a representation artifact directory (module docstring)."""
+    path, meta, weights = _read_artifact(path, "phi")
+    try:
+        signals = tuple(meta["signals"])
+        history, k = int(meta["history"]), int(meta["k"])
+        arch = meta["architecture"]
+        act, out_act = arch["activation"], arch["output_activation"]
+    except (KeyError, TypeError, ValueError) as exc:
+        raise MetacalError(f"{path}/meta.json: missing or bad field {exc}") from None
+    if act not in ACTIVATIONS or out_act not in ACTIVATIONS or history < 0 or k < 1:
+        raise MetacalError(f"{path}/meta.json: bad architecture {arch} / history / k")
+    n_s = signal_dim(signals)
+    if int(meta.get("signal_dim", n_s)) != n_s:
+        raise MetacalError(f"{path}/meta.json: signal_dim does not match signals {signals}")
+    n_z = n_s * (history + 1)
+    try:
+        sizes = check_weights(weights, n_z, k)
+    except MetacalError as exc:
+        raise MetacalError(f"{path}: weights do not match meta.json ({exc})") from None
+    if list(arch.get("layers", sizes)) != sizes:
+        raise MetacalError(f"{path}: layer sizes {sizes} differ from meta.json {arch['layers']}")
+    fn = build_phi(weights, activation=act, output_activation=out_act)
+    _check_exported(path, fn, n_z)
+    return Representation(fn, history, signals, n_s, k, meta)
+
+
+def load_drag_model(path: str | Path) -> ca.Function:
+    """Load and validate a drag-model artifact: ``drag_model(x (13,)) -> d (3,)``."""
+    path, meta, weights = _read_artifact(path, "drag_model")
+    try:
+        check_weights(weights, 13, 3)
+    except MetacalError as exc:
+        raise MetacalError(f"{path}: weights do not match a drag model ({exc})") from None
+    fn = build_drag_model(weights)
+    _check_exported(path, fn, 13)
+    return fn

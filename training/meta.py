@@ -1,0 +1,73 @@
+"""Encoder network and the differentiable batched ridge base learner (torch).
+
+The encoder is the torch twin of :func:`metacal.symbolic.representation.build_phi`:
+``phi = tanh(W_L ... tanh(W_0 (z - x_mean) / x_std + b_0) ... + b_L)`` on the raw window
+(normalization held as buffers and exported with the weights). The base learner is the
+closed-form ridge solve of :mod:`metacal.training.dataset`, batched: one k x k Gram matrix per
+segment shared by the three axes, ``torch.linalg.solve`` over the batch, no Python loops over
+samples. Gradients flow through the solve into the encoder (paper eq. 8-9).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import nn
+
+
+class MLP(nn.Module):
+    """sizes [n_in, h_1, ..., n_out]; tanh after hidden layers; ``output_activation`` tanh
+    (encoder, as the paper) or linear (drag model)."""
+
+    def __init__(self, sizes, x_mean, x_std, output_activation: str = "tanh"):
+        super().__init__()
+        self.sizes = list(sizes)
+        self.layers = nn.ModuleList(nn.Linear(a, b, dtype=torch.float64)
+                                    for a, b in zip(sizes[:-1], sizes[1:]))
+        self.register_buffer("x_mean", torch.as_tensor(np.asarray(x_mean), dtype=torch.float64))
+        self.register_buffer("x_std", torch.as_tensor(np.asarray(x_std), dtype=torch.float64))
+        self.output_activation = output_activation
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        h = (z - self.x_mean) / self.x_std
+        for i, layer in enumerate(self.layers):
+            h = layer(h)
+            if i < len(self.layers) - 1 or self.output_activation == "tanh":
+                h = torch.tanh(h)
+        return h
+
+    def weights(self) -> dict:
+        """float64 numpy weights in the artifact layout (W0, b0, ..., x_mean, x_std)."""
+        out = {}
+        for i, layer in enumerate(self.layers):
+            out[f"W{i}"] = layer.weight.detach().cpu().double().numpy().copy()
+            out[f"b{i}"] = layer.bias.detach().cpu().double().numpy().copy()
+        out["x_mean"] = self.x_mean.cpu().numpy().copy()
+        out["x_std"] = self.x_std.cpu().numpy().copy()
+        return out
+
+    def penalty(self, norm: str) -> torch.Tensor:
+        """Sum over weight matrices of ``||W||_1`` (``l1``, the paper's) or ``||W||_F^2``."""
+        terms = [layer.weight.abs().sum() if norm == "l1" else (layer.weight ** 2).sum()
+                 for layer in self.layers]
+        return torch.stack(terms).sum()
+
+
+def ridge_theta(phi_s: torch.Tensor, y_s: torch.Tensor, lam: float) -> torch.Tensor:
+    """phi_s (S, N, k), y_s (S, N, 3) -> Theta (S, k, 3) = (G + lam I)^-1 phi_s^T y_s."""
+    k = phi_s.shape[-1]
+    G = phi_s.transpose(1, 2) @ phi_s + lam * torch.eye(k, dtype=phi_s.dtype)
+    return torch.linalg.solve(G, phi_s.transpose(1, 2) @ y_s)
+
+
+def meta_predict(net: MLP, z: torch.Tensor, y_s: torch.Tensor, support: int, lam: float):
+    """z (S, N+H, n_z) windows of support then future steps; y_s (S, N, 3) measured labels ->
+    query predictions (S, H+1, 3) at steps kN, ..., kN+H."""
+    phi = net(z)
+    Theta = ridge_theta(phi[:, :support], y_s, lam)
+    return phi[:, support - 1:] @ Theta
+
+
+def outer_loss(pred: torch.Tensor, target: torch.Tensor, kind: str) -> torch.Tensor:
+    err = pred - target
+    return err.abs().mean() if kind == "l1" else (err ** 2).mean()

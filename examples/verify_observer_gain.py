@@ -24,9 +24,9 @@ import sys
 
 import matplotlib.pyplot as plt
 import numpy as np
-
 from metacal.symbolic import stability as st
 from metacal.symbolic.gains import DEFAULT_GAINS, Gains, ObserverGains
+
 
 # %%
 def disturbance(T: int, h: float, gdot: float, seed: int = 0) -> np.ndarray:

@@ -13,10 +13,10 @@ import math
 from pathlib import Path
 
 import numpy as np
-
-from metacal import MetacalError
 from metacal.symbolic import stability as st
 from metacal.symbolic.gains import DEFAULT_GAINS, Gains
+
+from metacal import MetacalError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -107,7 +107,8 @@ def run(args) -> int:
     else:
         phi_bar, phi_rate = np.full(args.basis, args.phi_bar), args.phi_rate
     if args.synthesize:
-        s_max = args.s_max if args.s_max is not None else gains.adaptive.n_c * float(phi_bar @ phi_bar)
+        s_max = (args.s_max if args.s_max is not None
+                 else gains.adaptive.n_c * float(phi_bar @ phi_bar))
         gains = st.synthesize_gains(gains.dt, k_max=args.k_max, s_min=args.excitation,
                                     s_max=s_max, base=gains,
                                     discretization=gains.observer.discretization)

@@ -82,17 +82,20 @@ def _gain_matrix(value) -> np.ndarray:
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise MetacalError(f"observer.L must be 3 numbers or a 3x3 nested list, got {value!r}") from None
+        raise MetacalError(f"observer.L must be 3 numbers or a 3x3 nested list, "
+                           f"got {value!r}") from None
     if arr.ndim == 0 or arr.shape == (3,):
         if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-            raise MetacalError(f"observer.L diagonal entries must be positive and finite, got {value!r}")
+            raise MetacalError(f"observer.L diagonal entries must be positive and finite, "
+                               f"got {value!r}")
         mat = np.diag(np.broadcast_to(arr, (3,)))
     elif arr.shape == (3, 3):
         if not np.all(np.isfinite(arr)):
             raise MetacalError("observer.L entries must be finite")
         mat = arr.copy()
     else:
-        raise MetacalError(f"observer.L must be 3 numbers or a 3x3 nested list, got shape {arr.shape}")
+        raise MetacalError(f"observer.L must be 3 numbers or a 3x3 nested list, "
+                           f"got shape {arr.shape}")
     mat.setflags(write=False)
     return mat
 
@@ -153,7 +156,8 @@ class AdaptiveGains:
 
     def __post_init__(self):
         if isinstance(self.P, list | tuple | np.ndarray):
-            p = tuple(_finite("adaptive.P", v) for v in np.asarray(self.P, dtype=object).reshape(-1))
+            flat = np.asarray(self.P, dtype=object).reshape(-1)
+            p = tuple(_finite("adaptive.P", v) for v in flat)
             if len(p) == 0 or len(p) % 3:
                 raise MetacalError(f"adaptive.P list must have length 3k (k >= 1), got {len(p)}")
             if min(p) <= 0:
@@ -174,7 +178,8 @@ class AdaptiveGains:
             object.__setattr__(self, key, v)
         tm = _number("adaptive.theta_max", self.theta_max)
         if tm <= 0:
-            raise MetacalError(f"adaptive.theta_max must be positive (inf = no projection), got {tm}")
+            raise MetacalError(f"adaptive.theta_max must be positive (inf = no projection), "
+                               f"got {tm}")
         object.__setattr__(self, "theta_max", tm)
 
     def P_matrix(self, n_theta: int) -> np.ndarray:

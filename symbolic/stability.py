@@ -29,6 +29,11 @@ With ``theta = theta*`` (``d = Phi theta* + gamma``) the middle terms are
   response sum ``sum_j ||A^j|| u`` (with a rigorous tail) is used when tighter. Euler with
   ``h lambda(L) >= 2`` is rejected here even though ``L > 0`` is stable in continuous time.
 
+The estimators of :mod:`metacal.symbolic.observers` update with the current sample
+(``d_hat_k = (I - K)(d_model_k + w_{k-1}) + K d_meas_k``); their error obeys
+``e_{k+1} = (I - K)(e_k + Delta d_model - Delta d) + K n_{k+1}``: the same contraction, and
+since ``||(I-K) x||_P <= rho ||x||_P`` the bounds below cover that timing too.
+
 With velocity-difference measurements ``d_meas_k`` is the mean of ``d`` over
 ``[t_k, t_{k+1}]``; read ``d_k`` as that mean (it differs from ``d(t_k)`` by ``<= h gdot / 2``).
 
@@ -95,9 +100,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from metacal.symbolic.gains import AdaptiveGains, Gains, ObserverGains
 
 from metacal import MetacalError
-from metacal.symbolic.gains import AdaptiveGains, Gains, ObserverGains
 
 _KAPPA_MAX = 1e4  # largest condition number allowed for a Lyapunov matrix
 
@@ -455,6 +460,9 @@ def network_bounds(weights: Sequence[tuple[np.ndarray, np.ndarray]], input_rate:
     """
     if not weights:
         raise MetacalError("network has no layers")
+    if output_activation not in ("tanh", "linear"):
+        raise MetacalError(f"output_activation must be 'tanh' or 'linear', "
+                           f"got {output_activation!r}")
     lip = 1.0 / float(np.min(np.asarray(input_scale, dtype=float)))
     hidden_bar = None
     for i, (W, b) in enumerate(weights):
@@ -469,9 +477,8 @@ def network_bounds(weights: Sequence[tuple[np.ndarray, np.ndarray]], input_rate:
             pre = np.full(W.shape[0], math.inf)
         else:
             pre = np.abs(W) @ hidden_bar + np.abs(b)
-        hidden_bar = pre if (last and output_activation == "linear") else np.minimum(np.tanh(pre), 1.0)
-    if output_activation not in ("tanh", "linear"):
-        raise MetacalError(f"output_activation must be 'tanh' or 'linear', got {output_activation!r}")
+        linear = last and output_activation == "linear"
+        hidden_bar = pre if linear else np.minimum(np.tanh(pre), 1.0)
     if not np.all(np.isfinite(hidden_bar)):
         raise MetacalError("a linear output layer on an unbounded input has no bound")
     return NetworkBounds(hidden_bar, lip, lip * float(input_rate))

@@ -1,10 +1,9 @@
 import numpy as np
 import pytest
 import scipy.linalg as sl
+from metacal.symbolic.gains import DEFAULT_GAINS, AdaptiveGains, Gains, ObserverGains, expm
 
 from metacal import MetacalError
-from metacal.symbolic.gains import (DEFAULT_GAINS, AdaptiveGains, Gains, ObserverGains,
-                                    expm)
 
 
 def test_defaults_match_schema():
@@ -19,7 +18,8 @@ def test_defaults_match_schema():
 
 def test_toml_round_trip(tmp_path):
     g = DEFAULT_GAINS.replace(
-        dt=0.01, observer=ObserverGains([[3.0, 1.0, 0.0], [0.0, 4.0, 0.0], [0.0, 0.0, 5.0]], "exact"),
+        dt=0.01,
+        observer=ObserverGains([[3.0, 1.0, 0.0], [0.0, 4.0, 0.0], [0.0, 0.0, 5.0]], "exact"),
         adaptive=AdaptiveGains(P=[1.0, 2.0, 3.0], n_c=5, leakage=0.1))
     path = tmp_path / "g.toml"
     g.save_toml(path)

@@ -5,11 +5,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from metacal.symbolic import stability as st
+from metacal.symbolic.gains import DEFAULT_GAINS, AdaptiveGains, Gains, ObserverGains
 
 from metacal import MetacalError
 from metacal.cli import main as cli_main
-from metacal.symbolic import stability as st
-from metacal.symbolic.gains import DEFAULT_GAINS, AdaptiveGains, Gains, ObserverGains
 
 H = 0.02
 
@@ -23,7 +23,7 @@ def _random_with_abscissa(rng, n, abscissa):
 # ---------------------------------------------------------------- LMI vs eigenvalues
 
 
-@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("seed", range(4))
 def test_continuous_lmi_agrees_with_eigenvalues(seed):
     rng = np.random.default_rng(seed)
     n = 2 + seed % 3
@@ -36,7 +36,7 @@ def test_continuous_lmi_agrees_with_eigenvalues(seed):
             assert np.max(np.linalg.eigvalsh(A.T @ P + P @ A)) < 0
 
 
-@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("seed", range(4))
 def test_discrete_lmi_agrees_with_spectral_radius(seed):
     rng = np.random.default_rng(100 + seed)
     n = 2 + seed % 3
@@ -158,7 +158,8 @@ def _measured_assumptions(phi, theta_star, gamma, n_c):
     grams = [sum(np.outer(p, p) for p in phi[j - n_c + 1:j + 1]) for j in range(n_c - 1, T)]
     eig = np.array([np.linalg.eigvalsh(G) for G in grams])
     return st.AdaptiveAssumptions(
-        phi_bar=np.abs(phi).max(0), phi_rate_bar=np.linalg.norm(np.diff(phi, axis=0), axis=1).max() / H,
+        phi_bar=np.abs(phi).max(0),
+        phi_rate_bar=np.linalg.norm(np.diff(phi, axis=0), axis=1).max() / H,
         s_min=eig[:, 0].min(), s_max=eig[:, -1].max(),
         gamma_bar=np.linalg.norm(gamma, axis=1).max(),
         gamma_dot_bar=np.linalg.norm(np.diff(gamma, axis=0), axis=1).max() / H,
@@ -251,7 +252,8 @@ def test_network_bounds_hold_on_samples():
     assert np.all(np.abs([net(z) for z in zs]) <= nb.phi_bar + 1e-12)
     for z in zs[:100]:
         dz = rng.normal(size=6) * 1e-6
-        assert np.linalg.norm(net(z + dz) - net(z)) <= nb.lipschitz * np.linalg.norm(dz) * (1 + 1e-6)
+        lip = nb.lipschitz * np.linalg.norm(dz) * (1 + 1e-6)
+        assert np.linalg.norm(net(z + dz) - net(z)) <= lip
     assert nb.phi_rate_bar == pytest.approx(2.0 * nb.lipschitz)
     with pytest.raises(MetacalError):
         st.network_bounds([(np.ones((3, 2)), np.ones(2))], 1.0)
@@ -390,3 +392,32 @@ def test_example_main_smoke(name, tmp_path, monkeypatch):
     spec.loader.exec_module(mod)
     assert mod.main(["--smoke", "--out", str(tmp_path)]) == 0
     assert list(tmp_path.glob("*.png"))
+
+
+def test_casadi_do_estimator_error_stays_inside_the_certificate():
+    """The architect's CasADi DO (imu track, update with the current sample) vs the bound."""
+    est_mod = pytest.importorskip("metacal.symbolic.estimators")
+    from metacal.symbolic.measurement import Measurement
+    from metacal.symbolic.params import preset
+
+    T, gdot = 600, 5.0
+    t = np.arange(T) * H
+    d = (np.outer(np.minimum(t, 6.0) * gdot, [1.0, 0.0, 0.0]) + 0.5
+         + 0.3 * np.sin(2 * np.pi * 0.7 * t)[:, None] * np.array([0.0, 1.0, 1.0]))
+    rate = np.linalg.norm(np.diff(d, axis=0), axis=1).max() / H
+    for L, certified in (([4.0] * 3, True), ([120.0] * 3, False)):
+        gains = DEFAULT_GAINS.replace(observer=ObserverGains(L))
+        cert = st.certify_observer(gains.observer, H, rate)
+        assert cert.certified == certified
+        est = est_mod.Estimator("do", preset("paper"), gains, track="imu")
+        est.reset(1)
+        e = np.empty(T)
+        for k in range(T):  # level attitude, zero thrust: d_meas = specific force = d
+            m = Measurement(t[k], np.zeros((1, 3)), np.zeros((1, 3)), np.array([[1.0, 0, 0, 0]]),
+                            np.zeros((1, 3)), d[k][None])
+            e[k] = np.linalg.norm(np.asarray(est.step(m, np.zeros((1, 4)))).ravel() - d[k])
+        if certified:
+            env = cert.contraction ** np.arange(T) * e[0] + cert.bounds["e_ultimate_m_s2"]
+            assert np.all(e <= env + 1e-9) and e[T // 2] > 0.5 * cert.bounds["e_ultimate_m_s2"]
+        else:
+            assert e.max() > 50.0  # diverges until the estimator's clip

@@ -17,6 +17,7 @@ from metacal import MetacalError, __version__
 # name -> (module, one-line help). Modules are imported only when their command runs,
 # so ``metacal simulate`` never imports torch.
 COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("metacal.sim.demo", "the main job: Table I, push-rod forces, report (shipped model)"),
     "simulate": ("metacal.sim.cli_simulate", "closed-loop simulation of one scenario"),
     "estimate": ("metacal.sim.cli_estimate", "run an estimator over a flight log"),
     "bench": ("metacal.sim.cli_bench", "benchmarks: print figures, write results.json"),

@@ -35,14 +35,15 @@ from metacal.symbolic.gains import DEFAULT_GAINS, Gains
 
 GRID_LEVELS = ("full", "coarse")
 _L = (1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 48.0)          # observer bandwidth, 1/s (h L < 1)
-_P = (0.03, 0.1, 0.3, 1.0, 3.0, 10.0)                 # adaptation gain
+_P = (0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0)                # adaptation gain
 GRIDS: dict[str, dict[str, tuple]] = {
     "none": {},
     "hold": {},
     "mean-n": {"n_c": (2, 4, 8, 16, 32)},
     "do": {"L": _L},
     "vanilla-nn": {"L": _L},
-    "l1": {"a_s": (-2.0, -5.0, -10.0, -20.0, -40.0), "cutoff": (2.0, 5.0, 10.0, 20.0, 40.0)},
+    "l1": {"a_s": (-1.0, -2.0, -5.0, -10.0, -20.0, -40.0),
+           "cutoff": (1.0, 2.0, 5.0, 10.0, 20.0, 40.0)},
     "meta-adapt": {"P": _P, "n_c": (5, 20)},
     "meta-adapt-fc": {"P": _P, "n_c": (5, 20), "L": (2.0, 4.0, 8.0, 16.0, 32.0)},
     "meta-ls-fc": {"lam": (0.01, 0.1, 1.0), "forgetting": (0.9, 0.95, 0.98, 0.995),
@@ -126,10 +127,12 @@ class TuningResult:
     best_score: float
     seeds: tuple
     table: list = field(default_factory=list)   # [{"values": {...}, "score": float}]
+    at_edge: tuple = ()                          # tuned gains whose best value is a grid end
 
     def to_dict(self) -> dict:
         return {"method": self.method, "best": self.best_values, "best_score": self.best_score,
                 "seeds": list(self.seeds), "score": "mean estimation RMSE (m/s^2) over seeds",
+                "at_grid_edge": list(self.at_edge),
                 "candidates": self.table}
 
 
@@ -160,5 +163,8 @@ def tune(method: str, make_estimator, run_batch, seeds, base: Gains = DEFAULT_GA
     best = int(np.argmin(scores))
     table = [{"values": v, "score": float(s) if np.isfinite(s) else None}
              for (v, _), s in zip(cands, scores)]
+    spec = GRIDS[method]
+    edge = tuple(k for k, v in cands[best][0].items()
+                 if len(spec[k]) > 1 and v in (spec[k][0], spec[k][-1]))
     return TuningResult(method, cands[best][0], cands[best][1], float(scores[best]), seeds,
-                        table)
+                        table, edge)

@@ -111,7 +111,8 @@ def select_gains(method: str, models: Models, track: str, run_batch, *, source: 
     n = len(res.table)
     if n > 1:
         log(f"  tuned {method:14s} {n:3d} candidates in {time.perf_counter() - t0:5.1f} s: "
-            f"{res.best_values} (score {res.best_score:.3f})")
+            f"{res.best_values} (score {res.best_score:.3f})"
+            + (f" [at grid edge: {', '.join(res.at_edge)}]" if res.at_edge else ""))
     return res.best, {"source": f"tuned ({grid} grid)", "values": res.best_values,
                       "tuning": res.to_dict()}
 

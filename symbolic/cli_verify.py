@@ -40,7 +40,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a.add_argument("--phi-rate", type=float, default=1.0, metavar="X",
                    help="bound on ||phi_dot|| without --model, 1/s [1]")
     a.add_argument("--input-rate", type=float, default=10.0, metavar="X",
-                   help="with --model: bound on ||z_dot|| of the network input, units/s [10]")
+                   help="with --model: bound on the rate of one window sample ||s_dot|| "
+                        "(acceleration for a velocity window, m/s^2) [10]")
     a.add_argument("--excitation", type=float, default=1.0, metavar="S_MIN",
                    help="assumed excitation: sum_i phi_i phi_i^T >= S_MIN I over the buffer [1]")
     a.add_argument("--s-max", type=float, metavar="X",
@@ -75,25 +76,29 @@ def _check_nonneg(args) -> None:
         raise MetacalError(f"--dt must be positive, got {args.dt}")
 
 
-def load_model_bounds(model_dir: str | Path, input_rate: float) -> st.NetworkBounds:
-    """Feature bounds from a trained artifact directory (needs metacal.symbolic.representation)."""
+def load_model_bounds(model_dir: str | Path, signal_rate: float) -> st.NetworkBounds:
+    """Feature bounds of a trained artifact (validated by ``load_representation``).
+
+    ``signal_rate``: bound on ``||s_dot||`` of one window sample (e.g. acceleration, m/s^2,
+    for a velocity window); the window of ``M + 1`` samples moves at most
+    ``sqrt(M + 1) signal_rate`` and the network sees ``(z - x_mean) / x_std``.
+    """
     try:
-        from metacal.symbolic import representation  # noqa: F401
+        from metacal.symbolic import representation as rp
     except ImportError:
-        raise MetacalError("--model: loading trained artifacts is not available yet "
+        raise MetacalError("--model: loading trained artifacts is not available "
                            "(metacal.symbolic.representation is missing)") from None
-    path = Path(model_dir) / "weights.npz"
-    if not path.is_file():
-        raise MetacalError(f"--model: {path} not found")
-    try:
-        data = np.load(path)
-    except (OSError, ValueError) as exc:
-        raise MetacalError(f"--model: cannot read {path} ({exc})") from None
-    ws = sorted((k for k in data.files if k.startswith("W")), key=lambda s: int(s[1:] or 0))
-    if not ws:
-        raise MetacalError(f"--model: {path} has no W0, b0, ... arrays")
-    layers = [(data[w], data["b" + w[1:]]) for w in ws]
-    return st.network_bounds(layers, input_rate)
+    rep = rp.load_representation(model_dir)
+    arch = rep.meta["architecture"]
+    if arch["activation"] != "tanh":
+        raise MetacalError(f"--model: feature bounds need tanh hidden layers, "
+                           f"got {arch['activation']!r}")
+    with np.load(Path(model_dir) / "weights.npz", allow_pickle=False) as f:
+        w = {k: np.asarray(f[k], dtype=float) for k in f.files}
+    layers = [(w[f"W{i}"], w[f"b{i}"]) for i in range(rp.n_layers(w))]
+    return st.network_bounds(layers, math.sqrt(rep.history + 1) * signal_rate,
+                             output_activation=arch["output_activation"],
+                             input_scale=w["x_std"])
 
 
 def run(args) -> int:

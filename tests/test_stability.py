@@ -337,15 +337,28 @@ def test_cli_bad_input_is_one_line_exit_2(capsys, tmp_path, argv, match):
     assert code == 2 and match in err and err.count("\n") == 1
 
 
-def test_cli_model_without_representation_is_a_clear_error(capsys, tmp_path):
-    try:
-        import metacal.symbolic.representation  # noqa: F401
-    except ImportError:
-        code, _, err = _cli(capsys, "--model", str(tmp_path))
-        assert code == 2 and "not available" in err
-    else:
-        code, _, err = _cli(capsys, "--model", str(tmp_path / "missing"))
-        assert code == 2 and "not found" in err
+def test_cli_model_bounds_from_artifact(capsys, tmp_path):
+    rp = pytest.importorskip("metacal.symbolic.representation")
+    code, _, err = _cli(capsys, "--model", str(tmp_path / "missing"))
+    assert code == 2 and "not found" in err
+    rng = np.random.default_rng(5)
+    n_z, k = 6, 2  # velocity window, M = 1
+    weights = {"W0": rng.normal(size=(8, n_z)) * 0.3, "b0": rng.normal(size=8) * 0.1,
+               "W1": rng.normal(size=(k, 8)) * 0.3, "b1": rng.normal(size=k) * 0.1,
+               "x_mean": np.zeros(n_z), "x_std": np.full(n_z, 2.0)}
+    meta = {"kind": "phi", "signals": ["v"], "history": 1, "k": k,
+            "architecture": {"activation": "tanh", "output_activation": "tanh",
+                             "layers": [n_z, 8, k]}}
+    rp.save_artifact(tmp_path / "model", weights, meta, rp.build_phi(weights))
+    code, out, err = _cli(capsys, "--model", str(tmp_path / "model"), "--json",
+                          "--input-rate", "5.0")
+    assert code in (0, 1), err
+    a = json.loads(out)["assumptions"]["adaptive"]
+    nb = st.network_bounds([(weights["W0"], weights["b0"]), (weights["W1"], weights["b1"])],
+                           math.sqrt(2) * 5.0, input_scale=2.0)
+    assert a["phi_bar"] == pytest.approx(nb.phi_bar.tolist())
+    assert a["phi_rate_bar_1_s"] == pytest.approx(nb.phi_rate_bar)
+    assert max(a["phi_bar"]) < 1.0
 
 
 def test_cli_synthesize_writes_certified_gains(capsys, tmp_path):

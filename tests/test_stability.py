@@ -210,10 +210,11 @@ def test_default_gains_adaptive_verdict_matches_the_euler_limit():
     a = st.AdaptiveAssumptions(phi_bar=np.ones(3), phi_rate_bar=1.0, s_min=1.0, gamma_bar=0.5,
                                gamma_dot_bar=5.0, theta_dot_bar=0.1)
     # P = 4, n_c = 10, k = 3: h P s_max = 0.02 * 4 * 30 = 2.4 > 2
-    c = st.certify_adaptive(DEFAULT_GAINS, a, joint_lmi=False)
+    bad = DEFAULT_GAINS.replace(adaptive=AdaptiveGains(P=4.0))
+    c = st.certify_adaptive(bad, a, joint_lmi=False)
     assert not c.certified and c.contraction == pytest.approx(1.4)
-    ok = DEFAULT_GAINS.replace(adaptive=AdaptiveGains(P=3.0))
-    assert st.certify_adaptive(ok, a, joint_lmi=False).certified
+    # the defaults (P = 2: h P s_max = 1.2) are certified
+    assert st.certify_adaptive(DEFAULT_GAINS, a, joint_lmi=False).certified
 
 
 def test_joint_lmi_general_gain_matches_block_triangular_eigenvalues():

@@ -9,7 +9,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-
 from metacal.sim.plots import _plt, _save, plot_estimates
 
 LABELS = {"none": "none (no estimator)", "hold": "hold last d_meas", "mean-n": "mean of last n",
@@ -169,8 +168,9 @@ def reproduction_markdown(res: dict) -> str:
             notes.append(f"{name}: {r['status']}.")
     do = m.get("do", {})
     if do.get("estimation_rmse_paper") is not None:
-        notes.append(f"The first-order DO with the paper's L = 2: {do['estimation_rmse_paper']:.3f} "
-                     f"vs {PAPER_TABLE1['do'][0]:.3f} in the paper.")
+        notes.append(f"The first-order DO with the paper's L = 2: "
+                     f"{do['estimation_rmse_paper']:.3f} vs {PAPER_TABLE1['do'][0]:.3f} "
+                     f"in the paper.")
     dur = res["config"]["duration"]
     if abs(dur - 7.5) > 1e-9:
         notes.append(f"Our run lasts {dur:g} s; the paper's Table I is one 7.5 s period, "

@@ -28,10 +28,10 @@ import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
-
-from metacal import MetacalError
 from metacal.sim import metrics
 from metacal.symbolic.gains import DEFAULT_GAINS, Gains
+
+from metacal import MetacalError
 
 GRID_LEVELS = ("full", "coarse")
 _L = (1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 48.0)          # observer bandwidth, 1/s (h L < 1)

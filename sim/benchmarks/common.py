@@ -12,11 +12,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-
-from metacal import MetacalError
 from metacal.sim import tuning
 from metacal.symbolic.estimators import Estimator
 from metacal.symbolic.gains import DEFAULT_GAINS, Gains
+
+from metacal import MetacalError
 
 METHODS = ("none", "hold", "mean-n", "do", "vanilla-nn", "l1", "meta-adapt", "meta-adapt-fc",
            "meta-ls-fc")

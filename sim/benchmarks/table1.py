@@ -36,13 +36,13 @@ import time
 from pathlib import Path
 
 import numpy as np
-
-from metacal import MetacalError
-from metacal.io import save_json, save_text
 from metacal.sim import metrics, scenarios
 from metacal.sim.benchmarks import common
 from metacal.sim.runner import RunConfig, run_closed_loop
 from metacal.sim.sensors import TRACKS, SensorConfig, Sensors
+
+from metacal import MetacalError
+from metacal.io import save_json, save_text
 
 DEFAULT_DURATION = 22.5
 
@@ -70,7 +70,8 @@ class _Runner:
     """Runs batches of the lemniscate scenario (one rollout per seed / gain set)."""
 
     def __init__(self, params, track: str, duration: float, controller: str):
-        self.params, self.track, self.duration, self.controller = params, track, duration, controller
+        self.params, self.track, self.duration = params, track, duration
+        self.controller = controller
         self._ctrl = {}
 
     def _controller(self, name, cfg, traj):

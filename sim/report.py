@@ -193,7 +193,7 @@ def table1_report(res: dict, figures: bool = True, prefix: str = "") -> str:
     return "\n".join(parts)
 
 
-def protocol_text(cfg: dict) -> str:
+def protocol_text(cfg: dict, runs: str | None = None) -> str:
     src = cfg["gains_source"]
     gains = (f"Gains: tuned by one procedure for every method (metacal.sim.tuning): a grid over "
              f"each method's own gains ({cfg['grid']} grid), every candidate run as one batch on "
@@ -201,10 +201,11 @@ def protocol_text(cfg: dict) -> str:
              f"by {cfg['tuning_score']}; saved in gains/*.toml, the full record in tuning.json."
              if src == "tuned" else
              "Gains: the authors' settings (REFERENCE.md section 4), not tuned.")
+    runs = runs or ("estimation figures from the estimation run (no feed-forward, same path "
+                    "for all), tracking figures from the control run (d_hat fed forward)")
     return (f"\nProtocol: every estimator receives the same {cfg['sensing']} measurement stream "
-            f"and starts from d_hat = 0; estimation figures from the estimation run (no "
-            f"feed-forward, same path for all), tracking figures from the control run (d_hat "
-            f"fed forward); evaluation seeds {cfg['seeds'][0]}..{cfg['seeds'][-1]}; "
+            f"and starts from d_hat = 0; {runs}; "
+            f"evaluation seeds {cfg['seeds'][0]}..{cfg['seeds'][-1]}; "
             f"RMSE = {cfg['metrics']['rmse']}, ± = {cfg['metrics']['std']}. {gains}\n")
 
 
@@ -291,8 +292,7 @@ def push_report(res: dict, figures: bool = True, prefix: str = "") -> str:
              "their unfair sensing) are shown for orientation only.\n"]
     if figures:
         parts.append(f"\n![push estimates]({prefix}push_estimates.png)\n")
-    parts.append(protocol_text({**cfg, "metrics": cfg["metrics"]}).replace(
-        "tracking figures from the control run (d_hat fed forward)", "estimation only"))
+    parts.append(protocol_text(cfg, "estimation only (no feed-forward)"))
     return "\n".join(parts)
 
 

@@ -11,7 +11,7 @@ Runs, with the shipped representation (``models/default``) and drag model (``mod
 
 then writes ``DIR/report.md`` (tables, figures, goal check, protocol) and prints the table.
 
-Settings: full -- table1 10 seeds, 22.5 s; push 5 seeds, 42 s; 2 tuning seeds, full grids.
+Settings: full -- table1 10 seeds, 22.5 s; push 10 seeds, 42 s; 2 tuning seeds, full grids.
 ``--quick`` -- table1 3 seeds, 7.5 s; push 2 seeds, 21 s; 1 tuning seed, coarse grids.
 """
 
@@ -23,7 +23,7 @@ from pathlib import Path
 from metacal.io import save_text
 
 FULL = {"table1": {"seeds": 10, "tuning_seeds": 2, "duration": 22.5, "grid": "full"},
-        "push": {"seeds": 5, "tuning_seeds": 2, "duration": 42.0, "grid": "full"},
+        "push": {"seeds": 10, "tuning_seeds": 2, "duration": 42.0, "grid": "full"},
         "reproduction": {"seeds": 3, "duration": 7.5}}
 QUICK = {"table1": {"seeds": 3, "tuning_seeds": 1, "duration": 7.5, "grid": "coarse"},
          "push": {"seeds": 2, "tuning_seeds": 1, "duration": 21.0, "grid": "coarse"},

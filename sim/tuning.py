@@ -35,7 +35,8 @@ from metacal import MetacalError
 
 GRID_LEVELS = ("full", "coarse")
 _L = (1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 48.0)          # observer bandwidth, 1/s (h L < 1)
-_P = (0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0)                # adaptation gain
+_P = (0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0)     # adaptation gain
+_NC = (2, 5, 20)                                      # concurrent-learning buffer, samples
 GRIDS: dict[str, dict[str, tuple]] = {
     "none": {},
     "hold": {},
@@ -44,10 +45,10 @@ GRIDS: dict[str, dict[str, tuple]] = {
     "vanilla-nn": {"L": _L},
     "l1": {"a_s": (-1.0, -2.0, -5.0, -10.0, -20.0, -40.0),
            "cutoff": (1.0, 2.0, 5.0, 10.0, 20.0, 40.0)},
-    "meta-adapt": {"P": _P, "n_c": (5, 20)},
-    "meta-adapt-fc": {"P": _P, "n_c": (5, 20), "L": (2.0, 4.0, 8.0, 16.0, 32.0)},
-    "meta-ls-fc": {"lam": (0.01, 0.1, 1.0), "forgetting": (0.9, 0.95, 0.98, 0.995),
-                   "L": (2.0, 4.0, 8.0, 16.0, 32.0)},
+    "meta-adapt": {"P": _P, "n_c": _NC},
+    "meta-adapt-fc": {"P": _P, "n_c": _NC, "L": _L},
+    "meta-ls-fc": {"lam": (0.001, 0.01, 0.1, 1.0), "forgetting": (0.8, 0.9, 0.95, 0.98, 0.995),
+                   "L": _L},
     "meta-ls-window": {"lam": (0.01, 0.1, 1.0), "n_c": (10, 30), "L": (2.0, 8.0, 32.0)},
 }
 

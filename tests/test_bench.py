@@ -105,17 +105,18 @@ def test_tune_picks_lowest_score_and_batches_by_buffer_length():
     def run_batch(est, gains_list, seeds):
         calls.append((est["n_c"], len(gains_list)))
         assert all(g.adaptive.n_c == est["n_c"] for g in gains_list)
-        err = np.array([abs(np.log(g.adaptive.P / 0.3)) + 0.01 * g.adaptive.n_c + 0.1 * s / 1e4
-                        for g, s in zip(gains_list, seeds)])
+        err = np.array([abs(np.log(g.adaptive.P / 0.3)) + 0.01 * abs(g.adaptive.n_c - 5)
+                        + 0.1 * s / 1e4 for g, s in zip(gains_list, seeds)])
         d = np.zeros((len(gains_list), 5, 3))
         return _FakeLog(d_hat=d + err[:, None, None], d_true=d)
 
     res = tuning.tune("meta-adapt", make, run_batch, seeds=[10000, 10001])
     assert res.best_values == {"P": 0.3, "n_c": 5}
-    assert sorted(calls) == [(5, 14), (20, 14)]        # 7 P values x 2 seeds per n_c group
-    assert res.at_edge == ("n_c",)
+    n_p = len(tuning.GRIDS["meta-adapt"]["P"])
+    assert sorted(calls) == [(n, 2 * n_p) for n in tuning.GRIDS["meta-adapt"]["n_c"]]
+    assert res.at_edge == ()
     d = res.to_dict()
-    assert d["best"] == res.best_values and len(d["candidates"]) == 14
+    assert d["best"] == res.best_values and len(d["candidates"]) == len(calls) * n_p
 
 
 # ---------------------------------------------------------------------------- push force

@@ -24,7 +24,7 @@ from metacal.io import save_text
 
 FULL = {"table1": {"seeds": 10, "tuning_seeds": 2, "duration": 22.5, "grid": "full"},
         "push": {"seeds": 10, "tuning_seeds": 2, "duration": 42.0, "grid": "full"},
-        "reproduction": {"seeds": 3, "duration": 7.5}}
+        "reproduction": {"seeds": 1, "duration": 7.5}}   # ideal sensing: deterministic
 QUICK = {"table1": {"seeds": 3, "tuning_seeds": 1, "duration": 7.5, "grid": "coarse"},
          "push": {"seeds": 2, "tuning_seeds": 1, "duration": 21.0, "grid": "coarse"},
          "reproduction": None}

@@ -22,6 +22,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "estimate": ("metacal.sim.cli_estimate", "run an estimator over a flight log"),
     "bench": ("metacal.sim.cli_bench", "benchmarks: print figures, write results.json"),
     "datagen": ("metacal.sim.cli_datagen", "domain-randomized training data -> dataset .npz"),
+    "train": ("metacal.training.cli_train", "meta-learn the representation -> artifact dir"),
+    "evaluate": ("metacal.training.cli_evaluate", "offline query MSE vs trivial predictors"),
     "verify": ("metacal.symbolic.cli_verify", "certify estimator gains (Lyapunov/LMI)"),
 }
 

@@ -10,6 +10,8 @@ TARGETS: dict[str, str] = {
     "mpc": "metacal.sim.benchmarks.mpc",
     "table1": "metacal.sim.benchmarks.table1",
     "push": "metacal.sim.benchmarks.push",
+    "datagen": "metacal.sim.benchmarks.datagen",
+    "train": "metacal.sim.benchmarks.train",
 }
 
 

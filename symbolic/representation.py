@@ -56,6 +56,16 @@ THETA_ORDER = "axis-major: theta[0:k] -> d_x, theta[k:2k] -> d_y, theta[2k:3k] -
 ACTIVATIONS = ("tanh", "linear")
 
 
+def default_model_dir() -> Path:
+    """The shipped default representation (``models/default`` of the repository)."""
+    return Path(__file__).resolve().parents[1] / "models" / "default"
+
+
+def default_drag_dir() -> Path:
+    """The shipped default drag model (``models/drag``)."""
+    return Path(__file__).resolve().parents[1] / "models" / "drag"
+
+
 def signal_dim(signals) -> int:
     unknown = [s for s in signals if s not in SIGNALS]
     if unknown or not signals:
@@ -176,7 +186,7 @@ class Representation:
         axis (e.g. ``(B, 3)`` or ``(T, 3)``), or CasADi column vectors (returns a column)."""
         parts = []
         for name in self.signals:
-            val = meas[name] if isinstance(meas, dict) else getattr(meas, name, None)
+            val = meas.get(name) if isinstance(meas, dict) else getattr(meas, name, None)
             if val is None:
                 raise MetacalError(f"representation needs signal {name!r}, which is missing")
             parts.append(val)

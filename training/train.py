@@ -164,7 +164,8 @@ def train(cfg: TrainConfig, data_path, val_path=None, out=None, resume: bool = F
     ckpt = out / "checkpoint.pt" if out is not None else None
     if resume and ckpt is not None and ckpt.is_file():
         saved = torch.load(ckpt, weights_only=False)
-        if saved.get("config") != cfg.to_dict():
+        same = {k: v for k, v in cfg.to_dict().items() if k != "epochs"}
+        if {k: v for k, v in saved.get("config", {}).items() if k != "epochs"} != same:
             raise MetacalError(f"{ckpt}: checkpoint was made with a different training config")
         net.load_state_dict(saved["net"])
         opt.load_state_dict(saved["opt"])

@@ -1,0 +1,72 @@
+"""``metacal train``: meta-learn the representation (or, with ``--drag``, the vanilla-nn drag
+model) from a dataset and write the artifact directory (DESIGN.md section 4)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from metacal.sim.cli_simulate import nonneg_int, positive_float
+
+
+def _ints(text: str) -> tuple:
+    try:
+        vals = tuple(int(v) for v in text.split(",") if v)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a comma-separated list of integers: {text!r}"
+                                         ) from None
+    if not vals or min(vals) < 1:
+        raise argparse.ArgumentTypeError(f"sizes must be >= 1, got {text!r}")
+    return vals
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--data", type=Path, required=True, help="training dataset .npz")
+    p.add_argument("--val", type=Path, default=None,
+                   help="validation dataset .npz (default: 10 %% of the training rollouts)")
+    p.add_argument("--history", type=nonneg_int, default=3, help="window M (default 3)")
+    p.add_argument("--support", type=nonneg_int, default=10, help="support N (default 10)")
+    p.add_argument("--horizon", type=nonneg_int, default=0, help="query horizon H (default 0)")
+    p.add_argument("--epochs", type=nonneg_int, default=None)
+    p.add_argument("--seed", type=nonneg_int, default=0)
+    p.add_argument("--signals", default="v",
+                   help="comma-separated input signals: p, v, q, omega, accel (default v)")
+    p.add_argument("--hidden", type=_ints, default=None, help="hidden sizes, e.g. 32,32")
+    p.add_argument("--k", type=nonneg_int, default=3, help="basis size (default 3)")
+    p.add_argument("--loss", default="l1", choices=("l1", "mse"))
+    p.add_argument("--lr", type=positive_float, default=None)
+    p.add_argument("--stride", type=nonneg_int, default=2, help="segment stride (default 2)")
+    p.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.pt")
+    p.add_argument("--drag", action="store_true",
+                   help="train the state->disturbance drag model (vanilla-nn) instead")
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--out", type=Path, required=True, help="artifact directory")
+
+
+def run(args) -> int:
+    import torch
+
+    from metacal.training.drag import DragConfig, train_drag
+    from metacal.training.train import TrainConfig, train
+
+    torch.set_num_threads(1)
+    opt = {k: v for k, v in (("epochs", args.epochs), ("hidden", args.hidden), ("lr", args.lr))
+           if v is not None}
+    if args.drag:
+        res = train_drag(DragConfig(seed=args.seed, **opt), args.data, args.out,
+                         progress=not args.no_progress)
+        m = res["meta"]["metrics"]
+        print(f"drag model: val MSE {m['val_mse']:.4f} (zero predictor {m['zero_mse']:.4f}) "
+              f"in {res['seconds']:.1f} s -> {args.out}")
+        return 0
+    cfg = TrainConfig(signals=tuple(s.strip() for s in args.signals.split(",") if s.strip()),
+                      history=args.history, support=args.support, horizon=args.horizon,
+                      stride=args.stride, k=args.k, loss=args.loss, seed=args.seed, **opt)
+    res = train(cfg, args.data, args.val, args.out, resume=args.resume,
+                progress=not args.no_progress)
+    m, t = res["meta"]["metrics"]["val"], res["meta"]["training"]
+    print(f"train M={cfg.history} N={cfg.support} H={cfg.horizon}: best epoch "
+          f"{t['best_epoch']}/{t['epochs_run']} in {res['seconds']:.1f} s; validation query MSE "
+          f"model {m['model_mse']:.4f}, hold {m['hold_mse']:.4f}, mean-N {m['mean_n_mse']:.4f} "
+          f"-> {args.out}")
+    return 0

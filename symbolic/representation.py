@@ -138,7 +138,8 @@ def build_drag_model(weights: dict, name: str = "drag_model") -> ca.Function:
 
 
 def blockdiag_phi(phi):
-    """``blockdiag(phi^T, phi^T, phi^T)``: casadi (k,) -> (3, 3k); numpy (..., k) -> (..., 3, 3k)."""
+    """``blockdiag(phi^T, phi^T, phi^T)``: casadi (k,) -> (3, 3k); numpy (..., k) -> (..., 3, 3k).
+    """
     if isinstance(phi, ca.SX | ca.MX | ca.DM):
         row = ca.reshape(phi, 1, phi.numel())
         return ca.diagcat(row, row, row)

@@ -9,7 +9,7 @@ import torch
 from metacal import MetacalError
 from metacal.cli import main as cli_main
 from metacal.sim import datagen
-from metacal.sim.datagen import load_dataset, preset_config
+from metacal.sim.datagen import preset_config
 from metacal.symbolic import representation as rep
 from metacal.symbolic import window
 from metacal.training import dataset as ds

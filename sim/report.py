@@ -171,6 +171,16 @@ def reproduction_markdown(res: dict) -> str:
         notes.append(f"The first-order DO with the paper's L = 2: "
                      f"{do['estimation_rmse_paper']:.3f} vs {PAPER_TABLE1['do'][0]:.3f} "
                      f"in the paper.")
+    ratios = [f"{n} {r['estimation_rmse_paper'] / PAPER_TABLE1[n][0]:.2f}"
+              for n, r in m.items() if n in PAPER_TABLE1 and PAPER_TABLE1[n][0]
+              and r.get("estimation_rmse_paper") is not None]
+    if ratios:
+        notes.append("Ratio of our estimation figure to the paper's: " + ", ".join(ratios) + ".")
+    notes.append("Differences to expect: here every method gets the same exact stream (the DO "
+                 "in accelerometer form), whereas the paper gave the baselines velocity only "
+                 "and its Meta-* methods the exact acceleration (REFERENCE.md 8.2); our "
+                 "meta-ls-fc is recursive least squares with forgetting, not a per-step window "
+                 "solve; our representation is not the authors'.")
     dur = res["config"]["duration"]
     if abs(dur - 7.5) > 1e-9:
         notes.append(f"Our run lasts {dur:g} s; the paper's Table I is one 7.5 s period, "

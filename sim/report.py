@@ -118,7 +118,21 @@ def table1_markdown(res: dict) -> str:
         rows.append(f"| {name} | {_pm(r['estimation_rmse'])} | "
                     f"{_fmt(r.get('estimation_rmse_paper'))} | {trk} | "
                     f"{_fmt(r.get('tracking_rmse_paper'), 4)} | {g} |")
-    return head + "\n".join(rows) + "\n\n" + goal_text(res["goal"]) + "\n"
+    return head + "\n".join(rows) + "\n\n" + goal_text(res["goal"]) + "\n" + fit_text(res)
+
+
+def fit_text(res: dict) -> str:
+    fit = res.get("representation_fit")
+    if not fit:
+        return ""
+    return (f"\nRepresentation check (oracle, seed 0 of the estimation run): one least-squares "
+            f"theta explains the true disturbance (RMS {fit['d_true_rms']:.2f} m/s²) up to a "
+            f"residual of {fit['phi_residual_rmse']:.3f} m/s² with the shipped basis phi, "
+            f"{fit['phi_plus_constant_residual_rmse']:.3f} with phi plus a constant, and "
+            f"{fit['reference_v_constant_residual_rmse']:.3f} with the reference basis "
+            f"[v, 1]. A basis that cannot express this disturbance leaves the adaptive laws "
+            f"to track it through fast theta changes, which the tuning then trades against "
+            f"noise.\n")
 
 
 def reproduction_markdown(res: dict) -> str:

@@ -183,6 +183,8 @@ def test_table1_smoke_schema_and_files(tmp_path):
     assert m["vanilla-nn"]["estimation_rmse"]["mean"] is None
     assert m["none"]["estimation_rmse"]["mean"] > m["do"]["estimation_rmse"]["mean"]
     assert m["meta-adapt-fc"]["status"] == "ok"
+    fit = res["representation_fit"]
+    assert 0 <= fit["phi_plus_constant_residual_rmse"] <= fit["d_true_rms"] + 1e-9
     on_disk = json.loads((tmp_path / "results.json").read_text())
     assert on_disk["methods"].keys() == m.keys()
     assert on_disk["config"]["seeds"] == [0, 1]

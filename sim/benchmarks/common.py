@@ -135,3 +135,34 @@ def parse_methods(text: str | None) -> tuple:
         raise MetacalError(f"unknown method(s) {', '.join(bad)}; choose from "
                            f"{', '.join(ESTIMATOR_NAMES)}")
     return names
+
+
+def representation_fit(rep, log, b: int = 0) -> dict:
+    """Oracle diagnostic: how well can ``d = Phi(z) theta`` with ONE theta per run explain the
+    true disturbance of rollout ``b`` of ``log``? Least squares of ``d_true`` on the features
+    of the measured windows (built as the estimators build them: filled with the first
+    sample, newest last), per axis; compared with a reference basis ``[v, 1]`` (linear in
+    velocity plus a constant). Residual RMSE in m/s^2 (per-axis RMSE). Uses the truth, so it
+    is a diagnostic of the representation, not an estimator."""
+    from metacal.symbolic import window
+
+    fl = log.flight_log(b)
+    s = rep.sample(fl)                                   # (T, signal_dim)
+    z = window.fill(s[0], rep.window_length)
+    Z = []
+    for k in range(s.shape[0]):
+        z = window.push(z, s[k])
+        Z.append(z)
+    phi = rep.features(np.stack(Z))
+    d = fl["d_true"]
+
+    def resid(F):
+        th, *_ = np.linalg.lstsq(F, d, rcond=None)
+        return float(np.sqrt(np.mean((d - F @ th) ** 2)))
+
+    ones = np.ones((d.shape[0], 1))
+    return {"phi_residual_rmse": resid(phi),
+            "phi_plus_constant_residual_rmse": resid(np.hstack([phi, ones])),
+            "reference_v_constant_residual_rmse": resid(np.hstack([fl["v"], ones])),
+            "d_true_rms": float(np.sqrt(np.mean(d**2))),
+            "note": "one least-squares theta per run on the true disturbance (oracle)"}

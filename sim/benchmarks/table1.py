@@ -158,7 +158,7 @@ def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFA
                          controller=controller)
         row = {"status": "ok", **_metrics_est(log_est)}
         if method == "none":
-            log_ctl = log_est                  # nothing to feed forward
+            log_ctl = fit_log = log_est        # nothing to feed forward
         else:
             try:
                 log_ctl = runner(est, [gains] * seeds, eval_seeds, feedforward=True,
@@ -196,7 +196,11 @@ def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFA
                           "std": "sample std over seeds (ddof=1)",
                           "paper": "mean_t ||e_t|| / sqrt(n), n=12 est, n=3 trk, mean over seeds"},
               "models": models.describe(), "vehicle": params.to_dict()}
+    fit = None
+    if models.representation is not None and "none" in series:
+        fit = common.representation_fit(models.representation, fit_log)
     res = {"methods": results, "goal": report.goal_check(results), "config": config,
+           "representation_fit": fit,
            "wall_time_s": time.perf_counter() - t_start}
     save_json(out / "results.json", res)
     save_json(out / "tuning.json", tuning_record)

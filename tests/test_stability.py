@@ -313,7 +313,11 @@ def test_cli_json_and_exit_codes(capsys, tmp_path):
     assert code == 0 and d["certified"] is True
     assert d["parts"]["observer_discrete"]["contraction_per_step"] == pytest.approx(0.92)
     assert d["parts"]["observer_discrete"]["bounds"]["e_ultimate_m_s2"] == pytest.approx(1.25)
-    code, out, _ = _cli(capsys, "--no-joint-lmi", "--json")  # default P = 4 overshoots
+    code, out, _ = _cli(capsys, "--no-joint-lmi", "--json")  # default P = 2 is certified
+    assert code == 0 and json.loads(out)["parts"]["adaptive"]["certified"]
+    fast = tmp_path / "p4.toml"
+    DEFAULT_GAINS.replace(adaptive=AdaptiveGains(P=4.0)).save_toml(fast)
+    code, out, _ = _cli(capsys, "--gains", str(fast), "--no-joint-lmi", "--json")  # overshoots
     d = json.loads(out)
     assert code == 1 and not d["parts"]["adaptive"]["certified"]
     path = tmp_path / "g.toml"

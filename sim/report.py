@@ -92,7 +92,7 @@ def goal_text(goal: dict) -> str:
                          for b, v in r["beats_trivial"].items() if v is not None)
         lines.append(f"- {label}: {r['value']:.4g} vs {r['best_baseline']} "
                      f"{r['best_baseline_value']:.4g} -> {100 * r['reduction']:+.1f} % "
-                     f"reduction; {triv}.")
+                     f"reduction" + (f"; {triv}." if triv else "."))
     return "\n".join(lines)
 
 
@@ -127,7 +127,7 @@ def fit_text(res: dict) -> str:
         return ""
     return (f"\nRepresentation check (oracle, seed 0 of the estimation run): one least-squares "
             f"theta explains the true disturbance (RMS {fit['d_true_rms']:.2f} m/s²) up to a "
-            f"residual of {fit['phi_residual_rmse']:.3f} m/s² with the shipped basis phi, "
+            f"residual of {fit['phi_residual_rmse']:.3f} m/s² with the representation's basis phi, "
             f"{fit['phi_plus_constant_residual_rmse']:.3f} with phi plus a constant, and "
             f"{fit['reference_v_constant_residual_rmse']:.3f} with the reference basis "
             f"[v, 1]. A basis that cannot express this disturbance leaves the adaptive laws "

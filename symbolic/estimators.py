@@ -114,7 +114,7 @@ def build_estimator(name: str, params: QuadParams, track: str = "imu", gains: Ga
         from metacal.symbolic import representation as rp
 
         if name == "vanilla-nn":
-            drag = rp.load_drag_model(rp.default_drag_dir()).fn
+            drag = rp.load_drag_model(rp.default_drag_dir())
         else:
             rep = rp.load_representation(model_dir or rp.default_model_dir())
     return Estimator(name, params, gains or DEFAULT_GAINS, track, representation=rep,

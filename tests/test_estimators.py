@@ -294,3 +294,15 @@ def test_estimate_cli_bad_logs_one_line(tmp_path, kind):
                          capture_output=True, text=True)
     assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("name", ESTIMATOR_NAMES)
+def test_build_estimator_with_shipped_models(name):
+    from metacal.symbolic.estimators import build_estimator
+
+    est = build_estimator(name, P, "imu")
+    m = Measurement(0.0, np.zeros((2, 3)), np.zeros((2, 3)), np.tile([1.0, 0, 0, 0], (2, 1)),
+                    np.zeros((2, 3)), np.tile([0.0, 0, 9.81], (2, 1)))
+    est.reset(2)
+    d = est.step(m, np.full((2, 4), P.hover_thrust))
+    assert d.shape == (2, 3) and np.all(np.isfinite(d))

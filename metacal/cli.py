@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("metacal.sim.demo", "the main job: Table I, push-rod forces, report (shipped model)"),
     "simulate": ("metacal.sim.cli_simulate", "closed-loop simulation of one scenario"),
     "estimate": ("metacal.sim.cli_estimate", "run an estimator over a flight log"),
+    "codegen": ("metacal.symbolic.cli_codegen", "C library of estimator + representation + DFBC"),
     "bench": ("metacal.sim.cli_bench", "benchmarks: print figures, write results.json"),
     "datagen": ("metacal.sim.cli_datagen", "domain-randomized training data -> dataset .npz"),
     "train": ("metacal.training.cli_train", "meta-learn the representation -> artifact dir"),

@@ -159,7 +159,7 @@ class _Builder:
         state_next = ca.if_else(valid, core_next, held)
         d_out = ca.if_else(valid, d_hat, d_last)
         pvec = ca.vertcat(*[p for _, p in self.pblocks]) if self.pblocks else ca.SX.sym("params", 0)
-        fn = ca.Function(self.name.replace("-", "_"), [state, self.y, self.u_prev, pvec, valid],
+        fn = ca.Function(self.name.replace("-", "_") + "_step", [state, self.y, self.u_prev, pvec, valid],
                          [state_next, d_out], ["state", "y", "u_prev", "params", "valid"],
                          ["state_next", "d_hat"])
         n_state = state.shape[0]

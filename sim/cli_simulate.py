@@ -18,6 +18,7 @@ from metacal.symbolic.estimators import build_estimator
 from metacal.symbolic.params import PRESETS, QuadParams, preset
 
 CONTROLLERS = ("dfbc", "mpc")
+PLANTS = ("casadi", "mujoco")
 
 
 def positive_float(text: str) -> float:
@@ -45,6 +46,8 @@ def add_arguments(p) -> None:
     p.add_argument("--mismatch", default="paper", choices=scenarios.MISMATCHES,
                    help="true-plant mismatch (default: paper, REFERENCE.md section 3)")
     p.add_argument("--controller", default="dfbc", choices=CONTROLLERS)
+    p.add_argument("--plant", default="casadi", choices=PLANTS,
+                   help="true plant: the CasADi batch plant (default) or MuJoCo")
     p.add_argument("--estimator", default="none", help="disturbance estimator (default none)")
     p.add_argument("--model", type=Path, default=None,
                    help="representation artifact dir (default: the shipped model)")
@@ -95,11 +98,16 @@ def run(args) -> int:
     controller = build_controller(args.controller, params, cfg, sc.trajectory)
     estimator = build_estimator(args.estimator, params, args.sensing,
                                         load_gains(args.gains), args.model)
+    plant = None  # the CasADi batch plant (runner default)
+    if args.plant == "mujoco":
+        from metacal.sim.mujoco_plant import MujocoPlant  # the only module that imports mujoco
+
+        plant = MujocoPlant(params, cfg.dt_inner)
     t0 = time.perf_counter()
     log = run_closed_loop(params, sc.trajectory, controller, estimator, x0=sc.x0, config=cfg,
                           mismatch=sc.mismatch, force=sc.force,
                           sensors=Sensors(SensorConfig(track=args.sensing)),
-                          seeds=np.array([args.seed]))
+                          seeds=np.array([args.seed]), plant=plant)
     wall = time.perf_counter() - t0
     fl = log.flight_log(0)
     e_track = fl["x_true"][:, 0:3] - fl["p_ref"]
@@ -110,7 +118,8 @@ def run(args) -> int:
         "saturation_fraction": float(np.mean(fl["saturated"])),
         "wall_time_s": wall,
         "config": {"scenario": args.scenario, "mismatch": args.mismatch,
-                   "controller": args.controller, "estimator": args.estimator,
+                   "controller": args.controller, "plant": args.plant,
+                   "estimator": args.estimator,
                    "feedforward": args.feedforward, "sensing": args.sensing,
                    "seed": args.seed, "duration": cfg.duration, "dt": cfg.dt,
                    "inner_substeps": cfg.inner_substeps, "vehicle": params.to_dict()},

@@ -23,13 +23,13 @@ $(STAMP): pyproject.toml
 demo: setup
 	$(VENV)/bin/metacal demo --out results/demo
 
-# The shipped models (models/default: velocity window; models/imu: v, q, accel window;
+# The shipped models (models/default: velocity + thrust-acceleration window, constant feature; models/imu: v, q, accel window;
 # models/drag: vanilla-nn drag model), trained from freshly generated data (~3 min, 2 cores).
 MODEL_DATA ?= results/model-data
 model: setup
 	$(VENV)/bin/metacal datagen --preset meta-learn --seed 0 --out $(MODEL_DATA)/train.npz
 	$(VENV)/bin/metacal datagen --preset meta-learn --rollouts 100 --seed 1 --out $(MODEL_DATA)/val.npz
-	$(VENV)/bin/metacal train --data $(MODEL_DATA)/train.npz --val $(MODEL_DATA)/val.npz --epochs 30 --no-progress --out models/default
+	$(VENV)/bin/metacal train --data $(MODEL_DATA)/train.npz --val $(MODEL_DATA)/val.npz --signals v,thrust_acc --k 8 --constant-feature --support 25 --epochs 30 --no-progress --out models/default
 	$(VENV)/bin/metacal train --data $(MODEL_DATA)/train.npz --val $(MODEL_DATA)/val.npz --signals v,q,accel --k 6 --hidden 64 --epochs 30 --no-progress --out models/imu
 	$(VENV)/bin/metacal train --data $(MODEL_DATA)/train.npz --drag --no-progress --out models/drag
 	rm -f models/default/checkpoint.pt models/imu/checkpoint.pt

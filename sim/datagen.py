@@ -287,6 +287,13 @@ class Dataset:
         return float(self.arrays["mass"])
 
 
+def add_derived_signals(arrays: dict) -> dict:
+    """Signals computed from stored arrays: ``thrust_acc`` = ``(T_{k-1}/m) R(q_k) e3``."""
+    arrays["thrust_acc"] = dmeas.thrust_acceleration(arrays["q"], arrays["thrust_prev"],
+                                                     float(arrays["mass"]))
+    return arrays
+
+
 def load_dataset(path: str | Path) -> Dataset:
     """Load and validate a dataset; a one-line :class:`MetacalError` names what is wrong."""
     path = Path(path)
@@ -323,7 +330,7 @@ def load_dataset(path: str | Path) -> Dataset:
         config = json.loads(str(arrays["config"]))
     except json.JSONDecodeError:
         raise MetacalError(f"{path}: config is not valid JSON") from None
-    return Dataset(arrays, config, str(path))
+    return Dataset(add_derived_signals(arrays), config, str(path))
 
 
 def run_datagen(cfg: DatagenConfig, out: str | Path, progress=None) -> dict:

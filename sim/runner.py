@@ -16,6 +16,8 @@ Timing, per control period ``dt`` (default 0.02 s, 50 Hz), at ``t_k = k dt``:
 Controller interface: ``reset(batch)``, ``outer(t, x_meas (B,13), ref, d_hat (B,3)) -> command``,
 ``inner(x_true (B,13), command) -> (u (B,4) N, saturated (B,) bool)``.
 Estimator interface: ``reset(batch)``, ``step(meas, u_prev (B,4) N) -> d_hat (B,3)``.
+Besides the flight-log arrays the log keeps ``thrust_acc`` (the representation signal
+``(T_{k-1}/m) R(q_k) e3`` from the measured attitude, m/s^2 world).
 
 The result is a :class:`RunLog` of ``(B, T, ...)`` arrays; :meth:`RunLog.flight_log` gives one
 rollout in the flight-log format of DESIGN.md section 5.
@@ -30,6 +32,7 @@ import numpy as np
 from metacal import MetacalError
 from metacal.sim.disturbances import ForceSignal, PlantMismatch, ZeroForce
 from metacal.sim.sensors import Sensors
+from metacal.symbolic import dmeas
 from metacal.symbolic import quadrotor as quad
 from metacal.symbolic.batch import BatchCache
 from metacal.symbolic.params import QuadParams
@@ -141,7 +144,8 @@ def run_closed_loop(params: QuadParams, trajectory, controller, estimator=None, 
     log = {k: np.zeros((B, T) + s) for k, s in (
         ("p", (3,)), ("v", (3,)), ("q", (4,)), ("omega", (3,)), ("accel", (3,)),
         ("x_true", (quad.NX,)), ("d_true", (3,)), ("d_hat", (3,)), ("p_ref", (3,)),
-        ("v_ref", (3,)), ("rotor_thrust", (4,)), ("thrust", ()), ("saturated", ()))}
+        ("v_ref", (3,)), ("rotor_thrust", (4,)), ("thrust", ()), ("saturated", ()),
+        ("thrust_acc", (3,)))}
     mixer_T = quad.mixer_matrix(params)[0]
     u_prev = np.tile(quad.hover_input(params), (B, 1))
     zeros = np.zeros((B, 3))
@@ -151,6 +155,7 @@ def run_closed_loop(params: QuadParams, trajectory, controller, estimator=None, 
         _, d_true, acc_b = plant(x, u_prev, force(t), mismatch)
         meas = sensors.measure(t, x, acc_b)
         d_hat = np.asarray(estimator.step(meas, u_prev), dtype=float)
+        u_prev_k = u_prev
         ref = trajectory.evaluate(t)
         cmd = controller.outer(t, meas.state(), ref, d_hat if config.feedforward else zeros)
         u_sum = np.zeros((B, 4))
@@ -170,6 +175,8 @@ def run_closed_loop(params: QuadParams, trajectory, controller, estimator=None, 
         log["rotor_thrust"][:, k] = u_prev
         log["thrust"][:, k] = u_prev @ mixer_T
         log["saturated"][:, k] = sat_any
+        log["thrust_acc"][:, k] = dmeas.thrust_acceleration(meas.q, u_prev_k @ mixer_T,
+                                                            params.mass)
         if not np.all(np.isfinite(x)):
             raise MetacalError(f"simulation diverged at t = {t:.2f} s (non-finite state)")
     if sensors.config.track == "velocity":

@@ -32,9 +32,15 @@ def _e3(scale, like):
     return z
 
 
+def thrust_acceleration(q, thrust, mass: float):
+    """``(T/m) R(q) e3``: the nominal thrust acceleration, m/s^2 world (the representation
+    signal ``thrust_acc`` with the thrust applied over the last interval)."""
+    return rot.rotate(q, _e3(thrust / mass, q))
+
+
 def from_imu(q, accel_b, thrust, mass: float):
     """``R(q) (f_b - (T/m) e3)``; q wxyz, accel_b body specific force m/s^2, thrust N."""
-    return rot.rotate(q, accel_b - _e3(thrust / mass, accel_b))
+    return rot.rotate(q, accel_b) - thrust_acceleration(q, thrust, mass)
 
 
 def from_velocity(v_prev, v, q_prev, thrust_prev, mass: float, dt: float):

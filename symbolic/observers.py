@@ -205,15 +205,18 @@ def _observer(b: _Builder, d_model, d_model_prev=None, form: str = "acceleromete
 
 def _phi_window(b: _Builder, rep):
     """Push the newest representation sample into the z window; return phi(z_k) (k,)."""
-    idx = []
+    parts = []
     for name in rep.signals:
-        if name not in Y:
+        if name == "thrust_acc":
+            parts.append(dmeas.thrust_acceleration(b.sig("q"), b.thrust, b.params.mass))
+        elif name in Y:
+            parts.append(b.sig(name))
+        else:
             raise MetacalError(f"representation signal {name!r} is not measured; "
-                               f"available: {', '.join(Y)}")
-        idx.extend(range(Y[name].start, Y[name].stop))
-    s_k = b.y[idx]
+                               f"available: {', '.join([*Y, 'thrust_acc'])}")
+    s_k = ca.vertcat(*parts)
     L = rep.history + 1
-    z = b.state("z", len(idx) * L, window.fill(s_k, L))
+    z = b.state("z", s_k.shape[0] * L, window.fill(s_k, L))
     z_k = window.push(z, s_k)
     b.set_next(z, z_k)
     return rep.phi(z_k)

@@ -19,7 +19,12 @@ and the disturbance model is ``d = Phi(z) theta`` with the block-diagonal regres
 
 Signals are named like the flight log (DESIGN.md section 5): ``p`` (3, m, world), ``v``
 (3, m/s, world), ``q`` (4, wxyz), ``omega`` (3, rad/s, body), ``accel`` (3, m/s^2, body
-specific force).
+specific force), ``thrust_acc`` (3, m/s^2, world: ``(T_{k-1}/m) R_k e3``, the nominal thrust
+acceleration of the input applied over the last interval, :func:`metacal.symbolic.dmeas.
+thrust_acceleration` -- it lets the representation express mass and thrust errors).
+
+With ``constant_feature`` (``meta.json`` architecture) the basis is ``[MLP(z); 1]``: the last
+feature is the constant 1, so the base learner can always represent a constant force.
 
 Learned drag model (the ``vanilla-nn`` baseline): ``drag_model(x (13,)) -> d (3,)``, an MLP with
 tanh hidden layers and a linear output, input normalization baked in, d in m/s^2 world.
@@ -50,7 +55,7 @@ from metacal.io import atomic_path, save_json
 
 ARTIFACT_FORMAT = "metacal-model"
 ARTIFACT_VERSION = 1
-SIGNALS: dict[str, int] = {"p": 3, "v": 3, "q": 4, "omega": 3, "accel": 3}
+SIGNALS: dict[str, int] = {"p": 3, "v": 3, "q": 4, "omega": 3, "accel": 3, "thrust_acc": 3}
 WINDOW_CONVENTION = "time-major, newest last: z_k = [s_{k-M}, ..., s_k] (metacal.symbolic.window)"
 THETA_ORDER = "axis-major: theta[0:k] -> d_x, theta[k:2k] -> d_y, theta[2k:3k] -> d_z"
 ACTIVATIONS = ("tanh", "linear")
@@ -117,16 +122,18 @@ def check_weights(weights: dict, n_in: int, n_out: int) -> list[int]:
 
 
 def build_phi(weights: dict, *, activation: str = "tanh", output_activation: str = "tanh",
-              name: str = "phi") -> ca.Function:
+              constant_feature: bool = False, name: str = "phi") -> ca.Function:
     """``phi(z (n_z,)) -> phi (k,)`` from the weights (module docstring); ``z`` raw, unnormalized.
-    """
+    With ``constant_feature`` the network's outputs are followed by a constant 1."""
     n_z = np.asarray(weights["x_mean"]).shape[0]
     k = np.asarray(weights[f"W{n_layers(weights) - 1}"]).shape[0]
     check_weights(weights, n_z, k)
     z = ca.MX.sym("z", n_z)
     h = (z - ca.DM(weights["x_mean"])) / ca.DM(weights["x_std"])
-    return ca.Function(name, [z], [_mlp(h, weights, activation, output_activation)],
-                       ["z"], ["phi"])
+    out = _mlp(h, weights, activation, output_activation)
+    if constant_feature:
+        out = ca.vertcat(out, 1)
+    return ca.Function(name, [z], [out], ["z"], ["phi"])
 
 
 def build_drag_model(weights: dict, name: str = "drag_model") -> ca.Function:
@@ -318,13 +325,15 @@ def load_representation(path: str | Path) -> Representation:
     if int(meta.get("signal_dim", n_s)) != n_s:
         raise MetacalError(f"{path}/meta.json: signal_dim does not match signals {signals}")
     n_z = n_s * (history + 1)
+    constant = bool(arch.get("constant_feature", False))
     try:
-        sizes = check_weights(weights, n_z, k)
+        sizes = check_weights(weights, n_z, k - constant)
     except MetacalError as exc:
         raise MetacalError(f"{path}: weights do not match meta.json ({exc})") from None
     if list(arch.get("layers", sizes)) != sizes:
         raise MetacalError(f"{path}: layer sizes {sizes} differ from meta.json {arch['layers']}")
-    fn = build_phi(weights, activation=act, output_activation=out_act)
+    fn = build_phi(weights, activation=act, output_activation=out_act,
+                   constant_feature=constant)
     _check_exported(path, fn, n_z)
     return Representation(fn, history, signals, n_s, k, meta)
 

@@ -306,3 +306,24 @@ def test_build_estimator_with_shipped_models(name):
     est.reset(2)
     d = est.step(m, np.full((2, 4), P.hover_thrust))
     assert d.shape == (2, 3) and np.all(np.isfinite(d))
+
+
+def test_online_window_matches_offline_signals():
+    """The estimator's z window (inside the CasADi state) equals the window built offline from
+    the logged signals with the training convention (time-major, newest last), including the
+    derived ``thrust_acc`` signal."""
+    from metacal.symbolic import representation as rp
+    from metacal.symbolic import window
+
+    rep = rp.load_representation(rp.default_model_dir())
+    assert "thrust_acc" in rep.signals
+    sc = scenarios.build_scenario("lemniscate", P, "paper")
+    cfg = RunConfig(duration=1.0, feedforward=True)
+    est = Estimator("meta-adapt-fc", P, SAFE_GAINS, "imu", representation=rep)
+    log = run_closed_loop(P, sc.trajectory, DFBC(P, cfg.dt_inner), est, x0=sc.x0, config=cfg,
+                          mismatch=sc.mismatch, force=sc.force)
+    fl = log.flight_log(0)
+    s = rep.sample(fl)
+    z_offline = np.concatenate([s[-1 - lag] for lag in range(rep.history, -1, -1)])
+    np.testing.assert_allclose(est.state[0, est.spec.state_slices["z"]], z_offline, atol=1e-12)
+    np.testing.assert_allclose(window.newest(z_offline, rep.signal_dim), s[-1])

@@ -30,9 +30,12 @@ def add_arguments(p) -> None:
     p.add_argument("--epochs", type=nonneg_int, default=None)
     p.add_argument("--seed", type=nonneg_int, default=0)
     p.add_argument("--signals", default="v",
-                   help="comma-separated input signals: p, v, q, omega, accel (default v)")
+                   help="comma-separated input signals: p, v, q, omega, accel, thrust_acc (default v)")
     p.add_argument("--hidden", type=_ints, default=None, help="hidden sizes, e.g. 32,32")
-    p.add_argument("--k", type=nonneg_int, default=3, help="basis size (default 3)")
+    p.add_argument("--k", type=nonneg_int, default=3,
+                   help="basis size, including the constant feature if any (default 3)")
+    p.add_argument("--constant-feature", action="store_true",
+                   help="append a constant 1 to the learned features")
     p.add_argument("--loss", default="l1", choices=("l1", "mse"))
     p.add_argument("--lr", type=positive_float, default=None)
     p.add_argument("--stride", type=nonneg_int, default=2, help="segment stride (default 2)")
@@ -61,7 +64,8 @@ def run(args) -> int:
         return 0
     cfg = TrainConfig(signals=tuple(s.strip() for s in args.signals.split(",") if s.strip()),
                       history=args.history, support=args.support, horizon=args.horizon,
-                      stride=args.stride, k=args.k, loss=args.loss, seed=args.seed, **opt)
+                      stride=args.stride, k=args.k, constant_feature=args.constant_feature,
+                      loss=args.loss, seed=args.seed, **opt)
     res = train(cfg, args.data, args.val, args.out, resume=args.resume,
                 progress=not args.no_progress)
     m, t = res["meta"]["metrics"]["val"], res["meta"]["training"]

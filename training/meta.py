@@ -17,10 +17,13 @@ from torch import nn
 
 class MLP(nn.Module):
     """sizes [n_in, h_1, ..., n_out]; tanh after hidden layers; ``output_activation`` tanh
-    (encoder, as the paper) or linear (drag model)."""
+    (encoder, as the paper) or linear (drag model); ``constant_feature`` appends a constant 1
+    to the output (the basis then has n_out + 1 features)."""
 
-    def __init__(self, sizes, x_mean, x_std, output_activation: str = "tanh"):
+    def __init__(self, sizes, x_mean, x_std, output_activation: str = "tanh",
+                 constant_feature: bool = False):
         super().__init__()
+        self.constant_feature = constant_feature
         self.sizes = list(sizes)
         self.layers = nn.ModuleList(nn.Linear(a, b, dtype=torch.float64)
                                     for a, b in zip(sizes[:-1], sizes[1:]))
@@ -34,6 +37,8 @@ class MLP(nn.Module):
             h = layer(h)
             if i < len(self.layers) - 1 or self.output_activation == "tanh":
                 h = torch.tanh(h)
+        if self.constant_feature:
+            h = torch.cat([h, torch.ones(h.shape[:-1] + (1,), dtype=h.dtype)], dim=-1)
         return h
 
     def weights(self) -> dict:

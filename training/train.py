@@ -41,7 +41,8 @@ class TrainConfig:
     horizon: int = 0             # H
     stride: int = 2              # between training segment starts, steps
     hidden: tuple = (32,)
-    k: int = 3
+    k: int = 3                   # basis size (including the constant feature, if any)
+    constant_feature: bool = False
     lam: float = 0.01            # ridge lambda of the base learner
     loss: str = "l1"
     penalty: float = 1e-5        # weight-penalty coefficient
@@ -155,8 +156,8 @@ def train(cfg: TrainConfig, data_path, val_path=None, out=None, resume: bool = F
     va_seg = build_segments(val_data, cfg, val_roll, stride=max(cfg.stride, cfg.support))
     x_mean, x_std = normalization(tr_seg, data, cfg, train_roll)
     n_z = rep.signal_dim(cfg.signals) * (cfg.history + 1)
-    sizes = [n_z, *cfg.hidden, cfg.k]
-    net = MLP(sizes, x_mean, x_std, "tanh")
+    sizes = [n_z, *cfg.hidden, cfg.k - cfg.constant_feature]
+    net = MLP(sizes, x_mean, x_std, "tanh", constant_feature=cfg.constant_feature)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     state = {"epoch": 0, "best_val": np.inf, "best_epoch": 0, "bad": 0, "history": [],
              "best_state": None}
@@ -219,13 +220,14 @@ def train(cfg: TrainConfig, data_path, val_path=None, out=None, resume: bool = F
     net.eval()
     val = evaluate_segments(_torch_predictor(net, cfg), va_seg, spec)
     weights = net.weights()
-    fn = rep.build_phi(weights)
+    fn = rep.build_phi(weights, constant_feature=cfg.constant_feature)
     check = _export_check(net, fn, va_seg, rng)
     meta = {
         "kind": "phi", "signals": list(cfg.signals), "signal_dim": rep.signal_dim(cfg.signals),
         "history": cfg.history, "k": cfg.k, "n_theta": 3 * cfg.k,
         "window": rep.WINDOW_CONVENTION, "theta_order": rep.THETA_ORDER,
-        "architecture": {"layers": sizes, "activation": "tanh", "output_activation": "tanh"},
+        "architecture": {"layers": sizes, "activation": "tanh", "output_activation": "tanh",
+                         "constant_feature": cfg.constant_feature},
         "normalization": "phi sees (z - x_mean) / x_std (weights.npz), baked into phi.casadi",
         "base_learner": {"type": "ridge", "lambda": cfg.lam, "support": cfg.support,
                          "horizon": cfg.horizon},

@@ -32,8 +32,9 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from metacal import MetacalError
     from metacal.sim.datagen import preset_config, run_datagen
+
+    from metacal import MetacalError
 
     if args.out.suffix != ".npz":
         raise MetacalError(f"--out must be a .npz file, got {args.out}")

@@ -65,12 +65,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-
-from metacal import MetacalError
-from metacal.io import save_npz
 from metacal.sim import trajectories as tr
-from metacal.sim.disturbances import (FourierForce, GridForce, GustForce, PendulumForce,
-                                      PlantMismatch, SumForce)
+from metacal.sim.disturbances import (
+    FourierForce,
+    GridForce,
+    GustForce,
+    PendulumForce,
+    PlantMismatch,
+    SumForce,
+)
 from metacal.sim.runner import RunConfig, run_closed_loop
 from metacal.sim.scenarios import initial_states
 from metacal.sim.sensors import TRACKS, SensorConfig, Sensors
@@ -78,6 +81,9 @@ from metacal.symbolic import dmeas
 from metacal.symbolic import quadrotor as quad
 from metacal.symbolic import rotations as rot
 from metacal.symbolic.params import QuadParams, preset
+
+from metacal import MetacalError
+from metacal.io import save_npz
 
 DATASET_FORMAT = "metacal-dataset"
 DATASET_VERSION = 1

@@ -4,7 +4,8 @@ Timing, per control period ``dt`` (default 0.02 s, 50 Hz), at ``t_k = k dt``:
 
 1. the true plant reports, at the true state ``x_k`` with the input applied just before
    ``t_k``, the true disturbance ``d_true_k`` and the true specific force;
-2. the sensors turn these into the measurement ``y_k`` (:class:`~metacal.symbolic.measurement.Measurement`);
+2. the sensors turn these into the measurement ``y_k``
+   (:class:`~metacal.symbolic.measurement.Measurement`);
 3. the estimator gets ``y_k`` and the mean rotor thrusts applied over ``[t_{k-1}, t_k)``
    and returns ``d_hat_k`` (m/s^2, world);
 4. the controller's outer loop runs on the *measured* state with the reference at ``t_k`` and
@@ -28,14 +29,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-
-from metacal import MetacalError
 from metacal.sim.disturbances import ForceSignal, PlantMismatch, ZeroForce
 from metacal.sim.sensors import Sensors
 from metacal.symbolic import dmeas
 from metacal.symbolic import quadrotor as quad
 from metacal.symbolic.batch import BatchCache
 from metacal.symbolic.params import QuadParams
+
+from metacal import MetacalError
 
 
 @dataclass(frozen=True)

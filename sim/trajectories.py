@@ -86,7 +86,8 @@ def circle(radius: float = 1.5, period: float = 5.0, altitude: float = 1.0,
 
 
 def lemniscate(batch: int = 1) -> SinusoidTrajectory:
-    """REFERENCE.md section 3: ``[3 sin(2 pi t/7.5), 3 sin(2 pi t/3.75), 0.5 - 0.5 cos(2 pi t/3.75)]``."""
+    """REFERENCE.md section 3:
+    ``[3 sin(2 pi t/7.5), 3 sin(2 pi t/3.75), 0.5 - 0.5 cos(2 pi t/3.75)]`` m."""
     w1, w2 = 2 * np.pi / 7.5, 2 * np.pi / 3.75
     return SinusoidTrajectory((0, 0, 0.5), (3, 3, 0.5), (w1, w2, w2), (0, 0, -np.pi / 2),
                               batch=batch, duration=7.5)

@@ -14,7 +14,6 @@ import os
 
 import casadi as ca
 import numpy as np
-
 from metacal.symbolic.codegen import compile_shared
 
 

@@ -26,7 +26,8 @@ axis-major):
 
 - ``hold``: ``d_hat_k = d_meas_k``; ``mean-n``: mean of the last ``n`` values of ``d_meas``.
 - ``do`` (first-order disturbance observer) and the feedback-calibrated (FC) observer, with
-  ``w = d_hat - d_model``: accelerometer form ``w_k = w_{k-1} + K (d_meas_k - d_model_k - w_{k-1})``,
+  ``w = d_hat - d_model``: accelerometer form
+  ``w_k = w_{k-1} + K (d_meas_k - d_model_k - w_{k-1})``,
   ``d_hat_k = d_model_k + w_k``; auxiliary-variable form (paper eq. 10, velocity only, no state
   derivative): ``xi_k = xi_{k-1} - K (xi_{k-1} + d_model_{k-1} + (K/h) v_{k-1} + a_nom_{k-1})``,
   ``d_hat_k = d_model_k + (K/h) v_k + xi_k`` where ``a_nom = g + (T/m) R e3``; with ``K = hL`` this
@@ -53,12 +54,12 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
-
-from metacal import MetacalError
 from metacal.symbolic import dmeas, window
 from metacal.symbolic import rotations as rot
 from metacal.symbolic.params import QuadParams
 from metacal.symbolic.quadrotor import GRAVITY_W
+
+from metacal import MetacalError
 
 NY = 16
 Y = {"p": slice(0, 3), "v": slice(3, 6), "q": slice(6, 10), "omega": slice(10, 13),
@@ -159,7 +160,8 @@ class _Builder:
         state_next = ca.if_else(valid, core_next, held)
         d_out = ca.if_else(valid, d_hat, d_last)
         pvec = ca.vertcat(*[p for _, p in self.pblocks]) if self.pblocks else ca.SX.sym("params", 0)
-        fn = ca.Function(self.name.replace("-", "_") + "_step", [state, self.y, self.u_prev, pvec, valid],
+        fn = ca.Function(self.name.replace("-", "_") + "_step",
+                         [state, self.y, self.u_prev, pvec, valid],
                          [state_next, d_out], ["state", "y", "u_prev", "params", "valid"],
                          ["state_next", "d_hat"])
         n_state = state.shape[0]

@@ -137,4 +137,5 @@ def preset(name: str) -> QuadParams:
     try:
         return PRESETS[name]
     except KeyError:
-        raise MetacalError(f"unknown vehicle preset {name!r}; choose from {sorted(PRESETS)}") from None
+        raise MetacalError(f"unknown vehicle preset {name!r}; "
+                           f"choose from {sorted(PRESETS)}") from None

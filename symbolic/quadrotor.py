@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
-
 from metacal.symbolic import rotations as rot
 from metacal.symbolic.integrators import rk4_step
 from metacal.symbolic.params import GRAVITY, QuadParams
@@ -82,7 +81,7 @@ def rhs(x, u, d, mass, inertia_diag, drag_diag, mixer):
     x (13,), u (4,) N, d (3,) m/s^2 world; mass kg; inertia_diag (3,) kg m^2;
     drag_diag (3,) 1/s; mixer (4, 4). Returns x_dot (13,).
     """
-    p, v, q, w = x[STATE.p], x[STATE.v], x[STATE.q], x[STATE.omega]
+    v, q, w = x[STATE.v], x[STATE.q], x[STATE.omega]
     wrench = ca.mtimes(mixer, u)
     thrust, tau = wrench[0], wrench[1:4]
     R = rot.rotation_matrix_from_quaternion_wxyz(q)

@@ -3,7 +3,6 @@
 import casadi as ca
 import numpy as np
 import pytest
-
 from metacal.mpc.dfbc import DFBC
 from metacal.sim import metrics, scenarios
 from metacal.sim.disturbances import ConstantForce, PlantMismatch
@@ -129,7 +128,7 @@ def test_concurrent_learning_converges_and_lyapunov_decreases():
     est.reset(1)
     sl = est.spec.state_slices["theta"]
     V = []
-    for k, m in enumerate(meas):
+    for m in meas:
         est.step(m, u[:1])
         err = est.state[0, sl] - theta_star
         V.append(err @ err / 0.5)

@@ -2,13 +2,21 @@ import casadi as ca
 import numpy as np
 import pytest
 import scipy.linalg
-
-from metacal import MetacalError
-from metacal.mpc.mpc import (STATUS_FALLBACK, STATUS_OK, STATUS_SHIFTED, MPC, BatchMPC,
-                             HorizonReference, MPCSettings, reduced_indices)
+from metacal.mpc.mpc import (
+    MPC,
+    STATUS_FALLBACK,
+    STATUS_OK,
+    STATUS_SHIFTED,
+    BatchMPC,
+    HorizonReference,
+    MPCSettings,
+    reduced_indices,
+)
 from metacal.symbolic import quadrotor as quad
 from metacal.symbolic import rotations as rot
 from metacal.symbolic.params import preset
+
+from metacal import MetacalError
 
 P = preset("paper")
 S = MPCSettings()

@@ -30,7 +30,8 @@ def add_arguments(p) -> None:
     p.add_argument("--epochs", type=nonneg_int, default=None)
     p.add_argument("--seed", type=nonneg_int, default=0)
     p.add_argument("--signals", default="v",
-                   help="comma-separated input signals: p, v, q, omega, accel, thrust_acc (default v)")
+                   help="comma-separated input signals: p, v, q, omega, accel, thrust_acc "
+                        "(default v)")
     p.add_argument("--hidden", type=_ints, default=None, help="hidden sizes, e.g. 32,32")
     p.add_argument("--k", type=nonneg_int, default=3,
                    help="basis size, including the constant feature if any (default 3)")
@@ -48,7 +49,6 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     import torch
-
     from metacal.training.drag import DragConfig, train_drag
     from metacal.training.train import TrainConfig, train
 

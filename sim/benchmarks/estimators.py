@@ -12,13 +12,13 @@ from pathlib import Path
 
 import casadi as ca
 import numpy as np
-
-from metacal.io import save_json
 from metacal.symbolic.estimators import Estimator
 from metacal.symbolic.gains import DEFAULT_GAINS
 from metacal.symbolic.measurement import Measurement
 from metacal.symbolic.observers import ESTIMATOR_NAMES, NEEDS_MODEL
 from metacal.symbolic.params import preset
+
+from metacal.io import save_json
 
 
 def add_arguments(p) -> None:
@@ -71,14 +71,15 @@ def run(args) -> int:
         est.step(meas, u)
         bf = est._step._by_batch[1]
         rows[name] = {
-            "casadi_call_us": _median_us(lambda: fn(*dm), args.repeat),
+            "casadi_call_us": _median_us(lambda f=fn, a=dm: f(*a), args.repeat),
             "compiled_buffer_us": _median_us(bf._eval, args.repeat),
-            "wrapper_step_us": _median_us(lambda: est.step(meas, u), args.repeat),
+            "wrapper_step_us": _median_us(lambda e=est: e.step(meas, u), args.repeat),
             "n_state": est.spec.n_state, "instructions": int(fn.n_instructions()),
         }
         r = rows[name]
-        print(f"{name:15s} casadi {r['casadi_call_us']:7.1f} us  compiled {r['compiled_buffer_us']:6.2f}"
-              f" us  wrapper {r['wrapper_step_us']:6.1f} us  (state {r['n_state']})")
+        print(f"{name:15s} casadi {r['casadi_call_us']:7.1f} us  "
+              f"compiled {r['compiled_buffer_us']:6.2f} us  "
+              f"wrapper {r['wrapper_step_us']:6.1f} us  (state {r['n_state']})")
     save_json(args.out / "results.json", {"methods": rows, "representation": rep_name,
                                           "repeat": args.repeat})
     return 0

@@ -24,6 +24,7 @@ import sys
 
 import matplotlib.pyplot as plt
 import numpy as np
+
 from metacal.symbolic import stability as st
 from metacal.symbolic.gains import ObserverGains
 

@@ -28,13 +28,13 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
+
+from metacal import MetacalError
 from metacal.symbolic import quadrotor as quad
 from metacal.symbolic import rotations as rot
 from metacal.symbolic.batch import BatchCache
 from metacal.symbolic.flatness import flat_attitude
 from metacal.symbolic.params import QuadParams
-
-from metacal import MetacalError
 
 
 def _diag3(name, value):

@@ -62,12 +62,12 @@ from pathlib import Path
 
 import casadi as ca
 import numpy as np
+
+from metacal import MetacalError
 from metacal.symbolic import quadrotor as quad
 from metacal.symbolic import rotations as rot
 from metacal.symbolic.flatness import flat_attitude, flat_state
 from metacal.symbolic.params import QuadParams
-
-from metacal import MetacalError
 
 NX, NU = quad.NX, quad.NU
 NR_STAGE, NR_TERMINAL = 17, 12

@@ -32,9 +32,8 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from metacal.sim.datagen import preset_config, run_datagen
-
     from metacal import MetacalError
+    from metacal.sim.datagen import preset_config, run_datagen
 
     if args.out.suffix != ".npz":
         raise MetacalError(f"--out must be a .npz file, got {args.out}")

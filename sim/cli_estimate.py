@@ -12,13 +12,13 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+
+from metacal import MetacalError
+from metacal.io import save_json, save_npz
 from metacal.sim import metrics
 from metacal.sim.cli_simulate import load_gains, load_vehicle
 from metacal.symbolic.estimators import build_estimator
 from metacal.symbolic.measurement import Measurement
-
-from metacal import MetacalError
-from metacal.io import save_json, save_npz
 
 REQUIRED = {"t": 1, "p": 2, "v": 2, "q": 2, "omega": 2}
 

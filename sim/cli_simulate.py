@@ -8,14 +8,14 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from metacal import MetacalError
+from metacal.io import save_json, save_npz
 from metacal.sim import metrics, scenarios
 from metacal.sim.runner import RunConfig, run_closed_loop
 from metacal.sim.sensors import TRACKS, SensorConfig, Sensors
 from metacal.symbolic.estimators import build_estimator
 from metacal.symbolic.params import PRESETS, QuadParams, preset
-
-from metacal import MetacalError
-from metacal.io import save_json, save_npz
 
 CONTROLLERS = ("dfbc", "mpc")
 PLANTS = ("casadi", "mujoco")

@@ -65,6 +65,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from metacal import MetacalError
+from metacal.io import save_npz
 from metacal.sim import trajectories as tr
 from metacal.sim.disturbances import (
     FourierForce,
@@ -81,9 +84,6 @@ from metacal.symbolic import dmeas
 from metacal.symbolic import quadrotor as quad
 from metacal.symbolic import rotations as rot
 from metacal.symbolic.params import QuadParams, preset
-
-from metacal import MetacalError
-from metacal.io import save_npz
 
 DATASET_FORMAT = "metacal-dataset"
 DATASET_VERSION = 1

@@ -19,9 +19,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from metacal.symbolic.params import GRAVITY, QuadParams
 
 from metacal import MetacalError
+from metacal.symbolic.params import GRAVITY, QuadParams
 
 
 @dataclass(frozen=True)

@@ -32,12 +32,12 @@ import copy
 
 import mujoco
 import numpy as np
+
+from metacal import MetacalError
 from metacal.sim.disturbances import PlantMismatch
 from metacal.symbolic import quadrotor as quad
 from metacal.symbolic.batch import BatchCache
 from metacal.symbolic.params import GRAVITY, QuadParams
-
-from metacal import MetacalError
 
 _BAD = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
         mujoco.mjtWarning.mjWARN_BADQACC)

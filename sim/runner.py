@@ -29,14 +29,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from metacal import MetacalError
 from metacal.sim.disturbances import ForceSignal, PlantMismatch, ZeroForce
 from metacal.sim.sensors import Sensors
 from metacal.symbolic import dmeas
 from metacal.symbolic import quadrotor as quad
 from metacal.symbolic.batch import BatchCache
 from metacal.symbolic.params import QuadParams
-
-from metacal import MetacalError
 
 
 @dataclass(frozen=True)

@@ -10,12 +10,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from metacal import MetacalError
 from metacal.sim import trajectories as tr
 from metacal.sim.disturbances import ConstantForce, ForceSignal, PlantMismatch, ZeroForce
 from metacal.symbolic.flatness import flat_state
 from metacal.symbolic.params import QuadParams
-
-from metacal import MetacalError
 
 SCENARIOS = ("hover", "circle", "lemniscate")
 MISMATCHES = ("paper", "none")

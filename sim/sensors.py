@@ -24,12 +24,12 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
+
+from metacal import MetacalError
 from metacal.symbolic import quadrotor as quad
 from metacal.symbolic import rotations as rot
 from metacal.symbolic import window
 from metacal.symbolic.measurement import Measurement
-
-from metacal import MetacalError
 
 TRACKS = ("ideal", "velocity", "imu")
 

@@ -13,7 +13,12 @@ Procedure (the same for every method and benchmark):
    (:meth:`Estimator.reset` with one gain set per rollout).
 3. A candidate's score is its estimation RMSE (per-axis RMSE of ``d_hat - d_true`` over the
    whole run, m/s^2), averaged over the tuning seeds; non-finite scores count as infinite.
-   The lowest score wins (ties: the first in grid order).
+   The lowest score among the *certified* candidates wins (ties: the first in grid order).
+   Certified (:func:`certified`) means that the discrete laws are contractions at the sample
+   time for every admissible feature value (:mod:`metacal.symbolic.stability`): the observer
+   map ``I - K`` and, for the concurrent-learning law, ``h (P s_max + sigma) < 2`` with
+   ``s_max = n_c k`` (tanh features, ``|phi_j| <= 1``). A gain that happens to work on the
+   tuning runs but can diverge under stronger excitation is never chosen.
 
 Methods without gains (``none``, ``hold``) have a single candidate. ``grid="coarse"`` keeps
 every other grid value (used by ``metacal demo --quick``).
@@ -28,10 +33,10 @@ import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
-from metacal.sim import metrics
-from metacal.symbolic.gains import DEFAULT_GAINS, Gains
 
 from metacal import MetacalError
+from metacal.sim import metrics
+from metacal.symbolic.gains import DEFAULT_GAINS, Gains
 
 GRID_LEVELS = ("full", "coarse")
 _L = (1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 48.0)          # observer bandwidth, 1/s (h L < 1)
@@ -137,8 +142,30 @@ class TuningResult:
                 "candidates": self.table}
 
 
+_OBSERVER_METHODS = ("do", "vanilla-nn", "meta-adapt-fc", "meta-ls-fc", "meta-ls-window")
+_CL_METHODS = ("meta-adapt", "meta-adapt-fc")
+
+
+def certified(method: str, gains: Gains, k: int | None) -> bool:
+    """Worst-case certificate of ``method``'s discrete laws at ``gains.dt`` (module docstring);
+    ``k`` the representation's basis size (needed by the concurrent-learning methods)."""
+    from metacal.symbolic import stability as st
+
+    if method in _OBSERVER_METHODS:
+        if not st.certify_observer(gains.observer, gains.dt, gamma_dot_bar=1.0).certified:
+            return False
+    if method in _CL_METHODS:
+        if k is None:
+            raise MetacalError(f"{method}: the basis size k is needed for its certificate")
+        ad = gains.adaptive
+        s_max = ad.n_c * k
+        if gains.dt * (float(np.max(np.diag(ad.P_matrix(3 * k)))) * s_max + ad.leakage) >= 2:
+            return False
+    return True
+
+
 def tune(method: str, make_estimator, run_batch, seeds, base: Gains = DEFAULT_GAINS,
-         grid: str = "full") -> TuningResult:
+         grid: str = "full", k: int | None = None) -> TuningResult:
     """Run the procedure of the module docstring for ``method``.
 
     make_estimator(method, gains) -> an Estimator built for ``gains`` (its n_c);
@@ -161,9 +188,12 @@ def tune(method: str, make_estimator, run_batch, seeds, base: Gains = DEFAULT_GA
         e = metrics.rmse(log["d_hat"] - log["d_true"]).reshape(len(idx), len(seeds))
         sc = np.mean(e, axis=1)
         scores[idx] = np.where(np.isfinite(sc), sc, np.inf)
-    best = int(np.argmin(scores))
-    table = [{"values": v, "score": float(s) if np.isfinite(s) else None}
-             for (v, _), s in zip(cands, scores)]
+    ok = np.array([certified(method, g, k) for _, g in cands])
+    if not ok.any():
+        raise MetacalError(f"{method}: no candidate of the tuning grid is certified")
+    best = int(np.argmin(np.where(ok, scores, np.inf)))
+    table = [{"values": v, "score": float(s) if np.isfinite(s) else None,
+              "certified": bool(c)} for (v, _), s, c in zip(cands, scores, ok)]
     spec = GRIDS[method]
     edge = tuple(k for k, v in cands[best][0].items()
                  if len(spec[k]) > 1 and v in (spec[k][0], spec[k][-1]))

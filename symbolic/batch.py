@@ -14,6 +14,7 @@ import os
 
 import casadi as ca
 import numpy as np
+
 from metacal.symbolic.codegen import compile_shared
 
 

@@ -13,10 +13,10 @@ import math
 from pathlib import Path
 
 import numpy as np
-from metacal.symbolic import stability as st
-from metacal.symbolic.gains import DEFAULT_GAINS, Gains
 
 from metacal import MetacalError
+from metacal.symbolic import stability as st
+from metacal.symbolic.gains import DEFAULT_GAINS, Gains
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
+
 from metacal.symbolic import rotations as rot
 from metacal.symbolic.quadrotor import GRAVITY_W
 

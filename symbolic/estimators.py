@@ -10,12 +10,12 @@ missing samples (NaN) into ``valid = 0`` (the state is held, the last estimate r
 from __future__ import annotations
 
 import numpy as np
+
+from metacal import MetacalError
 from metacal.symbolic import observers as obs
 from metacal.symbolic.batch import BatchCache
 from metacal.symbolic.gains import DEFAULT_GAINS, Gains
 from metacal.symbolic.params import QuadParams
-
-from metacal import MetacalError
 
 
 def param_vector(spec: obs.EstimatorSpec, gains: Gains) -> np.ndarray:

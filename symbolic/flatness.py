@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
+
 from metacal.symbolic.quadrotor import GRAVITY_W
 
 

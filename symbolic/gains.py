@@ -8,7 +8,7 @@ and keys take the defaults shown; unknown keys are rejected)::
     L = [4.0, 4.0, 4.0]          # diagonal (1/s) or a 3x3 nested list (general matrix gain)
     discretization = "euler"     # "euler": K = h L ; "exact": K = I - expm(-h L)
     [adaptive]                   # concurrent-learning law (meta-adapt*)
-    P = 2.0                      # scalar, or list of length 3k (diagonal); units 1/(s (m/s^2)^0)
+    P = 1.0                      # scalar, or list of length 3k (diagonal); units 1/(s (m/s^2)^0)
     n_c = 10                     # buffer length, samples
     leakage = 0.0                # sigma, 1/s (pull toward theta0 = 0)
     theta_max = 50.0             # projection radius on ||theta||_2
@@ -148,7 +148,7 @@ class ObserverGains:
 class AdaptiveGains:
     """Concurrent-learning law gains (SI; see module docstring for units)."""
 
-    P: float | tuple[float, ...] = 2.0
+    P: float | tuple[float, ...] = 1.0
     n_c: int = 10
     leakage: float = 0.0
     theta_max: float = 50.0

@@ -54,12 +54,12 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+
+from metacal import MetacalError
 from metacal.symbolic import dmeas, window
 from metacal.symbolic import rotations as rot
 from metacal.symbolic.params import QuadParams
 from metacal.symbolic.quadrotor import GRAVITY_W
-
-from metacal import MetacalError
 
 NY = 16
 Y = {"p": slice(0, 3), "v": slice(3, 6), "q": slice(6, 10), "omega": slice(10, 13),

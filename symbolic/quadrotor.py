@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
+
 from metacal.symbolic import rotations as rot
 from metacal.symbolic.integrators import rk4_step
 from metacal.symbolic.params import GRAVITY, QuadParams

@@ -100,9 +100,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from metacal.symbolic.gains import AdaptiveGains, Gains, ObserverGains
 
 from metacal import MetacalError
+from metacal.symbolic.gains import AdaptiveGains, Gains, ObserverGains
 
 _KAPPA_MAX = 1e4  # largest condition number allowed for a Lyapunov matrix
 

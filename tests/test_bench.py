@@ -4,14 +4,14 @@ import json
 
 import numpy as np
 import pytest
+
+from metacal import MetacalError
+from metacal.cli import main as cli_main
 from metacal.sim import metrics, report, tuning
 from metacal.sim.benchmarks import common
 from metacal.sim.disturbances import synthetic_push_profile
 from metacal.symbolic.gains import Gains
 from metacal.symbolic.params import preset
-
-from metacal import MetacalError
-from metacal.cli import main as cli_main
 
 P = preset("paper")
 
@@ -110,13 +110,35 @@ def test_tune_picks_lowest_score_and_batches_by_buffer_length():
         d = np.zeros((len(gains_list), 5, 3))
         return _FakeLog(d_hat=d + err[:, None, None], d_true=d)
 
-    res = tuning.tune("meta-adapt", make, run_batch, seeds=[10000, 10001])
+    res = tuning.tune("meta-adapt", make, run_batch, seeds=[10000, 10001], k=3)
     assert res.best_values == {"P": 0.3, "n_c": 5}
     n_p = len(tuning.GRIDS["meta-adapt"]["P"])
     assert sorted(calls) == [(n, 2 * n_p) for n in tuning.GRIDS["meta-adapt"]["n_c"]]
     assert res.at_edge == ()
     d = res.to_dict()
     assert d["best"] == res.best_values and len(d["candidates"]) == len(calls) * n_p
+
+
+def test_tune_never_picks_an_uncertified_gain():
+    """A candidate that scores best but whose discrete law can overshoot at full excitation
+    (h P n_c k >= 2) is not chosen; the certified runner-up is."""
+    def make(method, gains):
+        return {"n_c": gains.adaptive.n_c}
+
+    def run_batch(est, gains_list, seeds):
+        # the score prefers large P: P = 30 would win without the certificate
+        err = np.array([1.0 / g.adaptive.P for g in gains_list])
+        d = np.zeros((len(gains_list), 5, 3))
+        return _FakeLog(d_hat=d + err[:, None, None], d_true=d)
+
+    res = tuning.tune("meta-adapt", make, run_batch, seeds=[10000], k=3)
+    h, P, n_c = 0.02, res.best_values["P"], res.best_values["n_c"]
+    assert h * P * n_c * 3 < 2
+    assert res.best_values == {"P": 10.0, "n_c": 2}      # 0.02 * 10 * 2 * 3 = 1.2
+    flags = [c["certified"] for c in res.to_dict()["candidates"]]
+    assert not all(flags) and any(flags)
+    with pytest.raises(MetacalError):
+        tuning.tune("meta-adapt", make, run_batch, seeds=[10000])   # k unknown
 
 
 # ---------------------------------------------------------------------------- push force

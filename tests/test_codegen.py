@@ -6,6 +6,7 @@ import subprocess
 import casadi as ca
 import numpy as np
 import pytest
+
 from metacal.symbolic.cli_codegen import generate
 from metacal.symbolic.estimators import build_estimator
 from metacal.symbolic.measurement import Measurement

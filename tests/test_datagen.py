@@ -2,12 +2,12 @@ import json
 
 import numpy as np
 import pytest
-from metacal.sim import datagen
-from metacal.sim.datagen import DatagenConfig, load_dataset, preset_config
-from metacal.sim.disturbances import FourierForce, GridForce, GustForce, PendulumForce, SumForce
 
 from metacal import MetacalError
 from metacal.cli import main as cli_main
+from metacal.sim import datagen
+from metacal.sim.datagen import DatagenConfig, load_dataset, preset_config
+from metacal.sim.disturbances import FourierForce, GridForce, GustForce, PendulumForce, SumForce
 
 
 @pytest.fixture(scope="module")

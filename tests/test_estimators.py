@@ -3,6 +3,7 @@
 import casadi as ca
 import numpy as np
 import pytest
+
 from metacal.mpc.dfbc import DFBC
 from metacal.sim import metrics, scenarios
 from metacal.sim.disturbances import ConstantForce, PlantMismatch

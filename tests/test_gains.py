@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 import scipy.linalg as sl
-from metacal.symbolic.gains import DEFAULT_GAINS, AdaptiveGains, Gains, ObserverGains, expm
 
 from metacal import MetacalError
+from metacal.symbolic.gains import DEFAULT_GAINS, AdaptiveGains, Gains, ObserverGains, expm
 
 
 def test_defaults_match_schema():
@@ -11,7 +11,7 @@ def test_defaults_match_schema():
     assert g.dt == 0.02
     assert np.array_equal(g.observer.L, np.diag([4.0, 4.0, 4.0]))
     assert g.observer.discretization == "euler"
-    assert (g.adaptive.P, g.adaptive.n_c, g.adaptive.leakage) == (2.0, 10, 0.0)
+    assert (g.adaptive.P, g.adaptive.n_c, g.adaptive.leakage) == (1.0, 10, 0.0)
     assert (g.adaptive.theta_max, g.adaptive.gamma_track) == (50.0, 0.0)
     assert (g.l1.a_s, g.l1.cutoff, g.ls.lam, g.ls.forgetting) == (-2.0, 5.0, 0.01, 0.98)
 

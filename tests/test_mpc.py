@@ -2,6 +2,8 @@ import casadi as ca
 import numpy as np
 import pytest
 import scipy.linalg
+
+from metacal import MetacalError
 from metacal.mpc.mpc import (
     MPC,
     STATUS_FALLBACK,
@@ -15,8 +17,6 @@ from metacal.mpc.mpc import (
 from metacal.symbolic import quadrotor as quad
 from metacal.symbolic import rotations as rot
 from metacal.symbolic.params import preset
-
-from metacal import MetacalError
 
 P = preset("paper")
 S = MPCSettings()

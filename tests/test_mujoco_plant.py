@@ -10,6 +10,8 @@ import pytest
 pytest.importorskip("mujoco")
 
 import mujoco  # noqa: E402
+
+from metacal.cli import main as cli_main  # noqa: E402
 from metacal.mpc.dfbc import DFBC  # noqa: E402
 from metacal.sim import scenarios  # noqa: E402
 from metacal.sim.disturbances import PlantMismatch  # noqa: E402
@@ -18,8 +20,6 @@ from metacal.sim.runner import PlantSim, RunConfig, run_closed_loop  # noqa: E40
 from metacal.symbolic import quadrotor as quad  # noqa: E402
 from metacal.symbolic import rotations as rot  # noqa: E402
 from metacal.symbolic.params import GRAVITY, preset  # noqa: E402
-
-from metacal.cli import main as cli_main  # noqa: E402
 
 P = preset("paper")
 DT = 0.005

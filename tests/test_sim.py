@@ -4,6 +4,8 @@ import sys
 
 import numpy as np
 import pytest
+
+from metacal.cli import main as cli_main
 from metacal.mpc.dfbc import DFBC
 from metacal.sim import metrics, scenarios
 from metacal.sim import trajectories as tr
@@ -12,8 +14,6 @@ from metacal.sim.runner import RunConfig, run_closed_loop
 from metacal.sim.sensors import SensorConfig, Sensors
 from metacal.symbolic import window
 from metacal.symbolic.params import preset
-
-from metacal.cli import main as cli_main
 
 P = preset("paper")
 

@@ -5,11 +5,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from metacal.symbolic import stability as st
-from metacal.symbolic.gains import DEFAULT_GAINS, AdaptiveGains, Gains, ObserverGains
 
 from metacal import MetacalError
 from metacal.cli import main as cli_main
+from metacal.symbolic import stability as st
+from metacal.symbolic.gains import DEFAULT_GAINS, AdaptiveGains, Gains, ObserverGains
 
 H = 0.02
 
@@ -213,7 +213,7 @@ def test_default_gains_adaptive_verdict_matches_the_euler_limit():
     bad = DEFAULT_GAINS.replace(adaptive=AdaptiveGains(P=4.0))
     c = st.certify_adaptive(bad, a, joint_lmi=False)
     assert not c.certified and c.contraction == pytest.approx(1.4)
-    # the defaults (P = 2: h P s_max = 1.2) are certified
+    # the defaults (P = 1: h P s_max = 0.6) are certified
     assert st.certify_adaptive(DEFAULT_GAINS, a, joint_lmi=False).certified
 
 
@@ -313,7 +313,7 @@ def test_cli_json_and_exit_codes(capsys, tmp_path):
     assert code == 0 and d["certified"] is True
     assert d["parts"]["observer_discrete"]["contraction_per_step"] == pytest.approx(0.92)
     assert d["parts"]["observer_discrete"]["bounds"]["e_ultimate_m_s2"] == pytest.approx(1.25)
-    code, out, _ = _cli(capsys, "--no-joint-lmi", "--json")  # default P = 2 is certified
+    code, out, _ = _cli(capsys, "--no-joint-lmi", "--json")  # default P = 1 is certified
     assert code == 0 and json.loads(out)["parts"]["adaptive"]["certified"]
     fast = tmp_path / "p4.toml"
     DEFAULT_GAINS.replace(adaptive=AdaptiveGains(P=4.0)).save_toml(fast)

@@ -1,11 +1,11 @@
 import casadi as ca
 import numpy as np
 import pytest
+
+from metacal import MetacalError
 from metacal.symbolic import quadrotor as quad
 from metacal.symbolic import rotations as rot
 from metacal.symbolic.params import GRAVITY, PRESETS, QuadParams, preset
-
-from metacal import MetacalError
 
 P = preset("paper")
 

@@ -5,6 +5,9 @@ import casadi as ca
 import numpy as np
 import pytest
 import torch
+
+from metacal import MetacalError
+from metacal.cli import main as cli_main
 from metacal.sim import datagen
 from metacal.sim.datagen import preset_config
 from metacal.symbolic import representation as rep
@@ -12,9 +15,6 @@ from metacal.symbolic import window
 from metacal.training import dataset as ds
 from metacal.training.meta import MLP, ridge_theta
 from metacal.training.train import TrainConfig, train
-
-from metacal import MetacalError
-from metacal.cli import main as cli_main
 
 torch.set_num_threads(1)
 

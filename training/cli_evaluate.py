@@ -17,12 +17,11 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
+    from metacal import MetacalError
+    from metacal.io import save_json
     from metacal.sim.datagen import load_dataset
     from metacal.symbolic.representation import load_representation
     from metacal.training.evaluate import evaluate
-
-    from metacal import MetacalError
-    from metacal.io import save_json
 
     if args.support == 0:
         raise MetacalError("--support must be >= 1")

@@ -49,6 +49,7 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     import torch
+
     from metacal.training.drag import DragConfig, train_drag
     from metacal.training.train import TrainConfig, train
 

@@ -32,9 +32,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from metacal.symbolic.representation import SIGNALS, signal_dim
 
 from metacal import MetacalError
+from metacal.symbolic.representation import SIGNALS, signal_dim
 
 
 @dataclass(frozen=True)

@@ -21,11 +21,11 @@ from pathlib import Path
 
 import numpy as np
 import torch
+
+from metacal import MetacalError
 from metacal.sim.datagen import load_dataset
 from metacal.symbolic import representation as rep
 from metacal.training.meta import MLP
-
-from metacal import MetacalError
 
 
 @dataclass(frozen=True)

@@ -10,6 +10,7 @@ computed by the exported CasADi Function, so this scores exactly what the estima
 from __future__ import annotations
 
 import numpy as np
+
 from metacal.sim.datagen import Dataset
 from metacal.symbolic.representation import Representation
 from metacal.training import dataset as ds

@@ -22,13 +22,13 @@ from pathlib import Path
 
 import numpy as np
 import torch
+
+from metacal import MetacalError
+from metacal.io import atomic_path
 from metacal.sim.datagen import Dataset, load_dataset
 from metacal.symbolic import representation as rep
 from metacal.training import dataset as ds
 from metacal.training.meta import MLP, meta_predict, outer_loss
-
-from metacal import MetacalError
-from metacal.io import atomic_path
 
 LOSSES = ("l1", "mse")
 

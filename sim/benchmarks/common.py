@@ -12,11 +12,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from metacal import MetacalError
 from metacal.sim import tuning
 from metacal.symbolic.estimators import Estimator
 from metacal.symbolic.gains import DEFAULT_GAINS, Gains
-
-from metacal import MetacalError
 
 METHODS = ("none", "hold", "mean-n", "do", "vanilla-nn", "l1", "meta-adapt", "meta-adapt-fc",
            "meta-ls-fc")
@@ -106,8 +106,9 @@ def select_gains(method: str, models: Models, track: str, run_batch, *, source: 
         vals, g = tuning.paper_gains(method, scenario, DEFAULT_GAINS)
         return g, {"source": "paper (REFERENCE.md section 4)", "values": vals}
     t0 = time.perf_counter()
+    rep = getattr(models, "representation", None)
     res = tuning.tune(method, lambda m, g: models.make_estimator(m, g, track), run_batch, seeds,
-                      DEFAULT_GAINS, grid)
+                      DEFAULT_GAINS, grid, k=rep.k if rep is not None else None)
     n = len(res.table)
     if n > 1:
         log(f"  tuned {method:14s} {n:3d} candidates in {time.perf_counter() - t0:5.1f} s: "

@@ -23,9 +23,8 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from metacal.sim.datagen import generate, preset_config
-
     from metacal.io import save_json
+    from metacal.sim.datagen import generate, preset_config
 
     cfg = preset_config(args.preset, rollouts=args.rollouts or None)
     tmp = None

@@ -12,13 +12,13 @@ from pathlib import Path
 
 import casadi as ca
 import numpy as np
+
+from metacal.io import save_json
 from metacal.symbolic.estimators import Estimator
 from metacal.symbolic.gains import DEFAULT_GAINS
 from metacal.symbolic.measurement import Measurement
 from metacal.symbolic.observers import ESTIMATOR_NAMES, NEEDS_MODEL
 from metacal.symbolic.params import preset
-
-from metacal.io import save_json
 
 
 def add_arguments(p) -> None:

@@ -18,13 +18,13 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from metacal.io import save_json
 from metacal.mpc.mpc import STATUS_OK, BatchMPC, MPCSettings
 from metacal.sim import scenarios
 from metacal.sim.runner import RunConfig, run_closed_loop
 from metacal.sim.sensors import SensorConfig, Sensors
 from metacal.symbolic.params import preset
-
-from metacal.io import save_json
 
 
 def add_arguments(p) -> None:

@@ -30,6 +30,9 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from metacal import MetacalError
+from metacal.io import save_json, save_text
 from metacal.sim import metrics
 from metacal.sim import trajectories as tr
 from metacal.sim.benchmarks import common
@@ -37,9 +40,6 @@ from metacal.sim.disturbances import GridForce, PlantMismatch, RecordedForce, sy
 from metacal.sim.runner import RunConfig, run_closed_loop
 from metacal.sim.scenarios import initial_states
 from metacal.sim.sensors import TRACKS, SensorConfig, Sensors
-
-from metacal import MetacalError
-from metacal.io import save_json, save_text
 
 DEFAULT_DURATION = 42.0
 HOVER = (0.0, 0.0, 1.5)

@@ -36,13 +36,13 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from metacal import MetacalError
+from metacal.io import save_json, save_text
 from metacal.sim import metrics, scenarios
 from metacal.sim.benchmarks import common
 from metacal.sim.runner import RunConfig, run_closed_loop
 from metacal.sim.sensors import TRACKS, SensorConfig, Sensors
-
-from metacal import MetacalError
-from metacal.io import save_json, save_text
 
 DEFAULT_DURATION = 22.5
 

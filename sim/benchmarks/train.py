@@ -36,9 +36,8 @@ def add_arguments(p) -> None:
 
 
 def _ensure(path: Path, preset: str, seed: int, rollouts: int, log) -> None:
-    from metacal.sim.datagen import load_dataset, preset_config, run_datagen
-
     from metacal import MetacalError
+    from metacal.sim.datagen import load_dataset, preset_config, run_datagen
 
     cfg = preset_config(preset, seed=seed, rollouts=rollouts)
     if path.is_file():
@@ -66,12 +65,12 @@ def _ints(text: str) -> tuple:
 
 def run(args) -> int:
     import torch
+
+    from metacal.io import save_json
     from metacal.sim.datagen import load_dataset
     from metacal.symbolic import representation as rep
     from metacal.training.evaluate import evaluate
     from metacal.training.train import TrainConfig, train
-
-    from metacal.io import save_json
 
     torch.set_num_threads(1)
     out: Path = args.out

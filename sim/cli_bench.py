@@ -6,6 +6,7 @@ import importlib
 
 # target -> module under metacal.sim.benchmarks (imported lazily)
 TARGETS: dict[str, str] = {
+    "sim": "metacal.sim.benchmarks.sim",
     "estimators": "metacal.sim.benchmarks.estimators",
     "mpc": "metacal.sim.benchmarks.mpc",
     "table1": "metacal.sim.benchmarks.table1",

@@ -191,6 +191,17 @@ def reproduction_markdown(res: dict) -> str:
               and r.get("estimation_rmse_paper") is not None]
     if ratios:
         notes.append("Ratio of our estimation figure to the paper's: " + ", ".join(ratios) + ".")
+    k = ((res.get("config") or {}).get("models") or {}).get("representation") or {}
+    k = k.get("k") if isinstance(k, dict) else None
+    for name in ("meta-adapt", "meta-adapt-fc"):
+        vals = ((m.get(name) or {}).get("gains") or {}).get("values") or {}
+        if k and "P" in vals and "n_c" in vals:
+            step = 0.02 * vals["P"] * vals["n_c"] * k
+            if step >= 2:
+                notes.append(f"{name} with the paper's P = {vals['P']:g}, n_c = {vals['n_c']} on "
+                             f"our k = {k} basis has h P n_c k = {step:.2g} >= 2: its Euler step "
+                             f"is not a contraction at 50 Hz (metacal verify rejects it) and it "
+                             f"diverges; the authors' constant basis hid this.")
     notes.append("Differences to expect: here every method gets the same exact stream (the DO "
                  "in accelerometer form), whereas the paper gave the baselines velocity only "
                  "and its Meta-* methods the exact acceleration (REFERENCE.md 8.2); our "

@@ -604,7 +604,7 @@ class MPC:
         self._solver.setup(P, self._q.copy(), A, self._l.copy(), self._u.copy(), verbose=False,
                            eps_abs=s.qp_eps_abs, eps_rel=s.qp_eps_rel, max_iter=s.qp_max_iter,
                            rho=s.qp_rho, polishing=s.qp_polish, warm_starting=True,
-                           check_termination=5, adaptive_rho=True, scaling=s.qp_scaling)
+                           check_termination=10, adaptive_rho=True, scaling=s.qp_scaling)
 
     def cold_start(self, x: np.ndarray, ref: HorizonReference, d_hat: np.ndarray) -> None:
         """Linearization trajectory from the flat states of the reference (with ``d``

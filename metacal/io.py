@@ -34,6 +34,24 @@ def atomic_path(path: str | Path, suffix: str = ""):
             os.unlink(tmp)
 
 
+def read_toml(path: str | Path, what: str) -> dict:
+    """Parse a TOML file; a missing, unreadable or invalid file is a one-line MetacalError
+    naming ``what`` (e.g. "gains file")."""
+    import tomllib
+
+    from metacal import MetacalError
+
+    path = Path(path)
+    try:
+        return tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise MetacalError(f"{what} not found: {path}") from None
+    except IsADirectoryError:
+        raise MetacalError(f"{what} is a directory: {path}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise MetacalError(f"{path}: not valid TOML ({exc})") from None
+
+
 def save_npz(path: str | Path, **arrays) -> None:
     with atomic_path(path, ".npz") as tmp:
         np.savez(tmp, **arrays)

@@ -29,13 +29,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from metacal import MetacalError
+from metacal.io import read_toml
 
 DISCRETIZATIONS = ("euler", "exact")
 
@@ -300,14 +300,7 @@ class Gains:
     @classmethod
     def load_toml(cls, path: str | Path) -> Gains:
         path = Path(path)
-        try:
-            data = tomllib.loads(path.read_text())
-        except FileNotFoundError:
-            raise MetacalError(f"gains file not found: {path}") from None
-        except IsADirectoryError:
-            raise MetacalError(f"gains file is a directory: {path}") from None
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-            raise MetacalError(f"{path}: not valid TOML ({exc})") from None
+        data = read_toml(path, "gains file")
         try:
             return cls.from_dict(data)
         except MetacalError as exc:

@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from metacal import MetacalError
+from metacal.io import read_toml
 
 GRAVITY = 9.81
 """Magnitude of gravity, m/s^2. World frame ENU: gravity vector is [0, 0, -GRAVITY]."""
@@ -106,12 +106,7 @@ class QuadParams:
     @classmethod
     def load_toml(cls, path: str | Path) -> QuadParams:
         path = Path(path)
-        try:
-            data = tomllib.loads(path.read_text())
-        except FileNotFoundError:
-            raise MetacalError(f"parameter file not found: {path}") from None
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-            raise MetacalError(f"{path}: not valid TOML ({exc})") from None
+        data = read_toml(path, "parameter file")
         if set(data) != {"vehicle"}:
             raise MetacalError(f"{path}: expected exactly one table [vehicle]")
         try:

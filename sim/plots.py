@@ -42,17 +42,27 @@ def plot_tracking(t, p, p_ref, path: str | Path, title: str = "") -> None:
     _save(fig, path)
 
 
-def plot_estimates(t, series: dict, d_true, path: str | Path, title: str = "") -> None:
-    """Per-axis estimate time series. series: name -> (T,3) m/s^2; d_true (T,3)."""
+def plot_estimates(t, series: dict, d_true, path: str | Path, title: str = "",
+                   force=None) -> None:
+    """Per-axis estimate time series. series: name -> (T,3) m/s^2; d_true (T,3); with
+    ``force`` (T,3) N the applied external force in a panel on top."""
     plt = _plt()
-    fig, axes = plt.subplots(3, 1, figsize=(10, 7), sharex=True)
-    for i, ax in enumerate(axes):
+    top = force is not None
+    fig, axes = plt.subplots(3 + top, 1, figsize=(11 if top else 10, 9 if top else 7),
+                             sharex=True)
+    if top:
+        for i, n in enumerate("xyz"):
+            axes[0].plot(t, force[:, i], label=f"F_{n}")
+        axes[0].set_ylabel("force (N)")
+        axes[0].legend(ncol=3, fontsize=8)
+        axes[0].grid(alpha=0.3)
+    for i, ax in enumerate(axes[top:]):
         ax.plot(t, d_true[:, i], "k", lw=2, label="true")
         for name, d in series.items():
             ax.plot(t, d[:, i], lw=1, label=name)
         ax.set_ylabel(f"d_{'xyz'[i]} (m/s^2)")
         ax.grid(alpha=0.3)
-    axes[0].legend(ncol=4, fontsize=8)
+    axes[int(top)].legend(ncol=5 if top else 4, fontsize=8)
     axes[-1].set_xlabel("t (s)")
     fig.suptitle(title)
     fig.tight_layout()

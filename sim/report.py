@@ -334,21 +334,4 @@ def push_report(res: dict, figures: bool = True, prefix: str = "") -> str:
 
 def push_figure(t, force, d_true, d_hats: dict, path: Path, title: str = "") -> None:
     """Applied force and estimate against truth per axis (seed 0)."""
-    plt = _plt()
-    fig, axes = plt.subplots(4, 1, figsize=(11, 9), sharex=True)
-    for i, n in enumerate("xyz"):
-        axes[0].plot(t, force[:, i], label=f"F_{n}")
-    axes[0].set_ylabel("force (N)")
-    axes[0].legend(ncol=3, fontsize=8)
-    axes[0].grid(alpha=0.3)
-    for i, ax in enumerate(axes[1:]):
-        ax.plot(t, d_true[:, i], "k", lw=2, label="true")
-        for name, d in d_hats.items():
-            ax.plot(t, d[:, i], lw=1, label=name)
-        ax.set_ylabel(f"d_{'xyz'[i]} (m/s²)")
-        ax.grid(alpha=0.3)
-    axes[1].legend(ncol=5, fontsize=8)
-    axes[-1].set_xlabel("t (s)")
-    fig.suptitle(title)
-    fig.tight_layout()
-    _save(fig, path)
+    plot_estimates(t, d_hats, d_true, path, title, force=force)

@@ -113,8 +113,7 @@ class MujocoPlant:
         self.motor_ids = np.array([mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_ACTUATOR,
                                                      f"thrust{i}") for i in range(quad.NU)])
         # one source of truth for d_true / accel_b: the CasADi plant step
-        self.step_fn = quad.build_plant_step(params, dt_inner)
-        self._truth = BatchCache(self.step_fn)
+        self._truth = BatchCache(quad.build_plant_output(params))
         self._pairs: list[tuple[mujoco.MjModel, mujoco.MjData]] = []
         self._applied: list[np.ndarray | None] = []   # (mass, inertia) last set per rollout
 
@@ -180,5 +179,11 @@ class MujocoPlant:
             x_next[b, quad.STATE.q] = d.qpos[3:7]
             x_next[b, quad.STATE.v] = d.qvel[0:3]
             x_next[b, quad.STATE.omega] = d.qvel[3:6]
-        _, d_true, accel_b = self._truth(x, u, f_ext, mass, inertia, drag)
+        d_true, accel_b = self._truth(x, u, f_ext, mass, inertia, drag)
         return x_next, d_true, accel_b
+
+    def outputs(self, x, u, f_ext, mm: PlantMismatch):
+        """-> d_true (B,3), accel_b (B,3) at the current state, without stepping."""
+        B = np.shape(x)[0]
+        return self._truth(x, u, f_ext, np.broadcast_to(mm.mass, (B,)),
+                           np.broadcast_to(mm.inertia, (B, 3)), np.broadcast_to(mm.drag, (B, 3)))

@@ -14,6 +14,9 @@ Timing, per control period ``dt`` (default 0.02 s, 50 Hz), at ``t_k = k dt``:
    (attitude and rate, on the true attitude and rate) gives rotor thrusts, held for one RK4 step
    of the true plant (:func:`metacal.symbolic.quadrotor.build_plant_step`) under the external force.
 
+Plant interface: ``plant(x, u, f_ext, mismatch) -> (x_next, d_true, accel_b)`` and
+``plant.outputs(x, u, f_ext, mismatch) -> (d_true, accel_b)`` (:class:`PlantSim`, or the
+MuJoCo plant).
 Controller interface: ``reset(batch)``, ``outer(t, x_meas (B,13), ref, d_hat (B,3)) -> command``,
 ``inner(x_true (B,13), command) -> (u (B,4) N, saturated (B,) bool)``.
 Estimator interface: ``reset(batch)``, ``step(meas, u_prev (B,4) N) -> d_hat (B,3)``.
@@ -106,10 +109,15 @@ class PlantSim:
         self.params = params
         self.step_fn = quad.build_plant_step(params, dt_inner)
         self._step = BatchCache(self.step_fn)
+        self._outputs = BatchCache(quad.build_plant_output(params))
 
     def __call__(self, x, u, f_ext, mm: PlantMismatch):
         """-> x_next (B,13), d_true (B,3), accel_b (B,3) (see build_plant_step)."""
         return self._step(x, u, f_ext, mm.mass, mm.inertia, mm.drag)
+
+    def outputs(self, x, u, f_ext, mm: PlantMismatch):
+        """-> d_true (B,3), accel_b (B,3) at the current state, without stepping."""
+        return self._outputs(x, u, f_ext, mm.mass, mm.inertia, mm.drag)
 
 
 def run_closed_loop(params: QuadParams, trajectory, controller, estimator=None, *,
@@ -153,7 +161,7 @@ def run_closed_loop(params: QuadParams, trajectory, controller, estimator=None, 
     steps = range(T) if progress is None else progress(range(T))
     for k in steps:
         t = k * config.dt
-        _, d_true, acc_b = plant(x, u_prev, force(t), mismatch)
+        d_true, acc_b = plant.outputs(x, u_prev, force(t), mismatch)
         meas = sensors.measure(t, x, acc_b)
         d_hat = np.asarray(estimator.step(meas, u_prev), dtype=float)
         u_prev_k = u_prev

@@ -122,6 +122,30 @@ def build_discrete_dynamics(params: QuadParams, dt: float, name: str = "discrete
     return ca.Function(name, [x, u, d], [x_next], ["x", "u", "d"], ["x_next"])
 
 
+def _plant(params: QuadParams, dt: float | None):
+    """Symbols and outputs of the true plant (see :func:`build_plant_step`); without ``dt``
+    only the outputs at the start of the step."""
+    x, u, f_ext = _sym("x", NX), _sym("u", NU), _sym("f_ext", 3)
+    mass, inertia, drag = _sym("mass", 1), _sym("inertia", 3), _sym("drag", 3)
+    mix = ca.DM(mixer_matrix(params))
+
+    def f(xx, uu):
+        return rhs(xx, uu, f_ext / mass, mass, inertia, drag, mix)
+
+    v_dot = f(x, u)[STATE.v]
+    R = rot.rotation_matrix_from_quaternion_wxyz(x[STATE.q])
+    thrust = ca.mtimes(mix[0, :], u)
+    nominal = ca.DM(GRAVITY_W) + thrust / params.mass * R[:, 2] + ca.mtimes(
+        R, -ca.DM(params.drag) * ca.mtimes(R.T, x[STATE.v]))
+    outs = [v_dot - nominal, ca.mtimes(R.T, v_dot - ca.DM(GRAVITY_W))]
+    if dt is not None:
+        outs.insert(0, normalize_state_quaternion(rk4_step(f, x, u, dt)))
+    return [x, u, f_ext, mass, inertia, drag], outs
+
+
+_PLANT_IN = ["x", "u", "f_ext", "mass", "inertia", "drag"]
+
+
 def build_plant_step(params: QuadParams, dt: float, name: str = "plant_step") -> ca.Function:
     """The simulated true plant, with its parameters as inputs so rollouts can differ.
 
@@ -136,25 +160,15 @@ def build_plant_step(params: QuadParams, dt: float, name: str = "plant_step") ->
 
     The true plant is :func:`rhs` with ``d = f_ext / mass``.
     """
-    x, u, f_ext = _sym("x", NX), _sym("u", NU), _sym("f_ext", 3)
-    mass, inertia, drag = _sym("mass", 1), _sym("inertia", 3), _sym("drag", 3)
-    mix = ca.DM(mixer_matrix(params))
+    ins, outs = _plant(params, dt)
+    return ca.Function(name, ins, outs, _PLANT_IN, ["x_next", "d_true", "accel_b"])
 
-    def f(xx, uu):
-        return rhs(xx, uu, f_ext / mass, mass, inertia, drag, mix)
 
-    x_next = normalize_state_quaternion(rk4_step(f, x, u, dt))
-    xdot = f(x, u)
-    v_dot = xdot[STATE.v]
-    R = rot.rotation_matrix_from_quaternion_wxyz(x[STATE.q])
-    thrust = ca.mtimes(mix[0, :], u)
-    nominal = ca.DM(GRAVITY_W) + thrust / params.mass * R[:, 2] + ca.mtimes(
-        R, -ca.DM(params.drag) * ca.mtimes(R.T, x[STATE.v]))
-    d_true = v_dot - nominal
-    accel_b = ca.mtimes(R.T, v_dot - ca.DM(GRAVITY_W))
-    return ca.Function(name, [x, u, f_ext, mass, inertia, drag], [x_next, d_true, accel_b],
-                       ["x", "u", "f_ext", "mass", "inertia", "drag"],
-                       ["x_next", "d_true", "accel_b"])
+def build_plant_output(params: QuadParams, name: str = "plant_output") -> ca.Function:
+    """``plant_output(x, u, f_ext, mass, inertia, drag) -> (d_true, accel_b)``: the outputs of
+    :func:`build_plant_step` without integrating (what the sensors see at a sample)."""
+    ins, outs = _plant(params, None)
+    return ca.Function(name, ins, outs, _PLANT_IN, ["d_true", "accel_b"])
 
 
 def hover_state(position=(0.0, 0.0, 0.0), yaw: float = 0.0) -> np.ndarray:

@@ -32,6 +32,12 @@ PAPER_PUSH = {"do": 0.285, "l1": 0.285, "meta-adapt": 0.155, "meta-adapt-fc": 0.
 PAPER_HOLD_EXACT = 0.031   # REFERENCE.md 8.2: hold with the exact acceleration, paper metric
 
 
+
+def _gains_cell(r: dict) -> str:
+    """The tuned or given gains of one method's result as ``k=v, ...`` (``–`` for none)."""
+    vals = r.get("gains", {}).get("values") or {}
+    return ", ".join(f"{k}={v:g}" for k, v in vals.items()) or "–"
+
 def _mean(row, key):
     v = row.get(key)
     if isinstance(v, dict):
@@ -111,8 +117,7 @@ def table1_markdown(res: dict) -> str:
         if r.get("status") == "model not available":
             rows.append(f"| {name} | model not available | | | | |")
             continue
-        vals = r.get("gains", {}).get("values") or {}
-        g = ", ".join(f"{k}={v:g}" for k, v in vals.items()) or "–"
+        g = _gains_cell(r)
         trk = _pm(r.get("tracking_rmse"), 4)
         if r.get("status") == "control run diverged":
             trk = "diverged"
@@ -310,8 +315,7 @@ def push_markdown(res: dict) -> str:
         if r.get("status") == "model not available":
             rows.append(f"| {name} | model not available | | | | |")
             continue
-        vals = r.get("gains", {}).get("values") or {}
-        g = ", ".join(f"{k}={v:g}" for k, v in vals.items()) or "–"
+        g = _gains_cell(r)
         ax = r.get("estimation_rmse_axes")
         axs = "–" if ax is None else "[" + ", ".join(f"{a:.3f}" for a in ax) + "]"
         rows.append(f"| {name} | {_pm(r['estimation_rmse'])} | {axs} | "

@@ -60,14 +60,13 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from metacal import MetacalError
-from metacal.io import save_npz
+from metacal.formats.dataset import DATASET_FORMAT, DATASET_VERSION, save_dataset
 from metacal.sim import trajectories as tr
 from metacal.sim.disturbances import (
     FourierForce,
@@ -84,9 +83,6 @@ from metacal.symbolic import dmeas
 from metacal.symbolic import quadrotor as quad
 from metacal.symbolic import rotations as rot
 from metacal.symbolic.params import QuadParams, preset
-
-DATASET_FORMAT = "metacal-dataset"
-DATASET_VERSION = 1
 
 
 @dataclass(frozen=True)
@@ -256,87 +252,6 @@ def generate(cfg: DatagenConfig, progress=None) -> dict:
         "plant_mass": mismatch.mass, "plant_inertia": mismatch.inertia,
         "plant_drag": mismatch.drag, **extra,
     }
-
-
-def save_dataset(path: str | Path, data: dict) -> None:
-    """Atomic: an existing file at ``path`` is replaced only by a complete dataset."""
-    save_npz(path, **data)
-
-
-# key -> trailing shape (after B, T) of the per-sample arrays every dataset must have
-_SAMPLE_KEYS = {"p": (3,), "v": (3,), "q": (4,), "omega": (3,), "accel": (3,), "thrust": (),
-                "thrust_prev": (), "x_true": (13,), "d_true": (3,), "d_meas": (3,)}
-
-
-@dataclass(frozen=True)
-class Dataset:
-    """A loaded, validated dataset: ``arrays`` under the keys of the module docstring,
-    ``config`` the generating config (dict)."""
-
-    arrays: dict
-    config: dict
-    path: str = ""
-
-    def __getitem__(self, key):
-        return self.arrays[key]
-
-    @property
-    def rollouts(self) -> int:
-        return int(self.arrays["length"].shape[0])
-
-    @property
-    def dt(self) -> float:
-        return float(self.arrays["dt"])
-
-    @property
-    def mass(self) -> float:
-        return float(self.arrays["mass"])
-
-
-def add_derived_signals(arrays: dict) -> dict:
-    """Signals computed from stored arrays: ``thrust_acc`` = ``(T_{k-1}/m) R(q_k) e3``."""
-    arrays["thrust_acc"] = dmeas.thrust_acceleration(arrays["q"], arrays["thrust_prev"],
-                                                     float(arrays["mass"]))
-    return arrays
-
-
-def load_dataset(path: str | Path) -> Dataset:
-    """Load and validate a dataset; a one-line :class:`MetacalError` names what is wrong."""
-    path = Path(path)
-    if not path.is_file():
-        raise MetacalError(f"dataset not found: {path}")
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            arrays = {k: f[k] for k in f.files}
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
-        raise MetacalError(f"{path}: not a readable .npz dataset ({type(exc).__name__})"
-                           ) from None
-    if str(arrays.get("format", "")) != DATASET_FORMAT:
-        raise MetacalError(f"{path}: not a metacal dataset (no format '{DATASET_FORMAT}')")
-    if int(arrays.get("version", -1)) != DATASET_VERSION:
-        raise MetacalError(f"{path}: dataset version {arrays.get('version')} unsupported "
-                           f"(expected {DATASET_VERSION})")
-    missing = [k for k in (*_SAMPLE_KEYS, "t", "length", "dt", "mass", "track", "config")
-               if k not in arrays]
-    if missing:
-        raise MetacalError(f"{path}: dataset lacks {', '.join(missing)}")
-    length = arrays["length"]
-    B, T = length.shape[0], arrays["t"].shape[0]
-    for key, tail in _SAMPLE_KEYS.items():
-        if arrays[key].shape != (B, T) + tail:
-            raise MetacalError(f"{path}: array {key} has shape {arrays[key].shape}, "
-                               f"expected {(B, T) + tail}")
-    if length.ndim != 1 or B < 1 or np.any(length < 1) or np.any(length > T):
-        raise MetacalError(f"{path}: length must be (B,) with 1 <= length <= {T}")
-    valid = np.arange(T)[None] < length[:, None]
-    for key in ("v", "q", "d_true", "d_meas", "x_true"):
-        if not np.all(np.isfinite(arrays[key][valid])):
-            raise MetacalError(f"{path}: array {key} has non-finite valid samples")
-    try:
-        config = json.loads(str(arrays["config"]))
-    except json.JSONDecodeError:
-        raise MetacalError(f"{path}: config is not valid JSON") from None
-    return Dataset(add_derived_signals(arrays), config, str(path))
 
 
 def run_datagen(cfg: DatagenConfig, out: str | Path, progress=None) -> dict:

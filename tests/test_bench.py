@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from metacal import MetacalError
+from metacal.bench import common, report, tuning
 from metacal.cli import main as cli_main
-from metacal.sim import metrics, report, tuning
-from metacal.sim.benchmarks import common
+from metacal.sim import metrics
 from metacal.sim.disturbances import synthetic_push_profile
 from metacal.symbolic.gains import Gains
 from metacal.symbolic.params import preset
@@ -189,7 +189,7 @@ def _check_schema(res, keys):
 
 
 def test_table1_smoke_schema_and_files(tmp_path):
-    from metacal.sim.benchmarks.table1 import run_table1
+    from metacal.bench.table1 import run_table1
     from metacal.symbolic.gains import Gains
 
     models = _synthetic_models()
@@ -220,7 +220,7 @@ def test_table1_smoke_schema_and_files(tmp_path):
 
 
 def test_table1_ideal_uses_paper_gains_and_compares(tmp_path):
-    from metacal.sim.benchmarks.table1 import run_table1
+    from metacal.bench.table1 import run_table1
 
     res = run_table1(P, sensing="ideal", seeds=1, duration=1.0, methods=("none", "hold", "do"),
                      models=_synthetic_models(), out=tmp_path, log=lambda *a: None,
@@ -232,7 +232,7 @@ def test_table1_ideal_uses_paper_gains_and_compares(tmp_path):
 
 
 def test_push_smoke_with_recorded_file(tmp_path):
-    from metacal.sim.benchmarks.push import run_push
+    from metacal.bench.push import run_push
 
     t = np.arange(150) * 0.02
     force = np.stack([np.where((t > 0.5) & (t < 2.0), 2.0, 0.0), 0 * t, 0 * t + 1.0], 1)

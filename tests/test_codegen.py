@@ -7,7 +7,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from metacal.symbolic.cli_codegen import generate
+from metacal.clib import generate
 from metacal.symbolic.estimators import build_estimator
 from metacal.symbolic.measurement import Measurement
 from metacal.symbolic.params import preset

@@ -5,8 +5,9 @@ import pytest
 
 from metacal import MetacalError
 from metacal.cli import main as cli_main
+from metacal.formats.dataset import load_dataset, save_dataset
 from metacal.sim import datagen
-from metacal.sim.datagen import DatagenConfig, load_dataset, preset_config
+from metacal.sim.datagen import DatagenConfig, preset_config
 from metacal.sim.disturbances import FourierForce, GridForce, GustForce, PendulumForce, SumForce
 
 
@@ -14,7 +15,7 @@ from metacal.sim.disturbances import FourierForce, GridForce, GustForce, Pendulu
 def small(tmp_path_factory):
     cfg = preset_config("meta-learn", rollouts=6, seed=3, duration=(1.0, 2.0))
     path = tmp_path_factory.mktemp("data") / "small.npz"
-    datagen.save_dataset(path, datagen.generate(cfg))
+    save_dataset(path, datagen.generate(cfg))
     return cfg, path
 
 

@@ -8,6 +8,7 @@ import torch
 
 from metacal import MetacalError
 from metacal.cli import main as cli_main
+from metacal.formats.dataset import save_dataset
 from metacal.sim import datagen
 from metacal.sim.datagen import preset_config
 from metacal.symbolic import representation as rep
@@ -120,7 +121,7 @@ def tiny(tmp_path_factory):
     root = tmp_path_factory.mktemp("tiny")
     for name, preset, seed in (("train", "meta-learn", 0), ("test", "shifted", 1)):
         cfg = preset_config(preset, rollouts=12, seed=seed, duration=(2.0, 3.0))
-        datagen.save_dataset(root / f"{name}.npz", datagen.generate(cfg))
+        save_dataset(root / f"{name}.npz", datagen.generate(cfg))
     return root
 
 

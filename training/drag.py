@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from metacal import MetacalError
-from metacal.sim.datagen import load_dataset
+from metacal.formats.dataset import load_dataset
 from metacal.symbolic import representation as rep
 from metacal.training.meta import MLP
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from metacal.sim.datagen import Dataset
+from metacal.formats.dataset import Dataset
 from metacal.symbolic.representation import Representation
 from metacal.training import dataset as ds
 

@@ -24,8 +24,8 @@ import numpy as np
 import torch
 
 from metacal import MetacalError
+from metacal.formats.dataset import Dataset, load_dataset
 from metacal.io import atomic_path
-from metacal.sim.datagen import Dataset, load_dataset
 from metacal.symbolic import representation as rep
 from metacal.training import dataset as ds
 from metacal.training.meta import MLP, meta_predict, outer_loss

@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 
 from metacal import MetacalError
+from metacal.cli.common import load_gains, load_vehicle
 from metacal.io import save_json, save_npz
 from metacal.sim import metrics
-from metacal.sim.cli_simulate import load_gains, load_vehicle
 from metacal.symbolic.estimators import build_estimator
 from metacal.symbolic.measurement import Measurement
 

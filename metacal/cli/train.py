@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from metacal.sim.cli_simulate import nonneg_int, positive_float
+from metacal.cli.common import nonneg_int, positive_float
 
 
 def _ints(text: str) -> tuple:

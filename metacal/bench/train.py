@@ -18,7 +18,7 @@ import json
 import time
 from pathlib import Path
 
-from metacal.sim.cli_simulate import nonneg_int
+from metacal.cli.common import nonneg_int
 
 HISTORIES = (0, 1, 3, 5)
 SUPPORTS = (5, 10, 20)
@@ -37,7 +37,7 @@ def add_arguments(p) -> None:
 
 def _ensure(path: Path, preset: str, seed: int, rollouts: int, log) -> None:
     from metacal import MetacalError
-    from metacal.sim.datagen import load_dataset, preset_config, run_datagen
+    from metacal.formats.dataset import load_dataset, preset_config, run_datagen
 
     cfg = preset_config(preset, seed=seed, rollouts=rollouts)
     if path.is_file():
@@ -66,8 +66,8 @@ def _ints(text: str) -> tuple:
 def run(args) -> int:
     import torch
 
+    from metacal.formats.dataset import load_dataset
     from metacal.io import save_json
-    from metacal.sim.datagen import load_dataset
     from metacal.symbolic import representation as rep
     from metacal.training.evaluate import evaluate
     from metacal.training.train import TrainConfig, train

@@ -2,9 +2,9 @@
 
 Runs, with the shipped representation (``models/default``) and drag model (``models/drag``):
 
-1. ``table1`` on the IMU track (tuned gains, :mod:`metacal.sim.benchmarks.table1`) ->
+1. ``table1`` on the IMU track (tuned gains, :mod:`metacal.bench.table1`) ->
    ``DIR/table1/``;
-2. ``push`` (synthetic push-rod profiles, tuned gains, :mod:`metacal.sim.benchmarks.push`) ->
+2. ``push`` (synthetic push-rod profiles, tuned gains, :mod:`metacal.bench.push`) ->
    ``DIR/push/``;
 3. (full mode only) the reproduction: ``table1`` with ideal sensing, the paper's gains and the
    paper's single 7.5 s period, beside REFERENCE.md section 7 -> ``DIR/reproduction/``;
@@ -38,10 +38,9 @@ def add_arguments(p) -> None:
 
 
 def run_demo(out: Path, quick: bool = False, model_dir=None, drag_dir=None, log=print) -> dict:
-    from metacal.sim import report
-    from metacal.sim.benchmarks import common
-    from metacal.sim.benchmarks.push import run_push
-    from metacal.sim.benchmarks.table1 import run_table1
+    from metacal.bench import common, report
+    from metacal.bench.push import run_push
+    from metacal.bench.table1 import run_table1
     from metacal.symbolic.params import preset
 
     out = Path(out)
@@ -75,7 +74,7 @@ def run_demo(out: Path, quick: bool = False, model_dir=None, drag_dir=None, log=
 
 
 def run(args) -> int:
-    from metacal.sim import report
+    from metacal.bench import report
 
     res = run_demo(args.out, args.quick, args.model, args.drag_model)
     print()

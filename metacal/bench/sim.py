@@ -12,10 +12,10 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from metacal.cli.common import nonneg_int, positive_float
 from metacal.io import save_json
 from metacal.mpc.dfbc import DFBC
 from metacal.sim import metrics, scenarios
-from metacal.sim.cli_simulate import nonneg_int, positive_float
 from metacal.sim.runner import PlantSim, RunConfig, run_closed_loop
 from metacal.sim.sensors import SensorConfig, Sensors
 from metacal.symbolic.params import preset

@@ -18,7 +18,7 @@ of e^2)`` per seed, reported as mean and sample std over seeds, its per-axis bre
 paper-compatible ``mean_t ||e_t|| / sqrt(n)`` (n = 12 estimation, 3 tracking; mean over seeds).
 
 Gains: ``--gains-source tuned`` (default for ``imu``/``velocity``) runs the one procedure of
-:mod:`metacal.sim.tuning` for every method on the tuning seeds (estimation run, DFBC, same
+:mod:`metacal.bench.tuning` for every method on the tuning seeds (estimation run, DFBC, same
 track and duration); ``paper`` (default for ``ideal``: the reproduction mode) uses the
 authors' settings. The gains used are saved as ``gains/<method>.toml``, the whole tuning
 record as ``tuning.json``.
@@ -38,9 +38,9 @@ from pathlib import Path
 import numpy as np
 
 from metacal import MetacalError
+from metacal.bench import common
 from metacal.io import save_json, save_text
 from metacal.sim import metrics, scenarios
-from metacal.sim.benchmarks import common
 from metacal.sim.runner import RunConfig, run_closed_loop
 from metacal.sim.sensors import TRACKS, SensorConfig, Sensors
 
@@ -48,7 +48,7 @@ DEFAULT_DURATION = 22.5
 
 
 def add_arguments(p) -> None:
-    from metacal.sim.cli_simulate import CONTROLLERS, nonneg_int, positive_float
+    from metacal.cli.common import CONTROLLERS, nonneg_int, positive_float
 
     p.add_argument("--sensing", default="imu", choices=TRACKS)
     p.add_argument("--seeds", type=nonneg_int, default=10, help="evaluation seeds 0..K-1")
@@ -75,7 +75,7 @@ class _Runner:
         self._ctrl = {}
 
     def _controller(self, name, cfg, traj):
-        from metacal.sim.cli_simulate import build_controller
+        from metacal.cli.common import build_controller
 
         if name not in self._ctrl:
             self._ctrl[name] = build_controller(name, self.params, cfg, traj)
@@ -184,7 +184,7 @@ def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFA
         log(f"  {method:14s} est {e:7.3f} m/s^2   trk "
             f"{'  diverged' if tr is None else f'{tr:7.4f} m'}   "
             f"({time.perf_counter() - t0:4.1f} s)")
-    from metacal.sim import report
+    from metacal.bench import report
 
     config = {"benchmark": "table1", "scenario": "lemniscate", "mismatch": "paper",
               "sensing": sensing, "controller": controller, "duration": duration,
@@ -212,8 +212,8 @@ def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFA
 
 
 def run(args) -> int:
-    from metacal.sim import report
-    from metacal.sim.cli_simulate import load_vehicle
+    from metacal.bench import report
+    from metacal.cli.common import load_vehicle
 
     params = load_vehicle(args.vehicle)
     models = common.Models.load(params, args.model, args.drag_model)

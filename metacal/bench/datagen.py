@@ -11,7 +11,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from metacal.sim.cli_simulate import nonneg_int
+from metacal.cli.common import nonneg_int
 
 
 def add_arguments(p) -> None:

@@ -236,7 +236,7 @@ def table1_report(res: dict, figures: bool = True, prefix: str = "") -> str:
 
 def protocol_text(cfg: dict, runs: str | None = None) -> str:
     src = cfg["gains_source"]
-    gains = (f"Gains: tuned by one procedure for every method (metacal.sim.tuning): a grid over "
+    gains = (f"Gains: tuned by one procedure for every method (metacal.bench.tuning): a grid over "
              f"each method's own gains ({cfg['grid']} grid), every candidate run as one batch on "
              f"tuning seeds {cfg['tuning_seeds']} (distinct from the evaluation seeds), scored "
              f"by {cfg['tuning_score']}; saved in gains/*.toml, the full record in tuning.json."

@@ -15,7 +15,7 @@ Estimation only (no feed-forward). Per method: estimation RMSE (per-axis RMSE of
 the delay in ``[-0.2, 1.0]`` s that best aligns estimate and truth
 (:func:`metacal.sim.metrics.best_lag`), mean over seeds (None for ``none``).
 
-Gains: tuned by :mod:`metacal.sim.tuning` on synthetic profiles of the tuning seeds (always
+Gains: tuned by :mod:`metacal.bench.tuning` on synthetic profiles of the tuning seeds (always
 synthetic, so a recorded profile is never tuned on), or the paper's push-rod settings
 (``--gains-source paper``; default for ``--sensing ideal``).
 
@@ -32,10 +32,10 @@ from pathlib import Path
 import numpy as np
 
 from metacal import MetacalError
+from metacal.bench import common
 from metacal.io import save_json, save_text
 from metacal.sim import metrics
 from metacal.sim import trajectories as tr
-from metacal.sim.benchmarks import common
 from metacal.sim.disturbances import GridForce, PlantMismatch, RecordedForce, synthetic_push_profile
 from metacal.sim.runner import RunConfig, run_closed_loop
 from metacal.sim.scenarios import initial_states
@@ -48,7 +48,7 @@ PROFILE_SEED_OFFSET = 7919   # profile draws use their own stream, not the noise
 
 
 def add_arguments(p) -> None:
-    from metacal.sim.cli_simulate import nonneg_int, positive_float
+    from metacal.cli.common import nonneg_int, positive_float
 
     p.add_argument("--force", type=Path, default=None,
                    help="recorded force profile (.npz 'force' or .csv; N, world ENU)")
@@ -155,7 +155,7 @@ def run_push(params, *, force_file=None, force_dt=0.02, seeds=10, tuning_seeds=2
         r = results[method]
         log(f"  {method:14s} est {r['estimation_rmse']['mean']:7.3f} m/s^2   lag "
             f"{'   -' if lag is None else f'{lag:5.2f}'} s   ({time.perf_counter() - t0:4.1f} s)")
-    from metacal.sim import report
+    from metacal.bench import report
 
     config = {"benchmark": "push", "scenario": "hover", "hover_position": list(HOVER),
               "mismatch": "none", "force": force_desc,
@@ -186,8 +186,8 @@ def run_push(params, *, force_file=None, force_dt=0.02, seeds=10, tuning_seeds=2
 
 
 def run(args) -> int:
-    from metacal.sim import report
-    from metacal.sim.cli_simulate import load_vehicle
+    from metacal.bench import report
+    from metacal.cli.common import load_vehicle
 
     params = load_vehicle(args.vehicle)
     models = common.Models.load(params, args.model, args.drag_model)

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from metacal.sim.cli_simulate import nonneg_int
+from metacal.cli.common import nonneg_int
 from metacal.sim.sensors import TRACKS
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from metacal.sim.cli_simulate import nonneg_int
+from metacal.cli.common import nonneg_int
 
 
 def add_arguments(p) -> None:
@@ -18,8 +18,8 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     from metacal import MetacalError
+    from metacal.formats.dataset import load_dataset
     from metacal.io import save_json
-    from metacal.sim.datagen import load_dataset
     from metacal.symbolic.representation import load_representation
     from metacal.training.evaluate import evaluate
 

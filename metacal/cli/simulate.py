@@ -3,42 +3,26 @@ format, DESIGN.md section 5, plus the true state), ``metrics.json`` and ``trajec
 
 from __future__ import annotations
 
-import argparse
 import time
 from pathlib import Path
 
 import numpy as np
 
-from metacal import MetacalError
+from metacal.cli.common import (
+    CONTROLLERS,
+    PLANTS,
+    build_controller,
+    load_gains,
+    load_vehicle,
+    nonneg_int,
+    positive_float,
+)
 from metacal.io import save_json, save_npz
 from metacal.sim import metrics, scenarios
 from metacal.sim.runner import RunConfig, run_closed_loop
 from metacal.sim.sensors import TRACKS, SensorConfig, Sensors
 from metacal.symbolic.estimators import build_estimator
-from metacal.symbolic.params import PRESETS, QuadParams, preset
-
-CONTROLLERS = ("dfbc", "mpc")
-PLANTS = ("casadi", "mujoco")
-
-
-def positive_float(text: str) -> float:
-    try:
-        val = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not val > 0 or not np.isfinite(val):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
-    return val
-
-
-def nonneg_int(text: str) -> int:
-    try:
-        val = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if val < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {val}")
-    return val
+from metacal.symbolic.params import PRESETS
 
 
 def add_arguments(p) -> None:
@@ -59,36 +43,6 @@ def add_arguments(p) -> None:
     p.add_argument("--seed", type=nonneg_int, default=0)
     p.add_argument("--duration", type=positive_float, default=None, help="s")
     p.add_argument("--out", type=Path, default=Path("results/simulate"))
-
-
-def load_vehicle(spec: str) -> QuadParams:
-    if spec in PRESETS:
-        return preset(spec)
-    path = Path(spec)
-    if path.suffix != ".toml":
-        raise MetacalError(f"--vehicle must be a preset ({', '.join(PRESETS)}) or a .toml file")
-    return QuadParams.load_toml(path)
-
-
-def load_gains(path):
-    if path is None:
-        return None
-    from metacal.symbolic.gains import Gains
-
-    return Gains.load_toml(path)
-
-
-def build_controller(name: str, params: QuadParams, cfg: RunConfig, trajectory=None):
-    if name == "dfbc":
-        from metacal.mpc.dfbc import DFBC
-
-        return DFBC(params, cfg.dt_inner)
-    if name == "mpc":  # RTI-NMPC with the DFBC as hot-standby fallback (metacal.mpc.mpc)
-        from metacal.mpc.dfbc import DFBC
-        from metacal.mpc.mpc import BatchMPC
-
-        return BatchMPC(params, trajectory=trajectory, fallback=DFBC(params, cfg.dt_inner))
-    raise MetacalError(f"unknown controller {name!r}")
 
 
 def run(args) -> int:

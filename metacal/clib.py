@@ -1,5 +1,5 @@
-"""``metacal codegen``: a standalone C library of estimator (with the representation inlined)
-and DFBC for an embedded target.
+"""The standalone C library (what ``metacal codegen`` writes): the estimator (with the
+representation inlined) and the DFBC for an embedded target.
 
 Writes ``DIR/metacal_gen.c`` and ``DIR/metacal_gen.h`` (CasADi-generated, no heap: every
 function works on caller-provided work arrays whose sizes the ``*_work`` functions report),
@@ -70,15 +70,6 @@ int main(void) {{
 """
 
 
-def add_arguments(p) -> None:
-    p.add_argument("--estimator", default="meta-adapt-fc")
-    p.add_argument("--model", type=Path, default=None, help="representation artifact dir")
-    p.add_argument("--gains", type=Path, default=None, help="estimator gains TOML")
-    p.add_argument("--sensing", choices=("imu", "velocity"), default="imu")
-    p.add_argument("--vehicle", default="paper")
-    p.add_argument("--out", type=Path, default=Path("results/codegen"))
-
-
 def _fmt(a) -> str:
     a = np.asarray(a, dtype=float).ravel()
     return ", ".join(repr(float(v)) for v in a) if a.size else "0"
@@ -104,16 +95,3 @@ def generate(estimator, params, out: Path, example_accel=(0.5, -0.2, 9.81), step
     (out / "example_main.c").write_text(MAIN_TEMPLATE.format(
         fn=spec.step.name(), ax=ax, ay=ay, az=az, u=params.hover_thrust, steps=steps))
     return out
-
-
-def run(args) -> int:
-    from metacal.sim.cli_simulate import load_gains, load_vehicle
-    from metacal.symbolic.estimators import build_estimator
-
-    params = load_vehicle(args.vehicle)
-    est = build_estimator(args.estimator, params, args.sensing, load_gains(args.gains),
-                          args.model)
-    generate(est, params, args.out)
-    print(f"C library for '{args.estimator}' + DFBC -> {args.out} "
-          f"(metacal_gen.c/.h, metacal_config.h, example_main.c)")
-    return 0

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from metacal import MetacalError
-from metacal.sim import tuning
+from metacal.bench import tuning
 from metacal.symbolic.estimators import Estimator
 from metacal.symbolic.gains import DEFAULT_GAINS, Gains
 
@@ -98,7 +98,7 @@ class Models:
 
 def select_gains(method: str, models: Models, track: str, run_batch, *, source: str,
                  scenario: str, seeds, grid: str, log=print) -> tuple[Gains, dict]:
-    """Tuned (module :mod:`metacal.sim.tuning`) or paper gains for ``method``; returns the
+    """Tuned (module :mod:`metacal.bench.tuning`) or paper gains for ``method``; returns the
     gains and a record for results.json."""
     if source not in GAINS_SOURCES:
         raise MetacalError(f"unknown gains source {source!r}; choose from {GAINS_SOURCES}")

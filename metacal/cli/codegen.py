@@ -1,0 +1,28 @@
+"""``metacal codegen``: write the standalone C library of :mod:`metacal.clib`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--estimator", default="meta-adapt-fc")
+    p.add_argument("--model", type=Path, default=None, help="representation artifact dir")
+    p.add_argument("--gains", type=Path, default=None, help="estimator gains TOML")
+    p.add_argument("--sensing", choices=("imu", "velocity"), default="imu")
+    p.add_argument("--vehicle", default="paper")
+    p.add_argument("--out", type=Path, default=Path("results/codegen"))
+
+
+def run(args) -> int:
+    from metacal.cli.common import load_gains, load_vehicle
+    from metacal.clib import generate
+    from metacal.symbolic.estimators import build_estimator
+
+    params = load_vehicle(args.vehicle)
+    est = build_estimator(args.estimator, params, args.sensing, load_gains(args.gains),
+                          args.model)
+    generate(est, params, args.out)
+    print(f"C library for '{args.estimator}' + DFBC -> {args.out} "
+          f"(metacal_gen.c/.h, metacal_config.h, example_main.c)")
+    return 0

@@ -1,0 +1,1 @@
+"""File schemas shared by the libraries and the command line (datasets, flight logs)."""

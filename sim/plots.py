@@ -1,4 +1,14 @@
-"""Figures (matplotlib, Agg backend: no display needed)."""
+"""Figures of runs and benchmarks, written as PNG and SVG.
+
+Figures are built with matplotlib's object API (:class:`matplotlib.figure.Figure`, no pyplot),
+so plotting never selects, switches or opens a backend of the user's session and works without
+a display. matplotlib is imported inside the functions only (``import metacal.sim`` does not
+import it). :func:`save_figure` writes ``path`` (``.png``) and the same name with ``.svg``,
+each atomically.
+
+Units: time in s, positions in m (world ENU), disturbances and their errors in m/s^2 (world).
+Every method keeps one colour in every figure (:func:`method_color`).
+"""
 
 from __future__ import annotations
 
@@ -6,25 +16,56 @@ from pathlib import Path
 
 import numpy as np
 
+# fixed order, so a method has the same colour in every figure
+METHOD_ORDER = ("none", "hold", "mean-n", "do", "vanilla-nn", "l1", "meta-adapt",
+                "meta-adapt-fc", "meta-ls-fc", "meta-ls-window", "dfbc", "mpc")
+AXIS_COLORS = ("#1f77b4", "#2ca02c", "#d62728")   # x, y, z
 
-def _plt():
-    import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def method_color(name: str) -> str:
+    """The colour of method ``name`` (tab10 by :data:`METHOD_ORDER`, grey for others)."""
+    from matplotlib import colormaps
 
-    return plt
+    if name not in METHOD_ORDER:
+        return "#7f7f7f"
+    return colormaps["tab10"](METHOD_ORDER.index(name) % 10)
+
+
+def new_figure(width: float, height: float):
+    """A :class:`matplotlib.figure.Figure` of ``width x height`` inches (no pyplot)."""
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=(width, height), layout="constrained")
+
+
+def save_figure(fig, path: str | Path, dpi: int = 110) -> list[Path]:
+    """Write ``fig`` to ``path`` with suffix ``.png`` and to the same name with ``.svg``,
+    each atomically; returns both paths."""
+    from metacal.io import atomic_path
+
+    png = Path(path).with_suffix(".png")
+    out = []
+    for p, fmt in ((png, "png"), (png.with_suffix(".svg"), "svg")):
+        with atomic_path(p, f".{fmt}") as tmp:
+            fig.savefig(tmp, dpi=dpi, format=fmt)
+        out.append(p)
+    return out
+
+
+def _rms(e: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(e))))
 
 
 def plot_tracking(t, p, p_ref, path: str | Path, title: str = "") -> None:
     """3-D path coloured by tracking error, and the per-axis error over time.
-    t (T,), p and p_ref (T,3) m."""
-    plt = _plt()
-    err = p - p_ref
-    fig = plt.figure(figsize=(11, 4.5))
+    t (T,) s, p and p_ref (T,3) m."""
+    import mpl_toolkits.mplot3d  # noqa: F401  (registers the 3-D projection)
+
+    err = np.asarray(p) - np.asarray(p_ref)
+    fig = new_figure(11, 4.5)
     ax = fig.add_subplot(1, 2, 1, projection="3d")
-    ax.plot(*p_ref.T, "k--", lw=1, label="reference")
-    sc = ax.scatter(*p.T, c=np.linalg.norm(err, axis=1), s=4, cmap="viridis")
+    ax.plot(*np.asarray(p_ref).T, "k--", lw=1, label="reference")
+    sc = ax.scatter(*np.asarray(p).T, c=np.linalg.norm(err, axis=1), s=4, cmap="viridis")
     fig.colorbar(sc, ax=ax, shrink=0.7, label="|p - p_ref| (m)")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
@@ -32,47 +73,199 @@ def plot_tracking(t, p, p_ref, path: str | Path, title: str = "") -> None:
     ax.legend(loc="upper left")
     ax2 = fig.add_subplot(1, 2, 2)
     for i, name in enumerate("xyz"):
-        ax2.plot(t, err[:, i], label=f"e_{name}")
+        ax2.plot(t, err[:, i], color=AXIS_COLORS[i], lw=1, label=f"e_{name}")
     ax2.set_xlabel("t (s)")
     ax2.set_ylabel("position error (m)")
     ax2.grid(alpha=0.3)
-    ax2.legend()
+    ax2.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
     fig.suptitle(title)
-    fig.tight_layout()
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def plot_estimates(t, series: dict, d_true, path: str | Path, title: str = "",
                    force=None) -> None:
-    """Per-axis estimate time series. series: name -> (T,3) m/s^2; d_true (T,3); with
-    ``force`` (T,3) N the applied external force in a panel on top."""
-    plt = _plt()
+    """Per-axis estimates against the truth. series: name -> (T,3) m/s^2; d_true (T,3); with
+    ``force`` (T,3) N the applied external force in a panel on top. Legend beside the axes."""
     top = force is not None
-    fig, axes = plt.subplots(3 + top, 1, figsize=(11 if top else 10, 9 if top else 7),
-                             sharex=True)
+    fig = new_figure(11, 8.5 if top else 7)
+    axes = fig.subplots(3 + top, 1, sharex=True)
     if top:
         for i, n in enumerate("xyz"):
-            axes[0].plot(t, force[:, i], label=f"F_{n}")
+            axes[0].plot(t, force[:, i], color=AXIS_COLORS[i], label=f"F_{n}")
         axes[0].set_ylabel("force (N)")
-        axes[0].legend(ncol=3, fontsize=8)
+        axes[0].legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
         axes[0].grid(alpha=0.3)
     for i, ax in enumerate(axes[top:]):
         ax.plot(t, d_true[:, i], "k", lw=2, label="true")
         for name, d in series.items():
-            ax.plot(t, d[:, i], lw=1, label=name)
-        ax.set_ylabel(f"d_{'xyz'[i]} (m/s^2)")
+            ax.plot(t, d[:, i], lw=0.8, color=method_color(name), label=name)
+        ax.set_ylabel(f"d_{'xyz'[i]} (m/s²)")
         ax.grid(alpha=0.3)
-    axes[int(top)].legend(ncol=5 if top else 4, fontsize=8)
+    axes[int(top)].legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
     axes[-1].set_xlabel("t (s)")
     fig.suptitle(title)
-    fig.tight_layout()
-    _save(fig, path)
+    save_figure(fig, path)
 
 
-def _save(fig, path):
-    from metacal.io import atomic_path
+def plot_error_traces(t, errors: dict, path: str | Path, title: str = "",
+                      ylabel: str = "d_hat - d_true (m/s²)", clip_quantile: float = 0.999
+                      ) -> None:
+    """Small multiples: one panel per method of its error over time, the three axes as thin
+    lines, a common y scale, the RMSE in each panel's title.
 
-    plt = _plt()
-    with atomic_path(path, ".png") as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    t (T,) s; errors: name -> (T,3) in the unit of ``ylabel``. The common scale is the
+    ``clip_quantile`` of ``|e|`` over the methods whose errors stay within 10x the median
+    method's; a method with more than 0.5 % of its samples beyond it is drawn clipped and says
+    so in its title.
+    """
+    names = list(errors)
+    if not names:
+        return
+    t = np.asarray(t)
+    errs = {n: np.asarray(errors[n], dtype=float) for n in names}
+    q = {n: float(np.nanquantile(np.abs(e), clip_quantile)) for n, e in errs.items()}
+    typical = float(np.median(list(q.values())))
+    lim = max((v for v in q.values() if v <= 10 * typical), default=typical) * 1.05 or 1.0
+    rows = len(names)
+    fig = new_figure(10, 0.4 + 1.25 * rows)
+    axes = np.atleast_1d(fig.subplots(rows, 1, sharex=True, sharey=True))
+    for ax, n in zip(axes, names):
+        e = errs[n]
+        for i in range(3):
+            ax.plot(t, np.clip(e[:, i], -lim, lim), lw=0.7, color=AXIS_COLORS[i],
+                    label=f"{'xyz'[i]}")
+        clipped = bool(np.mean(np.abs(e) > lim) > 0.005)
+        ax.set_title(f"{n}: RMSE {_rms(e):.3g}" + (" (clipped: exceeds the scale)"
+                                                    if clipped else ""),
+                     fontsize=9, loc="left", color=method_color(n), pad=2)
+        ax.axhline(0.0, color="k", lw=0.5)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylim(-lim, lim)
+    axes[-1].set_xlabel("t (s)")
+    fig.supylabel(ylabel)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside upper right", ncol=3, fontsize=8,
+               title="axis", title_fontsize=8)
+    fig.suptitle(title)
+    save_figure(fig, path)
+
+
+def plot_seed_rmse(panels: list, path: str | Path, title: str = "") -> None:
+    """Per-seed RMSE of every method: a box and the individual seeds as points, log y axis.
+
+    panels: ``[(panel title, y label, {name: per-seed values}), ...]``, one panel each.
+    Non-finite or non-positive values (a diverged run) are left out and counted in the tick
+    label.
+    """
+    panels = [p for p in panels if p[2]]
+    if not panels:
+        return
+    fig = new_figure(5.2 * len(panels), 4.2)
+    axes = np.atleast_1d(fig.subplots(1, len(panels)))
+    rng = np.random.default_rng(0)
+    for ax, (ptitle, ylabel, data) in zip(axes, panels):
+        names = list(data)
+        ticks = []
+        for i, n in enumerate(names):
+            v = np.asarray(data[n], dtype=float)
+            ok = v[np.isfinite(v) & (v > 0)]
+            ticks.append(n if ok.size == v.size else f"{n}\n({v.size - ok.size} diverged)")
+            if ok.size == 0:
+                continue
+            ax.boxplot([ok], positions=[i], widths=0.6, showfliers=False,
+                       medianprops={"color": "k"}, boxprops={"color": "0.5"},
+                       whiskerprops={"color": "0.5"}, capprops={"color": "0.5"})
+            ax.scatter(i + rng.uniform(-0.18, 0.18, ok.size), ok, s=12, zorder=3,
+                       color=method_color(n), edgecolor="k", linewidth=0.3)
+        ax.set_yscale("log")
+        ax.set_xticks(range(len(names)), ticks, rotation=35, ha="right", fontsize=8)
+        ax.set_ylabel(ylabel)
+        ax.set_title(ptitle, fontsize=10)
+        ax.grid(alpha=0.3, which="both", axis="y")
+    fig.suptitle(title)
+    save_figure(fig, path)
+
+
+def plot_trajectories_3d(p_ref, paths: dict, path: str | Path, title: str = "",
+                         scale_exclude=("none",)) -> None:
+    """One 3-D panel per method: its path coloured by ``|p - p_ref|`` on one colour scale
+    common to all panels, set by the methods not in ``scale_exclude`` (errors beyond it are
+    drawn at the top colour, marked by the colour bar's arrow). p_ref (T,3) m; paths: name ->
+    (T,3) m."""
+    import mpl_toolkits.mplot3d  # noqa: F401  (registers the 3-D projection)
+
+    names = list(paths)
+    if not names:
+        return
+    p_ref = np.asarray(p_ref)
+    errs = {n: np.linalg.norm(np.asarray(paths[n]) - p_ref, axis=1) for n in names}
+    scaled = [n for n in names if n not in scale_exclude] or names
+    vmax = max(float(np.max(errs[n])) for n in scaled) or 1.0
+    fig = new_figure(4.2 * len(names), 4.4)
+    sc = None
+    for i, n in enumerate(names):
+        ax = fig.add_subplot(1, len(names), i + 1, projection="3d")
+        ax.plot(*p_ref.T, "k--", lw=0.8)
+        sc = ax.scatter(*np.asarray(paths[n]).T, c=errs[n], s=3, cmap="viridis", vmin=0,
+                        vmax=vmax)
+        ax.set_title(f"{n}: RMSE {float(np.sqrt(np.mean(errs[n] ** 2 / 3))):.3g} m",
+                     fontsize=9)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_zlabel("z (m)")
+    fig.colorbar(sc, ax=fig.axes, shrink=0.6, extend="max", label="|p - p_ref| (m)")
+    fig.suptitle(title)
+    save_figure(fig, path)
+
+
+def plot_controllers(t, p_ref, runs: dict, path: str | Path, title: str = "") -> None:
+    """Controllers against each other on one reference: the top view (x, y) of every path and
+    the tracking error norm over time. t (T,) s; p_ref (T,3) m; runs: name -> p (T,3) m."""
+    if not runs:
+        return
+    p_ref = np.asarray(p_ref)
+    fig = new_figure(11, 4.2)
+    ax1, ax2 = fig.subplots(1, 2, width_ratios=(1, 1.5))
+    ax1.plot(p_ref[:, 0], p_ref[:, 1], "k--", lw=1, label="reference")
+    for n, p in runs.items():
+        p = np.asarray(p)
+        e = np.linalg.norm(p - p_ref, axis=1)
+        ax1.plot(p[:, 0], p[:, 1], lw=1, color=method_color(n), label=n)
+        ax2.plot(t, e, lw=1, color=method_color(n),
+                 label=f"{n}: RMSE {float(np.sqrt(np.mean(e ** 2 / 3))):.3g} m")
+    ax1.set_xlabel("x (m)")
+    ax1.set_ylabel("y (m)")
+    ax1.set_aspect("equal", adjustable="datalim")
+    ax1.grid(alpha=0.3)
+    ax2.set_xlabel("t (s)")
+    ax2.set_ylabel("|p - p_ref| (m)")
+    ax2.grid(alpha=0.3)
+    ax2.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
+    fig.suptitle(title)
+    save_figure(fig, path)
+
+
+def plot_learning_curve(history: list, path: str | Path, baselines: dict | None = None,
+                        best_epoch: int | None = None, title: str = "",
+                        loss_name: str = "training loss") -> None:
+    """Training loss and validation query MSE per epoch (log y), with trivial predictors'
+    validation MSE as horizontal lines. history: ``[{"epoch", "train_loss", "val_mse"}, ...]``;
+    baselines: name -> MSE ((m/s^2)^2)."""
+    if not history:
+        return
+    ep = [h["epoch"] for h in history]
+    fig = new_figure(7.5, 3.8)
+    ax = fig.subplots()
+    ax.plot(ep, [h["train_loss"] for h in history], "o-", ms=3, label=loss_name)
+    ax.plot(ep, [h["val_mse"] for h in history], "s-", ms=3, label="validation query MSE")
+    for i, (n, v) in enumerate((baselines or {}).items()):
+        ax.axhline(v, ls=("--", ":", "-.")[i % 3], color="k", lw=1, label=f"{n} (validation)")
+    if best_epoch is not None:
+        ax.axvline(best_epoch, color="0.5", lw=0.8, label=f"best epoch {best_epoch}")
+    ax.set_yscale("log")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("loss / MSE ((m/s²)²)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
+    fig.suptitle(title)
+    save_figure(fig, path)

@@ -1,23 +1,25 @@
 """Tables, figures and the markdown report of the estimator benchmarks (``table1``, ``push``,
 ``metacal demo``). Everything here is computed from a results dict; the only numbers written
-in this file are the paper's published ones (:data:`PAPER_TABLE1`, REFERENCE.md section 7),
+in this file are the paper's published ones (:data:`PAPER_TABLE1`, docs/paper.md section 7),
 set beside ours in the reproduction section.
 """
 
 from __future__ import annotations
 
+import math
+import os
 from pathlib import Path
 
 import numpy as np
 
-from metacal.sim.plots import _plt, _save, plot_estimates
+from metacal.sim import plots
 
 LABELS = {"none": "none (no estimator)", "hold": "hold last d_meas", "mean-n": "mean of last n",
           "do": "first-order DO", "vanilla-nn": "vanilla-NN (DO + drag net)", "l1": "L1-adapt",
           "meta-adapt": "meta-adapt", "meta-adapt-fc": "meta-adapt-FC",
           "meta-ls-fc": "meta-LS-FC", "meta-ls-window": "meta-LS-window"}
 
-# REFERENCE.md section 7: (paper est., files est. [per-axis], paper trk., files trk. [per-axis])
+# docs/paper.md section 7: (paper est., files est. [per-axis], paper trk., files trk. [per-axis])
 PAPER_TABLE1 = {
     "none": (None, 1.372, 2.769, 0.705, 0.776, 0.843),
     "do": (0.738, 0.718, 1.806, 0.209, 0.184, 0.203),
@@ -29,14 +31,10 @@ PAPER_TABLE1 = {
 }
 PAPER_PUSH = {"do": 0.285, "l1": 0.285, "meta-adapt": 0.155, "meta-adapt-fc": 0.104,
               "meta-ls-fc": 0.060}
-PAPER_HOLD_EXACT = 0.031   # REFERENCE.md 8.2: hold with the exact acceleration, paper metric
+# docs/paper.md section 8.2: hold with the exact acceleration, paper metric
+PAPER_HOLD_EXACT = 0.031
 
 
-
-def _gains_cell(r: dict) -> str:
-    """The tuned or given gains of one method's result as ``k=v, ...`` (``–`` for none)."""
-    vals = r.get("gains", {}).get("values") or {}
-    return ", ".join(f"{k}={v:g}" for k, v in vals.items()) or "–"
 
 def _mean(row, key):
     v = row.get(key)
@@ -53,6 +51,117 @@ def _pm(d, nd=3):
     if not d or d.get("mean") is None:
         return "–"
     return f"{d['mean']:.{nd}f} ± {d['std']:.{nd}f}"
+
+
+# ------------------------------------------------------------------- paired differences
+
+PAIRED_BASELINE = "do"
+CONFIDENCE = 0.95
+
+
+def paired_difference(a, b, level: float = CONFIDENCE) -> dict:
+    """Paired difference ``a - b`` over shared seeds with a Student-t confidence interval.
+
+    a, b: per-seed values of two methods on the same seeds (same length n). Returns ``mean``
+    (of ``a_s - b_s``), ``low``/``high`` (the two-sided ``level`` interval
+    ``mean -+ t_{(1+level)/2, n-1} sd / sqrt(n)``, sd the sample std), ``relative`` (``mean``
+    over the mean of ``b``), ``n`` and ``tie``: True when the interval contains 0 (the
+    difference is inside the seed-to-seed noise), False when it does not, None when it cannot
+    be decided (fewer than 2 finite pairs; an interval of zero width that is not at 0 is not a
+    tie). Pairs with a non-finite value are dropped.
+    """
+    from scipy import stats
+
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.shape != b.shape or a.ndim != 1:
+        raise ValueError(f"paired values need equal 1-D shapes, got {a.shape} and {b.shape}")
+    ok = np.isfinite(a) & np.isfinite(b)
+    d, n = a[ok] - b[ok], int(ok.sum())
+    out = {"mean": None, "low": None, "high": None, "relative": None, "n": n, "tie": None,
+           "level": level}
+    if n == 0:
+        return out
+    mean = float(np.mean(d))
+    ref = float(np.mean(b[ok]))
+    out.update(mean=mean, relative=mean / ref if ref else None)
+    if n < 2:
+        return out
+    half = float(stats.t.ppf(0.5 + level / 2, n - 1) * np.std(d, ddof=1) / math.sqrt(n))
+    out.update(low=mean - half, high=mean + half, tie=bool(mean - half <= 0 <= mean + half))
+    return out
+
+
+def paired_to_reference(methods: dict, key: str, ref: str = PAIRED_BASELINE) -> dict:
+    """``{method: paired_difference(method, ref)}`` of the per-seed ``key + "_seeds"`` values
+    (``key`` e.g. ``"estimation_rmse"``); methods without per-seed values are left out."""
+    base = (methods.get(ref) or {}).get(f"{key}_seeds")
+    if base is None:
+        return {}
+    return {n: paired_difference(r[f"{key}_seeds"], base) for n, r in methods.items()
+            if n != ref and r.get(f"{key}_seeds") is not None
+            and len(r[f"{key}_seeds"]) == len(base)}
+
+
+def _delta_cell(p: dict | None, nd: int = 3) -> str:
+    """``+0.012 [+0.010, +0.014] (+5.1 %)``, ``... tie`` when the interval contains 0."""
+    if not p or p.get("mean") is None:
+        return "–"
+    rel = "" if p.get("relative") is None else f" ({100 * p['relative']:+.1f} %)"
+    if p.get("low") is None:
+        return f"{p['mean']:+.{nd}f}{rel}"
+    cell = f"{p['mean']:+.{nd}f} [{p['low']:+.{nd}f}, {p['high']:+.{nd}f}]{rel}"
+    return cell + (" **tie**" if p["tie"] else "")
+
+
+def paired_note(ref: str = PAIRED_BASELINE, level: float = CONFIDENCE) -> str:
+    return (f"Δ vs {ref}: the paired difference (method − {ref}) over the shared evaluation "
+            f"seeds, mean [{100 * level:.0f} % confidence interval, Student t] (relative to "
+            f"{ref}'s mean); negative is better; **tie** when the interval contains 0, i.e. "
+            f"the difference is inside the seed-to-seed noise.\n")
+
+
+# ------------------------------------------------------------------------ tuned gains
+
+
+def grid_edges(method: str, r: dict, grid: str | None) -> list[str]:
+    """The tuned gains of ``method``'s result ``r`` that sit at an end of their tuning grid
+    (``r["gains"]["at_grid_edge"]`` when recorded, else computed from
+    :data:`metacal.bench.tuning.GRIDS` at level ``grid``); empty for non-tuned gains."""
+    g = r.get("gains") or {}
+    if "at_grid_edge" in g:
+        return list(g["at_grid_edge"])
+    if not str(g.get("source", "")).startswith("tuned") or grid is None:
+        return []
+    from metacal.bench import tuning
+
+    spec = tuning.GRIDS.get(method, {})
+    edges = []
+    for k, v in (g.get("values") or {}).items():
+        axis = spec.get(k, ())
+        if grid == "coarse":
+            axis = axis[::2] + ((axis[-1],) if len(axis) % 2 == 0 else ())
+        if len(axis) > 1 and v in (axis[0], axis[-1]):
+            edges.append(k)
+    return edges
+
+
+def _gains_cell_flagged(name: str, r: dict, grid: str | None) -> str:
+    vals = r.get("gains", {}).get("values") or {}
+    edges = set(grid_edges(name, r, grid))
+    return ", ".join(f"{k}={v:g}" + (" (grid edge)" if k in edges else "")
+                     for k, v in vals.items()) or "–"
+
+
+def edge_note(res: dict) -> str:
+    """One line naming every method whose tuned gains ended at an end of the grid."""
+    grid = res.get("config", {}).get("grid")
+    hits = {n: grid_edges(n, r, grid) for n, r in res["methods"].items()}
+    hits = {n: e for n, e in hits.items() if e}
+    if not hits:
+        return ""
+    names = "; ".join(f"{n} ({', '.join(e)})" for n, e in hits.items())
+    return (f"Tuned at the edge of the grid: {names}. The best value may lie outside the "
+            f"grid, so these methods may be under-tuned.\n")
 
 
 # ----------------------------------------------------------------------------------- goal
@@ -108,23 +217,57 @@ def goal_text(goal: dict) -> str:
 
 def table1_markdown(res: dict) -> str:
     cfg = res["config"]
+    grid = cfg.get("grid") if cfg.get("gains_source") == "tuned" else None
     head = (f"Table I -- lemniscate, paper mismatch, {cfg['sensing']} sensing, "
             f"{cfg['controller']}, {cfg['duration']:g} s, {len(cfg['seeds'])} seeds, "
             f"gains {cfg['gains_source']}\n\n")
-    rows = ["| method | est. RMSE (m/s²) | est. paper metric | trk. RMSE (m) | "
-            "trk. paper metric | gains |", "|---|---|---|---|---|---|"]
-    for name, r in res["methods"].items():
+    m = res["methods"]
+    d_est = paired_to_reference(m, "estimation_rmse")
+    d_trk = paired_to_reference(m, "tracking_rmse")
+    rows = [f"| method | est. RMSE (m/s²) | Δ est. vs {PAIRED_BASELINE} | est. paper metric "
+            f"| trk. RMSE (m) | Δ trk. vs {PAIRED_BASELINE} | trk. paper metric | gains |",
+            "|---|---|---|---|---|---|---|---|"]
+    for name, r in m.items():
         if r.get("status") == "model not available":
-            rows.append(f"| {name} | model not available | | | | |")
+            rows.append(f"| {name} | model not available | | | | | | |")
             continue
-        g = _gains_cell(r)
         trk = _pm(r.get("tracking_rmse"), 4)
         if r.get("status") == "control run diverged":
             trk = "diverged"
-        rows.append(f"| {name} | {_pm(r['estimation_rmse'])} | "
+        rows.append(f"| {name} | {_pm(r['estimation_rmse'])} | {_delta_cell(d_est.get(name))} | "
                     f"{_fmt(r.get('estimation_rmse_paper'))} | {trk} | "
-                    f"{_fmt(r.get('tracking_rmse_paper'), 4)} | {g} |")
-    return head + "\n".join(rows) + "\n\n" + goal_text(res["goal"]) + "\n" + fit_text(res)
+                    f"{_delta_cell(d_trk.get(name), 4)} | "
+                    f"{_fmt(r.get('tracking_rmse_paper'), 4)} | "
+                    f"{_gains_cell_flagged(name, r, grid)} |")
+    notes = [paired_note()] if d_est or d_trk else []
+    edges = edge_note(res)
+    if edges:
+        notes.append(edges)
+    return (head + "\n".join(rows) + "\n\n" + "\n".join(notes) + "\n"
+            + goal_text(res["goal"]) + "\n" + goal_paired_text(res) + fit_text(res))
+
+
+def goal_paired_text(res: dict) -> str:
+    """The goal method against the best baseline per seed: is the difference in the noise?"""
+    goal, m = res.get("goal") or {}, res["methods"]
+    me = goal.get("method")
+    lines = []
+    for label, key in (("estimation", "estimation_rmse"), ("tracking", "tracking_rmse")):
+        base = (goal.get(label) or {}).get("best_baseline")
+        a = (m.get(me) or {}).get(f"{key}_seeds")
+        b = (m.get(base) or {}).get(f"{key}_seeds")
+        if base is None or a is None or b is None or len(a) != len(b):
+            continue
+        p = paired_difference(a, b)
+        if p["tie"] is None:
+            continue
+        verdict = ("a tie: the interval contains 0, the difference is inside the seed-to-seed "
+                   "noise" if p["tie"] else
+                   f"{'lower' if p['mean'] < 0 else 'higher'} on the shared seeds, outside "
+                   f"the noise")
+        lines.append(f"- {label}, paired over {p['n']} seeds: {me} − {base} = "
+                     f"{_delta_cell(p, 4).replace(' **tie**', '')}, {verdict}.")
+    return ("Paired check:\n" + "\n".join(lines) + "\n") if lines else ""
 
 
 def fit_text(res: dict) -> str:
@@ -142,7 +285,8 @@ def fit_text(res: dict) -> str:
 
 
 def reproduction_markdown(res: dict) -> str:
-    """Our ideal-sensing numbers beside REFERENCE.md section 7, and a short comparison."""
+    """Our ideal-sensing numbers beside the paper's (docs/paper.md section 7), and a short
+    comparison."""
     m = res["methods"]
     rows = ["| method | ours est. paper metric [per-axis] | paper est. | files est. [per-axis] "
             "| ours trk. paper metric [per-axis] | paper trk. | files trk. [per-axis] |",
@@ -173,7 +317,7 @@ def reproduction_markdown(res: dict) -> str:
                      f"{best}'s {cand[best]:.3f}.")
     if hold.get("estimation_rmse_paper") is not None:
         notes.append(f"Holding the last exact disturbance measurement gives "
-                     f"{hold['estimation_rmse_paper']:.3f} (REFERENCE.md 8.2 measured "
+                     f"{hold['estimation_rmse_paper']:.3f} (docs/paper.md section 8.2: "
                      f"{PAPER_HOLD_EXACT} on the authors' code): with exact acceleration a "
                      f"trivial predictor is hard to beat, which is why the fair tracks add "
                      f"sensor noise.")
@@ -183,7 +327,7 @@ def reproduction_markdown(res: dict) -> str:
             ref = PAPER_TABLE1[name][0]
             notes.append(f"{name}: {ours:.3f} here vs {ref:.3f} in the paper "
                          f"({'lower' if ours < ref else 'higher'}; the paper's Meta-* results "
-                         f"used a constant basis, REFERENCE.md 8.1).")
+                         f"used a constant basis, docs/paper.md section 8.1).")
         elif r.get("status"):
             notes.append(f"{name}: {r['status']}.")
     do = m.get("do", {})
@@ -209,7 +353,7 @@ def reproduction_markdown(res: dict) -> str:
                              f"diverges; the authors' constant basis hid this.")
     notes.append("Differences to expect: here every method gets the same exact stream (the DO "
                  "in accelerometer form), whereas the paper gave the baselines velocity only "
-                 "and its Meta-* methods the exact acceleration (REFERENCE.md 8.2); our "
+                 "and its Meta-* methods the exact acceleration (docs/paper.md section 8.2); our "
                  "meta-ls-fc is recursive least squares with forgetting, not a per-step window "
                  "solve; our representation is not the authors'.")
     dur = res["config"]["duration"]
@@ -223,13 +367,15 @@ def table1_report(res: dict, figures: bool = True, prefix: str = "") -> str:
     cfg = res["config"]
     parts = [f"## Table I ({cfg['sensing']} sensing)\n", table1_markdown(res)]
     if cfg["sensing"] == "ideal":
-        parts += ["\n### Reproduction: ideal sensing beside the paper (REFERENCE.md section 7)\n",
+        parts += ["\n### Reproduction: ideal sensing beside the paper (docs/paper.md section 7)\n",
                   "Paper metric `mean_t ||e_t|| / sqrt(n)`, per-axis RMSE in brackets.\n\n",
                   reproduction_markdown(res)]
     if figures:
-        parts.append(f"\n![3-D trajectories]({prefix}trajectory_3d.png)\n"
-                     f"![error box plots]({prefix}error_boxes.png)\n"
-                     f"![estimates]({prefix}estimates.png)\n")
+        parts.append(f"\n![per-seed RMSE]({prefix}seed_rmse.png)\n"
+                     f"![estimation error traces]({prefix}error_traces.png)\n"
+                     f"![3-D trajectories]({prefix}trajectory_3d.png)\n"
+                     f"![estimates]({prefix}estimates.png)\n\n"
+                     f"Every figure is also written as SVG (same name, `.svg`).\n")
     parts.append(protocol_text(cfg))
     return "\n".join(parts)
 
@@ -241,7 +387,7 @@ def protocol_text(cfg: dict, runs: str | None = None) -> str:
              f"tuning seeds {cfg['tuning_seeds']} (distinct from the evaluation seeds), scored "
              f"by {cfg['tuning_score']}; saved in gains/*.toml, the full record in tuning.json."
              if src == "tuned" else
-             "Gains: the authors' settings (REFERENCE.md section 4), not tuned.")
+             "Gains: the authors' settings (docs/paper.md section 4), not tuned.")
     runs = runs or ("estimation figures from the estimation run (no feed-forward, same path "
                     "for all), tracking figures from the control run (d_hat fed forward)")
     return (f"\nProtocol: every estimator receives the same {cfg['sensing']} measurement stream "
@@ -254,51 +400,52 @@ def _order(series):
     return [n for n in LABELS if n in series]
 
 
+def seeds_from_series(err_norm: np.ndarray | None, n_t: int) -> np.ndarray | None:
+    """Per-seed per-axis RMSE from pooled error norms ``|e_t|`` (B*T,) of B seeds x T samples:
+    ``sqrt(mean_t |e_t|^2 / 3)`` per seed, (B,)."""
+    if err_norm is None:
+        return None
+    e = np.asarray(err_norm, dtype=float).reshape(-1, n_t)
+    return np.sqrt(np.mean(e**2, axis=1) / 3.0)
+
+
 def table1_figures(series: dict, out: Path, title: str = "") -> None:
-    """``trajectory_3d.png`` (control runs, seed 0, coloured by tracking error),
-    ``error_boxes.png`` (|e_t| pooled over seeds and time, per method) and ``estimates.png``
-    (per-axis estimates of the estimation run, seed 0)."""
-    plt = _plt()
+    """Figures of the Table I benchmark, PNG and SVG, into ``out``:
+
+    - ``seed_rmse``: per-seed estimation and tracking RMSE of every method (box + points,
+      log axis);
+    - ``error_traces``: estimation error ``d_hat - d_true`` of the estimation run (seed 0),
+      one panel per method;
+    - ``trajectory_3d``: control runs (seed 0) of up to four methods, coloured by tracking
+      error on one scale (not set by ``none``);
+    - ``estimates``: per-axis estimates of a few methods against the truth (seed 0).
+    """
+    out = Path(out)
     names = _order(series)
-    # 3-D trajectories of up to four methods
-    pick = [n for n in ("none", "do", "l1", "meta-adapt-fc", "meta-ls-fc")
-            if n in series and series[n]["p"] is not None][:4] or \
-        [n for n in names if series[n]["p"] is not None][:4]
+    est = {n: seeds_from_series(series[n]["est_err"], len(series[n]["t"])) for n in names}
+    trk = {n: seeds_from_series(series[n]["trk_err"], len(series[n]["t"])) for n in names}
+    plots.plot_seed_rmse(
+        [("estimation (estimation runs)", "per-axis RMSE of d_hat − d_true (m/s²)",
+          {n: v for n, v in est.items() if v is not None}),
+         ("tracking (control runs)", "per-axis RMSE of p − p_ref (m)",
+          {n: v for n, v in trk.items() if v is not None and n != "none"})],
+        out / "seed_rmse.png", f"per-seed RMSE {title}")
+    plots.plot_error_traces(
+        series[names[0]]["t"],
+        {n: series[n]["d_hat"] - series[n]["d_true"] for n in names if n != "none"},
+        out / "error_traces.png", f"estimation error, estimation run, seed 0 {title}")
+    pick = [n for n in ("do", "l1", "meta-adapt-fc", "meta-ls-fc")
+            if n in series and series[n]["p"] is not None] or \
+        [n for n in names if series[n]["p"] is not None and n != "none"][:4]
     if pick:
-        fig = plt.figure(figsize=(4.2 * len(pick), 4.2))
-        errs = [np.linalg.norm(series[n]["p"] - series[n]["p_ref"], axis=1) for n in pick]
-        vmax = max(float(np.max(e)) for e in errs)
-        for i, (n, e) in enumerate(zip(pick, errs)):
-            ax = fig.add_subplot(1, len(pick), i + 1, projection="3d")
-            ax.plot(*series[n]["p_ref"].T, "k--", lw=0.8)
-            sc = ax.scatter(*series[n]["p"].T, c=e, s=3, cmap="viridis", vmin=0, vmax=vmax)
-            ax.set_title(f"{n}: rms {np.sqrt(np.mean(e**2)):.3f} m", fontsize=9)
-            ax.set_xlabel("x (m)")
-            ax.set_ylabel("y (m)")
-            ax.set_zlabel("z (m)")
-        fig.colorbar(sc, ax=fig.axes, shrink=0.6, label="|p - p_ref| (m)")
-        fig.suptitle(f"control runs (seed 0) {title}")
-        _save(fig, out / "trajectory_3d.png")
-    # box plots
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
-    for ax, key, ylab in ((axes[0], "est_err", "|d_hat - d_true| (m/s²)"),
-                          (axes[1], "trk_err", "|p - p_ref| (m)")):
-        ns = [n for n in names if series[n][key] is not None]
-        ax.boxplot([series[n][key] for n in ns], showfliers=False)
-        ax.set_xticks(range(1, len(ns) + 1), ns, rotation=35, ha="right")
-        ax.set_ylabel(ylab)
-        ax.grid(alpha=0.3)
-    axes[0].set_title("estimation error (estimation runs)")
-    axes[1].set_title("tracking error (control runs)")
-    fig.suptitle(f"per-sample errors, all seeds {title}")
-    fig.tight_layout()
-    _save(fig, out / "error_boxes.png")
-    # estimate time series
+        plots.plot_trajectories_3d(series[pick[0]]["p_ref"],
+                                   {n: series[n]["p"] for n in pick},
+                                   out / "trajectory_3d.png", f"control runs (seed 0) {title}")
     show = [n for n in ("hold", "do", "l1", "meta-adapt-fc", "meta-ls-fc") if n in series]
     if show:
         ref = series[show[0]]
-        plot_estimates(ref["t"], {n: series[n]["d_hat"] for n in show}, ref["d_true"],
-                       out / "estimates.png", f"estimation run, seed 0 {title}")
+        plots.plot_estimates(ref["t"], {n: series[n]["d_hat"] for n in show}, ref["d_true"],
+                             out / "estimates.png", f"estimation run, seed 0 {title}")
 
 
 # ----------------------------------------------------------------------------------- push
@@ -306,24 +453,28 @@ def table1_figures(series: dict, out: Path, title: str = "") -> None:
 
 def push_markdown(res: dict) -> str:
     cfg = res["config"]
+    grid = cfg.get("grid") if cfg.get("gains_source") == "tuned" else None
     head = (f"Push-rod forces -- hover at 1.5 m, no mismatch, {cfg['force']}, {cfg['sensing']} "
             f"sensing, {cfg['duration']:g} s, {len(cfg['seeds'])} seeds, gains "
             f"{cfg['gains_source']}\n\n")
-    rows = ["| method | est. RMSE (m/s²) | per-axis [x, y, z] | lag (s) | paper (files) | gains |",
-            "|---|---|---|---|---|---|"]
+    d_est = paired_to_reference(res["methods"], "estimation_rmse")
+    rows = [f"| method | est. RMSE (m/s²) | Δ vs {PAIRED_BASELINE} | per-axis [x, y, z] | "
+            f"lag (s) | paper (files) | gains |", "|---|---|---|---|---|---|---|"]
     for name, r in res["methods"].items():
         if r.get("status") == "model not available":
-            rows.append(f"| {name} | model not available | | | | |")
+            rows.append(f"| {name} | model not available | | | | | |")
             continue
-        g = _gains_cell(r)
         ax = r.get("estimation_rmse_axes")
         axs = "–" if ax is None else "[" + ", ".join(f"{a:.3f}" for a in ax) + "]"
-        rows.append(f"| {name} | {_pm(r['estimation_rmse'])} | {axs} | "
-                    f"{_fmt(r.get('lag_s'), 2)} | {_fmt(PAPER_PUSH.get(name))} | {g} |")
-    return head + "\n".join(rows) + "\n"
+        rows.append(f"| {name} | {_pm(r['estimation_rmse'])} | {_delta_cell(d_est.get(name))} | "
+                    f"{axs} | {_fmt(r.get('lag_s'), 2)} | {_fmt(PAPER_PUSH.get(name))} | "
+                    f"{_gains_cell_flagged(name, r, grid)} |")
+    notes = ([paired_note()] if d_est else []) + ([edge_note(res)] if edge_note(res) else [])
+    return head + "\n".join(rows) + "\n" + ("\n" + "\n".join(notes) if notes else "")
 
 
-def push_report(res: dict, figures: bool = True, prefix: str = "") -> str:
+def push_report(res: dict, figures: bool = True, prefix: str = "",
+                seed_figure: bool = False) -> str:
     cfg = res["config"]
     parts = ["## Push-rod forces\n", push_markdown(res),
              "\nLag: the delay (s) that best aligns the estimate with the truth "
@@ -331,11 +482,80 @@ def push_report(res: dict, figures: bool = True, prefix: str = "") -> str:
              "figures (per-axis RMSE from the authors' files, their own recorded profile and "
              "their unfair sensing) are shown for orientation only.\n"]
     if figures:
-        parts.append(f"\n![push estimates]({prefix}push_estimates.png)\n")
+        if seed_figure:
+            parts.append(f"\n![per-seed RMSE]({prefix}push_seed_rmse.png)\n")
+        parts.append(f"\n![push estimation errors]({prefix}push_errors.png)\n"
+                     f"![push estimates]({prefix}push_estimates.png)\n")
     parts.append(protocol_text(cfg, "estimation only (no feed-forward)"))
     return "\n".join(parts)
 
 
 def push_figure(t, force, d_true, d_hats: dict, path: Path, title: str = "") -> None:
-    """Applied force and estimate against truth per axis (seed 0)."""
-    plot_estimates(t, d_hats, d_true, path, title, force=force)
+    """``path`` (push_estimates): the applied force and the estimates against the truth per
+    axis; and beside it ``push_errors``: the estimation error, one panel per method (seed 0).
+    t (T,) s, force (T,3) N, d_true and each d_hat (T,3) m/s^2. PNG and SVG."""
+    path = Path(path)
+    plots.plot_estimates(t, d_hats, d_true, path, title, force=force)
+    plots.plot_error_traces(t, {n: d - d_true for n, d in d_hats.items()},
+                            path.with_name("push_errors.png"), f"estimation error, {title}")
+
+
+def seed_figure(res: dict, path: Path, title: str = "") -> None:
+    """Per-seed estimation (and, when present, tracking) RMSE of every method of a results
+    dict (``estimation_rmse_seeds``, ``tracking_rmse_seeds``), box + points on a log axis."""
+    m = res["methods"]
+    panels = [("estimation", "per-axis RMSE of d_hat − d_true (m/s²)",
+               {n: r["estimation_rmse_seeds"] for n, r in m.items()
+                if r.get("estimation_rmse_seeds") is not None})]
+    trk = {n: r["tracking_rmse_seeds"] for n, r in m.items()
+           if r.get("tracking_rmse_seeds") is not None and n != "none"}
+    if trk:
+        panels.append(("tracking", "per-axis RMSE of p − p_ref (m)", trk))
+    plots.plot_seed_rmse(panels, path, title)
+
+
+# ----------------------------------------------------------------------------------- demo
+
+
+def relative_path(path, base: Path) -> str:
+    """``path`` relative to ``base`` (the output directory) as shown in reports; ``none`` for
+    None. Paths on another drive or root stay absolute."""
+    if path is None:
+        return "none"
+    try:
+        return os.path.relpath(Path(path).resolve(), Path(base).resolve())
+    except ValueError:
+        return str(path)
+
+
+def demo_report(out: Path, table1: dict, push: dict, reproduction: dict | None, models,
+                quick: bool, wall_time_s: float, extra: str = "") -> str:
+    """The markdown of ``metacal demo``'s ``report.md``: header (mode, wall time, models with
+    paths relative to ``out``), the Table I, push-rod and reproduction sections, ``extra``."""
+    rep_state = "loaded" if models.representation is not None else "not available"
+    drag_state = "loaded" if models.drag_model is not None else "not available"
+    text = ["# metacal demo report\n",
+            f"Mode: {'quick' if quick else 'full'}; wall time {wall_time_s:.0f} s. Model: "
+            f"{relative_path(models.model_dir, out)} ({rep_state}); drag model "
+            f"{relative_path(models.drag_dir, out)} ({drag_state}). Paths are relative to this "
+            f"report's directory; provenance (version, commit, dependencies) in results.json.\n",
+            table1_report(table1, prefix="table1/"),
+            push_report(push, prefix="push/", seed_figure=True)]
+    if reproduction is not None:
+        text.append(table1_report(reproduction, prefix="reproduction/").replace(
+            "## Table I (ideal sensing)", "## Reproduction mode: Table I with ideal sensing and "
+            "the paper's gains"))
+    if extra:
+        text.append(extra)
+    return "\n".join(text)
+
+
+def paired_summary(res: dict) -> dict:
+    """Paired differences to the DO of a table1/push results dict, for results.json:
+    ``{"estimation_rmse": {method: paired_difference}, "tracking_rmse": {...}}``."""
+    out = {}
+    for key in ("estimation_rmse", "tracking_rmse"):
+        d = paired_to_reference(res["methods"], key)
+        if d:
+            out[key] = d
+    return {"baseline": PAIRED_BASELINE, "level": CONFIDENCE, **out}

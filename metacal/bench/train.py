@@ -118,12 +118,10 @@ def run(args) -> int:
 
 
 def _figure(rows, histories, supports, path: Path) -> None:
-    import matplotlib
+    from metacal.sim.plots import new_figure, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=False)
+    fig = new_figure(10, 4)
+    axes = fig.subplots(1, 2, sharey=False)
     for ax, set_name in zip(axes, ("meta-learn", "shifted")):
         sel = [r for r in rows if r["set"] == set_name]
         for M in histories:
@@ -142,10 +140,4 @@ def _figure(rows, histories, supports, path: Path) -> None:
         ax.set_xticks(list(supports))
         ax.grid(True, which="both", alpha=0.3)
     axes[0].legend(fontsize=8)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    from metacal.io import atomic_path
-
-    with atomic_path(path, ".png") as tmp:
-        fig.savefig(tmp, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, dpi=120)

@@ -20,7 +20,8 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from metacal.io import save_text
+from metacal.bench.provenance import provenance
+from metacal.io import save_json, save_text
 
 FULL = {"table1": {"seeds": 10, "tuning_seeds": 2, "duration": 22.5, "grid": "full"},
         "push": {"seeds": 10, "tuning_seeds": 2, "duration": 42.0, "grid": "full"},
@@ -57,20 +58,46 @@ def run_demo(out: Path, quick: bool = False, model_dir=None, drag_dir=None, log=
     if s["reproduction"]:
         rep = run_table1(params, sensing="ideal", gains_source="paper", models=models,
                          out=out / "reproduction", log=log, **s["reproduction"])
+    figures = demo_figures(out, pu, models)
     wall = time.perf_counter() - t0
-    text = ["# metacal demo report\n",
-            f"Mode: {'quick' if quick else 'full'}; wall time {wall:.0f} s. Model: "
-            f"{models.model_dir or 'none'} "
-            f"({'loaded' if models.representation is not None else 'not available'}); "
-            f"drag model {'loaded' if models.drag_model is not None else 'not available'}.\n",
-            report.table1_report(t1, prefix="table1/"),
-            report.push_report(pu, prefix="push/")]
-    if rep is not None:
-        text.append(report.table1_report(rep, prefix="reproduction/").replace(
-            "## Table I (ideal sensing)", "## Reproduction mode: Table I with ideal sensing and "
-            "the paper's gains"))
-    save_text(out / "report.md", "\n".join(text))
+    save_text(out / "report.md", report.demo_report(out, t1, pu, rep, models, quick, wall,
+                                                    extra=figures))
+    summary = {"report": "report.md", "mode": "quick" if quick else "full",
+               "wall_time_s": wall,
+               "results": {k: f"{k}/results.json" for k, v in
+                           (("table1", t1), ("push", pu), ("reproduction", rep)) if v},
+               "paired_differences": {k: report.paired_summary(v) for k, v in
+                                      (("table1", t1), ("push", pu)) if v},
+               "models": {"representation": report.relative_path(models.model_dir, out),
+                          "drag": report.relative_path(models.drag_dir, out)},
+               "provenance": provenance()}
+    save_json(out / "results.json", summary)
     return {"table1": t1, "push": pu, "reproduction": rep, "wall_time_s": wall}
+
+
+def demo_figures(out: Path, push: dict, models) -> str:
+    """The demo's figures beyond the benchmarks' own: per-seed push-rod RMSE and the learning
+    curve of the shipped representation. Returns their markdown section."""
+    from metacal.bench import report
+    from metacal.sim import plots
+
+    report.seed_figure(push, out / "push" / "push_seed_rmse.png",
+                       "push-rod forces: per-seed estimation RMSE")
+    rep = models.representation
+    meta = getattr(rep, "meta", None) or {}
+    hist = (meta.get("training") or {}).get("history") or []
+    if not hist:
+        return ""
+    val = (meta.get("metrics") or {}).get("val") or {}
+    base = {k: val[f"{k}_mse"] for k in ("hold", "mean_n") if f"{k}_mse" in val}
+    tr = meta["training"]
+    plots.plot_learning_curve(hist, out / "learning_curve.png", base, tr.get("best_epoch"),
+                              f"training of the representation '{Path(models.model_dir).name}'",
+                              f"training loss ({tr.get('loss', '?')} on the query set)")
+    return ("## Representation training\n\nLearning curve of the representation used above: "
+            "training loss and validation query MSE per epoch, beside the validation MSE of "
+            "the trivial predictors (hold the last label, mean of the support).\n\n"
+            "![learning curve](learning_curve.png)\n")
 
 
 def run(args) -> int:

@@ -35,6 +35,10 @@ def test_paired_difference_calls_a_tie_a_tie():
     assert p["low"] < 0 < p["high"]
     assert p["tie"] is True
     assert "**tie**" in report._delta_cell(p)
+    # d = [1.0, -0.5, 0.8, -0.9]: mean +0.1 but sd 0.92, so the interval contains 0: a tie
+    q = report.paired_difference([2.0, 2.5, 3.8, 3.1], [1.0, 3.0, 3.0, 4.0])
+    assert q["mean"] == pytest.approx(0.1, abs=1e-12) and q["tie"] is True
+    assert q["low"] < 0 < q["high"]
 
 
 def test_pairing_separates_a_consistent_difference_from_noise():

@@ -52,6 +52,18 @@ def save_figure(fig, path: str | Path, dpi: int = 110) -> list[Path]:
     return out
 
 
+def common_scale(values: dict, quantile: float, exclude=()) -> float:
+    """One scale for several methods' magnitudes: the largest ``quantile`` of ``|v|`` among
+    the methods not in ``exclude`` whose quantile is within 10x the median method's, so that
+    neither ``none`` nor a diverged run sets it. values: name -> array (any shape, same
+    unit); returns that unit (1.0 when everything is zero)."""
+    use = [n for n in values if n not in exclude] or list(values)
+    q = {n: float(np.nanquantile(np.abs(np.asarray(values[n], dtype=float)), quantile))
+         for n in use}
+    typical = float(np.median(list(q.values())))
+    return max((v for v in q.values() if v <= 10 * typical), default=typical) or 1.0
+
+
 def _rms(e: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.square(e))))
 
@@ -123,9 +135,7 @@ def plot_error_traces(t, errors: dict, path: str | Path, title: str = "",
         return
     t = np.asarray(t)
     errs = {n: np.asarray(errors[n], dtype=float) for n in names}
-    q = {n: float(np.nanquantile(np.abs(e), clip_quantile)) for n, e in errs.items()}
-    typical = float(np.median(list(q.values())))
-    lim = max((v for v in q.values() if v <= 10 * typical), default=typical) * 1.05 or 1.0
+    lim = 1.05 * common_scale(errs, clip_quantile)
     rows = len(names)
     fig = new_figure(10, 0.4 + 1.25 * rows)
     axes = np.atleast_1d(fig.subplots(rows, 1, sharex=True, sharey=True))
@@ -189,9 +199,10 @@ def plot_seed_rmse(panels: list, path: str | Path, title: str = "") -> None:
 def plot_trajectories_3d(p_ref, paths: dict, path: str | Path, title: str = "",
                          scale_exclude=("none",)) -> None:
     """One 3-D panel per method: its path coloured by ``|p - p_ref|`` on one colour scale
-    common to all panels, set by the methods not in ``scale_exclude`` (errors beyond it are
-    drawn at the top colour, marked by the colour bar's arrow). p_ref (T,3) m; paths: name ->
-    (T,3) m."""
+    common to all panels. The scale is the largest 99th percentile of the error among the
+    methods not in ``scale_exclude`` whose percentile is within 10x the median method's (so
+    neither ``none`` nor a diverged run sets it); errors beyond it are drawn at the top colour,
+    marked by the colour bar's arrow. p_ref (T,3) m; paths: name -> (T,3) m."""
     import mpl_toolkits.mplot3d  # noqa: F401  (registers the 3-D projection)
 
     names = list(paths)
@@ -199,8 +210,7 @@ def plot_trajectories_3d(p_ref, paths: dict, path: str | Path, title: str = "",
         return
     p_ref = np.asarray(p_ref)
     errs = {n: np.linalg.norm(np.asarray(paths[n]) - p_ref, axis=1) for n in names}
-    scaled = [n for n in names if n not in scale_exclude] or names
-    vmax = max(float(np.max(errs[n])) for n in scaled) or 1.0
+    vmax = common_scale(errs, 0.99, scale_exclude)
     fig = new_figure(4.2 * len(names), 4.4)
     sc = None
     for i, n in enumerate(names):

@@ -109,6 +109,15 @@ def test_per_seed_rmse_from_pooled_error_norms_matches_the_metric():
                                rtol=1e-12)
 
 
+def test_common_colour_scale_is_set_by_neither_none_nor_a_diverged_run():
+    t = np.linspace(0.0, 1.0, 101)
+    ok = {"do": 0.1 * t, "meta-ls-fc": 0.05 * t}
+    scale = plots.common_scale({**ok, "none": 5.0 + t, "meta-adapt": 1e3 * t}, 0.99,
+                               exclude=("none",))
+    assert scale == pytest.approx(np.quantile(0.1 * t, 0.99), rel=1e-12)
+    assert plots.common_scale({"a": np.zeros(3)}, 0.99) == 1.0
+
+
 def test_figures_png_and_svg_without_touching_the_backend(tmp_path, monkeypatch):
     import matplotlib
 

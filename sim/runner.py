@@ -138,6 +138,8 @@ def run_closed_loop(params: QuadParams, trajectory, controller, estimator=None, 
     if x.shape[1] != quad.NX or not np.all(np.isfinite(x)):
         raise MetacalError(f"x0 must be finite with shape (B, {quad.NX})")
     estimator = estimator or NoEstimator()
+    if hasattr(estimator, "check_period"):   # the loop period owns the sample time
+        estimator.check_period(config.dt)
     mismatch = mismatch or PlantMismatch.nominal(params, B)
     force = force or ZeroForce(B)
     sensors = sensors or Sensors()

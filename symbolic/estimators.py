@@ -14,7 +14,7 @@ import numpy as np
 from metacal import MetacalError
 from metacal.symbolic import observers as obs
 from metacal.symbolic.batch import BatchCache
-from metacal.symbolic.gains import DEFAULT_GAINS, Gains
+from metacal.symbolic.gains import DEFAULT_GAINS, Gains, check_period
 from metacal.symbolic.params import QuadParams
 
 
@@ -51,13 +51,21 @@ def param_vector(spec: obs.EstimatorSpec, gains: Gains) -> np.ndarray:
 
 class Estimator:
     """A batched estimator. ``gains`` may be a single :class:`Gains` or a list (one per rollout,
-    set at :meth:`reset`)."""
+    set at :meth:`reset`).
+
+    ``period``: the loop period (s) the estimator will run at; when given, gains whose ``dt``
+    differs are refused (:func:`~metacal.symbolic.gains.check_period`). The runner calls
+    :meth:`check_period` with its own period in any case.
+    """
 
     def __init__(self, name: str, params: QuadParams, gains: Gains = DEFAULT_GAINS,
                  track: str = "imu", *, representation=None, drag_model=None,
-                 form: str | None = None, compiled: bool | None = None):
+                 form: str | None = None, compiled: bool | None = None,
+                 period: float | None = None):
         self.name, self.params, self.track = name, params, track
         self.gains = gains
+        if period is not None:
+            check_period(gains, period)
         self.spec = obs.build_estimator_step(name, params, gains.dt, track,
                                              representation=representation,
                                              drag_model=drag_model, n_c=gains.adaptive.n_c,
@@ -79,6 +87,18 @@ class Estimator:
         self.pvec = np.stack([param_vector(self.spec, gi) for gi in g])
         self.state = np.tile(self.spec.x0, (batch, 1))
         self.missing = np.zeros(batch, dtype=int)
+
+    @property
+    def dt(self) -> float:
+        """The sample time (s) the step Function and its gains were built for."""
+        g = self.gains[0] if isinstance(self.gains, list) else self.gains
+        return g.dt
+
+    def check_period(self, period: float) -> None:
+        """Refuse to run in a loop whose period (s) differs from the gains' ``dt``."""
+        g = self.gains if isinstance(self.gains, list) else [self.gains]
+        for gi in g:
+            check_period(gi, period)
 
     @property
     def spec_n_c(self) -> int:
@@ -105,7 +125,8 @@ def build_estimator(name: str, params: QuadParams, track: str = "imu", gains: Ga
                     model_dir=None, **kwargs) -> Estimator:
     """An :class:`Estimator` by name (DESIGN.md section 6). The meta-* estimators load the
     representation artifact ``model_dir`` (default: the shipped ``models/default``),
-    ``vanilla-nn`` the learned drag model next to it (``models/drag``)."""
+    ``vanilla-nn`` the learned drag model next to it (``models/drag``). ``kwargs`` go to
+    :class:`Estimator` (e.g. ``period``, the loop period in s)."""
     if name not in obs.ESTIMATOR_NAMES:
         raise MetacalError(f"unknown estimator {name!r}; choose from "
                            f"{', '.join(obs.ESTIMATOR_NAMES)}")

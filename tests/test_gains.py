@@ -79,3 +79,59 @@ def test_P_matrix():
     assert np.array_equal(AdaptiveGains(P=[1, 2, 3]).P_matrix(3), np.diag([1, 2, 3]))
     with pytest.raises(MetacalError):
         AdaptiveGains(P=[1, 2, 3]).P_matrix(9)
+
+
+def test_gains_dt_must_match_the_loop_period():
+    from metacal.symbolic.gains import check_period
+
+    check_period(DEFAULT_GAINS, 0.02)
+    with pytest.raises(MetacalError, match=r"dt = 0.01 s differs from the loop period 0.02 s"):
+        check_period(DEFAULT_GAINS.replace(dt=0.01), 0.02)
+
+
+def test_rederive_at_another_period_reruns_the_certificate():
+    from metacal.symbolic.gains import rederive_at_period
+
+    r = rederive_at_period(DEFAULT_GAINS, 0.01)
+    assert r.gains.dt == 0.01 and r.gains.observer == DEFAULT_GAINS.observer and r.changed
+    assert "re-derived from dt = 0.02 s" in r.message and r.certificate.certified
+    # K = h L: contraction of I - K is 1 - 0.01 * 4 per step
+    assert r.certificate.contraction == pytest.approx(0.96, abs=1e-3)
+    assert not rederive_at_period(DEFAULT_GAINS, 0.02).changed
+    fast = DEFAULT_GAINS.replace(observer=ObserverGains(L=[60.0] * 3))   # h L = 1.2 at 0.02
+    rederive_at_period(fast, 0.01)
+    with pytest.raises(MetacalError, match="not certified"):
+        rederive_at_period(fast.replace(dt=0.01), 0.04)   # h L = 2.4: not a contraction
+
+
+@pytest.mark.parametrize("cmd", [
+    ["simulate", "--scenario", "hover", "--estimator", "do", "--duration", "0.1"],
+    ["codegen", "--estimator", "do"],
+])
+def test_cli_refuses_gains_at_another_period(cmd, tmp_path):
+    import subprocess
+    import sys
+
+    g = tmp_path / "g.toml"
+    g.write_text("dt = 0.01\n")
+    res = subprocess.run([sys.executable, "-m", "metacal", *cmd, "--gains", str(g),
+                          "--out", str(tmp_path / "out")], capture_output=True, text=True)
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "dt = 0.01 s" in lines[0] and "0.02 s" in lines[0], res.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_runner_refuses_an_estimator_built_for_another_period():
+    from metacal.mpc.dfbc import DFBC
+    from metacal.sim import scenarios
+    from metacal.sim.runner import RunConfig, run_closed_loop
+    from metacal.symbolic.estimators import Estimator
+    from metacal.symbolic.params import preset
+
+    P = preset("paper")
+    sc = scenarios.build_scenario("hover", P, "none")
+    cfg = RunConfig(duration=0.1)
+    est = Estimator("do", P, DEFAULT_GAINS.replace(dt=0.01), "imu")
+    with pytest.raises(MetacalError, match="differs from the loop period"):
+        run_closed_loop(P, sc.trajectory, DFBC(P, cfg.dt_inner), est, x0=sc.x0, config=cfg)

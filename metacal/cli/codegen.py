@@ -18,10 +18,11 @@ def run(args) -> int:
     from metacal.cli.common import load_gains, load_vehicle
     from metacal.clib import generate
     from metacal.symbolic.estimators import build_estimator
+    from metacal.symbolic.gains import DEFAULT_PERIOD as LOOP_PERIOD  # the library's loop
 
     params = load_vehicle(args.vehicle)
     est = build_estimator(args.estimator, params, args.sensing, load_gains(args.gains),
-                          args.model)
+                          args.model, period=LOOP_PERIOD)
     generate(est, params, args.out)
     print(f"C library for '{args.estimator}' + DFBC -> {args.out} "
           f"(metacal_gen.c/.h, metacal_config.h, example_main.c)")

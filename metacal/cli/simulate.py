@@ -50,8 +50,8 @@ def run(args) -> int:
     sc = scenarios.build_scenario(args.scenario, params, args.mismatch)
     cfg = RunConfig(duration=args.duration or sc.duration, feedforward=args.feedforward)
     controller = build_controller(args.controller, params, cfg, sc.trajectory)
-    estimator = build_estimator(args.estimator, params, args.sensing,
-                                        load_gains(args.gains), args.model)
+    estimator = build_estimator(args.estimator, params, args.sensing, load_gains(args.gains),
+                                args.model, period=cfg.dt)
     plant = None  # the CasADi batch plant (runner default)
     if args.plant == "mujoco":
         from metacal.sim.mujoco_plant import MujocoPlant  # the only module that imports mujoco

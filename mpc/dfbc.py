@@ -2,9 +2,13 @@
 
 Outer loop (position, at the control rate, default 50 Hz)::
 
-    a_des = a_ref + Kp (p_ref - p) + Kv (v_ref - v) - d_hat          (m/s^2, world)
-    z_des = (a_des - g) / |a_des - g|,  R_des from z_des and yaw_ref  (symbolic.flatness)
-    T     = m_nominal (a_des - g) . (R e3)                             (collective thrust, N)
+    a_des = a_ref + Kp (p_ref - p) + Kv (v_ref - v)                    (m/s^2, world)
+    f     = a_des - a_drag_nominal(q, v) - d_hat - g     (what the thrust must supply, m/s^2)
+    z_des = f / |f|,  R_des from z_des and yaw_ref                     (symbolic.flatness)
+    T     = m_nominal f . (R e3)                                       (collective thrust, N)
+
+with the nominal model of :func:`metacal.symbolic.quadrotor.nominal_acceleration`
+(``v_dot = g + (T/m) R e3 + a_drag_nominal + d``).
     omega_ff from the reference jerk (flatness), expressed in the desired body frame
 
 Inner loops (attitude and rate, at ``dt_inner``; may be faster than the outer loop)::
@@ -77,11 +81,14 @@ def build_dfbc_outer(params: QuadParams, gains: DFBCGains = DFBCGains(),
     p_ref, v_ref, a_ref, j_ref = (ca.SX.sym(n, 3) for n in ("p_ref", "v_ref", "a_ref", "j_ref"))
     yaw_ref, yaw_rate_ref = ca.SX.sym("yaw_ref"), ca.SX.sym("yaw_rate_ref")
     d_hat = ca.SX.sym("d_hat", 3)
-    p, v = x[quad.STATE.p], x[quad.STATE.v]
-    a_des = (a_ref + ca.DM(gains.kp) * (p_ref - p) + ca.DM(gains.kv) * (v_ref - v) - d_hat)
-    R_des, _, omega_ff = flat_attitude(a_des, yaw_ref, j_ref, yaw_rate_ref)
-    R = rot.rotation_matrix_from_quaternion_wxyz(x[quad.STATE.q])
-    thrust = params.mass * ca.dot(a_des - ca.DM(quad.GRAVITY_W), R[:, 2])
+    p, v, q = x[quad.STATE.p], x[quad.STATE.v], x[quad.STATE.q]
+    a_des = a_ref + ca.DM(gains.kp) * (p_ref - p) + ca.DM(gains.kv) * (v_ref - v)
+    # what the thrust must add to the nominal model without thrust (g + a_drag) and d_hat
+    a_free = quad.nominal_acceleration(q, v, 0.0, params)
+    a_thrust = a_des - (a_free - ca.DM(quad.GRAVITY_W)) - d_hat
+    R_des, _, omega_ff = flat_attitude(a_thrust, yaw_ref, j_ref, yaw_rate_ref)
+    R = rot.rotation_matrix_from_quaternion_wxyz(q)
+    thrust = params.mass * ca.dot(a_thrust - ca.DM(quad.GRAVITY_W), R[:, 2])
     thrust = ca.fmax(thrust, 0.0)
     return ca.Function(name, [x, p_ref, v_ref, a_ref, j_ref, yaw_ref, yaw_rate_ref, d_hat],
                        [thrust, R_des, omega_ff],

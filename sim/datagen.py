@@ -234,11 +234,11 @@ def generate(cfg: DatagenConfig, progress=None) -> dict:
         accel = np.full((B, T, 3), np.nan)
         d_meas = np.empty((B, T, 3))
         d_meas[:, 1:] = dmeas.from_velocity(log["v"][:, :-1], log["v"][:, 1:], log["q"][:, :-1],
-                                            thrust[:, :-1], params.mass, cfg.dt)
+                                            thrust[:, :-1], params, cfg.dt)
         d_meas[:, 0] = d_meas[:, 1]
     else:
         accel = log["accel"]
-        d_meas = dmeas.from_imu(log["q"], accel, thrust_prev, params.mass)
+        d_meas = dmeas.from_imu(log["q"], accel, thrust_prev, params, log["v"])
     length = np.minimum(np.round(traj.end_times / cfg.dt).astype(int) + 1, T)
     return {
         "format": np.array(DATASET_FORMAT), "version": np.array(DATASET_VERSION),

@@ -30,7 +30,8 @@ axis-major):
   ``w_k = w_{k-1} + K (d_meas_k - d_model_k - w_{k-1})``,
   ``d_hat_k = d_model_k + w_k``; auxiliary-variable form (paper eq. 10, velocity only, no state
   derivative): ``xi_k = xi_{k-1} - K (xi_{k-1} + d_model_{k-1} + (K/h) v_{k-1} + a_nom_{k-1})``,
-  ``d_hat_k = d_model_k + (K/h) v_k + xi_k`` where ``a_nom = g + (T/m) R e3``; with ``K = hL`` this
+  ``d_hat_k = d_model_k + (K/h) v_k + xi_k`` where ``a_nom = g + (T/m) R e3 + a_drag_nominal``
+  (:func:`~metacal.symbolic.quadrotor.nominal_acceleration`); with ``K = hL`` this
   is the forward-Euler discretization of eq. 10. The DO is the FC observer with ``d_model = 0``.
 - ``l1``: velocity predictor ``v^_{k+1} = v^_k + h (a_nom_k + sigma_k + a_s (v^_k - v_k))``,
   piecewise-constant adaptation ``sigma_k = -a_s e^{a_s h} / (e^{a_s h} - 1) (v^_k - v_k)``,
@@ -57,9 +58,8 @@ import numpy as np
 
 from metacal import MetacalError
 from metacal.symbolic import dmeas, window
-from metacal.symbolic import rotations as rot
 from metacal.symbolic.params import QuadParams
-from metacal.symbolic.quadrotor import GRAVITY_W
+from metacal.symbolic.quadrotor import nominal_acceleration, thrust_acceleration
 
 NY = 16
 Y = {"p": slice(0, 3), "v": slice(3, 6), "q": slice(6, 10), "omega": slice(10, 13),
@@ -117,18 +117,20 @@ class _Builder:
     def sig(self, key: str):
         return self.y[Y[key]]
 
-    def a_nominal(self, q):
-        """``g + (T/m) R(q) e3`` with the last applied thrust, m/s^2 world."""
-        return ca.DM(GRAVITY_W) + rot.rotate(q, ca.vertcat(0, 0, self.thrust / self.params.mass))
+    def a_nominal(self, q, v):
+        """The nominal model ``g + (T/m) R(q) e3 + a_drag(q, v)`` with the last applied
+        thrust (:func:`~metacal.symbolic.quadrotor.nominal_acceleration`), m/s^2 world."""
+        return nominal_acceleration(q, v, self.thrust, self.params)
 
     def d_meas(self):
         """The disturbance measurement of this track (see module docstring)."""
         if self.track in ("imu", "ideal"):
-            return dmeas.from_imu(self.sig("q"), self.sig("accel"), self.thrust, self.params.mass)
+            return dmeas.from_imu(self.sig("q"), self.sig("accel"), self.thrust, self.params,
+                                  self.sig("v"))
         v_prev = self.state("dm_v_prev", 3, self.sig("v"))
         q_prev = self.state("dm_q_prev", 4, self.sig("q"))
         filt = self.state("dm_filt", 3, ca.DM.zeros(3))
-        raw = dmeas.from_velocity(v_prev, self.sig("v"), q_prev, self.thrust, self.params.mass,
+        raw = dmeas.from_velocity(v_prev, self.sig("v"), q_prev, self.thrust, self.params,
                                   self.dt)
         alpha = 1 - np.exp(-VELOCITY_DMEAS_CUTOFF * self.dt)
         # no velocity difference exists at the first sample: the filter starts at 0
@@ -191,7 +193,7 @@ def _observer(b: _Builder, d_model, d_model_prev=None, form: str = "acceleromete
         dm_prev = b.state("fc_dmodel_prev", 3, d_model)
         # u_prev is the thrust applied over [t_{k-1}, t_k): a_nom_{k-1} uses it with R_{k-1}
         xi_k = xi - b.init * ca.mtimes(K, xi + dm_prev + ca.mtimes(K, v_prev) / b.dt
-                                       + b.a_nominal(q_prev))
+                                       + b.a_nominal(q_prev, v_prev))
         xi_k = _clip(xi_k, 1e6)
         b.set_next(xi, xi_k)
         b.set_next(v_prev, b.sig("v"))
@@ -210,7 +212,7 @@ def _phi_window(b: _Builder, rep):
     parts = []
     for name in rep.signals:
         if name == "thrust_acc":
-            parts.append(dmeas.thrust_acceleration(b.sig("q"), b.thrust, b.params.mass))
+            parts.append(thrust_acceleration(b.sig("q"), b.thrust, b.params.mass))
         elif name in Y:
             parts.append(b.sig(name))
         else:
@@ -359,7 +361,7 @@ def build_estimator_step(name: str, params: QuadParams, dt: float, track: str, *
         q_prev = b.state("l1_q_prev", 4, b.sig("q"))
         v_prev = b.state("l1_v_prev", 3, v)
         # predictor over the last interval with the input then applied
-        v_hat_k = v_hat + b.init * dt * (b.a_nominal(q_prev) + sig + a_s * (v_hat - v_prev))
+        v_hat_k = v_hat + b.init * dt * (b.a_nominal(q_prev, v_prev) + sig + a_s * (v_hat - v_prev))
         e = v_hat_k - v
         ea = ca.exp(a_s * dt)
         sig_k = _clip(-a_s * ea / (ea - 1) * e)

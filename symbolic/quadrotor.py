@@ -26,9 +26,14 @@ with ``a = arm_length / sqrt(2)``; ``tau = r x [0, 0, f]`` so ``tau_x = y f``,
 roll lifts the left side (+y), so it needs more thrust on the left rotors; positive
 pitch lowers the nose, so it needs more thrust on the back rotors.)
 
-The model is written once, in :func:`rhs`, with mass, inertia and drag as arguments so that
-the nominal model (numbers baked in) and the simulated true plant (per-rollout values as
-Function inputs) are the same expression.
+The translational model is written once, in :func:`translational_acceleration`
+(``g + (T/m) R e3 + a_drag``, the acceleration without ``d``); :func:`rhs` uses it with mass,
+inertia and drag as arguments so that the nominal model (numbers baked in) and the simulated
+true plant (per-rollout values as Function inputs) are the same expression.
+:func:`nominal_acceleration` is that expression with the *nominal* vehicle: it defines what
+``d`` means everywhere -- the plant's ``d_true``, the disturbance measurements
+(:mod:`metacal.symbolic.dmeas`), the observers' predictors and the DFBC -- so a nominal drag
+(``QuadParams.drag``) is part of the model and never part of ``d``.
 """
 
 from __future__ import annotations
@@ -76,6 +81,52 @@ def mixer_inverse(params: QuadParams) -> np.ndarray:
     return np.linalg.inv(mixer_matrix(params))
 
 
+def _is_casadi(*args) -> bool:
+    return any(isinstance(a, ca.SX | ca.MX | ca.DM) for a in args)
+
+
+def _translational(R, v, thrust, mass, drag_diag):
+    """``g + (T/m) R e3 - R D R^T v`` from the rotation matrix (casadi or numpy batched)."""
+    if _is_casadi(R, v, thrust, mass, drag_diag):
+        a_drag = -ca.mtimes(R, drag_diag * ca.mtimes(R.T, v))
+        return ca.DM(GRAVITY_W) + thrust / mass * R[:, 2] + a_drag
+    R, v = np.asarray(R, dtype=float), np.asarray(v, dtype=float)
+    v_b = np.einsum("...ji,...j->...i", R, v)
+    a_drag = -np.einsum("...ij,...j->...i", R, np.asarray(drag_diag, dtype=float) * v_b)
+    scale = np.asarray(thrust, dtype=float) / np.asarray(mass, dtype=float)
+    return GRAVITY_W + scale[..., None] * R[..., :, 2] + a_drag
+
+
+def translational_acceleration(q, v, thrust, mass, drag_diag):
+    """The translational model without the disturbance: ``g + (T/m) R(q) e3 - R D R^T v``.
+
+    q wxyz body->world, v m/s world, thrust collective N, mass kg, drag_diag (3,) 1/s.
+    CasADi expressions ((4,), (3,), scalars) or numpy arrays with components on the last axis
+    (q (..., 4), v (..., 3), thrust (...)). Returns m/s^2, world.
+    """
+    return _translational(rot.rotation_matrix_from_quaternion_wxyz(q), v, thrust, mass,
+                          drag_diag)
+
+
+def nominal_acceleration(q, v, thrust, params: QuadParams):
+    """The nominal translational model ``v_dot - d = g + (T/m) R e3 + a_drag_nominal``.
+
+    :func:`translational_acceleration` with the nominal ``params.mass`` and ``params.drag``:
+    the one definition of what the disturbance ``d`` (m/s^2, world) is. Shapes as there.
+    """
+    drag = ca.DM(params.drag) if _is_casadi(q, v, thrust) else np.asarray(params.drag)
+    return translational_acceleration(q, v, thrust, params.mass, drag)
+
+
+def thrust_acceleration(q, thrust, mass: float):
+    """``(T/m) R(q) e3``: the thrust part of the model, m/s^2 world (the representation
+    signal ``thrust_acc``); q wxyz, thrust N (casadi scalar or numpy (...)), mass kg."""
+    R = rot.rotation_matrix_from_quaternion_wxyz(q)
+    if _is_casadi(q, thrust):
+        return thrust / mass * R[:, 2]
+    return (np.asarray(thrust, dtype=float) / mass)[..., None] * np.asarray(R)[..., :, 2]
+
+
 def rhs(x, u, d, mass, inertia_diag, drag_diag, mixer):
     """Continuous-time dynamics on CasADi expressions (see module docstring).
 
@@ -87,8 +138,7 @@ def rhs(x, u, d, mass, inertia_diag, drag_diag, mixer):
     thrust, tau = wrench[0], wrench[1:4]
     R = rot.rotation_matrix_from_quaternion_wxyz(q)
     J = ca.diag(inertia_diag)
-    a_drag = -ca.mtimes(R, drag_diag * ca.mtimes(R.T, v))
-    v_dot = ca.DM(GRAVITY_W) + thrust / mass * R[:, 2] + a_drag + d
+    v_dot = _translational(R, v, thrust, mass, drag_diag) + d
     q_dot = rot.quat_derivative(q, w)
     w_dot = (tau - ca.cross(w, ca.mtimes(J, w))) / inertia_diag
     return ca.vertcat(v, v_dot, q_dot, w_dot)
@@ -135,8 +185,7 @@ def _plant(params: QuadParams, dt: float | None):
     v_dot = f(x, u)[STATE.v]
     R = rot.rotation_matrix_from_quaternion_wxyz(x[STATE.q])
     thrust = ca.mtimes(mix[0, :], u)
-    nominal = ca.DM(GRAVITY_W) + thrust / params.mass * R[:, 2] + ca.mtimes(
-        R, -ca.DM(params.drag) * ca.mtimes(R.T, x[STATE.v]))
+    nominal = nominal_acceleration(x[STATE.q], x[STATE.v], thrust, params)
     outs = [v_dot - nominal, ca.mtimes(R.T, v_dot - ca.DM(GRAVITY_W))]
     if dt is not None:
         outs.insert(0, normalize_state_quaternion(rk4_step(f, x, u, dt)))
@@ -154,7 +203,7 @@ def build_plant_step(params: QuadParams, dt: float, name: str = "plant_step") ->
     - f_ext (3,) external force on the body, N, world frame, held over the step;
     - mass, inertia (3,), drag (3,): the *true* values (the nominal ones are in ``params``);
     - d_true (3,): the true disturbance at the start of the step in the nominal model's terms,
-      ``v_dot_true - g - (T / m_nominal) R e3`` (m/s^2, world);
+      ``v_dot_true - nominal_acceleration`` (m/s^2, world; nominal mass and drag);
     - accel_b (3,): the true specific force ``R^T (v_dot - g)`` at the start of the step,
       m/s^2, body frame (what an ideal accelerometer reads).
 

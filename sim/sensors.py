@@ -29,9 +29,7 @@ from metacal import MetacalError
 from metacal.symbolic import quadrotor as quad
 from metacal.symbolic import rotations as rot
 from metacal.symbolic import window
-from metacal.symbolic.measurement import Measurement
-
-TRACKS = ("ideal", "velocity", "imu")
+from metacal.symbolic.measurement import TRACKS, Measurement
 
 
 @dataclass(frozen=True)

@@ -13,40 +13,16 @@ import numpy as np
 
 from metacal import MetacalError
 from metacal.symbolic import observers as obs
+from metacal.symbolic import registry
 from metacal.symbolic.batch import BatchCache
 from metacal.symbolic.gains import DEFAULT_GAINS, Gains, check_period
 from metacal.symbolic.params import QuadParams
 
 
 def param_vector(spec: obs.EstimatorSpec, gains: Gains) -> np.ndarray:
-    """The run-time parameter vector of ``spec`` from ``gains`` (layout: spec.param_names)."""
-    out = []
-    for name, size in zip(spec.param_names, spec.param_sizes):
-        if name == "K":
-            val = gains.observer.discrete_gain(gains.dt).reshape(-1, order="F")
-        elif name == "P":
-            val = np.diag(gains.adaptive.P_matrix(size))
-        elif name == "leakage":
-            val = [gains.adaptive.leakage]
-        elif name == "theta_max":
-            val = [min(gains.adaptive.theta_max, 1e12)]
-        elif name == "a_s":
-            val = [gains.l1.a_s]
-        elif name == "lowpass_alpha":
-            val = [1 - np.exp(-gains.l1.cutoff * gains.dt)]
-        elif name == "lam":
-            val = [gains.ls.lam]
-        elif name == "forgetting":
-            val = [gains.ls.forgetting]
-        elif name == "p_max":
-            val = [10.0 / gains.ls.lam]
-        else:  # pragma: no cover - a new block without a mapping is a programming error
-            raise RuntimeError(f"no gain mapping for parameter block {name!r}")
-        val = np.asarray(val, dtype=float).reshape(-1)
-        if val.size != size:
-            raise MetacalError(f"gain block {name} has {val.size} entries, expected {size}")
-        out.append(val)
-    return np.concatenate(out) if out else np.zeros(0)
+    """The run-time parameter vector of ``spec`` from ``gains`` (layout: spec.param_names, the
+    gain blocks of :mod:`metacal.symbolic.registry`)."""
+    return registry.param_vector(spec.param_names, spec.param_sizes, gains)
 
 
 class Estimator:
@@ -122,20 +98,18 @@ class Estimator:
 
 
 def build_estimator(name: str, params: QuadParams, track: str = "imu", gains: Gains | None = None,
-                    model_dir=None, **kwargs) -> Estimator:
-    """An :class:`Estimator` by name (DESIGN.md section 6). The meta-* estimators load the
-    representation artifact ``model_dir`` (default: the shipped ``models/default``),
-    ``vanilla-nn`` the learned drag model next to it (``models/drag``). ``kwargs`` go to
+                    model_dir=None, drag_dir=None, **kwargs) -> Estimator:
+    """An :class:`Estimator` by name (:mod:`metacal.symbolic.registry`). The meta-* estimators
+    load the representation artifact ``model_dir`` (default: the shipped ``models/default``),
+    ``vanilla-nn`` the learned drag model ``drag_dir`` (default ``models/drag``). ``kwargs`` go to
     :class:`Estimator` (e.g. ``period``, the loop period in s)."""
-    if name not in obs.ESTIMATOR_NAMES:
-        raise MetacalError(f"unknown estimator {name!r}; choose from "
-                           f"{', '.join(obs.ESTIMATOR_NAMES)}")
+    needs = registry.info(name).needs
     rep = drag = None
-    if name in obs.NEEDS_MODEL or name == "vanilla-nn":
+    if needs is not None:
         from metacal.symbolic import representation as rp
 
-        if name == "vanilla-nn":
-            drag = rp.load_drag_model(rp.default_drag_dir())
+        if needs == registry.DRAG_MODEL:
+            drag = rp.load_drag_model(drag_dir or rp.default_drag_dir())
         else:
             rep = rp.load_representation(model_dir or rp.default_model_dir())
     return Estimator(name, params, gains or DEFAULT_GAINS, track, representation=rep,

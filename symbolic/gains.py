@@ -11,14 +11,18 @@ and keys take the defaults shown; unknown keys are rejected)::
     P = 1.0                      # scalar, or list of length 3k (diagonal); units 1/(s (m/s^2)^0)
     n_c = 10                     # buffer length, samples
     leakage = 0.0                # sigma, 1/s (pull toward theta0 = 0)
-    theta_max = 50.0             # projection radius on ||theta||_2
-    gamma_track = 0.0            # Gamma (tracking-error term), 0 = off
+    theta_max = 50.0             # projection radius on ||theta||_2 (inf = no projection)
     [l1]
     a_s = -2.0                   # predictor pole, 1/s, negative
     cutoff = 5.0                 # low-pass bandwidth, rad/s
     [ls]                         # meta-ls-fc: regularised recursive least squares
     lam = 0.01                   # ridge regularisation (dimensionless, on Phi^T Phi)
     forgetting = 0.98            # per-sample forgetting factor in (0, 1]
+    cov_bound = 10.0             # covariance trace bound trace(P) <= cov_bound / lam
+
+(``adaptive.gamma_track`` of earlier files is refused: that tracking-error term was never
+part of the laws.) The run-time parameter blocks derived from these gains are listed in
+:mod:`metacal.symbolic.registry`.
 
 The discrete observer the estimators implement is ``w_{k+1} = w_k + K (d_meas_k - d_hat_k)``
 with ``K = ObserverGains.discrete_gain(h)``; see :mod:`metacal.symbolic.stability` for the
@@ -154,7 +158,6 @@ class AdaptiveGains:
     n_c: int = 10
     leakage: float = 0.0
     theta_max: float = 50.0
-    gamma_track: float = 0.0
 
     def __post_init__(self):
         if isinstance(self.P, list | tuple | np.ndarray):
@@ -173,11 +176,10 @@ class AdaptiveGains:
         if n_c < 1:
             raise MetacalError(f"adaptive.n_c must be >= 1, got {n_c}")
         object.__setattr__(self, "n_c", n_c)
-        for key in ("leakage", "gamma_track"):
-            v = _finite(f"adaptive.{key}", getattr(self, key))
-            if v < 0:
-                raise MetacalError(f"adaptive.{key} must be >= 0, got {v}")
-            object.__setattr__(self, key, v)
+        v = _finite("adaptive.leakage", self.leakage)
+        if v < 0:
+            raise MetacalError(f"adaptive.leakage must be >= 0, got {v}")
+        object.__setattr__(self, "leakage", v)
         tm = _number("adaptive.theta_max", self.theta_max)
         if tm <= 0:
             raise MetacalError(f"adaptive.theta_max must be positive (inf = no projection), "
@@ -222,19 +224,26 @@ class L1Gains:
 
 @dataclass(frozen=True)
 class LSGains:
-    """Regularised recursive least squares: ridge ``lam`` (> 0), ``forgetting`` in (0, 1]."""
+    """Regularised recursive least squares: ridge ``lam`` (> 0), ``forgetting`` in (0, 1],
+    covariance bound ``trace(P) <= cov_bound / lam`` (``cov_bound`` > 0; the covariance starts
+    at ``I / lam``, so the default 10 allows ten times the initial per-feature variance)."""
 
     lam: float = 0.01
     forgetting: float = 0.98
+    cov_bound: float = 10.0
 
     def __post_init__(self):
         lam, lf = _finite("ls.lam", self.lam), _finite("ls.forgetting", self.forgetting)
+        cb = _finite("ls.cov_bound", self.cov_bound)
         if lam <= 0:
             raise MetacalError(f"ls.lam must be positive, got {lam}")
         if not 0 < lf <= 1:
             raise MetacalError(f"ls.forgetting must be in (0, 1], got {lf}")
+        if cb <= 0:
+            raise MetacalError(f"ls.cov_bound must be positive, got {cb}")
         object.__setattr__(self, "lam", lam)
         object.__setattr__(self, "forgetting", lf)
+        object.__setattr__(self, "cov_bound", cb)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -260,10 +269,29 @@ class Gains:
         object.__setattr__(self, "dt", dt)
         for name, cls in _SECTIONS.items():
             if not isinstance(getattr(self, name), cls):
-                raise MetacalError(f"{name} must be a {cls.__name__}")
+                raise MetacalError(f"{name} must be a table [{name}] (an {cls.__name__})")
 
     def replace(self, **changes) -> Gains:
         return dataclasses.replace(self, **changes)
+
+    def with_values(self, **values) -> Gains:
+        """These gains with named gains replaced (the names of the tuning grids): ``L``
+        (observer, one scalar for the diagonal, 1/s), ``P``, ``n_c``, ``leakage``,
+        ``theta_max`` (adaptive), ``a_s``, ``cutoff`` (l1), ``lam``, ``forgetting``,
+        ``cov_bound`` (ls)."""
+        sections = {"observer": {}, "adaptive": {}, "l1": {}, "ls": {}}
+        for key, val in values.items():
+            if key == "L":
+                sections["observer"]["L"] = [float(val)] * 3
+                continue
+            for name, cls in _SECTIONS.items():
+                if name != "observer" and key in {f.name for f in dataclasses.fields(cls)}:
+                    sections[name][key] = val
+                    break
+            else:
+                raise MetacalError(f"unknown gain {key!r}")
+        return self.replace(**{name: dataclasses.replace(getattr(self, name), **kw)
+                               for name, kw in sections.items() if kw})
 
     def to_dict(self) -> dict:
         d: dict = {"dt": self.dt}
@@ -273,26 +301,21 @@ class Gains:
 
     @classmethod
     def from_dict(cls, data: dict) -> Gains:
+        """Build from a plain mapping (a gains file's tables); unknown keys are rejected
+        (:func:`metacal.config.from_mapping`)."""
+        from metacal.config import from_mapping
+
         if not isinstance(data, dict):
             raise MetacalError("gains must be a table")
         unknown = sorted(set(data) - {"dt", *_SECTIONS})
         if unknown:
-            raise MetacalError(f"unknown gains key(s): {', '.join(unknown)}")
-        kwargs: dict = {}
-        if "dt" in data:
-            kwargs["dt"] = data["dt"]
-        for name, section in _SECTIONS.items():
-            if name not in data:
-                continue
-            table = data[name]
-            if not isinstance(table, dict):
-                raise MetacalError(f"[{name}] must be a table")
-            known = {f.name for f in dataclasses.fields(section)}
-            bad = sorted(set(table) - known)
-            if bad:
-                raise MetacalError(f"unknown key(s) in [{name}]: {', '.join(bad)}")
-            kwargs[name] = section(**table)
-        return cls(**kwargs)
+            raise MetacalError(f"unknown gains key(s): {', '.join(map(str, unknown))}; "
+                               f"allowed: dt, {', '.join(_SECTIONS)}")
+        adaptive = data.get("adaptive")
+        if isinstance(adaptive, dict) and "gamma_track" in adaptive:
+            raise MetacalError("[adaptive] gamma_track is not a gain (the tracking-error term "
+                               "is not part of the laws): remove the key")
+        return from_mapping(cls, data, "gains")
 
     def save_toml(self, path: str | Path) -> None:
         import tomli_w
@@ -351,15 +374,18 @@ class Rederived:
 
 
 def rederive_at_period(gains: Gains, period: float, *, gamma_dot_bar: float = 1.0,
-                       where: str = "the loop") -> Rederived:
+                       where: str = "the loop", method: str | None = None,
+                       k: int | None = None) -> Rederived:
     """Re-derive the discrete gains of ``gains`` at ``period`` (s) on purpose (e.g. a log
     recorded at another rate) and re-run the observer's sample-time certificate there.
 
     The continuous gains (``L`` 1/s, ``P``, ``a_s`` 1/s, ``cutoff`` rad/s, ...) are kept; only
     the sample time changes. Raises :class:`MetacalError` when the observer is not a
     certified contraction at the new period (``gamma_dot_bar`` m/s^3, the disturbance-rate
-    bound of the certificate, only scales its ultimate bound). The returned ``message``
-    states what was done, for the command to print.
+    bound of the certificate, only scales its ultimate bound) or, with ``method`` (and the
+    basis size ``k`` for the concurrent-learning laws), when any sample-time certificate of
+    that estimator (:func:`metacal.symbolic.registry.sample_time_certified`) fails there.
+    The returned ``message`` states what was done, for the command to print.
     """
     from metacal.symbolic import stability as st  # stability imports this module
 
@@ -368,9 +394,15 @@ def rederive_at_period(gains: Gains, period: float, *, gamma_dot_bar: float = 1.
         raise MetacalError(f"loop period must be positive, got {period}")
     new = gains.replace(dt=period)
     cert = st.certify_observer(new.observer, period, gamma_dot_bar=gamma_dot_bar)
-    if not cert.certified:
+    why = None if cert.certified else cert.limiting
+    if why is None and method is not None:
+        from metacal.symbolic import registry
+
+        ok, reason = registry.sample_time_certified(method, new, k)
+        why = None if ok else reason
+    if why is not None:
         raise MetacalError(f"gains re-derived from dt = {gains.dt:g} s to {where} period "
-                           f"{period:g} s are not certified there: {cert.limiting}")
+                           f"{period:g} s are not certified there: {why}")
     if _same_period(gains.dt, period):
         msg = f"gains dt = {period:g} s matches {where} period"
     else:

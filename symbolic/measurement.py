@@ -9,6 +9,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+TRACKS = ("imu", "velocity", "ideal")
+"""The sensing tracks: ``imu`` (noisy motion capture plus a noisy, biased accelerometer),
+``velocity`` (noisy motion capture, no accelerometer) and ``ideal`` (no noise, exact specific
+force). Every estimator and the sensor models accept exactly these."""
+
 
 @dataclass(frozen=True)
 class Measurement:

@@ -57,14 +57,14 @@ import casadi as ca
 import numpy as np
 
 from metacal import MetacalError
-from metacal.symbolic import dmeas, window
+from metacal.symbolic import dmeas, registry, window
+from metacal.symbolic.measurement import TRACKS
 from metacal.symbolic.params import QuadParams
 from metacal.symbolic.quadrotor import nominal_acceleration, thrust_acceleration
 
 NY = 16
 Y = {"p": slice(0, 3), "v": slice(3, 6), "q": slice(6, 10), "omega": slice(10, 13),
      "accel": slice(13, 16)}
-TRACKS = ("imu", "velocity", "ideal")
 VELOCITY_DMEAS_CUTOFF = 20.0   # rad/s
 D_MAX = 100.0                  # m/s^2: every estimate and observer state is clipped to this
 
@@ -76,7 +76,7 @@ class EstimatorSpec:
     name: str
     step: ca.Function
     n_state: int
-    param_names: tuple          # names of the param blocks, in order
+    param_names: tuple          # names of the param blocks, in order (the registry's blocks)
     param_sizes: tuple
     x0: np.ndarray              # (n_state,) initial state
     state_slices: dict = None   # block name -> slice of the state vector
@@ -85,17 +85,21 @@ class EstimatorSpec:
 class _Builder:
     """Collects state blocks and builds the step Function with the hold/initialize logic."""
 
-    def __init__(self, name: str, params: QuadParams, dt: float, track: str):
+    def __init__(self, name: str, params: QuadParams, dt: float, track: str,
+                 k: int | None = None):
         if track not in TRACKS:
-            raise MetacalError(f"unknown sensing track {track!r}")
+            raise MetacalError(f"unknown sensing track {track!r}; choose from {', '.join(TRACKS)}")
         if not dt > 0:
             raise MetacalError(f"estimator dt must be positive, got {dt}")
         self.name, self.params, self.dt, self.track = name, params, dt, track
+        # the gain blocks are declared once, in the registry; the laws take them by name
+        self.blocks = {n: ca.SX.sym(n, registry.block_size(n, k))
+                       for n in registry.info(name).blocks}
+        self.used: set[str] = set()
         self.y = ca.SX.sym("y", NY)
         self.u_prev = ca.SX.sym("u_prev", 4)
         self.thrust = ca.sum1(self.u_prev)       # X mixer: collective thrust = sum of rotors
         self.states, self.names, self.next, self.init_vals = [], [], [], []
-        self.pblocks = []
         self.init = ca.SX.sym("initialized")  # 0 at the first valid sample, then 1
 
     def state(self, name: str, n: int, init_value):
@@ -109,10 +113,12 @@ class _Builder:
     def set_next(self, s, value):
         self.next.append((s, value))
 
-    def param(self, name: str, n: int):
-        p = ca.SX.sym(name, n)
-        self.pblocks.append((name, p))
-        return p
+    def param(self, name: str):
+        """The gain block ``name`` (declared in :mod:`metacal.symbolic.registry`)."""
+        if name not in self.blocks:
+            raise RuntimeError(f"{self.name}: gain block {name!r} is not in its registry entry")
+        self.used.add(name)
+        return self.blocks[name]
 
     def sig(self, key: str):
         return self.y[Y[key]]
@@ -148,6 +154,9 @@ class _Builder:
         missing = [s for s in self.states if id(s) not in nexts]
         if missing:
             raise RuntimeError(f"state blocks without update: {[str(m) for m in missing]}")
+        unused = sorted(set(self.blocks) - self.used)
+        if unused:
+            raise RuntimeError(f"{self.name}: registry gain blocks not used: {unused}")
         d_hat = ca.fmin(ca.fmax(d_hat, -D_MAX), D_MAX)
         core_next = ca.vertcat(*[nexts[id(s)] for s in self.states], d_hat, 1)
         # On the first valid sample the state blocks take their init values, then update.
@@ -161,7 +170,7 @@ class _Builder:
         held = ca.vertcat(*self.states, d_last, self.init)
         state_next = ca.if_else(valid, core_next, held)
         d_out = ca.if_else(valid, d_hat, d_last)
-        pvec = ca.vertcat(*[p for _, p in self.pblocks]) if self.pblocks else ca.SX.sym("params", 0)
+        pvec = ca.vertcat(*self.blocks.values()) if self.blocks else ca.SX.sym("params", 0)
         fn = ca.Function(self.name.replace("-", "_") + "_step",
                          [state, self.y, self.u_prev, pvec, valid],
                          [state_next, d_out], ["state", "y", "u_prev", "params", "valid"],
@@ -173,8 +182,8 @@ class _Builder:
                            [*self.states, d_last, self.init]):
             slices[name] = slice(off, off + s.shape[0])
             off += s.shape[0]
-        return EstimatorSpec(self.name, fn, n_state, tuple(n for n, _ in self.pblocks),
-                             tuple(p.shape[0] for _, p in self.pblocks), x0, slices)
+        return EstimatorSpec(self.name, fn, n_state, tuple(self.blocks),
+                             tuple(p.shape[0] for p in self.blocks.values()), x0, slices)
 
 
 def _clip(x, lim=D_MAX):
@@ -183,7 +192,7 @@ def _clip(x, lim=D_MAX):
 
 def _observer(b: _Builder, d_model, d_model_prev=None, form: str = "accelerometer"):
     """FC observer on top of ``d_model`` (zero for the DO). Returns d_hat_k."""
-    K = ca.reshape(b.param("K", 9), 3, 3)
+    K = ca.reshape(b.param("K"), 3, 3)
     if form == "auxiliary":
         if b.track != "velocity":
             raise MetacalError("the auxiliary-variable form is for the velocity track")
@@ -235,9 +244,9 @@ def _cl_theta(b: _Builder, rep, phi, dm):
     """Concurrent-learning update; returns theta_k (3k,)."""
     k = rep.k
     n_c = b.n_c
-    P = b.param("P", 3 * k)
-    sigma = b.param("leakage", 1)
-    theta_max = b.param("theta_max", 1)
+    P = b.param("P")
+    sigma = b.param("leakage")
+    theta_max = b.param("theta_max")
     buf = b.state("cl_buffer", (k + 3) * n_c, ca.DM.zeros((k + 3) * n_c))
     count = b.state("cl_count", 1, ca.DM.zeros(1))
     theta = b.state("theta", 3 * k, ca.DM.zeros(3 * k))
@@ -262,9 +271,9 @@ def _cl_theta(b: _Builder, rep, phi, dm):
 def _rls_theta(b: _Builder, rep, phi, dm):
     """Recursive ridge least squares with forgetting and bounded covariance trace."""
     k = rep.k
-    lam = b.param("lam", 1)
-    forget = b.param("forgetting", 1)
-    p_max = b.param("p_max", 1)
+    lam = b.param("lam")
+    forget = b.param("forgetting")
+    p_max = b.param("p_max")
     theta = b.state("theta", 3 * k, ca.DM.zeros(3 * k))
     Pc = b.state("rls_cov", k * k, ca.DM.zeros(k * k))
     Pm = ca.reshape(Pc, k, k)
@@ -295,7 +304,7 @@ def ridge_window(Phi_s, D_s, lam):
 
 def _window_ls_theta(b: _Builder, rep, phi, dm):
     k, n_c = rep.k, b.n_c
-    lam = b.param("lam", 1)
+    lam = b.param("lam")
     buf = b.state("ls_buffer", (k + 3) * n_c, ca.DM.zeros((k + 3) * n_c))
     buf_k = window.push(buf, ca.vertcat(phi, dm))
     samples = ca.reshape(buf_k, k + 3, n_c)
@@ -304,9 +313,10 @@ def _window_ls_theta(b: _Builder, rep, phi, dm):
     return ca.reshape(Theta, 3 * k, 1)
 
 
-ESTIMATOR_NAMES = ("none", "hold", "mean-n", "do", "l1", "vanilla-nn", "meta-adapt",
-                   "meta-adapt-fc", "meta-ls-fc", "meta-ls-window")
-NEEDS_MODEL = ("meta-adapt", "meta-adapt-fc", "meta-ls-fc", "meta-ls-window")
+ESTIMATOR_NAMES = registry.NAMES
+"""Every estimator name (:data:`metacal.symbolic.registry.NAMES`)."""
+NEEDS_MODEL = tuple(n for n in registry.NAMES if registry.needs(n, registry.REPRESENTATION))
+"""The estimators that need a learned representation (from the registry)."""
 
 
 def build_estimator_step(name: str, params: QuadParams, dt: float, track: str, *,
@@ -319,18 +329,18 @@ def build_estimator_step(name: str, params: QuadParams, dt: float, track: str, *
     drag_model: casadi Function x (13,) -> (3,) for ``vanilla-nn``; n_c: buffer length;
     form: "auxiliary" (velocity track, paper eq. 10) or "accelerometer" for the observers.
     """
-    if name not in ESTIMATOR_NAMES:
-        raise MetacalError(f"unknown estimator {name!r}; choose from {', '.join(ESTIMATOR_NAMES)}")
-    if name in NEEDS_MODEL and representation is None:
+    entry = registry.info(name)
+    if entry.needs == registry.REPRESENTATION and representation is None:
         raise MetacalError(f"estimator {name!r} needs a representation (--model DIR)")
-    if name == "vanilla-nn" and drag_model is None:
-        raise MetacalError("estimator 'vanilla-nn' needs a learned drag model")
+    if entry.needs == registry.DRAG_MODEL and drag_model is None:
+        raise MetacalError(f"estimator {name!r} needs a learned drag model (--drag-model DIR)")
     if int(n_c) != n_c or n_c < 1:
         raise MetacalError(f"n_c must be a positive integer, got {n_c}")
     form = form or ("auxiliary" if track == "velocity" else "accelerometer")
     if form not in ("auxiliary", "accelerometer"):
         raise MetacalError(f"unknown observer form {form!r}")
-    b = _Builder(name, params, dt, track)
+    b = _Builder(name, params, dt, track,
+                 representation.k if entry.needs == registry.REPRESENTATION else None)
     b.n_c = int(n_c)
     zero = ca.DM.zeros(3)
     if name == "none":
@@ -352,8 +362,8 @@ def build_estimator_step(name: str, params: QuadParams, dt: float, track: str, *
         x_meas = ca.vertcat(b.sig("p"), b.sig("v"), b.sig("q"), b.sig("omega"))
         return b.build(_observer(b, drag_model(x_meas), form=form))
     if name == "l1":
-        a_s = b.param("a_s", 1)
-        alpha = b.param("lowpass_alpha", 1)
+        a_s = b.param("a_s")
+        alpha = b.param("lowpass_alpha")
         v = b.sig("v")
         v_hat = b.state("l1_v_hat", 3, v)
         sig = b.state("l1_sigma", 3, ca.DM.zeros(3))

@@ -90,13 +90,11 @@ class QuadParams:
 
     @classmethod
     def from_dict(cls, data: dict) -> QuadParams:
-        if not isinstance(data, dict):
-            raise MetacalError("vehicle parameters must be a table")
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise MetacalError(f"unknown vehicle parameter(s): {', '.join(unknown)}")
-        return cls(**data)
+        """Build from a plain mapping (a ``[vehicle]`` table); unknown keys are rejected
+        (:func:`metacal.config.from_mapping`)."""
+        from metacal.config import from_mapping
+
+        return from_mapping(cls, data, "vehicle")
 
     def save_toml(self, path: str | Path) -> None:
         import tomli_w
@@ -111,8 +109,6 @@ class QuadParams:
             raise MetacalError(f"{path}: expected exactly one table [vehicle]")
         try:
             return cls.from_dict(data["vehicle"])
-        except TypeError as exc:
-            raise MetacalError(f"{path}: {exc}") from None
         except MetacalError as exc:
             raise MetacalError(f"{path}: {exc}") from None
 

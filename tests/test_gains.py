@@ -12,8 +12,33 @@ def test_defaults_match_schema():
     assert np.array_equal(g.observer.L, np.diag([4.0, 4.0, 4.0]))
     assert g.observer.discretization == "euler"
     assert (g.adaptive.P, g.adaptive.n_c, g.adaptive.leakage) == (1.0, 10, 0.0)
-    assert (g.adaptive.theta_max, g.adaptive.gamma_track) == (50.0, 0.0)
+    assert g.adaptive.theta_max == 50.0
     assert (g.l1.a_s, g.l1.cutoff, g.ls.lam, g.ls.forgetting) == (-2.0, 5.0, 0.01, 0.98)
+    assert g.ls.cov_bound == 10.0
+
+
+def test_shipped_example_file_equals_the_defaults():
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "gains_default.toml"
+    assert Gains.load_toml(path) == DEFAULT_GAINS
+
+
+def test_gamma_track_is_refused_with_a_clear_message(tmp_path):
+    path = tmp_path / "g.toml"
+    path.write_text("[adaptive]\ngamma_track = 0.0\n")
+    with pytest.raises(MetacalError, match="gamma_track is not a gain.*remove the key"):
+        Gains.load_toml(path)
+
+
+def test_with_values_sets_the_named_gains():
+    g = DEFAULT_GAINS.with_values(L=8, P=3.0, n_c=5, a_s=-4, lam=0.1, cov_bound=20.0)
+    assert np.array_equal(g.observer.L, np.diag([8.0] * 3))
+    assert (g.adaptive.P, g.adaptive.n_c, g.l1.a_s, g.ls.lam, g.ls.cov_bound) == (
+        3.0, 5, -4.0, 0.1, 20.0)
+    assert g.l1.cutoff == DEFAULT_GAINS.l1.cutoff and g.dt == DEFAULT_GAINS.dt
+    with pytest.raises(MetacalError, match="unknown gain 'Q'"):
+        DEFAULT_GAINS.with_values(Q=1.0)
 
 
 def test_toml_round_trip(tmp_path):
@@ -102,6 +127,10 @@ def test_rederive_at_another_period_reruns_the_certificate():
     rederive_at_period(fast, 0.01)
     with pytest.raises(MetacalError, match="not certified"):
         rederive_at_period(fast.replace(dt=0.01), 0.04)   # h L = 2.4: not a contraction
+    # concurrent learning: h P n_c k = 0.04 * 1 * 10 * 4 = 1.6 < 2, at 0.06 s: 2.4
+    rederive_at_period(DEFAULT_GAINS, 0.04, method="meta-adapt", k=4)
+    with pytest.raises(MetacalError, match="concurrent learning"):
+        rederive_at_period(DEFAULT_GAINS, 0.06, method="meta-adapt", k=4)
 
 
 @pytest.mark.parametrize("cmd", [

@@ -15,12 +15,11 @@ import numpy as np
 
 from metacal import MetacalError
 from metacal.bench import tuning
+from metacal.symbolic import registry
 from metacal.symbolic.estimators import Estimator
 from metacal.symbolic.gains import DEFAULT_GAINS, Gains
 
-METHODS = ("none", "hold", "mean-n", "do", "vanilla-nn", "l1", "meta-adapt", "meta-adapt-fc",
-           "meta-ls-fc")
-NEEDS_REPRESENTATION = ("meta-adapt", "meta-adapt-fc", "meta-ls-fc", "meta-ls-window")
+METHODS = registry.BENCHMARK_METHODS
 TUNING_SEED0 = 10_000
 GAINS_SOURCES = ("tuned", "paper")
 UNAVAILABLE = "model not available"
@@ -76,17 +75,18 @@ class Models:
 
     def missing(self, method: str) -> str | None:
         """Why ``method`` cannot run (None when it can)."""
-        if method in NEEDS_REPRESENTATION and self.representation is None:
+        if registry.needs(method, registry.REPRESENTATION) and self.representation is None:
             return self.errors.get("representation", UNAVAILABLE)
-        if method == "vanilla-nn" and self.drag_model is None:
+        if registry.needs(method, registry.DRAG_MODEL) and self.drag_model is None:
             return self.errors.get("drag", UNAVAILABLE)
         return None
 
     def make_estimator(self, method: str, gains: Gains, track: str) -> Estimator:
+        need = registry.info(method).needs
         return Estimator(method, self.params, gains, track,
-                         representation=self.representation if method in NEEDS_REPRESENTATION
-                         else None,
-                         drag_model=self.drag_model if method == "vanilla-nn" else None)
+                         representation=self.representation
+                         if need == registry.REPRESENTATION else None,
+                         drag_model=self.drag_model if need == registry.DRAG_MODEL else None)
 
     def describe(self) -> dict:
         rep = self.representation
@@ -129,12 +129,10 @@ def parse_methods(text: str | None) -> tuple:
     if not text:
         return METHODS
     names = tuple(s.strip() for s in text.split(",") if s.strip())
-    from metacal.symbolic.observers import ESTIMATOR_NAMES
-
-    bad = [n for n in names if n not in ESTIMATOR_NAMES]
+    bad = [n for n in names if n not in registry.NAMES]
     if bad:
         raise MetacalError(f"unknown method(s) {', '.join(bad)}; choose from "
-                           f"{', '.join(ESTIMATOR_NAMES)}")
+                           f"{', '.join(registry.NAMES)}")
     return names
 
 

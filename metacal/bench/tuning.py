@@ -2,7 +2,8 @@
 
 Procedure (the same for every method and benchmark):
 
-1. Each method has a small grid over its *own* gains (:data:`GRIDS`; every other gain keeps
+1. Each method has a small grid over its *own* gains (:data:`GRIDS`, declared with the rest of
+   the method in :mod:`metacal.symbolic.registry`; every other gain keeps
    its default from :data:`~metacal.symbolic.gains.DEFAULT_GAINS`). The grids span one and a
    half to two decades of each gain on a roughly logarithmic spacing; for the discrete laws
    they reach beyond the sample-time stability limits (``h L < 2``, ``h P n_c |phi|^2 < 2``),
@@ -36,69 +37,21 @@ import numpy as np
 
 from metacal import MetacalError
 from metacal.sim import metrics
+from metacal.symbolic import registry
 from metacal.symbolic.gains import DEFAULT_GAINS, Gains
 
 GRID_LEVELS = ("full", "coarse")
-_L = (1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 48.0)          # observer bandwidth, 1/s (h L < 1)
-_P = (0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0)     # adaptation gain
-_NC = (2, 5, 20)                                      # concurrent-learning buffer, samples
-GRIDS: dict[str, dict[str, tuple]] = {
-    "none": {},
-    "hold": {},
-    "mean-n": {"n_c": (2, 4, 8, 16, 32)},
-    "do": {"L": _L},
-    "vanilla-nn": {"L": _L},
-    "l1": {"a_s": (-1.0, -2.0, -5.0, -10.0, -20.0, -40.0),
-           "cutoff": (1.0, 2.0, 5.0, 10.0, 20.0, 40.0)},
-    "meta-adapt": {"P": _P, "n_c": _NC},
-    "meta-adapt-fc": {"P": _P, "n_c": _NC, "L": _L},
-    "meta-ls-fc": {"lam": (0.001, 0.01, 0.1, 1.0), "forgetting": (0.8, 0.9, 0.95, 0.98, 0.995),
-                   "L": _L},
-    "meta-ls-window": {"lam": (0.01, 0.1, 1.0), "n_c": (10, 30), "L": (2.0, 8.0, 32.0)},
-}
-
-# REFERENCE.md section 4. Their Meta-LS-FC solved a ridge problem over the 10-sample buffer
-# every step; our meta-ls-fc is recursive, so forgetting 0.9 (memory ~ 10 samples) stands in.
+GRIDS: dict[str, dict[str, tuple]] = {n: e.grid for n, e in registry.REGISTRY.items()}
+"""Tuning grid per method (declared in :mod:`metacal.symbolic.registry`)."""
 PAPER_GAINS: dict[str, dict[str, dict]] = {
-    "table1": {
-        "none": {}, "hold": {}, "mean-n": {"n_c": 10},
-        "do": {"L": 2.0}, "vanilla-nn": {"L": 2.0},
-        "l1": {"a_s": -2.0, "cutoff": 0.25},
-        "meta-adapt": {"P": 4.0, "n_c": 10},
-        "meta-adapt-fc": {"P": 4.0, "n_c": 10, "L": 2.0},
-        "meta-ls-fc": {"lam": 0.01, "forgetting": 0.9, "L": 2.0},
-        "meta-ls-window": {"lam": 0.01, "n_c": 10, "L": 2.0},
-    },
-    "push": {
-        "none": {}, "hold": {}, "mean-n": {"n_c": 5},
-        "do": {"L": 2.0}, "vanilla-nn": {"L": 2.0},
-        "l1": {"a_s": -4.0, "cutoff": 0.25},
-        "meta-adapt": {"P": 2.0, "n_c": 5},
-        "meta-adapt-fc": {"P": 2.0, "n_c": 5, "L": 2.0},
-        "meta-ls-fc": {"lam": 0.01, "forgetting": 0.8, "L": 2.0},
-        "meta-ls-window": {"lam": 0.01, "n_c": 5, "L": 2.0},
-    },
-}
+    scenario: {n: e.paper[scenario] for n, e in registry.REGISTRY.items()}
+    for scenario in ("table1", "push")}
+"""The paper's gains per benchmark scenario and method (from the registry)."""
 
 
 def apply(base: Gains, **kw) -> Gains:
-    """``base`` with the named gains replaced: ``L`` (observer, scalar diagonal 1/s), ``P``,
-    ``n_c`` (adaptive), ``a_s``, ``cutoff`` (l1), ``lam``, ``forgetting`` (ls)."""
-    obs, ada, l1, ls = base.observer, base.adaptive, base.l1, base.ls
-    import dataclasses as dc
-
-    for key, val in kw.items():
-        if key == "L":
-            obs = dc.replace(obs, L=[float(val)] * 3)
-        elif key in ("P", "n_c", "leakage", "theta_max"):
-            ada = dc.replace(ada, **{key: val})
-        elif key in ("a_s", "cutoff"):
-            l1 = dc.replace(l1, **{key: float(val)})
-        elif key in ("lam", "forgetting"):
-            ls = dc.replace(ls, **{key: float(val)})
-        else:
-            raise MetacalError(f"unknown tuning gain {key!r}")
-    return base.replace(observer=obs, adaptive=ada, l1=l1, ls=ls)
+    """``base`` with the named gains replaced (:meth:`Gains.with_values`)."""
+    return base.with_values(**kw)
 
 
 def candidates(method: str, base: Gains = DEFAULT_GAINS, grid: str = "full"
@@ -142,26 +95,11 @@ class TuningResult:
                 "candidates": self.table}
 
 
-_OBSERVER_METHODS = ("do", "vanilla-nn", "meta-adapt-fc", "meta-ls-fc", "meta-ls-window")
-_CL_METHODS = ("meta-adapt", "meta-adapt-fc")
-
-
 def certified(method: str, gains: Gains, k: int | None) -> bool:
-    """Worst-case certificate of ``method``'s discrete laws at ``gains.dt`` (module docstring);
-    ``k`` the representation's basis size (needed by the concurrent-learning methods)."""
-    from metacal.symbolic import stability as st
-
-    if method in _OBSERVER_METHODS:
-        if not st.certify_observer(gains.observer, gains.dt, gamma_dot_bar=1.0).certified:
-            return False
-    if method in _CL_METHODS:
-        if k is None:
-            raise MetacalError(f"{method}: the basis size k is needed for its certificate")
-        ad = gains.adaptive
-        s_max = ad.n_c * k
-        if gains.dt * (float(np.max(np.diag(ad.P_matrix(3 * k)))) * s_max + ad.leakage) >= 2:
-            return False
-    return True
+    """Worst-case sample-time certificate of ``method``'s discrete laws at ``gains.dt``
+    (:func:`metacal.symbolic.registry.sample_time_certified`); ``k`` the representation's
+    basis size (needed by the concurrent-learning methods)."""
+    return registry.sample_time_certified(method, gains, k)[0]
 
 
 def tune(method: str, make_estimator, run_batch, seeds, base: Gains = DEFAULT_GAINS,

@@ -269,3 +269,27 @@ def test_demo_quick_end_to_end(tmp_path, capsys):
         res = json.loads((out / sub / "results.json").read_text())
         assert set(res["methods"]) == set(common.METHODS)
         _check_schema(res, ("estimation_rmse",))
+
+
+@pytest.mark.parametrize("cmd, names", [
+    (["demo", "--quick", "--model", "MISSING"], "meta-adapt, meta-adapt-fc, meta-ls-fc"),
+    (["bench", "table1", "--model", "MISSING"], "meta-adapt, meta-adapt-fc, meta-ls-fc"),
+    (["bench", "push", "--drag-model", "MISSING", "--methods", "do,vanilla-nn"], "vanilla-nn"),
+])
+def test_commands_refuse_methods_that_cannot_run(cmd, names, tmp_path, capsys):
+    cmd = [str(tmp_path / "nope") if c == "MISSING" else c for c in cmd]
+    assert cli_main([*cmd, "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert f"cannot run {names}:" in err and len(err.splitlines()) == 1, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_corrupt_model_is_named(tmp_path):
+    bad = tmp_path / "model"
+    bad.mkdir()
+    (bad / "weights.npz").write_bytes(b"not a zip")
+    models = common.Models.load(P, bad, tmp_path / "nodrag")
+    assert models.representation is None and str(bad) in models.errors["representation"]
+    models.require(["none", "do"])
+    with pytest.raises(MetacalError, match=r"cannot run meta-ls-fc, vanilla-nn: .*model"):
+        models.require(["do", "meta-ls-fc", "vanilla-nn"])

@@ -33,14 +33,11 @@ def summary(values) -> dict:
     return {"mean": float(np.mean(v)), "std": float(np.std(v, ddof=1)) if v.size > 1 else 0.0}
 
 
-def _repo_models_dir() -> Path:
-    return Path(__file__).resolve().parents[2] / "models"
-
-
 @dataclass
 class Models:
     """The learned artifacts the model-based methods need, loaded once; ``errors`` says why a
-    model is missing (the methods that need it are then reported as not available)."""
+    model is missing or unreadable (the methods that need it are then reported as not
+    available by the library functions, and refused by the commands: :meth:`require`)."""
 
     params: object = None
     representation: object = None
@@ -51,27 +48,31 @@ class Models:
 
     @staticmethod
     def load(params, model_dir=None, drag_dir=None) -> Models:
+        """Load the representation ``model_dir`` and the drag model ``drag_dir`` (defaults:
+        the shipped models); a missing or corrupt artifact is recorded in ``errors``."""
+        from metacal.symbolic import representation as rp
+
         m = Models(params)
-        try:
-            from metacal.symbolic import representation as rp
-        except ImportError as exc:   # the representation module has not landed
-            m.errors = {"representation": str(exc), "drag": str(exc)}
-            return m
-        default_model = getattr(rp, "default_model_dir", lambda: _repo_models_dir() / "default")
-        default_drag = getattr(rp, "default_drag_dir", lambda: _repo_models_dir() / "drag")
-        md = Path(model_dir) if model_dir else Path(default_model())
-        dd = Path(drag_dir) if drag_dir else Path(default_drag())
+        md = Path(model_dir) if model_dir else Path(rp.default_model_dir())
+        dd = Path(drag_dir) if drag_dir else Path(rp.default_drag_dir())
         m.model_dir, m.drag_dir = str(md), str(dd)
         try:
             m.representation = rp.load_representation(md)
         except (MetacalError, OSError) as exc:
             m.errors["representation"] = f"{md}: {exc}"
         try:
-            fn = rp.load_drag_model(dd)
-            m.drag_model = getattr(fn, "fn", fn)
+            m.drag_model = rp.load_drag_model(dd)
         except (MetacalError, OSError) as exc:
             m.errors["drag"] = f"{dd}: {exc}"
         return m
+
+    def require(self, methods) -> None:
+        """Refuse (:class:`MetacalError`, one line naming them) methods that cannot run."""
+        bad = [(m, self.missing(m)) for m in methods if self.missing(m)]
+        if bad:
+            names = ", ".join(m for m, _ in bad)
+            raise MetacalError(f"cannot run {names}: {bad[0][1]} (give --model / --drag-model, "
+                               f"or leave the method out with --methods)")
 
     def missing(self, method: str) -> str | None:
         """Why ``method`` cannot run (None when it can)."""
@@ -123,6 +124,27 @@ def save_gains(out: Path, method: str, gains: Gains) -> str:
     path.parent.mkdir(parents=True, exist_ok=True)
     gains.save_toml(path)
     return str(path.relative_to(out))
+
+
+def cli_setup(args) -> tuple:
+    """``(params, models, methods)`` of a benchmark command: the vehicle, the learned models
+    (``--model``, ``--drag-model``) and the methods (``--methods``), every method able to run
+    (:meth:`Models.require`)."""
+    from metacal.cli.common import load_vehicle
+
+    params = load_vehicle(args.vehicle)
+    methods = parse_methods(args.methods)
+    models = Models.load(params, args.model, args.drag_model)
+    models.require(methods)
+    return params, models, methods
+
+
+def cli_finish(markdown: str, out: Path, res: dict) -> int:
+    """Print a benchmark's table and where it went; exit code 0."""
+    print()
+    print(markdown)
+    print(f"-> {out} ({res['wall_time_s']:.1f} s)")
+    return 0
 
 
 def parse_methods(text: str | None) -> tuple:

@@ -187,15 +187,10 @@ def run_push(params, *, force_file=None, force_dt=0.02, seeds=10, tuning_seeds=2
 
 def run(args) -> int:
     from metacal.bench import report
-    from metacal.cli.common import load_vehicle
 
-    params = load_vehicle(args.vehicle)
-    models = common.Models.load(params, args.model, args.drag_model)
+    params, models, methods = common.cli_setup(args)
     res = run_push(params, force_file=args.force, force_dt=args.dt, seeds=args.seeds,
                    tuning_seeds=args.tuning_seeds, duration=args.duration, sensing=args.sensing,
-                   gains_source=args.gains_source, grid=args.grid,
-                   methods=common.parse_methods(args.methods), models=models, out=args.out)
-    print()
-    print(report.push_markdown(res))
-    print(f"-> {args.out} ({res['wall_time_s']:.1f} s)")
-    return 0
+                   gains_source=args.gains_source, grid=args.grid, methods=methods,
+                   models=models, out=args.out)
+    return common.cli_finish(report.push_markdown(res), args.out, res)

@@ -213,16 +213,10 @@ def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFA
 
 def run(args) -> int:
     from metacal.bench import report
-    from metacal.cli.common import load_vehicle
 
-    params = load_vehicle(args.vehicle)
-    models = common.Models.load(params, args.model, args.drag_model)
+    params, models, methods = common.cli_setup(args)
     res = run_table1(params, sensing=args.sensing, seeds=args.seeds,
                      tuning_seeds=args.tuning_seeds, duration=args.duration,
                      controller=args.controller, gains_source=args.gains_source,
-                     grid=args.grid, methods=common.parse_methods(args.methods), models=models,
-                     out=args.out)
-    print()
-    print(report.table1_markdown(res))
-    print(f"-> {args.out} ({res['wall_time_s']:.1f} s)")
-    return 0
+                     grid=args.grid, methods=methods, models=models, out=args.out)
+    return common.cli_finish(report.table1_markdown(res), args.out, res)

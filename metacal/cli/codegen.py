@@ -8,6 +8,8 @@ from pathlib import Path
 def add_arguments(p) -> None:
     p.add_argument("--estimator", default="meta-adapt-fc")
     p.add_argument("--model", type=Path, default=None, help="representation artifact dir")
+    p.add_argument("--drag-model", type=Path, default=None,
+                   help="drag-model artifact dir for vanilla-nn")
     p.add_argument("--gains", type=Path, default=None, help="estimator gains TOML")
     p.add_argument("--sensing", choices=("imu", "velocity"), default="imu")
     p.add_argument("--vehicle", default="paper")
@@ -22,7 +24,7 @@ def run(args) -> int:
 
     params = load_vehicle(args.vehicle)
     est = build_estimator(args.estimator, params, args.sensing, load_gains(args.gains),
-                          args.model, period=LOOP_PERIOD)
+                          args.model, args.drag_model, period=LOOP_PERIOD)
     generate(est, params, args.out)
     print(f"C library for '{args.estimator}' + DFBC -> {args.out} "
           f"(metacal_gen.c/.h, metacal_config.h, example_main.c)")

@@ -10,6 +10,7 @@ Runs, with the shipped representation (``models/default``) and drag model (``mod
    paper's single 7.5 s period, beside REFERENCE.md section 7 -> ``DIR/reproduction/``;
 
 then writes ``DIR/report.md`` (tables, figures, goal check, protocol) and prints the table.
+A missing or corrupt model is refused before anything runs (exit 2, naming the methods).
 
 Settings: full -- table1 10 seeds, 22.5 s; push 10 seeds, 42 s; 2 tuning seeds, full grids.
 ``--quick`` -- table1 3 seeds, 7.5 s; push 2 seeds, 21 s; 1 tuning seed, coarse grids.
@@ -47,8 +48,7 @@ def run_demo(out: Path, quick: bool = False, model_dir=None, drag_dir=None, log=
     t0 = time.perf_counter()
     params = preset("paper")
     models = common.Models.load(params, model_dir, drag_dir)
-    for kind, err in models.errors.items():
-        log(f"demo: {kind} model not available ({err})")
+    models.require(common.METHODS)     # every method of the demo must be able to run
     s = QUICK if quick else FULL
     t1 = run_table1(params, sensing="imu", models=models, out=out / "table1", log=log,
                     **s["table1"])

@@ -35,6 +35,8 @@ def add_arguments(p) -> None:
     p.add_argument("--estimator", default="none", help="disturbance estimator (default none)")
     p.add_argument("--model", type=Path, default=None,
                    help="representation artifact dir (default: the shipped model)")
+    p.add_argument("--drag-model", type=Path, default=None,
+                   help="drag-model artifact dir for vanilla-nn (default: the shipped model)")
     p.add_argument("--gains", type=Path, default=None, help="estimator gains TOML")
     p.add_argument("--feedforward", action="store_true", help="feed d_hat to the controller")
     p.add_argument("--sensing", default="imu", choices=TRACKS)
@@ -51,7 +53,7 @@ def run(args) -> int:
     cfg = RunConfig(duration=args.duration or sc.duration, feedforward=args.feedforward)
     controller = build_controller(args.controller, params, cfg, sc.trajectory)
     estimator = build_estimator(args.estimator, params, args.sensing, load_gains(args.gains),
-                                args.model, period=cfg.dt)
+                                args.model, args.drag_model, period=cfg.dt)
     plant = None  # the CasADi batch plant (runner default)
     if args.plant == "mujoco":
         from metacal.sim.mujoco_plant import MujocoPlant  # the only module that imports mujoco

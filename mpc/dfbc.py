@@ -38,14 +38,7 @@ from metacal.symbolic import quadrotor as quad
 from metacal.symbolic import rotations as rot
 from metacal.symbolic.batch import BatchCache
 from metacal.symbolic.flatness import flat_attitude
-from metacal.symbolic.params import QuadParams
-
-
-def _diag3(name, value):
-    arr = np.asarray(value, dtype=float).reshape(-1)
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)) or np.any(arr < 0):
-        raise MetacalError(f"DFBC gain {name} must be 3 non-negative numbers, got {value!r}")
-    return tuple(arr)
+from metacal.symbolic.params import QuadParams, vec3
 
 
 @dataclass(frozen=True)
@@ -64,7 +57,8 @@ class DFBCGains:
 
     def __post_init__(self):
         for name in ("kp", "kv", "k_att", "k_rate_p", "k_rate_i", "k_rate_d"):
-            object.__setattr__(self, name, _diag3(name, getattr(self, name)))
+            object.__setattr__(self, name, vec3(f"DFBC gain {name}", getattr(self, name),
+                                                nonnegative=True))
         if self.deriv_tau <= 0 or self.integral_limit <= 0:
             raise MetacalError("deriv_tau and integral_limit must be positive")
 

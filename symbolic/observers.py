@@ -61,6 +61,7 @@ from metacal.symbolic import dmeas, registry, window
 from metacal.symbolic.measurement import TRACKS
 from metacal.symbolic.params import QuadParams
 from metacal.symbolic.quadrotor import nominal_acceleration, thrust_acceleration
+from metacal.symbolic.representation import blockdiag_phi
 
 NY = 16
 Y = {"p": slice(0, 3), "v": slice(3, 6), "q": slice(6, 10), "omega": slice(10, 13),
@@ -235,11 +236,6 @@ def _phi_window(b: _Builder, rep):
     return rep.phi(z_k)
 
 
-def _Phi(phi):
-    """(3, 3k) block-diagonal ``blockdiag(phi^T, phi^T, phi^T)``."""
-    return ca.diagcat(phi.T, phi.T, phi.T)
-
-
 def _cl_theta(b: _Builder, rep, phi, dm):
     """Concurrent-learning update; returns theta_k (3k,)."""
     k = rep.k
@@ -292,14 +288,11 @@ def _rls_theta(b: _Builder, rep, phi, dm):
 
 
 def ridge_window(Phi_s, D_s, lam):
-    """Batch ridge per axis over samples: argmin ||Phi_s Theta - D_s||^2 + lam ||Theta||^2.
-    Phi_s (n, k), D_s (n, 3) -> Theta (k, 3). Works on CasADi and numpy."""
-    if isinstance(Phi_s, ca.SX | ca.MX | ca.DM):
-        k = Phi_s.shape[1]
-        return ca.solve(ca.mtimes(Phi_s.T, Phi_s) + lam * ca.DM.eye(k), ca.mtimes(Phi_s.T, D_s))
-    k = Phi_s.shape[-1]
-    G = np.swapaxes(Phi_s, -1, -2) @ Phi_s + lam * np.eye(k)
-    return np.linalg.solve(G, np.swapaxes(Phi_s, -1, -2) @ D_s)
+    """Batch ridge per axis over the buffer: argmin ||Phi_s Theta - D_s||^2 + lam ||Theta||^2
+    (CasADi). Phi_s (n, k), D_s (n, 3) -> Theta (k, 3). The numpy twin used offline is
+    :func:`metacal.training.dataset.ridge_theta` (same shared Gram matrix)."""
+    k = Phi_s.shape[1]
+    return ca.solve(ca.mtimes(Phi_s.T, Phi_s) + lam * ca.DM.eye(k), ca.mtimes(Phi_s.T, D_s))
 
 
 def _window_ls_theta(b: _Builder, rep, phi, dm):
@@ -385,12 +378,12 @@ def build_estimator_step(name: str, params: QuadParams, dt: float, track: str, *
     if name in ("meta-adapt", "meta-adapt-fc"):
         dm = b.d_meas()
         theta = _cl_theta(b, representation, phi, dm)
-        d_model = ca.mtimes(_Phi(phi), theta)
+        d_model = ca.mtimes(blockdiag_phi(phi), theta)
         if name == "meta-adapt":
             return b.build(d_model)
         return b.build(_observer(b, d_model, form="accelerometer" if track != "velocity"
                                  else form))
     dm = b.d_meas()
     theta = (_rls_theta if name == "meta-ls-fc" else _window_ls_theta)(b, representation, phi, dm)
-    d_model = ca.mtimes(_Phi(phi), theta)
+    d_model = ca.mtimes(blockdiag_phi(phi), theta)
     return b.build(_observer(b, d_model, form="accelerometer" if track != "velocity" else form))

@@ -22,10 +22,23 @@ GRAVITY = 9.81
 """Magnitude of gravity, m/s^2. World frame ENU: gravity vector is [0, 0, -GRAVITY]."""
 
 
-def _vec3(name: str, value) -> tuple[float, float, float]:
-    arr = np.asarray(value, dtype=float).reshape(-1)
+def vec3(name: str, value, *, nonnegative: bool = False, scalar: bool = False
+         ) -> tuple[float, float, float]:
+    """``value`` as a 3-tuple of finite floats, or a one-line :class:`MetacalError` naming
+    ``name``. ``nonnegative``: entries must be >= 0; ``scalar``: one number means three equal
+    entries (e.g. a diagonal gain)."""
+    try:
+        arr = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise MetacalError(f"{name} must be 3 numbers, got {value!r}") from None
+    if scalar and arr.size == 1:
+        arr = np.repeat(arr, 3)
     if arr.shape != (3,):
         raise MetacalError(f"{name} must have 3 entries, got {arr.size}")
+    if not np.all(np.isfinite(arr)):
+        raise MetacalError(f"{name} must be finite, got {value!r}")
+    if nonnegative and np.any(arr < 0):
+        raise MetacalError(f"{name} must be 3 non-negative numbers, got {value!r}")
     return tuple(float(a) for a in arr)
 
 
@@ -44,8 +57,8 @@ class QuadParams:
     name: str = field(default="custom", compare=False)
 
     def __post_init__(self):
-        object.__setattr__(self, "inertia", _vec3("inertia", self.inertia))
-        object.__setattr__(self, "drag", _vec3("drag", self.drag))
+        object.__setattr__(self, "inertia", vec3("inertia", self.inertia))
+        object.__setattr__(self, "drag", vec3("drag", self.drag))
         for key in ("mass", "arm_length", "yaw_coeff", "thrust_min", "thrust_max", "motor_tau"):
             val = getattr(self, key)
             if isinstance(val, bool) or not isinstance(val, int | float) or not math.isfinite(val):

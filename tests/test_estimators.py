@@ -147,7 +147,9 @@ def test_windowed_ridge_equals_batch_block_diagonal_solve():
     Phi = np.vstack([np.kron(np.eye(3), phis[i][None, :]) for i in range(n)])  # (3n, 3k)
     Delta = D.reshape(-1)
     theta = np.linalg.solve(Phi.T @ Phi + lam * np.eye(3 * k), Phi.T @ Delta)
-    Theta_np = ridge_window(phis, D, lam)
+    from metacal.training.dataset import ridge_theta
+
+    Theta_np = ridge_theta(phis[None], D[None], lam)[0]       # the offline (numpy) twin
     np.testing.assert_allclose(Theta_np.T.reshape(-1), theta, atol=1e-12)
     Theta_ca = np.array(ridge_window(ca.DM(phis), ca.DM(D), lam))
     np.testing.assert_allclose(Theta_ca, Theta_np, atol=1e-12)

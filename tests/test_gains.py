@@ -164,3 +164,10 @@ def test_runner_refuses_an_estimator_built_for_another_period():
     est = Estimator("do", P, DEFAULT_GAINS.replace(dt=0.01), "imu")
     with pytest.raises(MetacalError, match="differs from the loop period"):
         run_closed_loop(P, sc.trajectory, DFBC(P, cfg.dt_inner), est, x0=sc.x0, config=cfg)
+
+
+def test_verify_certifies_the_controller_gains_and_refuses_nan(capsys):
+    from metacal.cli import main as cli_main
+
+    assert cli_main(["verify", "--kp", "nan", "nan", "nan", "--no-adaptive"]) == 2
+    assert "DFBC gain kp must be finite" in capsys.readouterr().err

@@ -86,8 +86,13 @@ def test_segment_windows_follow_the_ring_buffer_convention():
             np.testing.assert_array_equal(window.newest(Z[:, k], 3), s[:, k])
     spec = ds.SegmentSpec(M, 5, 2)
     starts = ds.segment_starts(np.array([30, 12]), spec)
-    assert starts[:, 1].min() == M and np.all(starts[:, 1] + spec.steps <= [30, 12][1]
-                                              ) | np.any(starts[:, 0] == 0)
+    lengths = np.array([30, 12])
+    # every segment lies inside its own rollout: first step k0 >= M, last k0 + N + H - 1 < L
+    assert np.all(starts[:, 1] >= M)
+    assert np.all(starts[:, 1] + spec.steps <= lengths[starts[:, 0]])
+    expected = [(0, k) for k in range(M, 30 - spec.steps + 1)] + [
+        (1, k) for k in range(M, 12 - spec.steps + 1)]
+    assert [tuple(r) for r in starts] == expected
     d_meas, d_true = rng.normal(size=(2, 30, 3)), rng.normal(size=(2, 30, 3))
     z, y_s, y_q = ds.gather(Z, d_meas, d_true, starts, spec)
     b, k0 = starts[7]

@@ -119,6 +119,19 @@ def select_gains(method: str, models: Models, track: str, run_batch, *, source: 
                       "tuning": res.to_dict()}
 
 
+def method_setup(method: str, models: Models, track: str, runner, *, source: str,
+                 scenario: str, seeds, grid: str, log=print) -> tuple | None:
+    """The start of one method's benchmark: ``None`` when it cannot run (logged; the caller
+    records :data:`UNAVAILABLE` with ``models.missing(method)``), else
+    ``(gains, record, estimator)`` with the tuned or paper gains (:func:`select_gains`)."""
+    if models.missing(method):
+        log(f"  {method:14s} {UNAVAILABLE}")
+        return None
+    gains, record = select_gains(method, models, track, runner, source=source,
+                                 scenario=scenario, seeds=seeds, grid=grid, log=log)
+    return gains, record, models.make_estimator(method, gains, track)
+
+
 def save_gains(out: Path, method: str, gains: Gains) -> str:
     path = out / "gains" / f"{method}.toml"
     path.parent.mkdir(parents=True, exist_ok=True)

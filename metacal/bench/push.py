@@ -124,18 +124,15 @@ def run_push(params, *, force_file=None, force_dt=0.02, seeds=10, tuning_seeds=2
         f"gains {gains_source}")
     d_true0 = None
     for method in methods:
-        why = models.missing(method)
-        if why:
-            results[method] = {"estimation_rmse": {"mean": None, "std": None}, "lag_s": None,
-                               "status": common.UNAVAILABLE, "reason": why}
-            log(f"  {method:14s} {common.UNAVAILABLE}")
-            continue
         t0 = time.perf_counter()
-        gains, record = common.select_gains(
-            method, models, sensing, runner, source=gains_source, scenario="push",
-            seeds=tune_seeds, grid=grid, log=log)
+        setup = common.method_setup(method, models, sensing, runner, source=gains_source,
+                                    scenario="push", seeds=tune_seeds, grid=grid, log=log)
+        if setup is None:
+            results[method] = {"estimation_rmse": {"mean": None, "std": None}, "lag_s": None,
+                               "status": common.UNAVAILABLE, "reason": models.missing(method)}
+            continue
+        gains, record, est = setup
         tuning_record[method] = record
-        est = models.make_estimator(method, gains, sensing)
         lg = runner(est, [gains] * seeds, eval_seeds, synthetic=recorded is None)
         e = lg["d_hat"] - lg["d_true"]
         per_seed = metrics.rmse(e)

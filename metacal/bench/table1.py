@@ -143,17 +143,15 @@ def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFA
     log(f"table1: lemniscate, paper mismatch, {sensing} sensing, {controller}, "
         f"{duration:g} s, {seeds} seeds, gains {gains_source}")
     for method in methods:
-        why = models.missing(method)
-        if why:
-            results[method] = dict(EMPTY, status=common.UNAVAILABLE, reason=why)
-            log(f"  {method:14s} {common.UNAVAILABLE}")
-            continue
         t0 = time.perf_counter()
-        gains, record = common.select_gains(
-            method, models, sensing, runner, source=gains_source, scenario="table1",
-            seeds=tune_seeds, grid=grid, log=log)
+        setup = common.method_setup(method, models, sensing, runner, source=gains_source,
+                                    scenario="table1", seeds=tune_seeds, grid=grid, log=log)
+        if setup is None:
+            results[method] = dict(EMPTY, status=common.UNAVAILABLE,
+                                   reason=models.missing(method))
+            continue
+        gains, record, est = setup
         tuning_record[method] = record
-        est = models.make_estimator(method, gains, sensing)
         log_est = runner(est, [gains] * seeds, eval_seeds, feedforward=False,
                          controller=controller)
         row = {"status": "ok", **_metrics_est(log_est)}

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from metacal import MetacalError
+from metacal.mpc.dfbc import DFBCGains
 from metacal.symbolic import stability as st
 from metacal.symbolic.gains import DEFAULT_GAINS, Gains
 
@@ -46,10 +47,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="assumed excitation: sum_i phi_i phi_i^T >= S_MIN I over the buffer [1]")
     a.add_argument("--s-max", type=float, metavar="X",
                    help="upper excitation bound (default n_c ||phi_bar||^2)")
-    a.add_argument("--kp", type=float, nargs=3, default=list(st.DFBC_KP), metavar="KP",
-                   help="DFBC position gains, 1/s^2 [2 2 1.4]")
-    a.add_argument("--kv", type=float, nargs=3, default=list(st.DFBC_KV), metavar="KV",
-                   help="DFBC velocity gains, 1/s [8 8 5.6]")
+    ctrl = DFBCGains()      # the controller's own gains object
+    a.add_argument("--kp", type=float, nargs=3, default=list(ctrl.kp), metavar="KP",
+                   help=f"DFBC position gains, 1/s^2 {list(ctrl.kp)}")
+    a.add_argument("--kv", type=float, nargs=3, default=list(ctrl.kv), metavar="KV",
+                   help=f"DFBC velocity gains, 1/s {list(ctrl.kv)}")
     parser.add_argument("--no-adaptive", action="store_true",
                         help="certify the observer (DO / FC with fixed theta) and loop only")
     parser.add_argument("--no-joint-lmi", action="store_true",
@@ -103,6 +105,7 @@ def load_model_bounds(model_dir: str | Path, signal_rate: float) -> st.NetworkBo
 
 def run(args) -> int:
     _check_nonneg(args)
+    ctrl = DFBCGains(kp=args.kp, kv=args.kv)    # validated like the controller's own gains
     gains = Gains.load_toml(args.gains) if args.gains else DEFAULT_GAINS
     if args.dt is not None:
         gains = gains.replace(dt=args.dt)
@@ -126,7 +129,7 @@ def run(args) -> int:
             gamma_bar=args.gamma_bar, gamma_dot_bar=args.gamma_dot, theta_dot_bar=args.theta_dot,
             noise_bar=args.noise)
     report = st.certify(gains, gamma_dot_bar=args.gamma_dot, noise_bar=args.noise,
-                        adaptive=adaptive, kp=args.kp, kv=args.kv,
+                        adaptive=adaptive, kp=ctrl.kp, kv=ctrl.kv,
                         joint_lmi=not args.no_joint_lmi)
     d = report.to_dict()
     d["gains"] = gains.to_dict()

@@ -64,6 +64,20 @@ class Estimator:
         self.state = np.tile(self.spec.x0, (batch, 1))
         self.missing = np.zeros(batch, dtype=int)
 
+    def _count(self, block: str) -> np.ndarray:
+        return self.state[:, self.spec.state_slices[block]][:, 0].astype(int)
+
+    @property
+    def gated(self) -> np.ndarray:
+        """(B,) samples rejected by the innovation gate since :meth:`reset`."""
+        return self._count("n_gated")
+
+    @property
+    def invalid(self) -> np.ndarray:
+        """(B,) samples flagged valid but non-finite or physically impossible (rejected inside
+        the step Function) since :meth:`reset`."""
+        return self._count("n_invalid")
+
     @property
     def dt(self) -> float:
         """The sample time (s) the step Function and its gains were built for."""

@@ -12,9 +12,21 @@ Every estimator is one ``casadi.Function``::
 - ``valid`` 1 when the sample is usable, 0 when it is missing (NaN): the state is then held and
   the last estimate repeated.
 
-The state always ends with the last estimate ``d_hat`` (3) and an "initialized" flag (1).
-The first valid sample initializes the windows consistently (filled with that sample) and
+The state always ends with :data:`STATE_TAIL`: the innovation gate's running scale
+``gate_s2`` and reject streak, the counts ``n_gated`` (samples rejected by the gate) and
+``n_invalid`` (samples flagged valid but non-finite or physically impossible), the ``gap`` flag
+(1 when the last sample was not used), the last estimate ``d_last`` (3) and an "initialized"
+flag. The first valid sample initializes the windows consistently (filled with that sample) and
 the estimate starts at ``d_hat = 0``.
+
+Guards (:mod:`metacal.symbolic.guard`, inside the Function, so the generated C has them): a
+sample flagged valid is still treated as missing when a signal the estimator uses is not
+finite, the thrust or the quaternion is physically impossible, or its innovation (the
+disturbance measurement minus the last estimate) fails the gate. After any unused sample the
+velocity differences restart at the next used one (no difference across a gap: no spike):
+the previous-sample blocks, the L1 predictor and the representation window re-initialize
+from that sample, the auxiliary observer variable restarts where the last estimate left off,
+and filters hold for that one sample.
 
 Disturbance measurement (``d_meas``, :mod:`metacal.symbolic.dmeas`): on the IMU track from the
 specific force (no delay); on the velocity track from velocity differences through a first-order
@@ -43,7 +55,8 @@ axis-major):
 - ``meta-adapt-fc``: the same, then the FC observer with ``d_model_k = Phi_k theta_k``.
 - ``meta-ls-fc``: theta from recursive ridge least squares with forgetting ``lambda_f`` and a
   bounded covariance (trace <= ``p_max``), one ``k x k`` covariance shared by the three axes
-  (``Phi`` is block-diagonal), started at ``P_0 = I / lam``; then the FC observer.
+  (``Phi`` is block-diagonal), started at ``P_0 = I / lam``, theta projected onto
+  ``||theta|| <= theta_max``; then the FC observer.
   ``meta-ls-window`` is the naive per-step ridge solve over the last ``n_c`` samples (the
   authors' variant, REFERENCE.md 8.4), kept for comparison.
 - ``vanilla-nn``: the DO on top of a fixed learned model ``d_model = drag_model(x_meas)``.
@@ -57,7 +70,7 @@ import casadi as ca
 import numpy as np
 
 from metacal import MetacalError
-from metacal.symbolic import dmeas, registry, window
+from metacal.symbolic import dmeas, guard, registry, window
 from metacal.symbolic.measurement import TRACKS
 from metacal.symbolic.params import QuadParams
 from metacal.symbolic.quadrotor import nominal_acceleration, thrust_acceleration
@@ -68,6 +81,8 @@ Y = {"p": slice(0, 3), "v": slice(3, 6), "q": slice(6, 10), "omega": slice(10, 1
      "accel": slice(13, 16)}
 VELOCITY_DMEAS_CUTOFF = 20.0   # rad/s
 D_MAX = 100.0                  # m/s^2: every estimate and observer state is clipped to this
+STATE_TAIL = ("gate_s2", "gate_streak", "n_gated", "n_invalid", "gap", "d_last", "initialized")
+"""The blocks every estimator state ends with (module docstring)."""
 
 
 @dataclass(frozen=True)
@@ -84,7 +99,8 @@ class EstimatorSpec:
 
 
 class _Builder:
-    """Collects state blocks and builds the step Function with the hold/initialize logic."""
+    """Collects state blocks and builds the step Function with the hold / initialize /
+    re-initialize / gating logic (module docstring)."""
 
     def __init__(self, name: str, params: QuadParams, dt: float, track: str,
                  k: int | None = None):
@@ -100,15 +116,22 @@ class _Builder:
         self.y = ca.SX.sym("y", NY)
         self.u_prev = ca.SX.sym("u_prev", 4)
         self.thrust = ca.sum1(self.u_prev)       # X mixer: collective thrust = sum of rotors
-        self.states, self.names, self.next, self.init_vals = [], [], [], []
+        self.states, self.names, self.next, self.init_vals, self.reinit_vals = [], [], [], [], []
         self.init = ca.SX.sym("initialized")  # 0 at the first valid sample, then 1
+        self.gap = ca.SX.sym("gap")           # 1 when the last sample was not used
+        self.has_prev = self.init * (1 - self.gap)   # the previous sample was used
+        self.d_last = ca.SX.sym("d_last", 3)
+        self.innovation_from = "velocity" if track == "velocity" else "accel"
+        self._prev: dict[str, ca.SX] = {}
 
-    def state(self, name: str, n: int, init_value):
-        """A state block; ``init_value`` (expression of y) is its value at the first sample."""
+    def state(self, name: str, n: int, init_value, reinit=None):
+        """A state block; ``init_value`` (expression of y) is its value at the first sample,
+        ``reinit`` (default: keep the state) its value at the first sample after a gap."""
         s = ca.SX.sym(name, n)
         self.states.append(s)
         self.names.append(name)
         self.init_vals.append(init_value)
+        self.reinit_vals.append(s if reinit is None else reinit)
         return s
 
     def set_next(self, s, value):
@@ -124,33 +147,58 @@ class _Builder:
     def sig(self, key: str):
         return self.y[Y[key]]
 
+    def prev(self, key: str):
+        """The previous used sample of signal ``key`` (one state block per signal, shared by
+        every law; re-initialized to the current sample after a gap)."""
+        if key not in self._prev:
+            s = self.state(f"prev_{key}", self.sig(key).shape[0], self.sig(key), self.sig(key))
+            self.set_next(s, self.sig(key))
+            self._prev[key] = s
+        return self._prev[key]
+
     def a_nominal(self, q, v):
         """The nominal model ``g + (T/m) R(q) e3 + a_drag(q, v)`` with the last applied
         thrust (:func:`~metacal.symbolic.quadrotor.nominal_acceleration`), m/s^2 world."""
         return nominal_acceleration(q, v, self.thrust, self.params)
+
+    def velocity_difference(self):
+        """The raw velocity-track ``d_meas`` over the last interval (garbage unless
+        ``has_prev``)."""
+        return dmeas.from_velocity(self.prev("v"), self.sig("v"), self.prev("q"), self.thrust,
+                                   self.params, self.dt)
 
     def d_meas(self):
         """The disturbance measurement of this track (see module docstring)."""
         if self.track in ("imu", "ideal"):
             return dmeas.from_imu(self.sig("q"), self.sig("accel"), self.thrust, self.params,
                                   self.sig("v"))
-        v_prev = self.state("dm_v_prev", 3, self.sig("v"))
-        q_prev = self.state("dm_q_prev", 4, self.sig("q"))
         filt = self.state("dm_filt", 3, ca.DM.zeros(3))
-        raw = dmeas.from_velocity(v_prev, self.sig("v"), q_prev, self.thrust, self.params,
-                                  self.dt)
         alpha = 1 - np.exp(-VELOCITY_DMEAS_CUTOFF * self.dt)
-        # no velocity difference exists at the first sample: the filter starts at 0
-        filt_next = filt + alpha * self.init * (raw - filt)
-        self.set_next(v_prev, self.sig("v"))
-        self.set_next(q_prev, self.sig("q"))
+        # no velocity difference exists at the first sample or after a gap: the filter holds
+        filt_next = filt + alpha * self.has_prev * (self.velocity_difference() - filt)
         self.set_next(filt, filt_next)
         return filt_next
 
+    def innovation(self):
+        """``r_k``: this estimator's disturbance measurement minus its last estimate (zero
+        where no measurement exists yet), m/s^2 -- what the gate tests."""
+        if self.innovation_from == "accel":
+            return dmeas.from_imu(self.sig("q"), self.sig("accel"), self.thrust, self.params,
+                                  self.sig("v")) - self.d_last
+        return self.has_prev * (self.velocity_difference() - self.d_last)
+
+    def _guards(self, valid):
+        """1 when the sample is usable: flagged valid, finite in the signals this estimator
+        uses and physically possible (:mod:`metacal.symbolic.guard`)."""
+        used = self.y if self.innovation_from == "accel" else self.y[:13]
+        usable = valid * guard.all_finite(used, self.u_prev) * guard.plausible_thrust(
+            self.thrust, self.params.thrust_max) * guard.plausible_quaternion(self.sig("q"))
+        return usable
+
     def build(self, d_hat) -> EstimatorSpec:
-        d_last = ca.SX.sym("d_last", 3)
-        valid = ca.SX.sym("valid")
-        state = ca.vertcat(*self.states, d_last, self.init)
+        d_last, valid = self.d_last, ca.SX.sym("valid")
+        gate_s2, streak = ca.SX.sym("gate_s2"), ca.SX.sym("gate_streak")
+        n_gated, n_invalid = ca.SX.sym("n_gated"), ca.SX.sym("n_invalid")
         nexts = dict((id(s), v) for s, v in self.next)
         missing = [s for s in self.states if id(s) not in nexts]
         if missing:
@@ -159,18 +207,28 @@ class _Builder:
         if unused:
             raise RuntimeError(f"{self.name}: registry gain blocks not used: {unused}")
         d_hat = ca.fmin(ca.fmax(d_hat, -D_MAX), D_MAX)
-        core_next = ca.vertcat(*[nexts[id(s)] for s in self.states], d_hat, 1)
-        # On the first valid sample the state blocks take their init values, then update.
+        core = ca.vertcat(*[nexts[id(s)] for s in self.states])
         first = 1 - self.init
-        init_vals = ca.vertcat(*[ca.DM(v) if isinstance(v, np.ndarray) else v
-                                 for v in self.init_vals]) if self.states else ca.SX(0, 1)
+        r = self.innovation() if self.name != "none" else ca.DM.zeros(3)
+        # On the first valid sample the state blocks take their init values, after a gap
+        # their re-init values (velocity differences restart), then update.
         if self.states:
             start = ca.vertcat(*self.states)
-            s_init = ca.if_else(first, init_vals, start)
-            core_next, d_hat = ca.substitute([core_next, d_hat], [start], [s_init])
-        held = ca.vertcat(*self.states, d_last, self.init)
-        state_next = ca.if_else(valid, core_next, held)
-        d_out = ca.if_else(valid, d_hat, d_last)
+            as_expr = [ca.DM(v) if isinstance(v, np.ndarray) else v for v in self.init_vals]
+            s_init = ca.if_else(first, ca.vertcat(*as_expr),
+                                ca.if_else(self.gap, ca.vertcat(*self.reinit_vals), start))
+            core, d_hat, r = ca.substitute([core, d_hat, r], [start], [s_init])
+        usable = self._guards(valid)
+        passed, s2_next = guard.innovation_gate(r, gate_s2, streak, first)
+        use = usable * passed
+        rejected = usable * (1 - passed)
+        accepted = ca.vertcat(core, s2_next, 0, n_gated, n_invalid, 0, d_hat, 1)
+        held = ca.vertcat(*self.states, gate_s2, streak + rejected, n_gated + rejected,
+                          n_invalid + valid * (1 - usable), 1, d_last, self.init)
+        state_next = ca.if_else(use, accepted, held)
+        d_out = ca.if_else(use, d_hat, d_last)
+        tail = [gate_s2, streak, n_gated, n_invalid, self.gap, d_last, self.init]
+        state = ca.vertcat(*self.states, *tail)
         pvec = ca.vertcat(*self.blocks.values()) if self.blocks else ca.SX.sym("params", 0)
         fn = ca.Function(self.name.replace("-", "_") + "_step",
                          [state, self.y, self.u_prev, pvec, valid],
@@ -179,8 +237,7 @@ class _Builder:
         n_state = state.shape[0]
         x0 = np.zeros(n_state)
         slices, off = {}, 0
-        for name, s in zip([*self.names, "d_last", "initialized"],
-                           [*self.states, d_last, self.init]):
+        for name, s in zip([*self.names, *STATE_TAIL], [*self.states, *tail]):
             slices[name] = slice(off, off + s.shape[0])
             off += s.shape[0]
         return EstimatorSpec(self.name, fn, n_state, tuple(self.blocks),
@@ -197,19 +254,18 @@ def _observer(b: _Builder, d_model, d_model_prev=None, form: str = "acceleromete
     if form == "auxiliary":
         if b.track != "velocity":
             raise MetacalError("the auxiliary-variable form is for the velocity track")
-        xi = b.state("xi", 3, -ca.mtimes(K, b.sig("v")) / b.dt)
-        v_prev = b.state("fc_v_prev", 3, b.sig("v"))
-        q_prev = b.state("fc_q_prev", 4, b.sig("q"))
-        dm_prev = b.state("fc_dmodel_prev", 3, d_model)
+        v, v_prev, q_prev = b.sig("v"), b.prev("v"), b.prev("q")
+        dm_prev = b.state("fc_dmodel_prev", 3, d_model, d_model)
+        # after a gap xi restarts so that w = d_hat - d_model continues from the last estimate
+        xi = b.state("xi", 3, -ca.mtimes(K, v) / b.dt,
+                     b.d_last - dm_prev - ca.mtimes(K, v) / b.dt)
         # u_prev is the thrust applied over [t_{k-1}, t_k): a_nom_{k-1} uses it with R_{k-1}
-        xi_k = xi - b.init * ca.mtimes(K, xi + dm_prev + ca.mtimes(K, v_prev) / b.dt
-                                       + b.a_nominal(q_prev, v_prev))
+        xi_k = xi - b.has_prev * ca.mtimes(K, xi + dm_prev + ca.mtimes(K, v_prev) / b.dt
+                                           + b.a_nominal(q_prev, v_prev))
         xi_k = _clip(xi_k, 1e6)
         b.set_next(xi, xi_k)
-        b.set_next(v_prev, b.sig("v"))
-        b.set_next(q_prev, b.sig("q"))
         b.set_next(dm_prev, d_model)
-        return d_model + ca.mtimes(K, b.sig("v")) / b.dt + xi_k
+        return d_model + ca.mtimes(K, v) / b.dt + xi_k
     dm = b.d_meas()
     w = b.state("w", 3, ca.DM.zeros(3))
     w_k = _clip(w + ca.mtimes(K, dm - d_model - w))
@@ -230,10 +286,15 @@ def _phi_window(b: _Builder, rep):
                                f"available: {', '.join([*Y, 'thrust_acc'])}")
     s_k = ca.vertcat(*parts)
     L = rep.history + 1
-    z = b.state("z", s_k.shape[0] * L, window.fill(s_k, L))
+    z = b.state("z", s_k.shape[0] * L, window.fill(s_k, L), window.fill(s_k, L))
     z_k = window.push(z, s_k)
     b.set_next(z, z_k)
     return rep.phi(z_k)
+
+
+def _project(theta, theta_max):
+    """Scale ``theta`` onto the ball ``||theta|| <= theta_max``."""
+    return theta * ca.fmin(1, theta_max / (ca.norm_2(theta) + 1e-12))
 
 
 def _cl_theta(b: _Builder, rep, phi, dm):
@@ -255,9 +316,7 @@ def _cl_theta(b: _Builder, rep, phi, dm):
     Theta = ca.reshape(theta, k, 3)
     resid = (D_s - ca.mtimes(Phi_s, Theta)) * ca.repmat(mask, 1, 3)
     grad = ca.reshape(ca.mtimes(Phi_s.T, resid), 3 * k, 1)
-    theta_new = theta + b.dt * (P * grad - sigma * theta)
-    nrm = ca.norm_2(theta_new)
-    theta_new = theta_new * ca.fmin(1, theta_max / (nrm + 1e-12))
+    theta_new = _project(theta + b.dt * (P * grad - sigma * theta), theta_max)
     b.set_next(buf, buf_k)
     b.set_next(count, count_k)
     b.set_next(theta, theta_new)
@@ -265,11 +324,13 @@ def _cl_theta(b: _Builder, rep, phi, dm):
 
 
 def _rls_theta(b: _Builder, rep, phi, dm):
-    """Recursive ridge least squares with forgetting and bounded covariance trace."""
+    """Recursive ridge least squares with forgetting, bounded covariance trace and theta
+    projected onto ``||theta|| <= theta_max`` (as the concurrent-learning law)."""
     k = rep.k
     lam = b.param("lam")
     forget = b.param("forgetting")
     p_max = b.param("p_max")
+    theta_max = b.param("theta_max")
     theta = b.state("theta", 3 * k, ca.DM.zeros(3 * k))
     Pc = b.state("rls_cov", k * k, ca.DM.zeros(k * k))
     Pm = ca.reshape(Pc, k, k)
@@ -282,9 +343,10 @@ def _rls_theta(b: _Builder, rep, phi, dm):
     P_new = 0.5 * (P_new + P_new.T)
     tr = ca.trace(P_new)
     P_new = P_new * ca.fmin(1, p_max / tr)
-    b.set_next(theta, ca.reshape(Theta_new, 3 * k, 1))
+    theta_new = _project(ca.reshape(Theta_new, 3 * k, 1), theta_max)
+    b.set_next(theta, theta_new)
     b.set_next(Pc, ca.reshape(P_new, k * k, 1))
-    return ca.reshape(Theta_new, 3 * k, 1)
+    return theta_new
 
 
 def ridge_window(Phi_s, D_s, lam):
@@ -355,22 +417,22 @@ def build_estimator_step(name: str, params: QuadParams, dt: float, track: str, *
         x_meas = ca.vertcat(b.sig("p"), b.sig("v"), b.sig("q"), b.sig("omega"))
         return b.build(_observer(b, drag_model(x_meas), form=form))
     if name == "l1":
+        b.innovation_from = "velocity"          # the L1 law uses the velocity only
         a_s = b.param("a_s")
         alpha = b.param("lowpass_alpha")
-        v = b.sig("v")
-        v_hat = b.state("l1_v_hat", 3, v)
+        v, v_prev, q_prev = b.sig("v"), b.prev("v"), b.prev("q")
+        v_hat = b.state("l1_v_hat", 3, v, v)
         sig = b.state("l1_sigma", 3, ca.DM.zeros(3))
         d_lp = b.state("l1_d", 3, ca.DM.zeros(3))
-        q_prev = b.state("l1_q_prev", 4, b.sig("q"))
-        v_prev = b.state("l1_v_prev", 3, v)
         # predictor over the last interval with the input then applied
-        v_hat_k = v_hat + b.init * dt * (b.a_nominal(q_prev, v_prev) + sig + a_s * (v_hat - v_prev))
+        v_hat_k = v_hat + b.has_prev * dt * (b.a_nominal(q_prev, v_prev) + sig
+                                             + a_s * (v_hat - v_prev))
         e = v_hat_k - v
         ea = ca.exp(a_s * dt)
-        sig_k = _clip(-a_s * ea / (ea - 1) * e)
-        d_k = _clip(d_lp + alpha * (sig_k - d_lp))
-        for s, val in ((v_hat, v_hat_k), (sig, sig_k), (d_lp, d_k), (q_prev, b.sig("q")),
-                       (v_prev, v)):
+        # no prediction error exists at the first sample or after a gap: sigma and d hold
+        sig_k = ca.if_else(b.has_prev, _clip(-a_s * ea / (ea - 1) * e), sig)
+        d_k = ca.if_else(b.has_prev, _clip(d_lp + alpha * (sig_k - d_lp)), d_lp)
+        for s, val in ((v_hat, v_hat_k), (sig, sig_k), (d_lp, d_k)):
             b.set_next(s, val)
         return b.build(d_k)
     # meta-* estimators

@@ -113,7 +113,7 @@ _L = (1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 48.0)          # observer bandwidth, 1/s
 _P = (0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0)     # adaptation gain
 _NC = (2, 5, 20)                                      # concurrent-learning buffer, samples
 _CL = ("P", "leakage", "theta_max")
-_RLS = ("lam", "forgetting", "p_max")
+_RLS = ("lam", "forgetting", "p_max", "theta_max")
 
 
 def _paper(table1: dict, push: dict) -> dict:

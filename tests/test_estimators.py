@@ -275,7 +275,8 @@ def test_estimate_cli_replays_log_with_nans(tmp_path, capsys):
             assert data["d_hat"].shape == (150, 3)
             assert np.all(np.isfinite(data["d_hat"]))
         m = json.loads((out / "metrics.json").read_text())
-        assert m["missing_samples"] > 0 and m["estimation_rmse"] < 2.0
+        n_bad = int(np.sum(np.random.default_rng(5).random(150)[1:] < 0.05))  # as _write_log
+        assert m["missing_samples"] == n_bad and m["estimation_rmse"] < 2.0
     assert "estimation RMSE" in capsys.readouterr().out
 
 
@@ -307,7 +308,16 @@ def test_build_estimator_with_shipped_models(name):
                     np.zeros((2, 3)), np.tile([0.0, 0, 9.81], (2, 1)))
     est.reset(2)
     d = est.step(m, np.full((2, 4), P.hover_thrust))
-    assert d.shape == (2, 3) and np.all(np.isfinite(d))
+    # at rest with the hover thrust the measured disturbance is zero; every estimate starts
+    # at zero except vanilla-nn's: its model d_m of the measured state, after one observer
+    # step w = K (0 - d_m), d_hat = d_m + w = (1 - h L) d_m
+    expected = np.zeros((2, 3))
+    if name == "vanilla-nn":
+        from metacal.symbolic import representation as rp
+
+        drag = rp.load_drag_model(rp.default_drag_dir())
+        expected[:] = (1 - DT * 4.0) * np.array(drag(m.state()[0])).ravel()
+    np.testing.assert_allclose(d, expected, atol=1e-9)
 
 
 def test_online_window_matches_offline_signals():

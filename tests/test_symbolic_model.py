@@ -198,3 +198,18 @@ def test_params_validation_and_toml(tmp_path):
         QuadParams.load_toml(tmp_path / "missing.toml")
     with pytest.raises(MetacalError):
         preset("bumblebee")
+
+
+@pytest.mark.parametrize("kw, fragment", [
+    ({"drag": (float("nan"), 0.0, 0.0)}, "drag must be finite"),
+    ({"drag": (float("inf"), 0.0, 0.0)}, "drag must be finite"),
+    ({"inertia": "abc"}, "inertia must be 3 numbers"),
+    ({"inertia": [[1e-3, 2e-3], [3e-3]]}, "inertia must be 3 numbers"),
+    ({"drag": (0.1, 0.2)}, "drag must have 3 entries"),
+])
+def test_vehicle_vectors_are_validated(kw, fragment):
+    from metacal import MetacalError
+    from metacal.symbolic.params import QuadParams
+
+    with pytest.raises(MetacalError, match=fragment):
+        QuadParams(**kw)

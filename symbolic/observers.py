@@ -30,7 +30,8 @@ and filters hold for that one sample.
 
 Disturbance measurement (``d_meas``, :mod:`metacal.symbolic.dmeas`): on the IMU track from the
 specific force (no delay); on the velocity track from velocity differences through a first-order
-low-pass with cutoff ``VELOCITY_DMEAS_CUTOFF`` (rad/s) -- lag about 1/cutoff + h/2.
+low-pass with cutoff :data:`~metacal.symbolic.builder.VELOCITY_DMEAS_CUTOFF` (rad/s) -- lag
+about 1/cutoff + h/2.
 
 Equations (h the sample time, ``K`` the discrete observer gain, ``h L`` for "euler" or
 ``I - expm(-h L)`` for "exact", ``Phi_k = blockdiag(phi_k^T, phi_k^T, phi_k^T)``, theta ordered
@@ -64,191 +65,23 @@ axis-major):
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import casadi as ca
-import numpy as np
 
 from metacal import MetacalError
-from metacal.symbolic import dmeas, guard, registry, window
-from metacal.symbolic.measurement import TRACKS
+from metacal.symbolic import registry, window
+from metacal.symbolic.builder import D_MAX, NY, STATE_TAIL, Builder, EstimatorSpec, Y
 from metacal.symbolic.params import QuadParams
-from metacal.symbolic.quadrotor import nominal_acceleration, thrust_acceleration
+from metacal.symbolic.quadrotor import thrust_acceleration
 from metacal.symbolic.representation import blockdiag_phi
 
-NY = 16
-Y = {"p": slice(0, 3), "v": slice(3, 6), "q": slice(6, 10), "omega": slice(10, 13),
-     "accel": slice(13, 16)}
-VELOCITY_DMEAS_CUTOFF = 20.0   # rad/s
-D_MAX = 100.0                  # m/s^2: every estimate and observer state is clipped to this
-STATE_TAIL = ("gate_s2", "gate_streak", "n_gated", "n_invalid", "gap", "d_last", "initialized")
-"""The blocks every estimator state ends with (module docstring)."""
-
-
-@dataclass(frozen=True)
-class EstimatorSpec:
-    """What a built estimator needs from the caller: sizes, param layout, the Function."""
-
-    name: str
-    step: ca.Function
-    n_state: int
-    param_names: tuple          # names of the param blocks, in order (the registry's blocks)
-    param_sizes: tuple
-    x0: np.ndarray              # (n_state,) initial state
-    state_slices: dict = None   # block name -> slice of the state vector
-
-
-class _Builder:
-    """Collects state blocks and builds the step Function with the hold / initialize /
-    re-initialize / gating logic (module docstring)."""
-
-    def __init__(self, name: str, params: QuadParams, dt: float, track: str,
-                 k: int | None = None):
-        if track not in TRACKS:
-            raise MetacalError(f"unknown sensing track {track!r}; choose from {', '.join(TRACKS)}")
-        if not dt > 0:
-            raise MetacalError(f"estimator dt must be positive, got {dt}")
-        self.name, self.params, self.dt, self.track = name, params, dt, track
-        # the gain blocks are declared once, in the registry; the laws take them by name
-        self.blocks = {n: ca.SX.sym(n, registry.block_size(n, k))
-                       for n in registry.info(name).blocks}
-        self.used: set[str] = set()
-        self.y = ca.SX.sym("y", NY)
-        self.u_prev = ca.SX.sym("u_prev", 4)
-        self.thrust = ca.sum1(self.u_prev)       # X mixer: collective thrust = sum of rotors
-        self.states, self.names, self.next, self.init_vals, self.reinit_vals = [], [], [], [], []
-        self.init = ca.SX.sym("initialized")  # 0 at the first valid sample, then 1
-        self.gap = ca.SX.sym("gap")           # 1 when the last sample was not used
-        self.has_prev = self.init * (1 - self.gap)   # the previous sample was used
-        self.d_last = ca.SX.sym("d_last", 3)
-        self.innovation_from = "velocity" if track == "velocity" else "accel"
-        self._prev: dict[str, ca.SX] = {}
-
-    def state(self, name: str, n: int, init_value, reinit=None):
-        """A state block; ``init_value`` (expression of y) is its value at the first sample,
-        ``reinit`` (default: keep the state) its value at the first sample after a gap."""
-        s = ca.SX.sym(name, n)
-        self.states.append(s)
-        self.names.append(name)
-        self.init_vals.append(init_value)
-        self.reinit_vals.append(s if reinit is None else reinit)
-        return s
-
-    def set_next(self, s, value):
-        self.next.append((s, value))
-
-    def param(self, name: str):
-        """The gain block ``name`` (declared in :mod:`metacal.symbolic.registry`)."""
-        if name not in self.blocks:
-            raise RuntimeError(f"{self.name}: gain block {name!r} is not in its registry entry")
-        self.used.add(name)
-        return self.blocks[name]
-
-    def sig(self, key: str):
-        return self.y[Y[key]]
-
-    def prev(self, key: str):
-        """The previous used sample of signal ``key`` (one state block per signal, shared by
-        every law; re-initialized to the current sample after a gap)."""
-        if key not in self._prev:
-            s = self.state(f"prev_{key}", self.sig(key).shape[0], self.sig(key), self.sig(key))
-            self.set_next(s, self.sig(key))
-            self._prev[key] = s
-        return self._prev[key]
-
-    def a_nominal(self, q, v):
-        """The nominal model ``g + (T/m) R(q) e3 + a_drag(q, v)`` with the last applied
-        thrust (:func:`~metacal.symbolic.quadrotor.nominal_acceleration`), m/s^2 world."""
-        return nominal_acceleration(q, v, self.thrust, self.params)
-
-    def velocity_difference(self):
-        """The raw velocity-track ``d_meas`` over the last interval (garbage unless
-        ``has_prev``)."""
-        return dmeas.from_velocity(self.prev("v"), self.sig("v"), self.prev("q"), self.thrust,
-                                   self.params, self.dt)
-
-    def d_meas(self):
-        """The disturbance measurement of this track (see module docstring)."""
-        if self.track in ("imu", "ideal"):
-            return dmeas.from_imu(self.sig("q"), self.sig("accel"), self.thrust, self.params,
-                                  self.sig("v"))
-        filt = self.state("dm_filt", 3, ca.DM.zeros(3))
-        alpha = 1 - np.exp(-VELOCITY_DMEAS_CUTOFF * self.dt)
-        # no velocity difference exists at the first sample or after a gap: the filter holds
-        filt_next = filt + alpha * self.has_prev * (self.velocity_difference() - filt)
-        self.set_next(filt, filt_next)
-        return filt_next
-
-    def innovation(self):
-        """``r_k``: this estimator's disturbance measurement minus its last estimate (zero
-        where no measurement exists yet), m/s^2 -- what the gate tests."""
-        if self.innovation_from == "accel":
-            return dmeas.from_imu(self.sig("q"), self.sig("accel"), self.thrust, self.params,
-                                  self.sig("v")) - self.d_last
-        return self.has_prev * (self.velocity_difference() - self.d_last)
-
-    def _guards(self, valid):
-        """1 when the sample is usable: flagged valid, finite in the signals this estimator
-        uses and physically possible (:mod:`metacal.symbolic.guard`)."""
-        used = self.y if self.innovation_from == "accel" else self.y[:13]
-        usable = valid * guard.all_finite(used, self.u_prev) * guard.plausible_thrust(
-            self.thrust, self.params.thrust_max) * guard.plausible_quaternion(self.sig("q"))
-        return usable
-
-    def build(self, d_hat) -> EstimatorSpec:
-        d_last, valid = self.d_last, ca.SX.sym("valid")
-        gate_s2, streak = ca.SX.sym("gate_s2"), ca.SX.sym("gate_streak")
-        n_gated, n_invalid = ca.SX.sym("n_gated"), ca.SX.sym("n_invalid")
-        nexts = dict((id(s), v) for s, v in self.next)
-        missing = [s for s in self.states if id(s) not in nexts]
-        if missing:
-            raise RuntimeError(f"state blocks without update: {[str(m) for m in missing]}")
-        unused = sorted(set(self.blocks) - self.used)
-        if unused:
-            raise RuntimeError(f"{self.name}: registry gain blocks not used: {unused}")
-        d_hat = ca.fmin(ca.fmax(d_hat, -D_MAX), D_MAX)
-        core = ca.vertcat(*[nexts[id(s)] for s in self.states])
-        first = 1 - self.init
-        r = self.innovation() if self.name != "none" else ca.DM.zeros(3)
-        # On the first valid sample the state blocks take their init values, after a gap
-        # their re-init values (velocity differences restart), then update.
-        if self.states:
-            start = ca.vertcat(*self.states)
-            as_expr = [ca.DM(v) if isinstance(v, np.ndarray) else v for v in self.init_vals]
-            s_init = ca.if_else(first, ca.vertcat(*as_expr),
-                                ca.if_else(self.gap, ca.vertcat(*self.reinit_vals), start))
-            core, d_hat, r = ca.substitute([core, d_hat, r], [start], [s_init])
-        usable = self._guards(valid)
-        passed, s2_next = guard.innovation_gate(r, gate_s2, streak, first)
-        use = usable * passed
-        rejected = usable * (1 - passed)
-        accepted = ca.vertcat(core, s2_next, 0, n_gated, n_invalid, 0, d_hat, 1)
-        held = ca.vertcat(*self.states, gate_s2, streak + rejected, n_gated + rejected,
-                          n_invalid + valid * (1 - usable), 1, d_last, self.init)
-        state_next = ca.if_else(use, accepted, held)
-        d_out = ca.if_else(use, d_hat, d_last)
-        tail = [gate_s2, streak, n_gated, n_invalid, self.gap, d_last, self.init]
-        state = ca.vertcat(*self.states, *tail)
-        pvec = ca.vertcat(*self.blocks.values()) if self.blocks else ca.SX.sym("params", 0)
-        fn = ca.Function(self.name.replace("-", "_") + "_step",
-                         [state, self.y, self.u_prev, pvec, valid],
-                         [state_next, d_out], ["state", "y", "u_prev", "params", "valid"],
-                         ["state_next", "d_hat"])
-        n_state = state.shape[0]
-        x0 = np.zeros(n_state)
-        slices, off = {}, 0
-        for name, s in zip([*self.names, *STATE_TAIL], [*self.states, *tail]):
-            slices[name] = slice(off, off + s.shape[0])
-            off += s.shape[0]
-        return EstimatorSpec(self.name, fn, n_state, tuple(self.blocks),
-                             tuple(p.shape[0] for p in self.blocks.values()), x0, slices)
-
+__all__ = ["D_MAX", "ESTIMATOR_NAMES", "NEEDS_MODEL", "NY", "STATE_TAIL", "Y", "EstimatorSpec",
+           "build_estimator_step", "ridge_window"]
 
 def _clip(x, lim=D_MAX):
     return ca.fmin(ca.fmax(x, -lim), lim)
 
 
-def _observer(b: _Builder, d_model, d_model_prev=None, form: str = "accelerometer"):
+def _observer(b: Builder, d_model, d_model_prev=None, form: str = "accelerometer"):
     """FC observer on top of ``d_model`` (zero for the DO). Returns d_hat_k."""
     K = ca.reshape(b.param("K"), 3, 3)
     if form == "auxiliary":
@@ -273,7 +106,7 @@ def _observer(b: _Builder, d_model, d_model_prev=None, form: str = "acceleromete
     return d_model + w_k
 
 
-def _phi_window(b: _Builder, rep):
+def _phi_window(b: Builder, rep):
     """Push the newest representation sample into the z window; return phi(z_k) (k,)."""
     parts = []
     for name in rep.signals:
@@ -297,7 +130,7 @@ def _project(theta, theta_max):
     return theta * ca.fmin(1, theta_max / (ca.norm_2(theta) + 1e-12))
 
 
-def _cl_theta(b: _Builder, rep, phi, dm):
+def _cl_theta(b: Builder, rep, phi, dm):
     """Concurrent-learning update; returns theta_k (3k,)."""
     k = rep.k
     n_c = b.n_c
@@ -323,7 +156,7 @@ def _cl_theta(b: _Builder, rep, phi, dm):
     return theta_new
 
 
-def _rls_theta(b: _Builder, rep, phi, dm):
+def _rls_theta(b: Builder, rep, phi, dm):
     """Recursive ridge least squares with forgetting, bounded covariance trace and theta
     projected onto ``||theta|| <= theta_max`` (as the concurrent-learning law)."""
     k = rep.k
@@ -357,7 +190,7 @@ def ridge_window(Phi_s, D_s, lam):
     return ca.solve(ca.mtimes(Phi_s.T, Phi_s) + lam * ca.DM.eye(k), ca.mtimes(Phi_s.T, D_s))
 
 
-def _window_ls_theta(b: _Builder, rep, phi, dm):
+def _window_ls_theta(b: Builder, rep, phi, dm):
     k, n_c = rep.k, b.n_c
     lam = b.param("lam")
     buf = b.state("ls_buffer", (k + 3) * n_c, ca.DM.zeros((k + 3) * n_c))
@@ -394,7 +227,7 @@ def build_estimator_step(name: str, params: QuadParams, dt: float, track: str, *
     form = form or ("auxiliary" if track == "velocity" else "accelerometer")
     if form not in ("auxiliary", "accelerometer"):
         raise MetacalError(f"unknown observer form {form!r}")
-    b = _Builder(name, params, dt, track,
+    b = Builder(name, params, dt, track,
                  representation.k if entry.needs == registry.REPRESENTATION else None)
     b.n_c = int(n_c)
     zero = ca.DM.zeros(3)

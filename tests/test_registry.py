@@ -8,6 +8,7 @@ from metacal import MetacalError
 from metacal.bench import common, tuning
 from metacal.sim import sensors
 from metacal.symbolic import measurement, observers, registry
+from metacal.symbolic.builder import Builder
 from metacal.symbolic.estimators import Estimator
 from metacal.symbolic.gains import DEFAULT_GAINS, AdaptiveGains, LSGains, ObserverGains
 from metacal.symbolic.params import preset
@@ -58,7 +59,7 @@ def test_hidden_gains_are_named_gains():
 
 
 def test_builder_refuses_blocks_outside_the_registry():
-    b = observers._Builder("do", P, 0.02, "imu")
+    b = Builder("do", P, 0.02, "imu")
     with pytest.raises(RuntimeError, match="not in its registry entry"):
         b.param("lam")
     with pytest.raises(RuntimeError, match="not used"):

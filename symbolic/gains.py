@@ -98,6 +98,11 @@ def _gain_matrix(value) -> np.ndarray:
     elif arr.shape == (3, 3):
         if not np.all(np.isfinite(arr)):
             raise MetacalError("observer.L entries must be finite")
+        eig = np.linalg.eigvals(arr)
+        if np.any(eig.real <= 0):
+            # like a non-positive diagonal entry: the continuous observer e_dot = -L e diverges
+            raise MetacalError(f"observer.L must have eigenvalues with positive real part (a "
+                               f"stable observer), got {np.round(eig, 6).tolist()}")
         mat = arr.copy()
     else:
         raise MetacalError(f"observer.L must be 3 numbers or a 3x3 nested list, "

@@ -65,6 +65,8 @@ def test_missing_sections_take_defaults(tmp_path):
     ("[observer]\nL = [1.0, 2.0]", "observer.L"),
     ("[observer]\nL = [1.0, -2.0, 3.0]", "positive"),
     ("[observer]\ndiscretization = 'rk4'", "discretization"),
+    ("[observer]\nL = [[-4.0, 0.0, 0.0], [0.0, -4.0, 0.0], [0.0, 0.0, -4.0]]", "positive real"),
+    ("[observer]\nL = [[0.0, 4.0, 0.0], [-4.0, 0.0, 0.0], [0.0, 0.0, 4.0]]", "positive real"),
     ("[observer]\ngain = 2.0", "unknown key"),
     ("[adaptive]\nn_c = 0", "n_c"),
     ("[adaptive]\nP = [1.0, 2.0]", "3k"),

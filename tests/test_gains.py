@@ -173,3 +173,4 @@ def test_verify_certifies_the_controller_gains_and_refuses_nan(capsys):
 
     assert cli_main(["verify", "--kp", "nan", "nan", "nan", "--no-adaptive"]) == 2
     assert "DFBC gain kp must be finite" in capsys.readouterr().err
+

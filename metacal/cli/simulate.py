@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from metacal import MetacalError
 from metacal.cli.common import (
     CONTROLLERS,
     PLANTS,
@@ -47,10 +48,28 @@ def add_arguments(p) -> None:
     p.add_argument("--out", type=Path, default=Path("results/simulate"))
 
 
+LOG_BYTES_PER_STEP = 8 * 60     # float64 entries the runner logs per control step (about)
+MAX_LOG_BYTES = 2e9
+
+
+def check_duration(cfg: RunConfig) -> None:
+    """Refuse runs shorter than two loop periods (no metric is defined) or whose log would
+    not fit in memory (:data:`MAX_LOG_BYTES`)."""
+    if cfg.n_steps < 2:
+        raise MetacalError(f"--duration {cfg.duration:g} s is shorter than two loop periods "
+                           f"({2 * cfg.dt:g} s)")
+    need = cfg.n_steps * LOG_BYTES_PER_STEP
+    if need > MAX_LOG_BYTES:
+        raise MetacalError(f"--duration {cfg.duration:g} s needs about {need / 1e9:.3g} GB of "
+                           f"log; at most {MAX_LOG_BYTES / 1e9:g} GB "
+                           f"({MAX_LOG_BYTES / LOG_BYTES_PER_STEP * cfg.dt:.0f} s)")
+
+
 def run(args) -> int:
     params = load_vehicle(args.vehicle)
     sc = scenarios.build_scenario(args.scenario, params, args.mismatch)
     cfg = RunConfig(duration=args.duration or sc.duration, feedforward=args.feedforward)
+    check_duration(cfg)
     controller = build_controller(args.controller, params, cfg, sc.trajectory)
     estimator = build_estimator(args.estimator, params, args.sensing, load_gains(args.gains),
                                 args.model, args.drag_model, period=cfg.dt)

@@ -8,8 +8,6 @@ from metacal.cli import main as cli_main
 @pytest.mark.parametrize("duration, fragment", [("1e-9", "shorter than two loop periods"),
                                                 ("1e9", "GB of log")])
 def test_simulate_refuses_impossible_durations(duration, fragment, tmp_path, capsys):
-    from metacal.cli import main as cli_main
-
     out = tmp_path / "out"
     assert cli_main(["simulate", "--scenario", "hover", "--duration", duration,
                      "--out", str(out)]) == 2

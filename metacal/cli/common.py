@@ -45,12 +45,17 @@ def load_vehicle(spec: str) -> QuadParams:
     return QuadParams.load_toml(path)
 
 
-def load_gains(path):
+def load_gains(path, period: float | None = None):
+    """The gains file ``path`` (None: None). With ``period`` (the loop period, s) a file whose
+    ``dt`` differs is refused (:func:`metacal.symbolic.gains.check_period`)."""
     if path is None:
         return None
-    from metacal.symbolic.gains import Gains
+    from metacal.symbolic.gains import Gains, check_period
 
-    return Gains.load_toml(path)
+    gains = Gains.load_toml(path)
+    if period is not None:
+        check_period(gains, period)
+    return gains
 
 
 def build_controller(name: str, params: QuadParams, cfg: RunConfig, trajectory=None):

@@ -99,7 +99,12 @@ def run(args) -> int:
                    "seed": args.seed, "duration": cfg.duration, "dt": cfg.dt,
                    "inner_substeps": cfg.inner_substeps, "vehicle": params.to_dict()},
     }
+    if hasattr(controller, "rejected"):
+        result["controller_rejected_steps"] = int(controller.rejected[0])
     if args.estimator != "none":
+        result["estimator_samples_rejected"] = {"missing": int(estimator.missing[0]),
+                                                "invalid": int(estimator.invalid[0]),
+                                                "gated": int(estimator.gated[0])}
         e_est = fl["d_hat"] - fl["d_true"]
         result["estimation_rmse"] = float(metrics.rmse(e_est))
         result["estimation_rmse_paper"] = float(

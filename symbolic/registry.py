@@ -94,7 +94,7 @@ class EstimatorInfo:
 
     ``needs``: None, :data:`REPRESENTATION` or :data:`DRAG_MODEL`; ``blocks``: gain block
     names of the step Function in parameter-vector order; ``grid``: tuning gain -> values
-    (names of :func:`metacal.symbolic.gains.with_values`); ``paper``: benchmark scenario ->
+    (names of :meth:`metacal.symbolic.gains.Gains.with_values`); ``paper``: benchmark scenario ->
     the paper's gains; ``certificate``: kinds of sample-time certificate; ``benchmark``: part
     of the default method list of the benchmarks.
     """

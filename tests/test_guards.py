@@ -185,3 +185,34 @@ def test_step_function_treats_non_finite_valid_samples_as_missing():
     sl = est.spec.state_slices
     assert np.all(np.isfinite(x2)) and x2[sl["n_invalid"]][0] == 1 and x2[sl["gap"]][0] == 1
     np.testing.assert_array_equal(np.array(d2), np.array(d))
+
+
+def test_generated_c_has_the_guards(monkeypatch):
+    """The compiled step Function (what ``metacal codegen`` ships) rejects a NaN sample flagged
+    valid and a 1e6 N thrust sample by itself, and the DFBC inner loop restarts a NaN state."""
+    from metacal.mpc.dfbc import build_dfbc_inner
+    from metacal.symbolic.codegen import compile_shared
+
+    monkeypatch.delenv("METACAL_NO_COMPILE", raising=False)
+    est = Estimator("do", P, DEFAULT_GAINS, "imu")
+    fn = compile_shared(est.spec.step)
+    if fn is None:
+        pytest.skip("no C compiler")
+    x = est.spec.x0
+    y = np.r_[0, 0, 1, 0.1, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0.5, 0, 9.81]
+    u = np.full(4, P.hover_thrust)
+    for _ in range(3):
+        x, d = fn(x, y, u, est.pvec[0], 1.0)
+    sl = est.spec.state_slices
+    bad = y.copy()
+    bad[13] = np.nan
+    x1, d1 = fn(x, bad, u, est.pvec[0], 1.0)
+    x2, d2 = fn(x1, y, np.full(4, 2.5e5), est.pvec[0], 1.0)
+    x2 = np.array(x2).ravel()
+    assert np.all(np.isfinite(x2)) and x2[sl["n_invalid"]][0] == 2
+    np.testing.assert_array_equal(np.array(d2), np.array(d))
+    inner = compile_shared(build_dfbc_inner(P, 0.005))
+    xs = np.r_[0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0.0]
+    u, cs, _, ok = inner(xs, P.mass * 9.81, np.eye(3), np.zeros(3), np.full(6, np.nan), u)
+    assert float(ok) == 1 and np.all(np.isfinite(np.array(cs)))
+    np.testing.assert_allclose(np.array(u).ravel(), P.hover_thrust, rtol=1e-9)

@@ -11,14 +11,18 @@ and keys take the defaults shown; unknown keys are rejected)::
     P = 1.0                      # scalar, or list of length 3k (diagonal); units 1/(s (m/s^2)^0)
     n_c = 10                     # buffer length, samples
     leakage = 0.0                # sigma, 1/s (pull toward theta0 = 0)
-    theta_max = 50.0             # projection radius on ||theta||_2
-    gamma_track = 0.0            # Gamma (tracking-error term), 0 = off
+    theta_max = 50.0             # projection radius on ||theta||_2 (inf = no projection)
     [l1]
     a_s = -2.0                   # predictor pole, 1/s, negative
     cutoff = 5.0                 # low-pass bandwidth, rad/s
     [ls]                         # meta-ls-fc: regularised recursive least squares
     lam = 0.01                   # ridge regularisation (dimensionless, on Phi^T Phi)
     forgetting = 0.98            # per-sample forgetting factor in (0, 1]
+    cov_bound = 10.0             # covariance trace bound trace(P) <= cov_bound / lam
+
+(``adaptive.gamma_track`` of earlier files is refused: that tracking-error term was never
+part of the laws.) The run-time parameter blocks derived from these gains are listed in
+:mod:`metacal.symbolic.registry`.
 
 The discrete observer the estimators implement is ``w_{k+1} = w_k + K (d_meas_k - d_hat_k)``
 with ``K = ObserverGains.discrete_gain(h)``; see :mod:`metacal.symbolic.stability` for the
@@ -38,6 +42,8 @@ from metacal import MetacalError
 from metacal.io import read_toml
 
 DISCRETIZATIONS = ("euler", "exact")
+DEFAULT_PERIOD = 0.02
+"""Default loop period (estimator and control sample time), s: 50 Hz."""
 
 
 def _number(name: str, value, *, integer: bool = False) -> float:
@@ -92,6 +98,11 @@ def _gain_matrix(value) -> np.ndarray:
     elif arr.shape == (3, 3):
         if not np.all(np.isfinite(arr)):
             raise MetacalError("observer.L entries must be finite")
+        eig = np.linalg.eigvals(arr)
+        if np.any(eig.real <= 0):
+            # like a non-positive diagonal entry: the continuous observer e_dot = -L e diverges
+            raise MetacalError(f"observer.L must have eigenvalues with positive real part (a "
+                               f"stable observer), got {np.round(eig, 6).tolist()}")
         mat = arr.copy()
     else:
         raise MetacalError(f"observer.L must be 3 numbers or a 3x3 nested list, "
@@ -152,7 +163,6 @@ class AdaptiveGains:
     n_c: int = 10
     leakage: float = 0.0
     theta_max: float = 50.0
-    gamma_track: float = 0.0
 
     def __post_init__(self):
         if isinstance(self.P, list | tuple | np.ndarray):
@@ -171,11 +181,10 @@ class AdaptiveGains:
         if n_c < 1:
             raise MetacalError(f"adaptive.n_c must be >= 1, got {n_c}")
         object.__setattr__(self, "n_c", n_c)
-        for key in ("leakage", "gamma_track"):
-            v = _finite(f"adaptive.{key}", getattr(self, key))
-            if v < 0:
-                raise MetacalError(f"adaptive.{key} must be >= 0, got {v}")
-            object.__setattr__(self, key, v)
+        v = _finite("adaptive.leakage", self.leakage)
+        if v < 0:
+            raise MetacalError(f"adaptive.leakage must be >= 0, got {v}")
+        object.__setattr__(self, "leakage", v)
         tm = _number("adaptive.theta_max", self.theta_max)
         if tm <= 0:
             raise MetacalError(f"adaptive.theta_max must be positive (inf = no projection), "
@@ -220,19 +229,26 @@ class L1Gains:
 
 @dataclass(frozen=True)
 class LSGains:
-    """Regularised recursive least squares: ridge ``lam`` (> 0), ``forgetting`` in (0, 1]."""
+    """Regularised recursive least squares: ridge ``lam`` (> 0), ``forgetting`` in (0, 1],
+    covariance bound ``trace(P) <= cov_bound / lam`` (``cov_bound`` > 0; the covariance starts
+    at ``I / lam``, so the default 10 allows ten times the initial per-feature variance)."""
 
     lam: float = 0.01
     forgetting: float = 0.98
+    cov_bound: float = 10.0
 
     def __post_init__(self):
         lam, lf = _finite("ls.lam", self.lam), _finite("ls.forgetting", self.forgetting)
+        cb = _finite("ls.cov_bound", self.cov_bound)
         if lam <= 0:
             raise MetacalError(f"ls.lam must be positive, got {lam}")
         if not 0 < lf <= 1:
             raise MetacalError(f"ls.forgetting must be in (0, 1], got {lf}")
+        if cb <= 0:
+            raise MetacalError(f"ls.cov_bound must be positive, got {cb}")
         object.__setattr__(self, "lam", lam)
         object.__setattr__(self, "forgetting", lf)
+        object.__setattr__(self, "cov_bound", cb)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -245,7 +261,7 @@ _SECTIONS = {"observer": ObserverGains, "adaptive": AdaptiveGains, "l1": L1Gains
 class Gains:
     """All estimator gains plus the sample time ``dt`` (s). Frozen; validated on creation."""
 
-    dt: float = 0.02
+    dt: float = DEFAULT_PERIOD
     observer: ObserverGains = field(default_factory=ObserverGains)
     adaptive: AdaptiveGains = field(default_factory=AdaptiveGains)
     l1: L1Gains = field(default_factory=L1Gains)
@@ -258,10 +274,29 @@ class Gains:
         object.__setattr__(self, "dt", dt)
         for name, cls in _SECTIONS.items():
             if not isinstance(getattr(self, name), cls):
-                raise MetacalError(f"{name} must be a {cls.__name__}")
+                raise MetacalError(f"{name} must be a table [{name}] (an {cls.__name__})")
 
     def replace(self, **changes) -> Gains:
         return dataclasses.replace(self, **changes)
+
+    def with_values(self, **values) -> Gains:
+        """These gains with named gains replaced (the names of the tuning grids): ``L``
+        (observer, one scalar for the diagonal, 1/s), ``P``, ``n_c``, ``leakage``,
+        ``theta_max`` (adaptive), ``a_s``, ``cutoff`` (l1), ``lam``, ``forgetting``,
+        ``cov_bound`` (ls)."""
+        sections = {"observer": {}, "adaptive": {}, "l1": {}, "ls": {}}
+        for key, val in values.items():
+            if key == "L":
+                sections["observer"]["L"] = [float(val)] * 3
+                continue
+            for name, cls in _SECTIONS.items():
+                if name != "observer" and key in {f.name for f in dataclasses.fields(cls)}:
+                    sections[name][key] = val
+                    break
+            else:
+                raise MetacalError(f"unknown gain {key!r}")
+        return self.replace(**{name: dataclasses.replace(getattr(self, name), **kw)
+                               for name, kw in sections.items() if kw})
 
     def to_dict(self) -> dict:
         d: dict = {"dt": self.dt}
@@ -271,26 +306,21 @@ class Gains:
 
     @classmethod
     def from_dict(cls, data: dict) -> Gains:
+        """Build from a plain mapping (a gains file's tables); unknown keys are rejected
+        (:func:`metacal.config.from_mapping`)."""
+        from metacal.config import from_mapping
+
         if not isinstance(data, dict):
             raise MetacalError("gains must be a table")
         unknown = sorted(set(data) - {"dt", *_SECTIONS})
         if unknown:
-            raise MetacalError(f"unknown gains key(s): {', '.join(unknown)}")
-        kwargs: dict = {}
-        if "dt" in data:
-            kwargs["dt"] = data["dt"]
-        for name, section in _SECTIONS.items():
-            if name not in data:
-                continue
-            table = data[name]
-            if not isinstance(table, dict):
-                raise MetacalError(f"[{name}] must be a table")
-            known = {f.name for f in dataclasses.fields(section)}
-            bad = sorted(set(table) - known)
-            if bad:
-                raise MetacalError(f"unknown key(s) in [{name}]: {', '.join(bad)}")
-            kwargs[name] = section(**table)
-        return cls(**kwargs)
+            raise MetacalError(f"unknown gains key(s): {', '.join(map(str, unknown))}; "
+                               f"allowed: dt, {', '.join(_SECTIONS)}")
+        adaptive = data.get("adaptive")
+        if isinstance(adaptive, dict) and "gamma_track" in adaptive:
+            raise MetacalError("[adaptive] gamma_track is not a gain (the tracking-error term "
+                               "is not part of the laws): remove the key")
+        return from_mapping(cls, data, "gains")
 
     def save_toml(self, path: str | Path) -> None:
         import tomli_w
@@ -309,3 +339,79 @@ class Gains:
 
 DEFAULT_GAINS = Gains()
 """The shipped defaults (the schema values in the module docstring)."""
+
+
+def _same_period(a: float, b: float) -> bool:
+    return math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
+
+
+def check_period(gains: Gains, period: float, where: str = "the loop") -> None:
+    """Refuse ``gains`` whose ``dt`` differs from the loop period ``period`` (s).
+
+    The loop period is the one owner of the sample time: the discrete gains (``K = h L``,
+    the low-pass and predictor constants) are derived at ``gains.dt``, so running them in a
+    loop of another period is silently wrong. Raises :class:`MetacalError` naming both values.
+    """
+    period = _finite("loop period", period)
+    if not _same_period(gains.dt, period):
+        raise MetacalError(f"gains dt = {gains.dt:g} s differs from {where} period "
+                           f"{period:g} s: set dt = {period:g} in the gains file, or re-derive "
+                           f"the gains at that period on purpose")
+
+
+@dataclass(frozen=True)
+class Rederived:
+    """Gains re-derived at another sample time (:func:`rederive_at_period`).
+
+    ``gains``: the same continuous gains with ``dt = period``; ``certificate``: the
+    observer's discrete-time certificate at the new period
+    (:func:`metacal.symbolic.stability.certify_observer`); ``message``: one line saying so.
+    """
+
+    gains: Gains
+    certificate: object
+    message: str
+
+    @property
+    def changed(self) -> bool:
+        """True when the period differed from the file's ``dt``."""
+        return "re-derived" in self.message
+
+
+def rederive_at_period(gains: Gains, period: float, *, gamma_dot_bar: float = 1.0,
+                       where: str = "the loop", method: str | None = None,
+                       k: int | None = None) -> Rederived:
+    """Re-derive the discrete gains of ``gains`` at ``period`` (s) on purpose (e.g. a log
+    recorded at another rate) and re-run the observer's sample-time certificate there.
+
+    The continuous gains (``L`` 1/s, ``P``, ``a_s`` 1/s, ``cutoff`` rad/s, ...) are kept; only
+    the sample time changes. Raises :class:`MetacalError` when the observer is not a
+    certified contraction at the new period (``gamma_dot_bar`` m/s^3, the disturbance-rate
+    bound of the certificate, only scales its ultimate bound) or, with ``method`` (and the
+    basis size ``k`` for the concurrent-learning laws), when any sample-time certificate of
+    that estimator (:func:`metacal.symbolic.registry.sample_time_certified`) fails there.
+    The returned ``message`` states what was done, for the command to print.
+    """
+    from metacal.symbolic import stability as st  # stability imports this module
+
+    period = _finite("loop period", period)
+    if not period > 0:
+        raise MetacalError(f"loop period must be positive, got {period}")
+    new = gains.replace(dt=period)
+    cert = st.certify_observer(new.observer, period, gamma_dot_bar=gamma_dot_bar)
+    why = None if cert.certified else cert.limiting
+    if why is None and method is not None:
+        from metacal.symbolic import registry
+
+        ok, reason = registry.sample_time_certified(method, new, k)
+        why = None if ok else reason
+    if why is not None:
+        raise MetacalError(f"gains re-derived from dt = {gains.dt:g} s to {where} period "
+                           f"{period:g} s are not certified there: {why}")
+    if _same_period(gains.dt, period):
+        msg = f"gains dt = {period:g} s matches {where} period"
+    else:
+        msg = (f"gains re-derived from dt = {gains.dt:g} s to {where} period {period:g} s; "
+               f"observer sample-time certificate re-run: certified "
+               f"(contraction {cert.contraction:.4g} per step)")
+    return Rederived(new, cert, msg)

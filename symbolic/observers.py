@@ -12,13 +12,26 @@ Every estimator is one ``casadi.Function``::
 - ``valid`` 1 when the sample is usable, 0 when it is missing (NaN): the state is then held and
   the last estimate repeated.
 
-The state always ends with the last estimate ``d_hat`` (3) and an "initialized" flag (1).
-The first valid sample initializes the windows consistently (filled with that sample) and
+The state always ends with :data:`STATE_TAIL`: the innovation gate's running scale
+``gate_s2`` and reject streak, the counts ``n_gated`` (samples rejected by the gate) and
+``n_invalid`` (samples flagged valid but non-finite or physically impossible), the ``gap`` flag
+(1 when the last sample was not used), the last estimate ``d_last`` (3) and an "initialized"
+flag. The first valid sample initializes the windows consistently (filled with that sample) and
 the estimate starts at ``d_hat = 0``.
+
+Guards (:mod:`metacal.symbolic.guard`, inside the Function, so the generated C has them): a
+sample flagged valid is still treated as missing when a signal the estimator uses is not
+finite, the thrust or the quaternion is physically impossible, or its innovation (the
+disturbance measurement minus the last estimate) fails the gate. After any unused sample the
+velocity differences restart at the next used one (no difference across a gap: no spike):
+the previous-sample blocks, the L1 predictor and the representation window re-initialize
+from that sample, the auxiliary observer variable restarts where the last estimate left off,
+and filters hold for that one sample.
 
 Disturbance measurement (``d_meas``, :mod:`metacal.symbolic.dmeas`): on the IMU track from the
 specific force (no delay); on the velocity track from velocity differences through a first-order
-low-pass with cutoff ``VELOCITY_DMEAS_CUTOFF`` (rad/s) -- lag about 1/cutoff + h/2.
+low-pass with cutoff :data:`~metacal.symbolic.builder.VELOCITY_DMEAS_CUTOFF` (rad/s) -- lag
+about 1/cutoff + h/2.
 
 Equations (h the sample time, ``K`` the discrete observer gain, ``h L`` for "euler" or
 ``I - expm(-h L)`` for "exact", ``Phi_k = blockdiag(phi_k^T, phi_k^T, phi_k^T)``, theta ordered
@@ -30,7 +43,8 @@ axis-major):
   ``w_k = w_{k-1} + K (d_meas_k - d_model_k - w_{k-1})``,
   ``d_hat_k = d_model_k + w_k``; auxiliary-variable form (paper eq. 10, velocity only, no state
   derivative): ``xi_k = xi_{k-1} - K (xi_{k-1} + d_model_{k-1} + (K/h) v_{k-1} + a_nom_{k-1})``,
-  ``d_hat_k = d_model_k + (K/h) v_k + xi_k`` where ``a_nom = g + (T/m) R e3``; with ``K = hL`` this
+  ``d_hat_k = d_model_k + (K/h) v_k + xi_k`` where ``a_nom = g + (T/m) R e3 + a_drag_nominal``
+  (:func:`~metacal.symbolic.quadrotor.nominal_acceleration`); with ``K = hL`` this
   is the forward-Euler discretization of eq. 10. The DO is the FC observer with ``d_model = 0``.
 - ``l1``: velocity predictor ``v^_{k+1} = v^_k + h (a_nom_k + sigma_k + a_s (v^_k - v_k))``,
   piecewise-constant adaptation ``sigma_k = -a_s e^{a_s h} / (e^{a_s h} - 1) (v^_k - v_k)``,
@@ -42,7 +56,8 @@ axis-major):
 - ``meta-adapt-fc``: the same, then the FC observer with ``d_model_k = Phi_k theta_k``.
 - ``meta-ls-fc``: theta from recursive ridge least squares with forgetting ``lambda_f`` and a
   bounded covariance (trace <= ``p_max``), one ``k x k`` covariance shared by the three axes
-  (``Phi`` is block-diagonal), started at ``P_0 = I / lam``; then the FC observer.
+  (``Phi`` is block-diagonal), started at ``P_0 = I / lam``, theta projected onto
+  ``||theta|| <= theta_max``; then the FC observer.
   ``meta-ls-window`` is the naive per-step ridge solve over the last ``n_c`` samples (the
   authors' variant, REFERENCE.md 8.4), kept for comparison.
 - ``vanilla-nn``: the DO on top of a fixed learned model ``d_model = drag_model(x_meas)``.
@@ -50,154 +65,40 @@ axis-major):
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import casadi as ca
-import numpy as np
 
 from metacal import MetacalError
-from metacal.symbolic import dmeas, window
-from metacal.symbolic import rotations as rot
+from metacal.symbolic import registry, window
+from metacal.symbolic.builder import D_MAX, NY, STATE_TAIL, Builder, EstimatorSpec, Y
 from metacal.symbolic.params import QuadParams
-from metacal.symbolic.quadrotor import GRAVITY_W
+from metacal.symbolic.quadrotor import thrust_acceleration
+from metacal.symbolic.representation import blockdiag_phi
 
-NY = 16
-Y = {"p": slice(0, 3), "v": slice(3, 6), "q": slice(6, 10), "omega": slice(10, 13),
-     "accel": slice(13, 16)}
-TRACKS = ("imu", "velocity", "ideal")
-VELOCITY_DMEAS_CUTOFF = 20.0   # rad/s
-D_MAX = 100.0                  # m/s^2: every estimate and observer state is clipped to this
-
-
-@dataclass(frozen=True)
-class EstimatorSpec:
-    """What a built estimator needs from the caller: sizes, param layout, the Function."""
-
-    name: str
-    step: ca.Function
-    n_state: int
-    param_names: tuple          # names of the param blocks, in order
-    param_sizes: tuple
-    x0: np.ndarray              # (n_state,) initial state
-    state_slices: dict = None   # block name -> slice of the state vector
-
-
-class _Builder:
-    """Collects state blocks and builds the step Function with the hold/initialize logic."""
-
-    def __init__(self, name: str, params: QuadParams, dt: float, track: str):
-        if track not in TRACKS:
-            raise MetacalError(f"unknown sensing track {track!r}")
-        if not dt > 0:
-            raise MetacalError(f"estimator dt must be positive, got {dt}")
-        self.name, self.params, self.dt, self.track = name, params, dt, track
-        self.y = ca.SX.sym("y", NY)
-        self.u_prev = ca.SX.sym("u_prev", 4)
-        self.thrust = ca.sum1(self.u_prev)       # X mixer: collective thrust = sum of rotors
-        self.states, self.names, self.next, self.init_vals = [], [], [], []
-        self.pblocks = []
-        self.init = ca.SX.sym("initialized")  # 0 at the first valid sample, then 1
-
-    def state(self, name: str, n: int, init_value):
-        """A state block; ``init_value`` (expression of y) is its value at the first sample."""
-        s = ca.SX.sym(name, n)
-        self.states.append(s)
-        self.names.append(name)
-        self.init_vals.append(init_value)
-        return s
-
-    def set_next(self, s, value):
-        self.next.append((s, value))
-
-    def param(self, name: str, n: int):
-        p = ca.SX.sym(name, n)
-        self.pblocks.append((name, p))
-        return p
-
-    def sig(self, key: str):
-        return self.y[Y[key]]
-
-    def a_nominal(self, q):
-        """``g + (T/m) R(q) e3`` with the last applied thrust, m/s^2 world."""
-        return ca.DM(GRAVITY_W) + rot.rotate(q, ca.vertcat(0, 0, self.thrust / self.params.mass))
-
-    def d_meas(self):
-        """The disturbance measurement of this track (see module docstring)."""
-        if self.track in ("imu", "ideal"):
-            return dmeas.from_imu(self.sig("q"), self.sig("accel"), self.thrust, self.params.mass)
-        v_prev = self.state("dm_v_prev", 3, self.sig("v"))
-        q_prev = self.state("dm_q_prev", 4, self.sig("q"))
-        filt = self.state("dm_filt", 3, ca.DM.zeros(3))
-        raw = dmeas.from_velocity(v_prev, self.sig("v"), q_prev, self.thrust, self.params.mass,
-                                  self.dt)
-        alpha = 1 - np.exp(-VELOCITY_DMEAS_CUTOFF * self.dt)
-        # no velocity difference exists at the first sample: the filter starts at 0
-        filt_next = filt + alpha * self.init * (raw - filt)
-        self.set_next(v_prev, self.sig("v"))
-        self.set_next(q_prev, self.sig("q"))
-        self.set_next(filt, filt_next)
-        return filt_next
-
-    def build(self, d_hat) -> EstimatorSpec:
-        d_last = ca.SX.sym("d_last", 3)
-        valid = ca.SX.sym("valid")
-        state = ca.vertcat(*self.states, d_last, self.init)
-        nexts = dict((id(s), v) for s, v in self.next)
-        missing = [s for s in self.states if id(s) not in nexts]
-        if missing:
-            raise RuntimeError(f"state blocks without update: {[str(m) for m in missing]}")
-        d_hat = ca.fmin(ca.fmax(d_hat, -D_MAX), D_MAX)
-        core_next = ca.vertcat(*[nexts[id(s)] for s in self.states], d_hat, 1)
-        # On the first valid sample the state blocks take their init values, then update.
-        first = 1 - self.init
-        init_vals = ca.vertcat(*[ca.DM(v) if isinstance(v, np.ndarray) else v
-                                 for v in self.init_vals]) if self.states else ca.SX(0, 1)
-        if self.states:
-            start = ca.vertcat(*self.states)
-            s_init = ca.if_else(first, init_vals, start)
-            core_next, d_hat = ca.substitute([core_next, d_hat], [start], [s_init])
-        held = ca.vertcat(*self.states, d_last, self.init)
-        state_next = ca.if_else(valid, core_next, held)
-        d_out = ca.if_else(valid, d_hat, d_last)
-        pvec = ca.vertcat(*[p for _, p in self.pblocks]) if self.pblocks else ca.SX.sym("params", 0)
-        fn = ca.Function(self.name.replace("-", "_") + "_step",
-                         [state, self.y, self.u_prev, pvec, valid],
-                         [state_next, d_out], ["state", "y", "u_prev", "params", "valid"],
-                         ["state_next", "d_hat"])
-        n_state = state.shape[0]
-        x0 = np.zeros(n_state)
-        slices, off = {}, 0
-        for name, s in zip([*self.names, "d_last", "initialized"],
-                           [*self.states, d_last, self.init]):
-            slices[name] = slice(off, off + s.shape[0])
-            off += s.shape[0]
-        return EstimatorSpec(self.name, fn, n_state, tuple(n for n, _ in self.pblocks),
-                             tuple(p.shape[0] for _, p in self.pblocks), x0, slices)
-
+__all__ = ["D_MAX", "ESTIMATOR_NAMES", "NEEDS_MODEL", "NY", "STATE_TAIL", "Y", "EstimatorSpec",
+           "build_estimator_step", "ridge_window"]
 
 def _clip(x, lim=D_MAX):
     return ca.fmin(ca.fmax(x, -lim), lim)
 
 
-def _observer(b: _Builder, d_model, d_model_prev=None, form: str = "accelerometer"):
+def _observer(b: Builder, d_model, d_model_prev=None, form: str = "accelerometer"):
     """FC observer on top of ``d_model`` (zero for the DO). Returns d_hat_k."""
-    K = ca.reshape(b.param("K", 9), 3, 3)
+    K = ca.reshape(b.param("K"), 3, 3)
     if form == "auxiliary":
         if b.track != "velocity":
             raise MetacalError("the auxiliary-variable form is for the velocity track")
-        xi = b.state("xi", 3, -ca.mtimes(K, b.sig("v")) / b.dt)
-        v_prev = b.state("fc_v_prev", 3, b.sig("v"))
-        q_prev = b.state("fc_q_prev", 4, b.sig("q"))
-        dm_prev = b.state("fc_dmodel_prev", 3, d_model)
+        v, v_prev, q_prev = b.sig("v"), b.prev("v"), b.prev("q")
+        dm_prev = b.state("fc_dmodel_prev", 3, d_model, d_model)
+        # after a gap xi restarts so that w = d_hat - d_model continues from the last estimate
+        xi = b.state("xi", 3, -ca.mtimes(K, v) / b.dt,
+                     b.d_last - dm_prev - ca.mtimes(K, v) / b.dt)
         # u_prev is the thrust applied over [t_{k-1}, t_k): a_nom_{k-1} uses it with R_{k-1}
-        xi_k = xi - b.init * ca.mtimes(K, xi + dm_prev + ca.mtimes(K, v_prev) / b.dt
-                                       + b.a_nominal(q_prev))
+        xi_k = xi - b.has_prev * ca.mtimes(K, xi + dm_prev + ca.mtimes(K, v_prev) / b.dt
+                                           + b.a_nominal(q_prev, v_prev))
         xi_k = _clip(xi_k, 1e6)
         b.set_next(xi, xi_k)
-        b.set_next(v_prev, b.sig("v"))
-        b.set_next(q_prev, b.sig("q"))
         b.set_next(dm_prev, d_model)
-        return d_model + ca.mtimes(K, b.sig("v")) / b.dt + xi_k
+        return d_model + ca.mtimes(K, v) / b.dt + xi_k
     dm = b.d_meas()
     w = b.state("w", 3, ca.DM.zeros(3))
     w_k = _clip(w + ca.mtimes(K, dm - d_model - w))
@@ -205,12 +106,12 @@ def _observer(b: _Builder, d_model, d_model_prev=None, form: str = "acceleromete
     return d_model + w_k
 
 
-def _phi_window(b: _Builder, rep):
+def _phi_window(b: Builder, rep):
     """Push the newest representation sample into the z window; return phi(z_k) (k,)."""
     parts = []
     for name in rep.signals:
         if name == "thrust_acc":
-            parts.append(dmeas.thrust_acceleration(b.sig("q"), b.thrust, b.params.mass))
+            parts.append(thrust_acceleration(b.sig("q"), b.thrust, b.params.mass))
         elif name in Y:
             parts.append(b.sig(name))
         else:
@@ -218,24 +119,24 @@ def _phi_window(b: _Builder, rep):
                                f"available: {', '.join([*Y, 'thrust_acc'])}")
     s_k = ca.vertcat(*parts)
     L = rep.history + 1
-    z = b.state("z", s_k.shape[0] * L, window.fill(s_k, L))
+    z = b.state("z", s_k.shape[0] * L, window.fill(s_k, L), window.fill(s_k, L))
     z_k = window.push(z, s_k)
     b.set_next(z, z_k)
     return rep.phi(z_k)
 
 
-def _Phi(phi):
-    """(3, 3k) block-diagonal ``blockdiag(phi^T, phi^T, phi^T)``."""
-    return ca.diagcat(phi.T, phi.T, phi.T)
+def _project(theta, theta_max):
+    """Scale ``theta`` onto the ball ``||theta|| <= theta_max``."""
+    return theta * ca.fmin(1, theta_max / (ca.norm_2(theta) + 1e-12))
 
 
-def _cl_theta(b: _Builder, rep, phi, dm):
+def _cl_theta(b: Builder, rep, phi, dm):
     """Concurrent-learning update; returns theta_k (3k,)."""
     k = rep.k
     n_c = b.n_c
-    P = b.param("P", 3 * k)
-    sigma = b.param("leakage", 1)
-    theta_max = b.param("theta_max", 1)
+    P = b.param("P")
+    sigma = b.param("leakage")
+    theta_max = b.param("theta_max")
     buf = b.state("cl_buffer", (k + 3) * n_c, ca.DM.zeros((k + 3) * n_c))
     count = b.state("cl_count", 1, ca.DM.zeros(1))
     theta = b.state("theta", 3 * k, ca.DM.zeros(3 * k))
@@ -248,21 +149,21 @@ def _cl_theta(b: _Builder, rep, phi, dm):
     Theta = ca.reshape(theta, k, 3)
     resid = (D_s - ca.mtimes(Phi_s, Theta)) * ca.repmat(mask, 1, 3)
     grad = ca.reshape(ca.mtimes(Phi_s.T, resid), 3 * k, 1)
-    theta_new = theta + b.dt * (P * grad - sigma * theta)
-    nrm = ca.norm_2(theta_new)
-    theta_new = theta_new * ca.fmin(1, theta_max / (nrm + 1e-12))
+    theta_new = _project(theta + b.dt * (P * grad - sigma * theta), theta_max)
     b.set_next(buf, buf_k)
     b.set_next(count, count_k)
     b.set_next(theta, theta_new)
     return theta_new
 
 
-def _rls_theta(b: _Builder, rep, phi, dm):
-    """Recursive ridge least squares with forgetting and bounded covariance trace."""
+def _rls_theta(b: Builder, rep, phi, dm):
+    """Recursive ridge least squares with forgetting, bounded covariance trace and theta
+    projected onto ``||theta|| <= theta_max`` (as the concurrent-learning law)."""
     k = rep.k
-    lam = b.param("lam", 1)
-    forget = b.param("forgetting", 1)
-    p_max = b.param("p_max", 1)
+    lam = b.param("lam")
+    forget = b.param("forgetting")
+    p_max = b.param("p_max")
+    theta_max = b.param("theta_max")
     theta = b.state("theta", 3 * k, ca.DM.zeros(3 * k))
     Pc = b.state("rls_cov", k * k, ca.DM.zeros(k * k))
     Pm = ca.reshape(Pc, k, k)
@@ -275,25 +176,23 @@ def _rls_theta(b: _Builder, rep, phi, dm):
     P_new = 0.5 * (P_new + P_new.T)
     tr = ca.trace(P_new)
     P_new = P_new * ca.fmin(1, p_max / tr)
-    b.set_next(theta, ca.reshape(Theta_new, 3 * k, 1))
+    theta_new = _project(ca.reshape(Theta_new, 3 * k, 1), theta_max)
+    b.set_next(theta, theta_new)
     b.set_next(Pc, ca.reshape(P_new, k * k, 1))
-    return ca.reshape(Theta_new, 3 * k, 1)
+    return theta_new
 
 
 def ridge_window(Phi_s, D_s, lam):
-    """Batch ridge per axis over samples: argmin ||Phi_s Theta - D_s||^2 + lam ||Theta||^2.
-    Phi_s (n, k), D_s (n, 3) -> Theta (k, 3). Works on CasADi and numpy."""
-    if isinstance(Phi_s, ca.SX | ca.MX | ca.DM):
-        k = Phi_s.shape[1]
-        return ca.solve(ca.mtimes(Phi_s.T, Phi_s) + lam * ca.DM.eye(k), ca.mtimes(Phi_s.T, D_s))
-    k = Phi_s.shape[-1]
-    G = np.swapaxes(Phi_s, -1, -2) @ Phi_s + lam * np.eye(k)
-    return np.linalg.solve(G, np.swapaxes(Phi_s, -1, -2) @ D_s)
+    """Batch ridge per axis over the buffer: argmin ||Phi_s Theta - D_s||^2 + lam ||Theta||^2
+    (CasADi). Phi_s (n, k), D_s (n, 3) -> Theta (k, 3). The numpy twin used offline is
+    :func:`metacal.training.dataset.ridge_theta` (same shared Gram matrix)."""
+    k = Phi_s.shape[1]
+    return ca.solve(ca.mtimes(Phi_s.T, Phi_s) + lam * ca.DM.eye(k), ca.mtimes(Phi_s.T, D_s))
 
 
-def _window_ls_theta(b: _Builder, rep, phi, dm):
+def _window_ls_theta(b: Builder, rep, phi, dm):
     k, n_c = rep.k, b.n_c
-    lam = b.param("lam", 1)
+    lam = b.param("lam")
     buf = b.state("ls_buffer", (k + 3) * n_c, ca.DM.zeros((k + 3) * n_c))
     buf_k = window.push(buf, ca.vertcat(phi, dm))
     samples = ca.reshape(buf_k, k + 3, n_c)
@@ -302,9 +201,10 @@ def _window_ls_theta(b: _Builder, rep, phi, dm):
     return ca.reshape(Theta, 3 * k, 1)
 
 
-ESTIMATOR_NAMES = ("none", "hold", "mean-n", "do", "l1", "vanilla-nn", "meta-adapt",
-                   "meta-adapt-fc", "meta-ls-fc", "meta-ls-window")
-NEEDS_MODEL = ("meta-adapt", "meta-adapt-fc", "meta-ls-fc", "meta-ls-window")
+ESTIMATOR_NAMES = registry.NAMES
+"""Every estimator name (:data:`metacal.symbolic.registry.NAMES`)."""
+NEEDS_MODEL = tuple(n for n in registry.NAMES if registry.needs(n, registry.REPRESENTATION))
+"""The estimators that need a learned representation (from the registry)."""
 
 
 def build_estimator_step(name: str, params: QuadParams, dt: float, track: str, *,
@@ -317,18 +217,18 @@ def build_estimator_step(name: str, params: QuadParams, dt: float, track: str, *
     drag_model: casadi Function x (13,) -> (3,) for ``vanilla-nn``; n_c: buffer length;
     form: "auxiliary" (velocity track, paper eq. 10) or "accelerometer" for the observers.
     """
-    if name not in ESTIMATOR_NAMES:
-        raise MetacalError(f"unknown estimator {name!r}; choose from {', '.join(ESTIMATOR_NAMES)}")
-    if name in NEEDS_MODEL and representation is None:
+    entry = registry.info(name)
+    if entry.needs == registry.REPRESENTATION and representation is None:
         raise MetacalError(f"estimator {name!r} needs a representation (--model DIR)")
-    if name == "vanilla-nn" and drag_model is None:
-        raise MetacalError("estimator 'vanilla-nn' needs a learned drag model")
+    if entry.needs == registry.DRAG_MODEL and drag_model is None:
+        raise MetacalError(f"estimator {name!r} needs a learned drag model (--drag-model DIR)")
     if int(n_c) != n_c or n_c < 1:
         raise MetacalError(f"n_c must be a positive integer, got {n_c}")
     form = form or ("auxiliary" if track == "velocity" else "accelerometer")
     if form not in ("auxiliary", "accelerometer"):
         raise MetacalError(f"unknown observer form {form!r}")
-    b = _Builder(name, params, dt, track)
+    b = Builder(name, params, dt, track,
+                 representation.k if entry.needs == registry.REPRESENTATION else None)
     b.n_c = int(n_c)
     zero = ca.DM.zeros(3)
     if name == "none":
@@ -350,22 +250,22 @@ def build_estimator_step(name: str, params: QuadParams, dt: float, track: str, *
         x_meas = ca.vertcat(b.sig("p"), b.sig("v"), b.sig("q"), b.sig("omega"))
         return b.build(_observer(b, drag_model(x_meas), form=form))
     if name == "l1":
-        a_s = b.param("a_s", 1)
-        alpha = b.param("lowpass_alpha", 1)
-        v = b.sig("v")
-        v_hat = b.state("l1_v_hat", 3, v)
+        b.innovation_from = "velocity"          # the L1 law uses the velocity only
+        a_s = b.param("a_s")
+        alpha = b.param("lowpass_alpha")
+        v, v_prev, q_prev = b.sig("v"), b.prev("v"), b.prev("q")
+        v_hat = b.state("l1_v_hat", 3, v, v)
         sig = b.state("l1_sigma", 3, ca.DM.zeros(3))
         d_lp = b.state("l1_d", 3, ca.DM.zeros(3))
-        q_prev = b.state("l1_q_prev", 4, b.sig("q"))
-        v_prev = b.state("l1_v_prev", 3, v)
         # predictor over the last interval with the input then applied
-        v_hat_k = v_hat + b.init * dt * (b.a_nominal(q_prev) + sig + a_s * (v_hat - v_prev))
+        v_hat_k = v_hat + b.has_prev * dt * (b.a_nominal(q_prev, v_prev) + sig
+                                             + a_s * (v_hat - v_prev))
         e = v_hat_k - v
         ea = ca.exp(a_s * dt)
-        sig_k = _clip(-a_s * ea / (ea - 1) * e)
-        d_k = _clip(d_lp + alpha * (sig_k - d_lp))
-        for s, val in ((v_hat, v_hat_k), (sig, sig_k), (d_lp, d_k), (q_prev, b.sig("q")),
-                       (v_prev, v)):
+        # no prediction error exists at the first sample or after a gap: sigma and d hold
+        sig_k = ca.if_else(b.has_prev, _clip(-a_s * ea / (ea - 1) * e), sig)
+        d_k = ca.if_else(b.has_prev, _clip(d_lp + alpha * (sig_k - d_lp)), d_lp)
+        for s, val in ((v_hat, v_hat_k), (sig, sig_k), (d_lp, d_k)):
             b.set_next(s, val)
         return b.build(d_k)
     # meta-* estimators
@@ -373,12 +273,12 @@ def build_estimator_step(name: str, params: QuadParams, dt: float, track: str, *
     if name in ("meta-adapt", "meta-adapt-fc"):
         dm = b.d_meas()
         theta = _cl_theta(b, representation, phi, dm)
-        d_model = ca.mtimes(_Phi(phi), theta)
+        d_model = ca.mtimes(blockdiag_phi(phi), theta)
         if name == "meta-adapt":
             return b.build(d_model)
         return b.build(_observer(b, d_model, form="accelerometer" if track != "velocity"
                                  else form))
     dm = b.d_meas()
     theta = (_rls_theta if name == "meta-ls-fc" else _window_ls_theta)(b, representation, phi, dm)
-    d_model = ca.mtimes(_Phi(phi), theta)
+    d_model = ca.mtimes(blockdiag_phi(phi), theta)
     return b.build(_observer(b, d_model, form="accelerometer" if track != "velocity" else form))

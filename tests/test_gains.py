@@ -12,8 +12,33 @@ def test_defaults_match_schema():
     assert np.array_equal(g.observer.L, np.diag([4.0, 4.0, 4.0]))
     assert g.observer.discretization == "euler"
     assert (g.adaptive.P, g.adaptive.n_c, g.adaptive.leakage) == (1.0, 10, 0.0)
-    assert (g.adaptive.theta_max, g.adaptive.gamma_track) == (50.0, 0.0)
+    assert g.adaptive.theta_max == 50.0
     assert (g.l1.a_s, g.l1.cutoff, g.ls.lam, g.ls.forgetting) == (-2.0, 5.0, 0.01, 0.98)
+    assert g.ls.cov_bound == 10.0
+
+
+def test_shipped_example_file_equals_the_defaults():
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "gains_default.toml"
+    assert Gains.load_toml(path) == DEFAULT_GAINS
+
+
+def test_gamma_track_is_refused_with_a_clear_message(tmp_path):
+    path = tmp_path / "g.toml"
+    path.write_text("[adaptive]\ngamma_track = 0.0\n")
+    with pytest.raises(MetacalError, match="gamma_track is not a gain.*remove the key"):
+        Gains.load_toml(path)
+
+
+def test_with_values_sets_the_named_gains():
+    g = DEFAULT_GAINS.with_values(L=8, P=3.0, n_c=5, a_s=-4, lam=0.1, cov_bound=20.0)
+    assert np.array_equal(g.observer.L, np.diag([8.0] * 3))
+    assert (g.adaptive.P, g.adaptive.n_c, g.l1.a_s, g.ls.lam, g.ls.cov_bound) == (
+        3.0, 5, -4.0, 0.1, 20.0)
+    assert g.l1.cutoff == DEFAULT_GAINS.l1.cutoff and g.dt == DEFAULT_GAINS.dt
+    with pytest.raises(MetacalError, match="unknown gain 'Q'"):
+        DEFAULT_GAINS.with_values(Q=1.0)
 
 
 def test_toml_round_trip(tmp_path):
@@ -40,6 +65,8 @@ def test_missing_sections_take_defaults(tmp_path):
     ("[observer]\nL = [1.0, 2.0]", "observer.L"),
     ("[observer]\nL = [1.0, -2.0, 3.0]", "positive"),
     ("[observer]\ndiscretization = 'rk4'", "discretization"),
+    ("[observer]\nL = [[-4.0, 0.0, 0.0], [0.0, -4.0, 0.0], [0.0, 0.0, -4.0]]", "positive real"),
+    ("[observer]\nL = [[0.0, 4.0, 0.0], [-4.0, 0.0, 0.0], [0.0, 0.0, 4.0]]", "positive real"),
     ("[observer]\ngain = 2.0", "unknown key"),
     ("[adaptive]\nn_c = 0", "n_c"),
     ("[adaptive]\nP = [1.0, 2.0]", "3k"),
@@ -79,3 +106,71 @@ def test_P_matrix():
     assert np.array_equal(AdaptiveGains(P=[1, 2, 3]).P_matrix(3), np.diag([1, 2, 3]))
     with pytest.raises(MetacalError):
         AdaptiveGains(P=[1, 2, 3]).P_matrix(9)
+
+
+def test_gains_dt_must_match_the_loop_period():
+    from metacal.symbolic.gains import check_period
+
+    check_period(DEFAULT_GAINS, 0.02)
+    with pytest.raises(MetacalError, match=r"dt = 0.01 s differs from the loop period 0.02 s"):
+        check_period(DEFAULT_GAINS.replace(dt=0.01), 0.02)
+
+
+def test_rederive_at_another_period_reruns_the_certificate():
+    from metacal.symbolic.gains import rederive_at_period
+
+    r = rederive_at_period(DEFAULT_GAINS, 0.01)
+    assert r.gains.dt == 0.01 and r.gains.observer == DEFAULT_GAINS.observer and r.changed
+    assert "re-derived from dt = 0.02 s" in r.message and r.certificate.certified
+    # K = h L: contraction of I - K is 1 - 0.01 * 4 per step
+    assert r.certificate.contraction == pytest.approx(0.96, abs=1e-3)
+    assert not rederive_at_period(DEFAULT_GAINS, 0.02).changed
+    fast = DEFAULT_GAINS.replace(observer=ObserverGains(L=[60.0] * 3))   # h L = 1.2 at 0.02
+    rederive_at_period(fast, 0.01)
+    with pytest.raises(MetacalError, match="not certified"):
+        rederive_at_period(fast.replace(dt=0.01), 0.04)   # h L = 2.4: not a contraction
+    # concurrent learning: h P n_c k = 0.04 * 1 * 10 * 4 = 1.6 < 2, at 0.06 s: 2.4
+    rederive_at_period(DEFAULT_GAINS, 0.04, method="meta-adapt", k=4)
+    with pytest.raises(MetacalError, match="concurrent learning"):
+        rederive_at_period(DEFAULT_GAINS, 0.06, method="meta-adapt", k=4)
+
+
+@pytest.mark.parametrize("cmd", [
+    ["simulate", "--scenario", "hover", "--estimator", "do", "--duration", "0.1"],
+    ["codegen", "--estimator", "do"],
+])
+def test_cli_refuses_gains_at_another_period(cmd, tmp_path):
+    import subprocess
+    import sys
+
+    g = tmp_path / "g.toml"
+    g.write_text("dt = 0.01\n")
+    res = subprocess.run([sys.executable, "-m", "metacal", *cmd, "--gains", str(g),
+                          "--out", str(tmp_path / "out")], capture_output=True, text=True)
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "dt = 0.01 s" in lines[0] and "0.02 s" in lines[0], res.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_runner_refuses_an_estimator_built_for_another_period():
+    from metacal.mpc.dfbc import DFBC
+    from metacal.sim import scenarios
+    from metacal.sim.runner import RunConfig, run_closed_loop
+    from metacal.symbolic.estimators import Estimator
+    from metacal.symbolic.params import preset
+
+    P = preset("paper")
+    sc = scenarios.build_scenario("hover", P, "none")
+    cfg = RunConfig(duration=0.1)
+    est = Estimator("do", P, DEFAULT_GAINS.replace(dt=0.01), "imu")
+    with pytest.raises(MetacalError, match="differs from the loop period"):
+        run_closed_loop(P, sc.trajectory, DFBC(P, cfg.dt_inner), est, x0=sc.x0, config=cfg)
+
+
+def test_verify_certifies_the_controller_gains_and_refuses_nan(capsys):
+    from metacal.cli import main as cli_main
+
+    assert cli_main(["verify", "--kp", "nan", "nan", "nan", "--no-adaptive"]) == 2
+    assert "DFBC gain kp must be finite" in capsys.readouterr().err
+

@@ -15,12 +15,11 @@ import numpy as np
 
 from metacal import MetacalError
 from metacal.bench import tuning
+from metacal.symbolic import registry
 from metacal.symbolic.estimators import Estimator
 from metacal.symbolic.gains import DEFAULT_GAINS, Gains
 
-METHODS = ("none", "hold", "mean-n", "do", "vanilla-nn", "l1", "meta-adapt", "meta-adapt-fc",
-           "meta-ls-fc")
-NEEDS_REPRESENTATION = ("meta-adapt", "meta-adapt-fc", "meta-ls-fc", "meta-ls-window")
+METHODS = registry.BENCHMARK_METHODS
 TUNING_SEED0 = 10_000
 GAINS_SOURCES = ("tuned", "paper")
 UNAVAILABLE = "model not available"
@@ -34,14 +33,11 @@ def summary(values) -> dict:
     return {"mean": float(np.mean(v)), "std": float(np.std(v, ddof=1)) if v.size > 1 else 0.0}
 
 
-def _repo_models_dir() -> Path:
-    return Path(__file__).resolve().parents[2] / "models"
-
-
 @dataclass
 class Models:
     """The learned artifacts the model-based methods need, loaded once; ``errors`` says why a
-    model is missing (the methods that need it are then reported as not available)."""
+    model is missing or unreadable (the methods that need it are then reported as not
+    available by the library functions, and refused by the commands: :meth:`require`)."""
 
     params: object = None
     representation: object = None
@@ -52,41 +48,46 @@ class Models:
 
     @staticmethod
     def load(params, model_dir=None, drag_dir=None) -> Models:
+        """Load the representation ``model_dir`` and the drag model ``drag_dir`` (defaults:
+        the shipped models); a missing or corrupt artifact is recorded in ``errors``."""
+        from metacal.symbolic import representation as rp
+
         m = Models(params)
-        try:
-            from metacal.symbolic import representation as rp
-        except ImportError as exc:   # the representation module has not landed
-            m.errors = {"representation": str(exc), "drag": str(exc)}
-            return m
-        default_model = getattr(rp, "default_model_dir", lambda: _repo_models_dir() / "default")
-        default_drag = getattr(rp, "default_drag_dir", lambda: _repo_models_dir() / "drag")
-        md = Path(model_dir) if model_dir else Path(default_model())
-        dd = Path(drag_dir) if drag_dir else Path(default_drag())
+        md = Path(model_dir) if model_dir else Path(rp.default_model_dir())
+        dd = Path(drag_dir) if drag_dir else Path(rp.default_drag_dir())
         m.model_dir, m.drag_dir = str(md), str(dd)
         try:
             m.representation = rp.load_representation(md)
         except (MetacalError, OSError) as exc:
             m.errors["representation"] = f"{md}: {exc}"
         try:
-            fn = rp.load_drag_model(dd)
-            m.drag_model = getattr(fn, "fn", fn)
+            m.drag_model = rp.load_drag_model(dd)
         except (MetacalError, OSError) as exc:
             m.errors["drag"] = f"{dd}: {exc}"
         return m
 
+    def require(self, methods) -> None:
+        """Refuse (:class:`MetacalError`, one line naming them) methods that cannot run."""
+        bad = [(m, self.missing(m)) for m in methods if self.missing(m)]
+        if bad:
+            names = ", ".join(m for m, _ in bad)
+            raise MetacalError(f"cannot run {names}: {bad[0][1]} (give --model / --drag-model, "
+                               f"or leave the method out with --methods)")
+
     def missing(self, method: str) -> str | None:
         """Why ``method`` cannot run (None when it can)."""
-        if method in NEEDS_REPRESENTATION and self.representation is None:
+        if registry.needs(method, registry.REPRESENTATION) and self.representation is None:
             return self.errors.get("representation", UNAVAILABLE)
-        if method == "vanilla-nn" and self.drag_model is None:
+        if registry.needs(method, registry.DRAG_MODEL) and self.drag_model is None:
             return self.errors.get("drag", UNAVAILABLE)
         return None
 
     def make_estimator(self, method: str, gains: Gains, track: str) -> Estimator:
+        need = registry.info(method).needs
         return Estimator(method, self.params, gains, track,
-                         representation=self.representation if method in NEEDS_REPRESENTATION
-                         else None,
-                         drag_model=self.drag_model if method == "vanilla-nn" else None)
+                         representation=self.representation
+                         if need == registry.REPRESENTATION else None,
+                         drag_model=self.drag_model if need == registry.DRAG_MODEL else None)
 
     def describe(self) -> dict:
         rep = self.representation
@@ -118,6 +119,19 @@ def select_gains(method: str, models: Models, track: str, run_batch, *, source: 
                       "tuning": res.to_dict()}
 
 
+def method_setup(method: str, models: Models, track: str, runner, *, source: str,
+                 scenario: str, seeds, grid: str, log=print) -> tuple | None:
+    """The start of one method's benchmark: ``None`` when it cannot run (logged; the caller
+    records :data:`UNAVAILABLE` with ``models.missing(method)``), else
+    ``(gains, record, estimator)`` with the tuned or paper gains (:func:`select_gains`)."""
+    if models.missing(method):
+        log(f"  {method:14s} {UNAVAILABLE}")
+        return None
+    gains, record = select_gains(method, models, track, runner, source=source,
+                                 scenario=scenario, seeds=seeds, grid=grid, log=log)
+    return gains, record, models.make_estimator(method, gains, track)
+
+
 def save_gains(out: Path, method: str, gains: Gains) -> str:
     path = out / "gains" / f"{method}.toml"
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -125,16 +139,35 @@ def save_gains(out: Path, method: str, gains: Gains) -> str:
     return str(path.relative_to(out))
 
 
+def cli_setup(args) -> tuple:
+    """``(params, models, methods)`` of a benchmark command: the vehicle, the learned models
+    (``--model``, ``--drag-model``) and the methods (``--methods``), every method able to run
+    (:meth:`Models.require`)."""
+    from metacal.cli.common import load_vehicle
+
+    params = load_vehicle(args.vehicle)
+    methods = parse_methods(args.methods)
+    models = Models.load(params, args.model, args.drag_model)
+    models.require(methods)
+    return params, models, methods
+
+
+def cli_finish(markdown: str, out: Path, res: dict) -> int:
+    """Print a benchmark's table and where it went; exit code 0."""
+    print()
+    print(markdown)
+    print(f"-> {out} ({res['wall_time_s']:.1f} s)")
+    return 0
+
+
 def parse_methods(text: str | None) -> tuple:
     if not text:
         return METHODS
     names = tuple(s.strip() for s in text.split(",") if s.strip())
-    from metacal.symbolic.observers import ESTIMATOR_NAMES
-
-    bad = [n for n in names if n not in ESTIMATOR_NAMES]
+    bad = [n for n in names if n not in registry.NAMES]
     if bad:
         raise MetacalError(f"unknown method(s) {', '.join(bad)}; choose from "
-                           f"{', '.join(ESTIMATOR_NAMES)}")
+                           f"{', '.join(registry.NAMES)}")
     return names
 
 

@@ -124,18 +124,15 @@ def run_push(params, *, force_file=None, force_dt=0.02, seeds=10, tuning_seeds=2
         f"gains {gains_source}")
     d_true0 = None
     for method in methods:
-        why = models.missing(method)
-        if why:
-            results[method] = {"estimation_rmse": {"mean": None, "std": None}, "lag_s": None,
-                               "status": common.UNAVAILABLE, "reason": why}
-            log(f"  {method:14s} {common.UNAVAILABLE}")
-            continue
         t0 = time.perf_counter()
-        gains, record = common.select_gains(
-            method, models, sensing, runner, source=gains_source, scenario="push",
-            seeds=tune_seeds, grid=grid, log=log)
+        setup = common.method_setup(method, models, sensing, runner, source=gains_source,
+                                    scenario="push", seeds=tune_seeds, grid=grid, log=log)
+        if setup is None:
+            results[method] = {"estimation_rmse": {"mean": None, "std": None}, "lag_s": None,
+                               "status": common.UNAVAILABLE, "reason": models.missing(method)}
+            continue
+        gains, record, est = setup
         tuning_record[method] = record
-        est = models.make_estimator(method, gains, sensing)
         lg = runner(est, [gains] * seeds, eval_seeds, synthetic=recorded is None)
         e = lg["d_hat"] - lg["d_true"]
         per_seed = metrics.rmse(e)
@@ -187,15 +184,10 @@ def run_push(params, *, force_file=None, force_dt=0.02, seeds=10, tuning_seeds=2
 
 def run(args) -> int:
     from metacal.bench import report
-    from metacal.cli.common import load_vehicle
 
-    params = load_vehicle(args.vehicle)
-    models = common.Models.load(params, args.model, args.drag_model)
+    params, models, methods = common.cli_setup(args)
     res = run_push(params, force_file=args.force, force_dt=args.dt, seeds=args.seeds,
                    tuning_seeds=args.tuning_seeds, duration=args.duration, sensing=args.sensing,
-                   gains_source=args.gains_source, grid=args.grid,
-                   methods=common.parse_methods(args.methods), models=models, out=args.out)
-    print()
-    print(report.push_markdown(res))
-    print(f"-> {args.out} ({res['wall_time_s']:.1f} s)")
-    return 0
+                   gains_source=args.gains_source, grid=args.grid, methods=methods,
+                   models=models, out=args.out)
+    return common.cli_finish(report.push_markdown(res), args.out, res)

@@ -143,17 +143,15 @@ def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFA
     log(f"table1: lemniscate, paper mismatch, {sensing} sensing, {controller}, "
         f"{duration:g} s, {seeds} seeds, gains {gains_source}")
     for method in methods:
-        why = models.missing(method)
-        if why:
-            results[method] = dict(EMPTY, status=common.UNAVAILABLE, reason=why)
-            log(f"  {method:14s} {common.UNAVAILABLE}")
-            continue
         t0 = time.perf_counter()
-        gains, record = common.select_gains(
-            method, models, sensing, runner, source=gains_source, scenario="table1",
-            seeds=tune_seeds, grid=grid, log=log)
+        setup = common.method_setup(method, models, sensing, runner, source=gains_source,
+                                    scenario="table1", seeds=tune_seeds, grid=grid, log=log)
+        if setup is None:
+            results[method] = dict(EMPTY, status=common.UNAVAILABLE,
+                                   reason=models.missing(method))
+            continue
+        gains, record, est = setup
         tuning_record[method] = record
-        est = models.make_estimator(method, gains, sensing)
         log_est = runner(est, [gains] * seeds, eval_seeds, feedforward=False,
                          controller=controller)
         row = {"status": "ok", **_metrics_est(log_est)}
@@ -213,16 +211,10 @@ def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFA
 
 def run(args) -> int:
     from metacal.bench import report
-    from metacal.cli.common import load_vehicle
 
-    params = load_vehicle(args.vehicle)
-    models = common.Models.load(params, args.model, args.drag_model)
+    params, models, methods = common.cli_setup(args)
     res = run_table1(params, sensing=args.sensing, seeds=args.seeds,
                      tuning_seeds=args.tuning_seeds, duration=args.duration,
                      controller=args.controller, gains_source=args.gains_source,
-                     grid=args.grid, methods=common.parse_methods(args.methods), models=models,
-                     out=args.out)
-    print()
-    print(report.table1_markdown(res))
-    print(f"-> {args.out} ({res['wall_time_s']:.1f} s)")
-    return 0
+                     grid=args.grid, methods=methods, models=models, out=args.out)
+    return common.cli_finish(report.table1_markdown(res), args.out, res)

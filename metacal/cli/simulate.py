@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from metacal import MetacalError
 from metacal.cli.common import (
     CONTROLLERS,
     PLANTS,
@@ -35,6 +36,8 @@ def add_arguments(p) -> None:
     p.add_argument("--estimator", default="none", help="disturbance estimator (default none)")
     p.add_argument("--model", type=Path, default=None,
                    help="representation artifact dir (default: the shipped model)")
+    p.add_argument("--drag-model", type=Path, default=None,
+                   help="drag-model artifact dir for vanilla-nn (default: the shipped model)")
     p.add_argument("--gains", type=Path, default=None, help="estimator gains TOML")
     p.add_argument("--feedforward", action="store_true", help="feed d_hat to the controller")
     p.add_argument("--sensing", default="imu", choices=TRACKS)
@@ -45,13 +48,31 @@ def add_arguments(p) -> None:
     p.add_argument("--out", type=Path, default=Path("results/simulate"))
 
 
+LOG_BYTES_PER_STEP = 8 * 60     # float64 entries the runner logs per control step (about)
+MAX_LOG_BYTES = 2e9
+
+
+def check_duration(cfg: RunConfig) -> None:
+    """Refuse runs shorter than two loop periods (no metric is defined) or whose log would
+    not fit in memory (:data:`MAX_LOG_BYTES`)."""
+    if cfg.n_steps < 2:
+        raise MetacalError(f"--duration {cfg.duration:g} s is shorter than two loop periods "
+                           f"({2 * cfg.dt:g} s)")
+    need = cfg.n_steps * LOG_BYTES_PER_STEP
+    if need > MAX_LOG_BYTES:
+        raise MetacalError(f"--duration {cfg.duration:g} s needs about {need / 1e9:.3g} GB of "
+                           f"log; at most {MAX_LOG_BYTES / 1e9:g} GB "
+                           f"({MAX_LOG_BYTES / LOG_BYTES_PER_STEP * cfg.dt:.0f} s)")
+
+
 def run(args) -> int:
     params = load_vehicle(args.vehicle)
     sc = scenarios.build_scenario(args.scenario, params, args.mismatch)
     cfg = RunConfig(duration=args.duration or sc.duration, feedforward=args.feedforward)
+    check_duration(cfg)
     controller = build_controller(args.controller, params, cfg, sc.trajectory)
-    estimator = build_estimator(args.estimator, params, args.sensing,
-                                        load_gains(args.gains), args.model)
+    estimator = build_estimator(args.estimator, params, args.sensing, load_gains(args.gains),
+                                args.model, args.drag_model, period=cfg.dt)
     plant = None  # the CasADi batch plant (runner default)
     if args.plant == "mujoco":
         from metacal.sim.mujoco_plant import MujocoPlant  # the only module that imports mujoco
@@ -78,7 +99,12 @@ def run(args) -> int:
                    "seed": args.seed, "duration": cfg.duration, "dt": cfg.dt,
                    "inner_substeps": cfg.inner_substeps, "vehicle": params.to_dict()},
     }
+    if hasattr(controller, "rejected"):
+        result["controller_rejected_steps"] = int(controller.rejected[0])
     if args.estimator != "none":
+        result["estimator_samples_rejected"] = {"missing": int(estimator.missing[0]),
+                                                "invalid": int(estimator.invalid[0]),
+                                                "gated": int(estimator.gated[0])}
         e_est = fl["d_hat"] - fl["d_true"]
         result["estimation_rmse"] = float(metrics.rmse(e_est))
         result["estimation_rmse_paper"] = float(

@@ -15,6 +15,7 @@ precomputed per rollout on a time grid) and :class:`SumForce`.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,20 +27,41 @@ from metacal.symbolic.params import GRAVITY, QuadParams
 
 @dataclass(frozen=True)
 class PlantMismatch:
-    """True plant parameters per rollout: mass (B,) kg, inertia (B,3) kg m^2, drag (B,3) 1/s."""
+    """True plant parameters per rollout: mass (B,) kg, inertia (B,3) kg m^2, drag (B,3) 1/s,
+    and the rotor time constant ``motor_tau`` (B,) s of the first-order motor lag
+    ``dT_i/dt = (T_cmd_i - T_i) / motor_tau`` (``None`` or 0: rotors follow the command
+    instantly, the default, so runs without it are unchanged)."""
 
     mass: np.ndarray
     inertia: np.ndarray
     drag: np.ndarray
+    motor_tau: np.ndarray | None = None
 
     @property
     def batch(self) -> int:
         return self.mass.shape[0]
 
+    @property
+    def tau(self) -> np.ndarray:
+        """(B,) rotor time constants, s (zeros without motor dynamics)."""
+        if self.motor_tau is None:
+            return np.zeros(self.batch)
+        tau = np.broadcast_to(np.asarray(self.motor_tau, dtype=float).reshape(-1), (self.batch,))
+        if not np.all(np.isfinite(tau)) or np.any(tau < 0):
+            raise MetacalError("motor_tau must be finite and >= 0")
+        return tau
+
+    def with_motors(self, motor_tau) -> PlantMismatch:
+        """The same plant with rotor time constant(s) ``motor_tau`` (s, scalar or (B,))."""
+        return dataclasses.replace(self, motor_tau=np.broadcast_to(
+            np.asarray(motor_tau, dtype=float).reshape(-1), (self.batch,)).copy())
+
     @staticmethod
-    def nominal(params: QuadParams, batch: int = 1) -> PlantMismatch:
-        return PlantMismatch(np.full(batch, params.mass), np.tile(params.inertia, (batch, 1)),
-                             np.tile(params.drag, (batch, 1)))
+    def nominal(params: QuadParams, batch: int = 1, motors: bool = False) -> PlantMismatch:
+        """The nominal vehicle; with ``motors`` its rotors lag by ``params.motor_tau``."""
+        mm = PlantMismatch(np.full(batch, params.mass), np.tile(params.inertia, (batch, 1)),
+                           np.tile(params.drag, (batch, 1)))
+        return mm.with_motors(params.motor_tau) if motors else mm
 
     @staticmethod
     def paper(params: QuadParams, batch: int = 1) -> PlantMismatch:

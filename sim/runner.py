@@ -14,6 +14,13 @@ Timing, per control period ``dt`` (default 0.02 s, 50 Hz), at ``t_k = k dt``:
    (attitude and rate, on the true attitude and rate) gives rotor thrusts, held for one RK4 step
    of the true plant (:func:`metacal.symbolic.quadrotor.build_plant_step`) under the external force.
 
+Motor dynamics (:class:`MotorLag`, when the mismatch has ``motor_tau > 0``): the rotors' thrusts
+``T`` follow the commanded thrusts ``T_cmd`` through ``dT/dt = (T_cmd - T) / tau``, discretized
+exactly per physics step with the command held: the plant step gets the exact mean thrust
+over the step and the rotor state advances to ``T_cmd + (T - T_cmd) exp(-h / tau)``. The
+estimator and the log see the *commanded* thrusts (what a flight controller knows); ``d_true``
+stays in the nominal model's terms of the commanded thrust, so the lag is part of it.
+
 Plant interface: ``plant(x, u, f_ext, mismatch) -> (x_next, d_true, accel_b)`` and
 ``plant.outputs(x, u, f_ext, mismatch) -> (d_true, accel_b)`` (:class:`PlantSim`, or the
 MuJoCo plant).
@@ -62,6 +69,33 @@ class RunConfig:
     @property
     def dt_inner(self) -> float:
         return self.dt / self.inner_substeps
+
+
+class MotorLag:
+    """First-order rotor lag, exact per step of ``h`` s with the command held; batched.
+
+    tau (B,) s (0: no lag). State: the actual rotor thrusts (B, 4) N.
+    """
+
+    def __init__(self, tau, h: float, u0: np.ndarray):
+        tau = np.asarray(tau, dtype=float).reshape(-1, 1)
+        self.active = bool(np.any(tau > 0))
+        with np.errstate(divide="ignore"):
+            self.decay = np.where(tau > 0, np.exp(-h / np.where(tau > 0, tau, 1.0)), 0.0)
+            # mean of exp(-s / tau) over s in [0, h]
+            self.mean = np.where(tau > 0, (1.0 - self.decay) * tau / h, 0.0)
+        self.thrust = np.array(u0, dtype=float)
+
+    def step(self, u_cmd: np.ndarray) -> np.ndarray:
+        """Advance one step under the held command u_cmd (B,4) N; return the mean actual
+        thrusts over the step (B,4) N (the exact input for a step with the thrust held)."""
+        if not self.active:
+            self.thrust = np.asarray(u_cmd, dtype=float)
+            return self.thrust
+        gap = self.thrust - u_cmd
+        applied = u_cmd + gap * self.mean
+        self.thrust = u_cmd + gap * self.decay
+        return applied
 
 
 class NoEstimator:
@@ -146,7 +180,7 @@ def run_closed_loop(params: QuadParams, trajectory, controller, estimator=None, 
         raise MetacalError("mismatch and seeds must match the batch size")
     plant = plant or PlantSim(params, config.dt_inner)
     T, n_sub, dt_in = config.n_steps, config.inner_substeps, config.dt_inner
-    sensors.reset(seeds, T)
+    sensors.reset(seeds, T, config.dt)
     controller.reset(B)
     estimator.reset(B)
 
@@ -157,11 +191,16 @@ def run_closed_loop(params: QuadParams, trajectory, controller, estimator=None, 
         ("thrust_acc", (3,)))}
     mixer_T = quad.mixer_matrix(params)[0]
     u_prev = np.tile(quad.hover_input(params), (B, 1))
+    motors = MotorLag(mismatch.tau, dt_in, u_prev)
     zeros = np.zeros((B, 3))
     steps = range(T) if progress is None else progress(range(T))
     for k in steps:
         t = k * config.dt
-        d_true, acc_b = plant.outputs(x, u_prev, force(t), mismatch)
+        d_true, acc_b = plant.outputs(x, motors.thrust if motors.active else u_prev, force(t),
+                                      mismatch)
+        if motors.active:  # in terms of the commanded thrust (see module docstring)
+            d_true = d_true + dmeas.thrust_acceleration(
+                x[:, quad.STATE.q], (motors.thrust - u_prev) @ mixer_T, params.mass)
         meas = sensors.measure(t, x, acc_b)
         d_hat = np.asarray(estimator.step(meas, u_prev), dtype=float)
         u_prev_k = u_prev
@@ -172,7 +211,7 @@ def run_closed_loop(params: QuadParams, trajectory, controller, estimator=None, 
         x_k = x
         for s in range(n_sub):
             u, sat = controller.inner(x, cmd)
-            x, _, _ = plant(x, u, force(t + s * dt_in), mismatch)
+            x, _, _ = plant(x, motors.step(u), force(t + s * dt_in), mismatch)
             u_sum += u
             sat_any |= sat
         u_prev = u_sum / n_sub

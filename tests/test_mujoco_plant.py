@@ -187,3 +187,20 @@ def test_cli_simulate_plant_mujoco(tmp_path, capsys):
         assert metrics[plant]["config"]["plant"] == plant
     assert metrics["mujoco"]["tracking_rmse"] == pytest.approx(
         metrics["casadi"]["tracking_rmse"], abs=1e-8)
+
+
+def test_motor_lag_step_response_in_mujoco_plant(plants):
+    """The runner's exact motor lag in front of the MuJoCo plant: v_z(t) closed form."""
+    from metacal.sim.runner import MotorLag
+
+    mj, _ = plants
+    tau, Tc = P.motor_tau, 3.0
+    mm = PlantMismatch.nominal(P, 1, motors=True)
+    lag = MotorLag(mm.tau, DT, np.zeros((1, 4)))
+    x = quad.hover_state()[None]
+    n = 2 * int(round(tau / DT))
+    for _ in range(n):
+        x, _, _ = mj(x, lag.step(np.full((1, 4), Tc)), np.zeros((1, 3)), mm)
+    t = n * DT
+    vz = 4 * Tc / P.mass * (t - tau * (1 - np.exp(-t / tau))) - GRAVITY * t
+    assert x[0, 5] == pytest.approx(vz, abs=1e-9)

@@ -163,3 +163,71 @@ def test_cli_bad_vehicle_file(tmp_path):
                          capture_output=True, text=True)
     assert res.returncode == 2 and "mass must be positive" in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
+
+
+def test_motor_lag_step_response_time_constant():
+    """Rotors at 0 N commanded to T_c at t = 0 on a level vehicle: T(t) = T_c (1 - e^{-t/tau})
+    and v_z(t) = (4 T_c / m)(t - tau (1 - e^{-t/tau})) - g t, both in closed form."""
+    from metacal.sim.disturbances import PlantMismatch
+    from metacal.sim.runner import MotorLag, PlantSim
+    from metacal.symbolic import quadrotor as quad
+    from metacal.symbolic.params import GRAVITY
+
+    tau, h, Tc = P.motor_tau, 0.005, 3.0
+    assert tau == 0.04
+    mm = PlantMismatch.nominal(P, 1, motors=True)
+    lag = MotorLag(mm.tau, h, np.zeros((1, 4)))
+    plant = PlantSim(P, h)
+    x = quad.hover_state()[None]
+    n = int(round(tau / h))
+    for _ in range(n):
+        x, _, _ = plant(x, lag.step(np.full((1, 4), Tc)), np.zeros((1, 3)), mm)
+    t = n * h
+    assert lag.thrust == pytest.approx(np.full((1, 4), Tc * (1 - np.exp(-1.0))), rel=1e-12)
+    vz = 4 * Tc / P.mass * (t - tau * (1 - np.exp(-t / tau))) - GRAVITY * t
+    assert x[0, 5] == pytest.approx(vz, abs=1e-10)
+
+
+def test_no_motor_lag_by_default_follows_command():
+    from metacal.sim.disturbances import PlantMismatch
+    from metacal.sim.runner import MotorLag
+
+    lag = MotorLag(PlantMismatch.nominal(P, 2).tau, 0.005, np.zeros((2, 4)))
+    u = np.arange(8.0).reshape(2, 4)
+    assert not lag.active and np.array_equal(lag.step(u), u)
+
+
+def test_imu_bias_random_walk_variance_and_vibration_rms():
+    """Var(b_k - b_0) = sigma^2 k dt for the walk; the vibration adds RMS sqrt(2) * a."""
+    cfg = SensorConfig(track="imu", pos_noise=0, vel_noise=0, att_noise=0, gyro_noise=0,
+                       gyro_bias=0, accel_noise=0, accel_bias=0, gyro_bias_walk=0.01,
+                       accel_bias_walk=0.1)
+    s = Sensors(cfg)
+    B, T, dt = 4000, 51, 0.02
+    s.reset(np.arange(B), T, dt)
+    x = np.zeros((B, 13))
+    x[:, 6] = 1.0
+    for _ in range(T):
+        m = s.measure(0.0, x, np.zeros((B, 3)))
+    k = T - 1
+    assert np.var(m.omega, axis=0) == pytest.approx(np.full(3, 0.01 ** 2 * k * dt), rel=0.08)
+    assert np.var(m.accel, axis=0) == pytest.approx(np.full(3, 0.1 ** 2 * k * dt), rel=0.08)
+    s = Sensors(SensorConfig(track="imu", accel_noise=0, accel_bias=0, accel_vibration=0.5))
+    s.reset([3], 5000, dt)
+    acc = np.concatenate([s.measure(0.0, x[:1], np.zeros((1, 3))).accel for _ in range(5000)])
+    assert np.sqrt(np.mean(acc ** 2, axis=0)) == pytest.approx(np.full(3, 0.5 * np.sqrt(2)),
+                                                               rel=0.05)
+
+
+def test_imu_extras_off_by_default_keep_samples():
+    a, b = Sensors(SensorConfig(track="imu")), Sensors(SensorConfig(track="imu"))
+    a.reset([5], 10)
+    b.reset([5], 10, 0.01)
+    x = np.zeros((1, 13))
+    x[:, 6] = 1.0
+    rng = np.random.default_rng(5)
+    bias = rng.normal(0, 1, 6) * ([0.002] * 3 + [0.05] * 3)
+    noise = rng.normal(0, 1, (10, 15))
+    ma, mb = a.measure(0.0, x, np.zeros((1, 3))), b.measure(0.0, x, np.zeros((1, 3)))
+    assert np.array_equal(ma.accel, mb.accel)
+    assert ma.accel[0] == pytest.approx(bias[3:] + 0.2 * noise[0, 12:15], abs=1e-15)

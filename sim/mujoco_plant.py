@@ -47,12 +47,20 @@ def _fmt(values) -> str:
     return " ".join(repr(float(v)) for v in np.atleast_1d(values))
 
 
-def build_mjcf(params: QuadParams, dt_inner: float) -> str:
+def build_mjcf(params: QuadParams, dt_inner: float, *, motor_tau: float = 0.0,
+               free: bool = True, contact: bool = False, body_extra: str = "",
+               world_extra: str = "", actuator_extra: str = "", sensor: str = "") -> str:
     """MJCF text of the vehicle with its nominal mass, inertia and drag (see module docstring).
 
     Rotor site i sits at ``(x, y) = (-A[2, i], A[1, i])`` with A the mixer matrix (``tau_x =
     y f``, ``tau_y = -x f``) and its yaw gear is ``A[3, i]``; the mixer is the one source of
     rotor geometry and yaw signs.
+
+    Scene hooks (:mod:`metacal.sim.mujoco_scene`): ``motor_tau > 0`` s makes each rotor a
+    first-order lag (``dyntype="filter"``: ``ctrl`` = commanded thrust, the activation
+    = actual thrust, N); ``free=False`` holds the vehicle fixed in the world (tests);
+    ``contact`` enables contacts and constraints (the vehicle's box collides); the extra
+    strings are inserted in the vehicle body, the world body, the actuators and sensors.
     """
     A = quad.mixer_matrix(params)
     if not np.allclose(A[0], 1.0):
@@ -64,8 +72,13 @@ def build_mjcf(params: QuadParams, dt_inner: float) -> str:
         rotors.append(f'      <site name="rotor{i}" pos="{_fmt((x, y, 0.0))}"'
                       f' size="{0.2 * arm!r}"/>')
         gear = _fmt((0.0, 0.0, 1.0, 0.0, 0.0, A[3, i]))
-        motors.append(f'    <motor name="thrust{i}" site="rotor{i}" gear="{gear}"'
-                      ' ctrllimited="false" forcelimited="false"/>')
+        if motor_tau > 0:
+            motors.append(f'    <general name="thrust{i}" site="rotor{i}" gear="{gear}"'
+                          f' dyntype="filter" dynprm="{float(motor_tau)!r}" gainprm="1"'
+                          ' ctrllimited="false" forcelimited="false" actlimited="false"/>')
+        else:
+            motors.append(f'    <motor name="thrust{i}" site="rotor{i}" gear="{gear}"'
+                          ' ctrllimited="false" forcelimited="false"/>')
     drags = []
     for j, axis in enumerate("xyz"):
         gear = np.zeros(6)
@@ -75,25 +88,34 @@ def build_mjcf(params: QuadParams, dt_inner: float) -> str:
                      f' biastype="affine" biasprm="0 0 {bias!r}" ctrllimited="false"'
                      ' forcelimited="false"/>')
     nl = "\n"
+    flags = "" if contact else '\n    <flag contact="disable" constraint="disable"/>'
+    col = 1 if contact else 0
+    joint = '      <freejoint name="root"/>' if free else ""
     return f"""<mujoco model="metacal_{params.name}">
   <compiler angle="radian" inertiafromgeom="false"/>
   <option integrator="RK4" timestep="{float(dt_inner)!r}" gravity="0 0 {-GRAVITY!r}"
-          density="0" viscosity="0">
-    <flag contact="disable" constraint="disable"/>
+          density="0" viscosity="0">{flags}
   </option>
   <worldbody>
     <body name="quad" pos="0 0 0">
-      <freejoint name="root"/>
+{joint}
       <inertial pos="0 0 0" mass="{params.mass!r}" diaginertia="{_fmt(params.inertia)}"/>
-      <geom type="box" size="{_fmt((arm, arm, 0.1 * arm))}" contype="0" conaffinity="0" mass="0"/>
+      <geom name="frame" type="box" size="{_fmt((arm, arm, 0.1 * arm))}" contype="{col}"
+            conaffinity="{col}" mass="0" rgba="0.2 0.3 0.8 1"/>
       <site name="com" pos="0 0 0" size="{0.1 * arm!r}"/>
 {nl.join(rotors)}
+{body_extra}
     </body>
+{world_extra}
   </worldbody>
   <actuator>
 {nl.join(motors)}
 {nl.join(drags)}
+{actuator_extra}
   </actuator>
+  <sensor>
+{sensor}
+  </sensor>
 </mujoco>
 """
 

@@ -23,7 +23,10 @@ stays in the nominal model's terms of the commanded thrust, so the lag is part o
 
 Plant interface: ``plant(x, u, f_ext, mismatch) -> (x_next, d_true, accel_b)`` and
 ``plant.outputs(x, u, f_ext, mismatch) -> (d_true, accel_b)`` (:class:`PlantSim`, or the
-MuJoCo plant).
+MuJoCo plant), driven through :class:`PlantStepper` (which adds the motor lag); or a plant
+with its own state (the MuJoCo scenes, :class:`metacal.sim.mujoco_scene.ScenePlant`) whose
+``start(x0, mismatch, seeds, n_inner)`` returns a stepper with the same ``x``,
+``outputs(u_prev, f_ext)`` and ``step(u, f_ext, t)``.
 Controller interface: ``reset(batch)``, ``outer(t, x_meas (B,13), ref, d_hat (B,3)) -> command``,
 ``inner(x_true (B,13), command) -> (u (B,4) N, saturated (B,) bool)``.
 Estimator interface: ``reset(batch)``, ``step(meas, u_prev (B,4) N) -> d_hat (B,3)``.
@@ -154,6 +157,31 @@ class PlantSim:
         return self._outputs(x, u, f_ext, mm.mass, mm.inertia, mm.drag)
 
 
+class PlantStepper:
+    """A stateless plant (``PlantSim`` or ``MujocoPlant``) with its state and motor lag."""
+
+    def __init__(self, plant, params: QuadParams, x0: np.ndarray, mismatch: PlantMismatch,
+                 dt_inner: float):
+        self.plant, self.mismatch, self.x = plant, mismatch, x0
+        self.motors = MotorLag(mismatch.tau, dt_inner,
+                               np.tile(quad.hover_input(params), (x0.shape[0], 1)))
+        self.mixer_T, self.mass = quad.mixer_matrix(params)[0], params.mass
+
+    def outputs(self, u_prev: np.ndarray, f_ext: np.ndarray):
+        """-> d_true (B,3) (in terms of the commanded thrust u_prev), accel_b (B,3)."""
+        lag = self.motors
+        d_true, acc_b = self.plant.outputs(self.x, lag.thrust if lag.active else u_prev,
+                                           f_ext, self.mismatch)
+        if lag.active:  # in terms of the commanded thrust (see module docstring)
+            d_true = d_true + dmeas.thrust_acceleration(
+                self.x[:, quad.STATE.q], (lag.thrust - u_prev) @ self.mixer_T, self.mass)
+        return d_true, acc_b
+
+    def step(self, u: np.ndarray, f_ext: np.ndarray, t: float) -> np.ndarray:
+        self.x, _, _ = self.plant(self.x, self.motors.step(u), f_ext, self.mismatch)
+        return self.x
+
+
 def run_closed_loop(params: QuadParams, trajectory, controller, estimator=None, *,
                     x0: np.ndarray, config: RunConfig = RunConfig(),
                     mismatch: PlantMismatch | None = None, force: ForceSignal | None = None,
@@ -191,16 +219,15 @@ def run_closed_loop(params: QuadParams, trajectory, controller, estimator=None, 
         ("thrust_acc", (3,)))}
     mixer_T = quad.mixer_matrix(params)[0]
     u_prev = np.tile(quad.hover_input(params), (B, 1))
-    motors = MotorLag(mismatch.tau, dt_in, u_prev)
+    if hasattr(plant, "start"):
+        stepper = plant.start(x, mismatch, seeds, T * n_sub)
+    else:
+        stepper = PlantStepper(plant, params, x, mismatch, dt_in)
     zeros = np.zeros((B, 3))
     steps = range(T) if progress is None else progress(range(T))
     for k in steps:
         t = k * config.dt
-        d_true, acc_b = plant.outputs(x, motors.thrust if motors.active else u_prev, force(t),
-                                      mismatch)
-        if motors.active:  # in terms of the commanded thrust (see module docstring)
-            d_true = d_true + dmeas.thrust_acceleration(
-                x[:, quad.STATE.q], (motors.thrust - u_prev) @ mixer_T, params.mass)
+        d_true, acc_b = stepper.outputs(u_prev, force(t))
         meas = sensors.measure(t, x, acc_b)
         d_hat = np.asarray(estimator.step(meas, u_prev), dtype=float)
         u_prev_k = u_prev
@@ -211,7 +238,7 @@ def run_closed_loop(params: QuadParams, trajectory, controller, estimator=None, 
         x_k = x
         for s in range(n_sub):
             u, sat = controller.inner(x, cmd)
-            x, _, _ = plant(x, motors.step(u), force(t + s * dt_in), mismatch)
+            x = stepper.step(u, force(t + s * dt_in), t + s * dt_in)
             u_sum += u
             sat_any |= sat
         u_prev = u_sum / n_sub

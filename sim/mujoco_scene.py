@@ -1,0 +1,363 @@
+"""MuJoCo scenes: the vehicle of :func:`metacal.sim.mujoco_plant.build_mjcf` plus a suspended
+payload, a drag shell, rotor drag in a wind field, a mass change and a push-rod, stepped as
+a batch with MuJoCo's native multi-threaded rollouts (:class:`ScenePlant`).
+
+Physics (all from the same :class:`~metacal.symbolic.params.QuadParams`, SI units):
+
+- **payload** (:class:`PayloadConfig`): a cable of ``length`` m from an attachment point
+  ``attach`` m below the vehicle's centre of mass, made of ``n_links`` rigid segments joined
+  by ball joints (a lumped-mass chain: each joint's child segment carries ``cable_mass /
+  n_links`` kg at its lower end, the last one also the payload ``mass`` kg; with one link the
+  cable is a massless taut rod and the payload a point mass, a spherical pendulum of period
+  ``2 pi sqrt(length / g)``). Joint ``damping`` N m s/rad. The payload feels quadratic air
+  drag ``-drag |v_rel| v_rel`` (N, ``drag`` N/(m/s)^2) in the wind at its own position; the
+  cable pulls the vehicle at the attachment point, so the swing couples back into the
+  vehicle's translation and attitude.
+- **drag shell and rotor drag** (:class:`AeroConfig`): quadratic body drag with per-axis
+  coefficients ``shell`` N/(m/s)^2 and the rotor H-force ``rotor_drag`` N s/m, both on the
+  airspeed relative to the wind at the vehicle (:func:`metacal.sim.wind.body_aero_force`).
+- **wind**: a :class:`~metacal.sim.wind.WindField` (steady fan jets plus Dryden turbulence,
+  turbulence seeded per rollout).
+- **mass change**: ``mass_change`` kg added to the vehicle body at ``mass_change_time`` s.
+- **push-rod** (:class:`PushConfig`): a rod of ``rod_mass`` kg on a world slide joint along the
+  horizontal unit ``direction``, its tip starting at the vehicle's side, driven by a force
+  actuator with the commanded push (N, >= 0, a function of time); it acts on the vehicle
+  only through MuJoCo contacts (box frame against capsule tip).
+- **motors**: the rotors are MuJoCo ``filter`` actuators (RK4: 4th-order exact) with the rollout's
+  ``motor_tau`` (first-order lag, ``ctrl`` = commanded thrust, activation = actual thrust).
+
+Timing: the plant is called once per inner control period ``dt_inner`` for the whole batch
+(``mujoco.rollout`` on a persistent thread pool, ``nstep = n_physics`` RK4 steps of
+``dt_inner / n_physics``); rotor commands, the aerodynamic forces (computed from the state
+at the start of the period) and the external force are held over the period. The
+accelerometer (specific force at the centre of mass, body frame) at a sample is a zero-length
+step of the same rollout (models with ``timestep = 0``: a forward evaluation, no motion).
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+from mujoco import rollout as mj_rollout
+
+from metacal import MetacalError
+from metacal.sim import wind as wind_mod
+from metacal.sim.disturbances import PlantMismatch
+from metacal.sim.mujoco_plant import _fmt, build_mjcf
+from metacal.symbolic import dmeas
+from metacal.symbolic import quadrotor as quad
+from metacal.symbolic import rotations as rot
+from metacal.symbolic.params import QuadParams
+
+
+@dataclass(frozen=True)
+class PayloadConfig:
+    """Suspended payload (see module docstring): kg, m, N/(m/s)^2, N m s/rad."""
+
+    mass: float = 0.1
+    length: float = 0.5
+    n_links: int = 1
+    cable_mass: float = 0.0
+    drag: float = 0.005
+    damping: float = 0.0
+    attach: float = 0.03
+
+    def __post_init__(self):
+        if not (self.mass > 0 and self.length > 0 and self.attach >= 0 and self.drag >= 0
+                and self.damping >= 0 and self.cable_mass >= 0):
+            raise MetacalError("payload needs mass, length > 0 and attach, drag, damping, "
+                               "cable_mass >= 0")
+        if int(self.n_links) != self.n_links or self.n_links < 1:
+            raise MetacalError("payload n_links must be a positive integer")
+        if self.n_links > 1 and self.cable_mass <= 0:
+            raise MetacalError("a cable of several links needs cable_mass > 0")
+
+
+@dataclass(frozen=True)
+class AeroConfig:
+    """Drag shell ``shell`` (3,) N/(m/s)^2 (body axes) and rotor H-force ``rotor_drag`` N s/m."""
+
+    shell: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rotor_drag: float = 0.0
+
+    def __post_init__(self):
+        if len(self.shell) != 3 or min(self.shell) < 0 or self.rotor_drag < 0:
+            raise MetacalError("aero: shell (3 entries) and rotor_drag must be >= 0")
+
+
+@dataclass(frozen=True)
+class PushConfig:
+    """Push-rod: ``profile(t) -> (B,)`` commanded push N (>= 0) along the horizontal unit
+    ``direction`` (world); rod of ``rod_mass`` kg, ``rod_length`` m, slide damping N s/m."""
+
+    profile: Callable[[float], np.ndarray]
+    direction: tuple[float, float, float] = (-1.0, 0.0, 0.0)
+    rod_mass: float = 0.05
+    rod_length: float = 0.4
+    damping: float = 1.0
+
+    def __post_init__(self):
+        d = np.asarray(self.direction, dtype=float)
+        if d.shape != (3,) or abs(np.linalg.norm(d) - 1) > 1e-9 or abs(d[2]) > 1e-9:
+            raise MetacalError("push direction must be a horizontal unit vector")
+        if not (self.rod_mass > 0 and self.rod_length > 0 and self.damping >= 0):
+            raise MetacalError("push rod needs rod_mass, rod_length > 0 and damping >= 0")
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """What the scene adds to the vehicle (all off by default: the plain vehicle)."""
+
+    payload: PayloadConfig | None = None
+    aero: AeroConfig = field(default_factory=AeroConfig)
+    wind: wind_mod.WindField | None = None
+    mass_change: float = 0.0
+    mass_change_time: float = 0.0
+    push: PushConfig | None = None
+    start: tuple[float, float, float] = (0.0, 0.0, 0.0)   # vehicle position for the rod, m
+
+
+def build_scene_mjcf(params: QuadParams, dt_physics: float, scene: SceneConfig, *,
+                     motor_tau: float = 0.0, free: bool = True) -> str:
+    """MJCF of the scene (see module docstring); ``free=False`` holds the vehicle fixed."""
+    arm = params.arm_length
+    body, world, act = [], [], []
+    pl = scene.payload
+    if pl is not None:
+        seg = pl.length / pl.n_links
+        indent, closing = "      ", []
+        for j in range(pl.n_links):
+            last = j == pl.n_links - 1
+            mass = pl.cable_mass / pl.n_links + (pl.mass if last else 0.0)
+            name = "payload" if last else f"cable{j}"
+            pos = (0.0, 0.0, -pl.attach) if j == 0 else (0.0, 0.0, -seg)
+            body.append(f'{indent}<body name="{name}" pos="{_fmt(pos)}">')
+            body.append(f'{indent}  <joint name="{name}_ball" type="ball" damping='
+                        f'"{pl.damping!r}"/>')
+            body.append(f'{indent}  <inertial pos="{_fmt((0, 0, -seg))}" mass="{mass!r}"'
+                        f' diaginertia="1e-9 1e-9 1e-9"/>')
+            body.append(f'{indent}  <geom type="capsule" fromto="0 0 0 0 0 {-seg!r}"'
+                        ' size="0.003" contype="0" conaffinity="0" mass="0"'
+                        ' rgba="0.1 0.1 0.1 1"/>')
+            if last:
+                body.append(f'{indent}  <geom type="sphere" pos="{_fmt((0, 0, -seg))}"'
+                            ' size="0.04" contype="0" conaffinity="0" mass="0"'
+                            ' rgba="0.9 0.5 0.1 1"/>')
+            closing.append(f"{indent}</body>")
+            indent += "  "
+        body.extend(reversed(closing))
+    if scene.push is not None:
+        d = np.asarray(scene.push.direction, dtype=float)
+        L = scene.push.rod_length
+        tip = np.asarray(scene.start, dtype=float) - d * arm
+        centre = tip - d * L / 2
+        world.append(f'    <body name="rod" pos="{_fmt(centre)}">')
+        world.append(f'      <joint name="push" type="slide" axis="{_fmt(d)}"'
+                     f' damping="{scene.push.damping!r}"/>')
+        world.append(f'      <inertial pos="0 0 0" mass="{scene.push.rod_mass!r}"'
+                     ' diaginertia="1e-4 1e-4 1e-4"/>')
+        world.append(f'      <geom name="rod" type="capsule" fromto="{_fmt(-d * L / 2)}'
+                     f' {_fmt(d * L / 2)}" size="0.01" mass="0" rgba="0.8 0.1 0.1 1"/>')
+        world.append("    </body>")
+        act.append('    <motor name="push" joint="push" gear="1" ctrllimited="false"/>')
+    world.append('    <geom name="floor" type="plane" size="10 10 0.1" pos="0 0 -0.5"'
+                 ' contype="0" conaffinity="0" rgba="0.85 0.85 0.85 1"/>')
+    world.append('    <camera name="side" mode="targetbody" target="quad" pos="0 -5 2.5"/>')
+    world.append('    <light pos="0 0 6" dir="0 0 -1" directional="true"/>')
+    return build_mjcf(params, dt_physics, motor_tau=motor_tau, free=free,
+                      contact=scene.push is not None, body_extra="\n".join(body),
+                      world_extra="\n".join(world), actuator_extra="\n".join(act),
+                      sensor='    <accelerometer name="imu_acc" site="com"/>')
+
+
+def _component_offset(m: mujoco.MjModel, bit: int) -> int:
+    full = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    return mujoco.mj_stateSize(m, full & (bit - 1))
+
+
+class ScenePlant:
+    """A batch of MuJoCo scenes stepped with ``mujoco.rollout`` (see module docstring).
+
+    Use through :func:`metacal.sim.runner.run_closed_loop` (``plant=ScenePlant(...)``): the
+    runner calls :meth:`start` and then the returned stepper once per inner period.
+    """
+
+    def __init__(self, params: QuadParams, dt_inner: float, scene: SceneConfig = SceneConfig(),
+                 n_physics: int = 1, nthread: int = 2):
+        if not dt_inner > 0 or int(n_physics) != n_physics or n_physics < 1:
+            raise MetacalError("dt_inner must be positive and n_physics a positive integer")
+        self.params, self.dt_inner, self.scene = params, float(dt_inner), scene
+        self.n_physics = int(n_physics)
+        self.dt_physics = self.dt_inner / self.n_physics
+        self.nthread = int(nthread)
+        self._pool = mj_rollout.Rollout(nthread=self.nthread)
+        self.physics_steps = 0
+
+    def close(self) -> None:
+        self._pool.close()
+
+    def start(self, x0: np.ndarray, mismatch: PlantMismatch, seeds, n_inner: int):
+        """Stepper for B = x0.shape[0] rollouts from vehicle states x0 (B,13) (payload hanging
+        at rest below), true parameters ``mismatch``, turbulence ``seeds`` (B,), for
+        ``n_inner`` inner periods."""
+        return _SceneStepper(self, x0, mismatch, seeds, n_inner)
+
+    def compile(self, motor_tau: float) -> mujoco.MjModel:
+        return mujoco.MjModel.from_xml_string(
+            build_scene_mjcf(self.params, self.dt_physics, self.scene, motor_tau=motor_tau))
+
+
+class _SceneStepper:
+    def __init__(self, plant: ScenePlant, x0, mismatch: PlantMismatch, seeds, n_inner: int):
+        p = plant
+        self.p, sc = p, p.scene
+        x0 = np.asarray(x0, dtype=float)
+        B = x0.shape[0]
+        tau = mismatch.tau
+        self.motors = bool(np.any(tau > 0))
+        base = p.compile(float(np.max(tau)) if self.motors else 0.0)
+        if self.motors and np.any(tau <= 0):
+            raise MetacalError("the MuJoCo scene needs motor_tau > 0 for all or no rollouts")
+        self.body = mujoco.mj_name2id(base, mujoco.mjtObj.mjOBJ_BODY, "quad")
+        self.payload = (mujoco.mj_name2id(base, mujoco.mjtObj.mjOBJ_BODY, "payload")
+                        if sc.payload is not None else -1)
+        drag_ids = [mujoco.mj_name2id(base, mujoco.mjtObj.mjOBJ_ACTUATOR, f"drag_{a}")
+                    for a in "xyz"]
+        self.motor_ids = np.array([mujoco.mj_name2id(base, mujoco.mjtObj.mjOBJ_ACTUATOR,
+                                                     f"thrust{i}") for i in range(quad.NU)])
+        self.push_id = (mujoco.mj_name2id(base, mujoco.mjtObj.mjOBJ_ACTUATOR, "push")
+                        if sc.push is not None else -1)
+        self.scratch = mujoco.MjData(base)
+        self.models, self.zero = [], []
+        mass = np.broadcast_to(np.asarray(mismatch.mass, dtype=float).reshape(-1), (B,))
+        for b in range(B):
+            m = copy.deepcopy(base)
+            m.body_mass[self.body] = mass[b]
+            m.body_inertia[self.body] = mismatch.inertia[b]
+            m.actuator_biasprm[drag_ids, 2] = -mass[b] * np.asarray(mismatch.drag[b])
+            if self.motors:
+                m.actuator_dynprm[self.motor_ids, 0] = tau[b]
+            mujoco.mj_setConst(m, self.scratch)
+            z = copy.deepcopy(m)
+            z.opt.timestep = 0.0
+            self.models.append(m)
+            self.zero.append(z)
+        self.datas = [mujoco.MjData(base) for _ in range(max(1, p.nthread))]
+        full = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        self.nstate = mujoco.mj_stateSize(base, full)
+        self.o_qpos = _component_offset(base, int(mujoco.mjtState.mjSTATE_QPOS))
+        self.o_qvel = _component_offset(base, int(mujoco.mjtState.mjSTATE_QVEL))
+        self.o_act = _component_offset(base, int(mujoco.mjtState.mjSTATE_ACT))
+        self.nq, self.nv, self.nu, self.nbody = base.nq, base.nv, base.nu, base.nbody
+        d = mujoco.MjData(base)
+        mujoco.mj_resetData(base, d)
+        s0 = np.empty(self.nstate)
+        mujoco.mj_getState(base, d, s0, full)
+        self.state = np.tile(s0, (B, 1))
+        S, qp, qv = self.state, self.o_qpos, self.o_qvel
+        S[:, qp:qp + 3] = x0[:, quad.STATE.p]
+        S[:, qp + 3:qp + 7] = x0[:, quad.STATE.q]
+        S[:, qv:qv + 3] = x0[:, quad.STATE.v]
+        S[:, qv + 3:qv + 6] = x0[:, quad.STATE.omega]
+        if self.motors:
+            S[:, self.o_act:self.o_act + quad.NU] = p.params.hover_thrust
+        self.B, self.k, self.t = B, 0, 0.0
+        self.mass_changed = sc.mass_change == 0.0
+        self.noise = None
+        if sc.wind is not None:
+            self.noise = sc.wind.turbulence.unit_noise(seeds, n_inner + 1, p.dt_inner)
+        self.mixer_T = quad.mixer_matrix(p.params)[0]
+
+    # -- state access ---------------------------------------------------------------------
+    @property
+    def x(self) -> np.ndarray:
+        """(B, 13) vehicle state [p_w, v_w, q_wxyz, omega_b]."""
+        S, qp, qv = self.state, self.o_qpos, self.o_qvel
+        return np.concatenate([S[:, qp:qp + 3], S[:, qv:qv + 3], S[:, qp + 3:qp + 7],
+                               S[:, qv + 3:qv + 6]], axis=1)
+
+    def rotor_thrust(self, u_cmd: np.ndarray) -> np.ndarray:
+        """(B,4) actual rotor thrusts N (the activations with motor dynamics)."""
+        if self.motors:
+            return self.state[:, self.o_act:self.o_act + quad.NU]
+        return u_cmd
+
+    def payload_kinematics(self) -> tuple[np.ndarray, np.ndarray]:
+        """Payload position (B,3) m and velocity (B,3) m/s world, by forward kinematics of
+        the ball-joint chain from the state."""
+        pl = self.p.scene.payload
+        S, qp, qv = self.state, self.o_qpos, self.o_qvel
+        q = S[:, qp + 3:qp + 7]
+        pos = S[:, qp:qp + 3] + rot.rotate(q, np.array([0.0, 0.0, -pl.attach]))
+        w = rot.rotate(q, S[:, qv + 3:qv + 6])
+        vel = S[:, qv:qv + 3] + np.cross(w, rot.rotate(q, np.array([0.0, 0.0, -pl.attach])))
+        seg = pl.length / pl.n_links
+        for j in range(pl.n_links):
+            qj = S[:, qp + 7 + 4 * j:qp + 11 + 4 * j]
+            q = rot.quat_multiply(q, qj)
+            w = w + rot.rotate(q, S[:, qv + 6 + 3 * j:qv + 9 + 3 * j])
+            r = rot.rotate(q, np.array([0.0, 0.0, -seg]))
+            pos, vel = pos + r, vel + np.cross(w, r)
+        return pos, vel
+
+    # -- forces ---------------------------------------------------------------------------
+    def control(self, u_cmd: np.ndarray, f_ext: np.ndarray, t: float) -> np.ndarray:
+        """(B, 1, nu + 6 nbody): rotor commands, push command, xfrc_applied (N, world)."""
+        sc, B = self.p.scene, self.B
+        ctrl = np.zeros((B, self.nu))
+        ctrl[:, self.motor_ids] = u_cmd
+        if self.push_id >= 0:
+            ctrl[:, self.push_id] = np.clip(np.broadcast_to(sc.push.profile(t), (B,)), 0, None)
+        xfrc = np.zeros((B, self.nbody, 6))
+        xfrc[:, self.body, 0:3] = f_ext
+        x = self.x
+        k = min(self.k, self.noise.shape[0] - 1) if self.noise is not None else 0
+        n = self.noise[k] if self.noise is not None else None
+        aero = sc.aero
+        if sc.wind is not None or any(aero.shell) or aero.rotor_drag:
+            w = (sc.wind.velocity(x[:, quad.STATE.p], n) if sc.wind is not None
+                 else np.zeros((B, 3)))
+            xfrc[:, self.body, 0:3] += wind_mod.body_aero_force(
+                x[:, quad.STATE.q], x[:, quad.STATE.v] - w, self.rotor_thrust(u_cmd),
+                self.p.params.hover_thrust, np.asarray(aero.shell), aero.rotor_drag)
+        if sc.payload is not None and sc.payload.drag > 0:
+            pos, vel = self.payload_kinematics()
+            w = sc.wind.velocity(pos, n) if sc.wind is not None else 0.0
+            xfrc[:, self.payload, 0:3] += wind_mod.point_drag_force(vel - w, sc.payload.drag)
+        return np.concatenate([ctrl, xfrc.reshape(B, -1)], axis=1)[:, None, :]
+
+    def _roll(self, models, control, nstep):
+        spec = int(mujoco.mjtState.mjSTATE_CTRL) | int(mujoco.mjtState.mjSTATE_XFRC_APPLIED)
+        return self.p._pool.rollout(models, self.datas, self.state, control,
+                                    control_spec=spec, nstep=nstep)
+
+    def outputs(self, u_prev: np.ndarray, f_ext: np.ndarray):
+        """-> d_true (B,3) m/s^2 world in the nominal model's terms of the commanded thrust
+        u_prev (B,4) N, accel_b (B,3) m/s^2 body: a zero-length step (forward evaluation)."""
+        _, sens = self._roll(self.zero, self.control(u_prev, f_ext, self.t), 1)
+        acc_b = sens[:, 0, 0:3]
+        q = self.state[:, self.o_qpos + 3:self.o_qpos + 7]
+        d_true = rot.rotate(q, acc_b) - dmeas.thrust_acceleration(
+            q, u_prev @ self.mixer_T, self.p.params.mass)
+        return d_true, acc_b
+
+    def step(self, u_cmd: np.ndarray, f_ext: np.ndarray, t: float) -> np.ndarray:
+        """Advance one inner period with rotor commands u_cmd (B,4) N and the external force
+        f_ext (B,3) N world held; returns the vehicle state (B,13)."""
+        sc = self.p.scene
+        if not self.mass_changed and t >= sc.mass_change_time:
+            for m in self.models + self.zero:
+                m.body_mass[self.body] += sc.mass_change
+                mujoco.mj_setConst(m, self.scratch)
+            self.mass_changed = True
+        ctrl = self.control(u_cmd, f_ext, t)
+        states, _ = self._roll(self.models, ctrl, self.p.n_physics)
+        self.state = np.ascontiguousarray(states[:, -1])
+        self.k += 1
+        self.t = t + self.p.dt_inner
+        self.p.physics_steps += self.B * self.p.n_physics
+        return self.x

@@ -1,0 +1,161 @@
+"""MuJoCo scenes (sim/mujoco_scene.py, sim/wind.py): physics checks with closed-form answers."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from metacal.mpc.dfbc import DFBC
+from metacal.sim import scenarios
+from metacal.sim.disturbances import PlantMismatch
+from metacal.sim.mujoco_scene import (
+    AeroConfig,
+    PayloadConfig,
+    PushConfig,
+    SceneConfig,
+    ScenePlant,
+    build_scene_mjcf,
+)
+from metacal.sim.runner import PlantSim, RunConfig, run_closed_loop
+from metacal.sim.wind import DrydenTurbulence, Fan, WindField
+from metacal.symbolic import quadrotor as quad
+from metacal.symbolic import rotations as rot
+from metacal.symbolic.params import GRAVITY, preset
+
+P = preset("paper")
+DT = 0.005
+
+
+def _held(scene: SceneConfig, dt: float = DT):
+    m = mujoco.MjModel.from_xml_string(build_scene_mjcf(P, dt, scene, free=False))
+    return m, mujoco.MjData(m)
+
+
+def test_payload_small_swing_period_with_vehicle_held():
+    """Point mass on a massless cable: T = 2 pi sqrt(l / g) within 2 %."""
+    length = 0.6
+    m, d = _held(SceneConfig(payload=PayloadConfig(length=length, drag=0.0)))
+    jnt = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "payload_ball")
+    adr = m.jnt_qposadr[jnt]
+    th0 = np.deg2rad(3.0)
+    d.qpos[adr:adr + 4] = [np.cos(th0 / 2), np.sin(th0 / 2), 0.0, 0.0]   # about body x
+    angle, times = [], []
+    for _ in range(int(6.0 / DT)):
+        mujoco.mj_step(m, d)
+        angle.append(d.qpos[adr + 1])
+        times.append(d.time)
+    angle, times = np.array(angle), np.array(times)
+    up = np.where((angle[:-1] < 0) & (angle[1:] >= 0))[0]
+    t_cross = times[up] - angle[up + 1] * DT / (angle[up + 1] - angle[up])   # interpolate
+    period = np.mean(np.diff(t_cross))
+    assert period == pytest.approx(2 * np.pi * np.sqrt(length / GRAVITY), rel=0.02)
+
+
+def _stepper(scene: SceneConfig, x0=None, mismatch=None, B=1):
+    plant = ScenePlant(P, DT, scene)
+    x0 = np.tile(quad.hover_state((0, 0, 1.0)), (B, 1)) if x0 is None else x0
+    mm = mismatch or PlantMismatch.nominal(P, B)
+    return plant, plant.start(x0, mm, np.arange(B), 100)
+
+
+@pytest.mark.parametrize("yaw", [0.0, np.pi / 2])
+def test_wind_drag_at_constant_airspeed_equals_coefficients(yaw):
+    """Vehicle at rest (hover thrust) in a steady wind w: drag shell -c_i |v_rel| v_rel_b,i and
+    rotor H-force -c_h v_rel (in-plane, hover rotor speed) in the nominal model's terms."""
+    shell, c_h = (0.05, 0.08, 0.11), 0.2
+    w = np.array([3.0, 0.0, -2.0])
+    scene = SceneConfig(aero=AeroConfig(shell=shell, rotor_drag=c_h),
+                        wind=WindField(mean=tuple(w)))
+    x0 = quad.hover_state((0, 0, 1.0), yaw=yaw)[None]
+    _, st = _stepper(scene, x0)
+    d_true, _ = st.outputs(np.tile(quad.hover_input(P), (1, 1)), np.zeros((1, 3)))
+    v_rel_b = rot.rotate(rot.quat_conjugate(x0[0, 6:10]), -w)
+    f_b = -np.array(shell) * np.linalg.norm(w) * v_rel_b
+    f_b[0:2] -= c_h * v_rel_b[0:2]
+    expected = rot.rotate(x0[0, 6:10], f_b) / P.mass
+    assert d_true[0] == pytest.approx(expected, abs=1e-9)
+    assert abs(expected[0]) > 0.1 and abs(expected[2]) > 0.1
+
+
+def test_contact_push_equals_commanded_force_in_steady_state():
+    F = 2.0
+    push = PushConfig(profile=lambda t: np.array([F]), direction=(-1.0, 0.0, 0.0))
+    m, d = _held(SceneConfig(push=push))
+    act = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, "push")
+    d.ctrl[act] = F
+    for _ in range(int(3.0 / DT)):
+        mujoco.mj_step(m, d)
+    quad_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "quad")
+    total = np.zeros(3)
+    for i in range(d.ncon):
+        c = d.contact[i]
+        f6 = np.zeros(6)
+        mujoco.mj_contactForce(m, d, i, f6)
+        f_world = c.frame.reshape(3, 3).T @ f6[0:3]       # contact frame -> world
+        # force on geom2's body from geom1's; orient it as the force on the vehicle
+        sign = 1.0 if m.geom_bodyid[c.geom[1]] == quad_body else -1.0
+        total += sign * f_world
+    assert d.ncon >= 1
+    assert total == pytest.approx([-F, 0.0, 0.0], abs=0.01 * F)
+
+
+def test_scene_plant_without_effects_agrees_with_casadi_in_closed_loop():
+    cfg = RunConfig(duration=1.0)
+    sc = scenarios.build_scenario("lemniscate", P, "paper", 2)
+    kw = dict(x0=sc.x0, config=cfg, mismatch=sc.mismatch, force=sc.force)
+    a = run_closed_loop(P, sc.trajectory, DFBC(P, cfg.dt_inner), plant=PlantSim(P, DT), **kw)
+    b = run_closed_loop(P, sc.trajectory, DFBC(P, cfg.dt_inner), plant=ScenePlant(P, DT), **kw)
+    for key in ("x_true", "d_true", "accel"):
+        assert np.abs(a[key] - b[key]).max() < 1e-8, key
+
+
+def test_mujoco_motor_lag_time_constant():
+    """filter rotors commanded 0 -> T_c: T(tau) = T_c (1 - e^-1) and the closed-form v_z."""
+    tau, Tc = P.motor_tau, 3.0
+    mm = PlantMismatch.nominal(P, 1, motors=True)
+    plant, st = _stepper(SceneConfig(), mismatch=mm)
+    st.state[:, st.o_act:st.o_act + 4] = 0.0
+    n = int(round(tau / DT))
+    for k in range(n):
+        x = st.step(np.full((1, 4), Tc), np.zeros((1, 3)), k * DT)
+    t = n * DT
+    assert st.rotor_thrust(None) == pytest.approx(np.full((1, 4), Tc * (1 - np.exp(-1.0))),
+                                                  rel=1e-3)
+    vz = 4 * Tc / P.mass * (t - tau * (1 - np.exp(-t / tau))) - GRAVITY * t
+    assert x[0, 5] == pytest.approx(vz, rel=1e-3)
+
+
+def test_mass_change_mid_flight():
+    dm = 0.1
+    _, st = _stepper(SceneConfig(mass_change=dm, mass_change_time=0.01))
+    u = np.tile(quad.hover_input(P), (1, 1))
+    d0, _ = st.outputs(u, np.zeros((1, 3)))
+    for k in range(4):
+        st.step(u, np.zeros((1, 3)), k * DT)
+    d1, _ = st.outputs(u, np.zeros((1, 3)))
+    T = 4 * P.hover_thrust
+    assert d0[0, 2] == pytest.approx(0.0, abs=1e-9)
+    assert d1[0, 2] == pytest.approx(T / (P.mass + dm) - T / P.mass, abs=1e-9)
+
+
+def test_dryden_turbulence_unit_variance_and_correlation():
+    tb = DrydenTurbulence(sigma0=1.0, length=2.0, airspeed=4.0)
+    dt, lag = 0.005, 20
+    n = tb.unit_noise(np.arange(300), 400, dt)          # (T, B, 3)
+    assert np.var(n[-1]) == pytest.approx(1.0, rel=0.1)
+    rho = np.mean(n[-1] * n[-1 - lag]) / np.mean(n[-1] ** 2)
+    assert rho == pytest.approx(np.exp(-4.0 * lag * dt / 2.0), abs=0.06)
+    again = tb.unit_noise([7], 50, dt)
+    assert np.array_equal(again[:, 0], n[:50, 7])         # seeded per rollout
+
+
+def test_fan_jet_closed_form():
+    fan = Fan(position=(0, 0, 0), direction=(1, 0, 0), speed=6.0, radius=0.3, core=0.5,
+              spread=0.1)
+    p = np.array([[2.0, 0.0, 0.0], [2.0, 0.4, 0.0], [-1.0, 0.0, 0.0]])
+    v = fan.velocity(p)
+    b = 0.3 + 0.1 * 2.0
+    assert v[0] == pytest.approx([6.0 * 0.5 / 2.0, 0, 0])
+    assert v[1] == pytest.approx([6.0 * 0.25 * np.exp(-(0.4 / b) ** 2), 0, 0])
+    assert v[2] == pytest.approx([0, 0, 0])

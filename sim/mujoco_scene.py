@@ -98,7 +98,7 @@ class PushConfig:
     direction: tuple[float, float, float] = (-1.0, 0.0, 0.0)
     rod_mass: float = 0.05
     rod_length: float = 0.4
-    damping: float = 1.0
+    damping: float = 4.0
 
     def __post_init__(self):
         d = np.asarray(self.direction, dtype=float)
@@ -119,6 +119,7 @@ class SceneConfig:
     mass_change_time: float = 0.0
     push: PushConfig | None = None
     start: tuple[float, float, float] = (0.0, 0.0, 0.0)   # vehicle position for the rod, m
+    payload_swing: float = 0.0   # max initial cable angle from the vertical, rad (per seed)
 
 
 def build_scene_mjcf(params: QuadParams, dt_physics: float, scene: SceneConfig, *,
@@ -265,6 +266,13 @@ class _SceneStepper:
         S[:, qv + 3:qv + 6] = x0[:, quad.STATE.omega]
         if self.motors:
             S[:, self.o_act:self.o_act + quad.NU] = p.params.hover_thrust
+        if sc.payload is not None and sc.payload_swing > 0:
+            # first cable joint tilted by a seeded angle about a seeded horizontal axis
+            for b, seed in enumerate(np.atleast_1d(seeds)):
+                rng = np.random.default_rng([int(seed), 0x70617931])
+                ang, az = rng.uniform(0, sc.payload_swing), rng.uniform(0, 2 * np.pi)
+                S[b, qp + 7:qp + 11] = [np.cos(ang / 2), np.sin(ang / 2) * np.cos(az),
+                                        np.sin(ang / 2) * np.sin(az), 0.0]
         self.B, self.k, self.t = B, 0, 0.0
         self.mass_changed = sc.mass_change == 0.0
         self.noise = None

@@ -159,3 +159,17 @@ def test_fan_jet_closed_form():
     assert v[0] == pytest.approx([6.0 * 0.5 / 2.0, 0, 0])
     assert v[1] == pytest.approx([6.0 * 0.25 * np.exp(-(0.4 / b) ** 2), 0, 0])
     assert v[2] == pytest.approx([0, 0, 0])
+
+
+def test_cli_simulate_scene_scenarios(tmp_path, capsys):
+    import json
+
+    from metacal.cli import main as cli_main
+
+    out = tmp_path / "wind"
+    assert cli_main(["simulate", "--plant", "mujoco", "--scenario", "wind", "--estimator", "do",
+                     "--duration", "0.4", "--out", str(out)]) == 0
+    res = json.loads((out / "metrics.json").read_text())
+    assert res["config"]["plant"] == "mujoco" and res["config"]["scenario"] == "wind"
+    assert cli_main(["simulate", "--scenario", "payload", "--out", str(tmp_path / "x")]) == 2
+    assert "needs --plant mujoco" in capsys.readouterr().err

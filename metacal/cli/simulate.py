@@ -19,6 +19,7 @@ from metacal.cli.common import (
 )
 from metacal.io import save_json, save_npz
 from metacal.sim import metrics, scenarios
+from metacal.sim.mujoco_scenarios import SCENE_SCENARIOS, build_scene_scenario
 from metacal.sim.runner import RunConfig, run_closed_loop
 from metacal.sim.sensors import TRACKS, SensorConfig, Sensors
 from metacal.symbolic.estimators import build_estimator
@@ -26,7 +27,7 @@ from metacal.symbolic.params import PRESETS
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--scenario", required=True, choices=scenarios.SCENARIOS)
+    p.add_argument("--scenario", required=True, choices=scenarios.SCENARIOS + SCENE_SCENARIOS)
     p.add_argument("--mismatch", default="paper", choices=scenarios.MISMATCHES,
                    help="true-plant mismatch (default: paper, REFERENCE.md section 3)")
     p.add_argument("--controller", default="dfbc", choices=CONTROLLERS)
@@ -47,13 +48,16 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     params = load_vehicle(args.vehicle)
-    sc = scenarios.build_scenario(args.scenario, params, args.mismatch)
+    if args.scenario in SCENE_SCENARIOS:  # MuJoCo scenes (payload, wind, push)
+        sc, scene_plant = build_scene_scenario(args.scenario, params, args.plant, [args.seed])
+    else:
+        sc, scene_plant = scenarios.build_scenario(args.scenario, params, args.mismatch), None
     cfg = RunConfig(duration=args.duration or sc.duration, feedforward=args.feedforward)
     controller = build_controller(args.controller, params, cfg, sc.trajectory)
     estimator = build_estimator(args.estimator, params, args.sensing,
                                         load_gains(args.gains), args.model)
-    plant = None  # the CasADi batch plant (runner default)
-    if args.plant == "mujoco":
+    plant = scene_plant  # None: the CasADi batch plant (runner default)
+    if args.plant == "mujoco" and plant is None:
         from metacal.sim.mujoco_plant import MujocoPlant  # the only module that imports mujoco
 
         plant = MujocoPlant(params, cfg.dt_inner)

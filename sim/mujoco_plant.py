@@ -49,7 +49,8 @@ def _fmt(values) -> str:
 
 def build_mjcf(params: QuadParams, dt_inner: float, *, motor_tau: float = 0.0,
                free: bool = True, contact: bool = False, body_extra: str = "",
-               world_extra: str = "", actuator_extra: str = "", sensor: str = "") -> str:
+               world_extra: str = "", actuator_extra: str = "", sensor: str = "",
+               drag: bool = True) -> str:
     """MJCF text of the vehicle with its nominal mass, inertia and drag (see module docstring).
 
     Rotor site i sits at ``(x, y) = (-A[2, i], A[1, i])`` with A the mixer matrix (``tau_x =
@@ -60,7 +61,9 @@ def build_mjcf(params: QuadParams, dt_inner: float, *, motor_tau: float = 0.0,
     first-order lag (``dyntype="filter"``: ``ctrl`` = commanded thrust, the activation
     = actual thrust, N); ``free=False`` holds the vehicle fixed in the world (tests);
     ``contact`` enables contacts and constraints (the vehicle's box collides); the extra
-    strings are inserted in the vehicle body, the world body, the actuators and sensors.
+    strings are inserted in the vehicle body, the world body, the actuators and sensors;
+    ``drag=False`` leaves out the drag actuators (a plant without linear drag: they cost
+    as much as the rest of an RK4 step).
     """
     A = quad.mixer_matrix(params)
     if not np.allclose(A[0], 1.0):
@@ -80,7 +83,7 @@ def build_mjcf(params: QuadParams, dt_inner: float, *, motor_tau: float = 0.0,
             motors.append(f'    <motor name="thrust{i}" site="rotor{i}" gear="{gear}"'
                           ' ctrllimited="false" forcelimited="false"/>')
     drags = []
-    for j, axis in enumerate("xyz"):
+    for j, axis in enumerate("xyz" if drag else ""):
         gear = np.zeros(6)
         gear[j] = 1.0
         bias = -params.mass * params.drag[j]

@@ -123,8 +123,9 @@ class SceneConfig:
 
 
 def build_scene_mjcf(params: QuadParams, dt_physics: float, scene: SceneConfig, *,
-                     motor_tau: float = 0.0, free: bool = True) -> str:
-    """MJCF of the scene (see module docstring); ``free=False`` holds the vehicle fixed."""
+                     motor_tau: float = 0.0, free: bool = True, drag: bool = True) -> str:
+    """MJCF of the scene (see module docstring); ``free=False`` holds the vehicle fixed;
+    ``drag=False`` without the linear-drag actuators (no rollout has linear drag)."""
     arm = params.arm_length
     body, world, act = [], [], []
     pl = scene.payload
@@ -172,7 +173,7 @@ def build_scene_mjcf(params: QuadParams, dt_physics: float, scene: SceneConfig, 
     return build_mjcf(params, dt_physics, motor_tau=motor_tau, free=free,
                       contact=scene.push is not None, body_extra="\n".join(body),
                       world_extra="\n".join(world), actuator_extra="\n".join(act),
-                      sensor='    <accelerometer name="imu_acc" site="com"/>')
+                      sensor='    <accelerometer name="imu_acc" site="com"/>', drag=drag)
 
 
 def _component_offset(m: mujoco.MjModel, bit: int) -> int:
@@ -196,6 +197,7 @@ class ScenePlant:
         self.dt_physics = self.dt_inner / self.n_physics
         self.nthread = int(nthread)
         self._pool = mj_rollout.Rollout(nthread=self.nthread)
+        self._models: dict = {}
         self.physics_steps = 0
 
     def close(self) -> None:
@@ -207,9 +209,10 @@ class ScenePlant:
         ``n_inner`` inner periods."""
         return _SceneStepper(self, x0, mismatch, seeds, n_inner)
 
-    def compile(self, motor_tau: float) -> mujoco.MjModel:
-        return mujoco.MjModel.from_xml_string(
-            build_scene_mjcf(self.params, self.dt_physics, self.scene, motor_tau=motor_tau))
+    def compile(self, motor_tau: float, drag: bool = True) -> mujoco.MjModel:
+        """The scene's MjModel (nominal parameters) with rotor lag ``motor_tau`` s."""
+        return mujoco.MjModel.from_xml_string(build_scene_mjcf(
+            self.params, self.dt_physics, self.scene, motor_tau=motor_tau, drag=drag))
 
 
 class _SceneStepper:
@@ -220,7 +223,8 @@ class _SceneStepper:
         B = x0.shape[0]
         tau = mismatch.tau
         self.motors = bool(np.any(tau > 0))
-        base = p.compile(float(np.max(tau)) if self.motors else 0.0)
+        has_drag = bool(np.any(np.asarray(mismatch.drag) > 0))
+        base = p.compile(float(np.max(tau)) if self.motors else 0.0, has_drag)
         if self.motors and np.any(tau <= 0):
             raise MetacalError("the MuJoCo scene needs motor_tau > 0 for all or no rollouts")
         self.body = mujoco.mj_name2id(base, mujoco.mjtObj.mjOBJ_BODY, "quad")
@@ -233,20 +237,32 @@ class _SceneStepper:
         self.push_id = (mujoco.mj_name2id(base, mujoco.mjtObj.mjOBJ_ACTUATOR, "push")
                         if sc.push is not None else -1)
         self.scratch = mujoco.MjData(base)
-        self.models, self.zero = [], []
+        # per-rollout models (stepping, and zero-length for the accelerometer), reused by
+        # later runs of the same plant with the same batch size and model structure
+        key = (B, self.motors, has_drag)
+        if p._models.get("key") != key:
+            models, zero = [], []
+            for _ in range(B):
+                m = copy.deepcopy(base)
+                z = copy.deepcopy(base)
+                z.opt.timestep = 0.0
+                # sensors (the accelerometer needs the costly post-constraint pass) only in
+                # the zero-length steps that read them
+                m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+                models.append(m)
+                zero.append(z)
+            p._models = {"key": key, "models": models, "zero": zero}
+        self.models, self.zero = p._models["models"], p._models["zero"]
         mass = np.broadcast_to(np.asarray(mismatch.mass, dtype=float).reshape(-1), (B,))
         for b in range(B):
-            m = copy.deepcopy(base)
-            m.body_mass[self.body] = mass[b]
-            m.body_inertia[self.body] = mismatch.inertia[b]
-            m.actuator_biasprm[drag_ids, 2] = -mass[b] * np.asarray(mismatch.drag[b])
-            if self.motors:
-                m.actuator_dynprm[self.motor_ids, 0] = tau[b]
-            mujoco.mj_setConst(m, self.scratch)
-            z = copy.deepcopy(m)
-            z.opt.timestep = 0.0
-            self.models.append(m)
-            self.zero.append(z)
+            for m in (self.models[b], self.zero[b]):
+                m.body_mass[self.body] = mass[b]
+                m.body_inertia[self.body] = mismatch.inertia[b]
+                if has_drag:
+                    m.actuator_biasprm[drag_ids, 2] = -mass[b] * np.asarray(mismatch.drag[b])
+                if self.motors:
+                    m.actuator_dynprm[self.motor_ids, 0] = tau[b]
+                mujoco.mj_setConst(m, self.scratch)
         self.datas = [mujoco.MjData(base) for _ in range(max(1, p.nthread))]
         full = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
         self.nstate = mujoco.mj_stateSize(base, full)
@@ -254,6 +270,7 @@ class _SceneStepper:
         self.o_qvel = _component_offset(base, int(mujoco.mjtState.mjSTATE_QVEL))
         self.o_act = _component_offset(base, int(mujoco.mjtState.mjSTATE_ACT))
         self.nq, self.nv, self.nu, self.nbody = base.nq, base.nv, base.nu, base.nbody
+        self.nsens = base.nsensordata
         d = mujoco.MjData(base)
         mujoco.mj_resetData(base, d)
         s0 = np.empty(self.nstate)
@@ -339,9 +356,16 @@ class _SceneStepper:
         return np.concatenate([ctrl, xfrc.reshape(B, -1)], axis=1)[:, None, :]
 
     def _roll(self, models, control, nstep):
+        """One native rollout call for the batch: control (B, 1, nc) held for nstep steps."""
         spec = int(mujoco.mjtState.mjSTATE_CTRL) | int(mujoco.mjtState.mjSTATE_XFRC_APPLIED)
-        return self.p._pool.rollout(models, self.datas, self.state, control,
-                                    control_spec=spec, nstep=nstep)
+        control = np.ascontiguousarray(np.broadcast_to(control, (self.B, nstep,
+                                                                 control.shape[-1])))
+        state = np.empty((self.B, nstep, self.nstate))
+        sens = np.empty((self.B, nstep, self.nsens))
+        self.p._pool.rollout(models, self.datas, np.ascontiguousarray(self.state), control,
+                             control_spec=spec, nstep=nstep, skip_checks=True, state=state,
+                             sensordata=sens)
+        return state, sens
 
     def outputs(self, u_prev: np.ndarray, f_ext: np.ndarray):
         """-> d_true (B,3) m/s^2 world in the nominal model's terms of the commanded thrust

@@ -1,16 +1,30 @@
 """``metacal bench sim``: closed-loop simulation speed and the DFBC lemniscate figures.
 
-Runs the lemniscate with the DFBC (outer loop 50 Hz, inner loops and plant at 200 Hz) for a
-batch of 1 and of ``--batch`` rollouts and reports rollout-steps per second (control steps
-times rollouts over wall time; the compiled Functions are built before timing), plus the
-tracking RMSE on the nominal plant (after the first 0.5 s) and with the paper mismatch.
+``--plant casadi`` (default): the lemniscate with the DFBC (outer loop 50 Hz, inner loops and
+plant at 200 Hz) for a batch of 1 and of ``--batch`` rollouts, rollout-steps per second
+(control steps times rollouts over wall time; the compiled Functions are built before
+timing), plus the tracking RMSE on the nominal plant (after the first 0.5 s) and with the
+paper mismatch.
+
+``--plant mujoco``: the MuJoCo scenes ``payload`` (S1) and ``wind`` (S2) with ``--batch``
+rollouts, the DFBC and the ``--estimator`` (default ``do``) in the loop at their own rates,
+native batched rollouts (one ``mujoco.rollout`` call per inner period for the whole batch,
+``--threads`` threads) beside the CasADi batch plant on the same work (same reference,
+controller, estimator, batch and duration, without the scene's extra physics, which the
+CasADi plant does not have). Reports physics steps per second (rollouts times RK4 steps over
+wall time) for each, ``--repeats`` times (the best and all). The machine may be shared:
+the load average is recorded.
+
 Writes ``DIR/results.json``.
 """
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
+
+import numpy as np
 
 from metacal.cli.common import nonneg_int, positive_float
 from metacal.io import save_json
@@ -18,18 +32,26 @@ from metacal.mpc.dfbc import DFBC
 from metacal.sim import metrics, scenarios
 from metacal.sim.runner import PlantSim, RunConfig, run_closed_loop
 from metacal.sim.sensors import SensorConfig, Sensors
+from metacal.symbolic.estimators import build_estimator
 from metacal.symbolic.params import preset
 
 
 def add_arguments(p) -> None:
     p.add_argument("--batch", type=nonneg_int, default=500)
-    p.add_argument("--duration", type=positive_float, default=7.5, help="s")
+    p.add_argument("--duration", type=positive_float, default=None,
+                   help="s (default 7.5 for casadi, 2 for mujoco)")
+    p.add_argument("--plant", default="casadi", choices=("casadi", "mujoco"))
+    p.add_argument("--estimator", default="do", help="estimator in the loop (mujoco)")
+    p.add_argument("--threads", type=nonneg_int, default=2, help="MuJoCo rollout threads")
+    p.add_argument("--repeats", type=nonneg_int, default=3)
     p.add_argument("--out", type=Path, default=Path("results/bench_sim"))
 
 
 def run(args) -> int:
+    if args.plant == "mujoco":
+        return _run_mujoco(args)
     params = preset("paper")
-    cfg = RunConfig(duration=args.duration)
+    cfg = RunConfig(duration=args.duration or 7.5)
     ctrl = DFBC(params, cfg.dt_inner)
     plant = PlantSim(params, cfg.dt_inner)
     out = {"config": {"duration": cfg.duration, "dt": cfg.dt,
@@ -60,5 +82,54 @@ def run(args) -> int:
         print(f"lemniscate, mismatch {mismatch:5s}: tracking RMSE {r['tracking_rmse']:.4f} m "
               f"(after 0.5 s {r['tracking_rmse_after_0.5s']:.4f}, paper metric "
               f"{r['tracking_rmse_paper']:.4f})")
+    save_json(args.out / "results.json", out)
+    return 0
+
+
+def _timed(params, sc, plant, cfg, estimator, seeds) -> float:
+    ctrl = DFBC(params, cfg.dt_inner)
+    t0 = time.perf_counter()
+    run_closed_loop(params, sc.trajectory, ctrl, estimator, x0=sc.x0, config=cfg,
+                    mismatch=sc.mismatch, force=sc.force, plant=plant, seeds=seeds,
+                    sensors=Sensors(SensorConfig(track="imu")))
+    return time.perf_counter() - t0
+
+
+def _run_mujoco(args) -> int:
+    from metacal.sim.mujoco_scenarios import build_scene_scenario
+
+    params = preset("paper")
+    B = max(1, args.batch)
+    cfg = RunConfig(duration=args.duration or 2.0)
+    seeds = np.arange(B)
+    est = build_estimator(args.estimator, params, "imu")
+    out = {"config": {"plant": "mujoco", "batch": B, "duration": cfg.duration, "dt": cfg.dt,
+                      "inner_substeps": cfg.inner_substeps, "estimator": args.estimator,
+                      "controller": "dfbc", "threads": args.threads, "sensing": "imu",
+                      "cpu_count": os.cpu_count(), "load_average_start": os.getloadavg()}}
+    steps = B * cfg.n_steps * cfg.inner_substeps
+    for name in ("payload", "wind"):
+        sc, plant = build_scene_scenario(name, params, seeds=seeds, dt_inner=cfg.dt_inner,
+                                         duration=cfg.duration, nthread=args.threads)
+        casadi = PlantSim(params, cfg.dt_inner)
+        warm = RunConfig(duration=0.1)
+        _timed(params, sc, plant, warm, est, seeds)
+        _timed(params, sc, casadi, warm, est, seeds)
+        res = {}
+        for label, pl in (("mujoco", plant), ("casadi", casadi)):
+            walls = [_timed(params, sc, pl, cfg, est, seeds)
+                     for _ in range(max(1, args.repeats))]
+            rates = [steps / w for w in walls]
+            res[label] = {"physics_steps": steps, "seconds": walls,
+                          "physics_steps_per_s": rates, "best_physics_steps_per_s": max(rates),
+                          "rollout_steps_per_s_best": B * cfg.n_steps / min(walls)}
+            print(f"{name:8s} {label:7s}: {steps} physics steps (B = {B}) -> "
+                  + ", ".join(f"{r:,.0f}" for r in rates) + " physics steps/s "
+                  f"(best {max(rates):,.0f})")
+        plant.close()
+        out[name] = res
+    out["config"]["load_average_end"] = os.getloadavg()
+    print(f"load average {out['config']['load_average_start'][0]:.2f} -> "
+          f"{out['config']['load_average_end'][0]:.2f} on {os.cpu_count()} cores")
     save_json(args.out / "results.json", out)
     return 0

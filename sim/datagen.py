@@ -21,7 +21,11 @@ One call of :func:`generate` runs all rollouts of a preset as a single batch on
 
 Presets: ``meta-learn`` (500 rollouts; Fourier bounds [2, 2, 1, 0.5] N at 0.1, 0.25, 0.5 Hz)
 and ``shifted`` (200 rollouts; larger *and* faster: [3, 3, 1.5, 0.75] N at 0.3, 0.9, 2 Hz, and
-stronger, faster gusts).
+stronger, faster gusts), on the CasADi batch plant; ``payload`` and ``wind`` (200 rollouts
+each) on the MuJoCo scenes of :mod:`metacal.sim.mujoco_scenarios` (``plant = "mujoco"``):
+the same trajectories, mismatch and Fourier forces, with the payload body on its cable or
+the fan/turbulence wind field, and motor lag, instead of the pendulum and gust force models.
+The plant is recorded in ``config``.
 
 The measured disturbance (the label an estimator regresses on online) is stored as ``d_meas``:
 IMU track ``d_meas_k = from_imu(q_k, accel_k, thrust_{k-1}, m)``, velocity track
@@ -117,8 +121,15 @@ class DatagenConfig:
     p_gust: float = 0.5
     gust_std: tuple = (0.2, 0.6)                       # N
     gust_cutoff: tuple = (0.2, 1.0)                    # Hz
+    plant: str = "casadi"                              # casadi | mujoco
+    scene: str = ""                                    # MuJoCo scene (mujoco plant only)
 
     def __post_init__(self):
+        if self.plant not in ("casadi", "mujoco"):
+            raise MetacalError(f"unknown plant {self.plant!r}; choose from casadi, mujoco")
+        if (self.plant == "mujoco") != bool(self.scene):
+            raise MetacalError(f"preset {self.preset!r} needs --plant "
+                               f"{'mujoco' if self.scene else 'casadi'}")
         if self.track not in TRACKS:
             raise MetacalError(f"unknown sensing track {self.track!r}; choose from {TRACKS}")
         if int(self.rollouts) != self.rollouts or self.rollouts < 1:
@@ -152,6 +163,10 @@ PRESETS: dict[str, dict] = {
     "meta-learn": {},
     "shifted": dict(rollouts=200, fourier_bounds=(3.0, 3.0, 1.5, 0.75),
                     fourier_freqs=(0.3, 0.9, 2.0), gust_std=(0.3, 1.0), gust_cutoff=(0.5, 2.0)),
+    # MuJoCo scenes (metacal.sim.mujoco_scenarios): the payload is a body on a cable and the
+    # wind a field acting through the aerodynamics, instead of the force models; motor lag on
+    "payload": dict(rollouts=200, plant="mujoco", scene="payload", p_payload=0.0, p_gust=0.0),
+    "wind": dict(rollouts=200, plant="mujoco", scene="wind", p_payload=0.0, p_gust=0.0),
 }
 
 
@@ -222,10 +237,18 @@ def generate(cfg: DatagenConfig, progress=None) -> dict:
     seeds = rng.integers(0, 2**31 - 1, B)
     from metacal.mpc.dfbc import DFBC
 
+    plant = None  # the CasADi batch plant
+    if cfg.plant == "mujoco":
+        from metacal.sim.mujoco_scenarios import scene_config
+        from metacal.sim.mujoco_scene import ScenePlant
+
+        plant = ScenePlant(params, run_cfg.dt_inner,
+                           scene_config(cfg.scene, params, seeds, horizon))
+        mismatch = mismatch.with_motors(params.motor_tau)
     log = run_closed_loop(params, traj, DFBC(params, run_cfg.dt_inner), x0=x0, config=run_cfg,
                           mismatch=mismatch, force=force,
                           sensors=Sensors(SensorConfig(track=cfg.track)), seeds=seeds,
-                          progress=progress)
+                          progress=progress, plant=plant)
     thrust = log["thrust"]
     # the runner starts from the hover input: collective thrust of quad.hover_input
     hover_collective = float(quad.mixer_matrix(params)[0] @ quad.hover_input(params))

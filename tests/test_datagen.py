@@ -133,3 +133,24 @@ def test_datagen_cli(tmp_path, capsys):
     assert d.rollouts == 2 and d.config["preset"] == "shifted" and d.config["seed"] == 1
     assert cli_main(["datagen", "--preset", "shifted", "--out", str(tmp_path / "x.txt")]) == 2
     assert "error" in capsys.readouterr().err
+
+
+def test_mujoco_preset_dataset_records_plant_and_loads(tmp_path):
+    """The payload preset on the MuJoCo scene: same format; the payload's weight shows in
+    d_true: at the start, from rest at hover thrust, vehicle and taut-cable payload fall
+    together at a = -m_p g / (m + m_p)."""
+    cfg = preset_config("payload", rollouts=2, seed=1, duration=(1.0, 1.0), mass_error=0.0,
+                        p_drag=0.0, fourier_bounds=(0.0, 0.0, 0.0, 0.0), att_perturb_deg=0.0,
+                        vel_perturb=0.0, rate_perturb=0.0)
+    path = tmp_path / "payload.npz"
+    save_dataset(path, datagen.generate(cfg))
+    ds = load_dataset(path)
+    with np.load(path) as raw:
+        conf = json.loads(str(raw["config"]))
+        d_true = raw["d_true"]
+    assert conf["plant"] == "mujoco" and conf["scene"] == "payload"
+    assert ds is not None
+    # payload 0.1 kg (initial swing up to 10 deg changes this by < 2 %)
+    assert d_true[:, 0, 2] == pytest.approx(-0.1 * 9.81 / (0.83 + 0.1), rel=0.02)
+    with pytest.raises(MetacalError, match="needs --plant mujoco"):
+        preset_config("wind", plant="casadi")

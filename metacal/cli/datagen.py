@@ -28,6 +28,8 @@ def add_arguments(p) -> None:
                    help="number of rollouts (default: the preset's, 500 / 200)")
     p.add_argument("--seed", type=nonneg_int, default=0)
     p.add_argument("--sensing", default=None, choices=TRACKS, help="sensing track (default imu)")
+    p.add_argument("--plant", default=None, choices=("casadi", "mujoco"),
+                   help="true plant (default: the preset's; payload and wind are MuJoCo)")
     p.add_argument("--out", type=Path, required=True, help="dataset .npz to write")
 
 
@@ -37,7 +39,8 @@ def run(args) -> int:
 
     if args.out.suffix != ".npz":
         raise MetacalError(f"--out must be a .npz file, got {args.out}")
-    cfg = preset_config(args.preset, rollouts=args.rollouts, seed=args.seed, track=args.sensing)
+    cfg = preset_config(args.preset, rollouts=args.rollouts, seed=args.seed, track=args.sensing,
+                        plant=args.plant)
     from tqdm import tqdm
 
     stats = run_datagen(cfg, args.out, progress=lambda it: tqdm(

@@ -168,7 +168,7 @@ def build_scene_mjcf(params: QuadParams, dt_physics: float, scene: SceneConfig, 
         act.append('    <motor name="push" joint="push" gear="1" ctrllimited="false"/>')
     world.append('    <geom name="floor" type="plane" size="10 10 0.1" pos="0 0 -0.5"'
                  ' contype="0" conaffinity="0" rgba="0.85 0.85 0.85 1"/>')
-    world.append('    <camera name="side" mode="targetbody" target="quad" pos="0 -5 2.5"/>')
+    world.append('    <camera name="side" mode="targetbody" target="quad" pos="0 -3.5 2.2"/>')
     world.append('    <light pos="0 0 6" dir="0 0 -1" directional="true"/>')
     return build_mjcf(params, dt_physics, motor_tau=motor_tau, free=free,
                       contact=scene.push is not None, body_extra="\n".join(body),
@@ -199,6 +199,8 @@ class ScenePlant:
         self._pool = mj_rollout.Rollout(nthread=self.nthread)
         self._models: dict = {}
         self.physics_steps = 0
+        self.record = False          # keep rollout 0's full MuJoCo state after every period
+        self.recorded: list[np.ndarray] = []
 
     def close(self) -> None:
         self._pool.close()
@@ -208,6 +210,10 @@ class ScenePlant:
         at rest below), true parameters ``mismatch``, turbulence ``seeds`` (B,), for
         ``n_inner`` inner periods."""
         return _SceneStepper(self, x0, mismatch, seeds, n_inner)
+
+    def xml(self, motors: bool, tau, drag: bool) -> str:
+        return build_scene_mjcf(self.params, self.dt_physics, self.scene,
+                                motor_tau=float(np.max(tau)) if motors else 0.0, drag=drag)
 
     def compile(self, motor_tau: float, drag: bool = True) -> mujoco.MjModel:
         """The scene's MjModel (nominal parameters) with rotor lag ``motor_tau`` s."""
@@ -239,7 +245,7 @@ class _SceneStepper:
         self.scratch = mujoco.MjData(base)
         # per-rollout models (stepping, and zero-length for the accelerometer), reused by
         # later runs of the same plant with the same batch size and model structure
-        key = (B, self.motors, has_drag)
+        key = (B, self.motors, has_drag, p.xml(self.motors, tau, has_drag))
         if p._models.get("key") != key:
             models, zero = [], []
             for _ in range(B):
@@ -291,6 +297,8 @@ class _SceneStepper:
                 S[b, qp + 7:qp + 11] = [np.cos(ang / 2), np.sin(ang / 2) * np.cos(az),
                                         np.sin(ang / 2) * np.sin(az), 0.0]
         self.B, self.k, self.t = B, 0, 0.0
+        self.base = base
+        p.recorded = [self.state[0].copy()] if p.record else []
         self.mass_changed = sc.mass_change == 0.0
         self.noise = None
         if sc.wind is not None:
@@ -389,7 +397,37 @@ class _SceneStepper:
         ctrl = self.control(u_cmd, f_ext, t)
         states, _ = self._roll(self.models, ctrl, self.p.n_physics)
         self.state = np.ascontiguousarray(states[:, -1])
+        if self.p.record:
+            self.p.recorded.append(self.state[0].copy())
         self.k += 1
         self.t = t + self.p.dt_inner
         self.p.physics_steps += self.B * self.p.n_physics
         return self.x
+
+
+def render_strip(plant: ScenePlant, path, n_frames: int = 6, width: int = 320,
+                 height: int = 240) -> None:
+    """Offscreen render (set ``MUJOCO_GL=egl`` for headless machines) of ``n_frames`` evenly
+    spaced states of the recorded rollout 0 (``plant.record = True`` during a run) from the
+    ``side`` camera, side by side in one PNG at ``path``."""
+    from PIL import Image
+
+    if len(plant.recorded) < 2:
+        raise MetacalError("nothing recorded to render (set plant.record before the run)")
+    model = plant.compile(0.0, drag=False)
+    data = mujoco.MjData(model)
+    full = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    n_state = mujoco.mj_stateSize(model, full)
+    frames = []
+    with mujoco.Renderer(model, height, width) as renderer:
+        for i in np.linspace(0, len(plant.recorded) - 1, n_frames).round().astype(int):
+            st = plant.recorded[i]
+            # the render model has no rotor activations: copy time, qpos and qvel
+            s = np.zeros(n_state)
+            n = 1 + model.nq + model.nv
+            s[:n] = st[:n]
+            mujoco.mj_setState(model, data, s, full)
+            mujoco.mj_forward(model, data)
+            renderer.update_scene(data, camera="side")
+            frames.append(renderer.render().copy())
+    Image.fromarray(np.concatenate(frames, axis=1)).save(path)

@@ -125,9 +125,11 @@ EMPTY = {"estimation_rmse": {"mean": None, "std": None},
 
 def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFAULT_DURATION,
                controller="dfbc", gains_source=None, grid="full", methods=common.METHODS,
-               models=None, out: Path, log=print, figures=True) -> dict:
+               models=None, out: Path, log=print, figures=True, runner=None,
+               scenario: dict | None = None) -> dict:
     """Run the benchmark (module docstring), write every output into ``out``; returns the
-    results dict (the content of results.json)."""
+    results dict (the content of results.json). ``runner`` (same call as ``_Runner``) and
+    ``scenario`` (config entries) replace the lemniscate (``metacal bench scenarios``)."""
     if seeds < 1:
         raise MetacalError("--seeds must be >= 1")
     gains_source = gains_source or ("paper" if sensing == "ideal" else "tuned")
@@ -136,7 +138,7 @@ def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFA
     models = models or common.Models.load(params)
     out = Path(out)
     t_start = time.perf_counter()
-    runner = _Runner(params, sensing, duration, controller)
+    runner = runner or _Runner(params, sensing, duration, controller)
     eval_seeds = list(range(seeds))
     tune_seeds = list(range(common.TUNING_SEED0, common.TUNING_SEED0 + tuning_seeds))
     results, tuning_record, series = {}, {}, {}
@@ -195,7 +197,7 @@ def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFA
               "metrics": {"rmse": "sqrt(mean over axes and time of e^2), per seed",
                           "std": "sample std over seeds (ddof=1)",
                           "paper": "mean_t ||e_t|| / sqrt(n), n=12 est, n=3 trk, mean over seeds"},
-              "models": models.describe(), "vehicle": params.to_dict()}
+              "models": models.describe(), "vehicle": params.to_dict(), **(scenario or {})}
     fit = None
     if models.representation is not None and "none" in series:
         fit = common.representation_fit(models.representation, fit_log)

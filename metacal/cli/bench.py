@@ -11,4 +11,5 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "push": ("metacal.bench.push", "push-rod force estimation at hover"),
     "datagen": ("metacal.bench.datagen", "data-generation speed"),
     "train": ("metacal.bench.train", "training ablation (M, N) and Fig. 2"),
+    "scenarios": ("metacal.bench.scenarios", "estimators on the MuJoCo scenes S1/S2 (push)"),
 }

@@ -1,0 +1,189 @@
+"""``metacal bench scenarios``: the estimator benchmark on the MuJoCo scenes S1 (``payload``)
+and S2 (``wind``) (and ``push``), in the ``bench table1`` schema.
+
+For each scenario of ``--scenarios`` (default ``payload,wind``) this runs
+:func:`metacal.bench.table1.run_table1` -- the same methods, the same tuning procedure
+(:mod:`metacal.bench.tuning`, on the tuning seeds), the trivial predictors (``none``,
+``hold``, ``mean-n``), estimation runs without feed-forward and control runs with it, on the
+evaluation seeds ``0 .. K-1`` -- with the scenario's MuJoCo plant
+(:mod:`metacal.sim.mujoco_scenarios`: reference, payload / wind physics, motor lag; the seed
+drives the sensor noise, the initial swing, the turbulence and the push profile) instead of
+the lemniscate, and writes into ``DIR/<scenario>/``:
+
+- ``results.json`` (the ``bench table1`` schema, ``config.scenario`` the scene; plus
+  ``paired``: for every method, the per-seed differences of its estimation and tracking RMSE
+  to those of the best tuned ``do``/``l1`` (lower mean estimation RMSE), as mean and 95 %
+  confidence interval (Student t over seeds), and the ratio of the means), ``table.md``,
+  ``report.md``, the figures of ``bench table1``;
+- ``flight.png``: an offscreen MuJoCo render (``MUJOCO_GL=egl``) of seed 0 flown with the
+  ``none`` estimator, six frames side by side.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from metacal import MetacalError
+from metacal.bench import common
+from metacal.io import save_json, save_text
+from metacal.sim.runner import RunConfig, run_closed_loop
+from metacal.sim.sensors import TRACKS, SensorConfig, Sensors
+
+
+def add_arguments(p) -> None:
+    from metacal.cli.common import CONTROLLERS, nonneg_int, positive_float
+
+    p.add_argument("--scenarios", default="payload,wind",
+                   help="comma-separated subset of payload, wind, push")
+    p.add_argument("--controller", default="dfbc", choices=CONTROLLERS)
+    p.add_argument("--sensing", default="imu", choices=TRACKS)
+    p.add_argument("--seeds", type=nonneg_int, default=10, help="evaluation seeds 0..K-1")
+    p.add_argument("--tuning-seeds", type=nonneg_int, default=2)
+    p.add_argument("--duration", type=positive_float, default=None,
+                   help="s (default: the scenario's, 10 s; push 20 s)")
+    p.add_argument("--grid", default="full", choices=("full", "coarse"))
+    p.add_argument("--methods", default=None, help="comma-separated subset (default: all)")
+    p.add_argument("--model", type=Path, default=None, help="representation artifact dir")
+    p.add_argument("--drag-model", type=Path, default=None, help="drag-model artifact dir")
+    p.add_argument("--vehicle", default="paper")
+    p.add_argument("--threads", type=nonneg_int, default=2, help="MuJoCo rollout threads")
+    p.add_argument("--no-render", action="store_true", help="skip the MuJoCo image strip")
+    p.add_argument("--out", type=Path, default=Path("results/bench/scenarios"))
+
+
+class SceneRunner:
+    """Batches of one MuJoCo scenario (one rollout per seed / gain set), with the call of the
+    ``bench table1`` runner: ``runner(est, gains_list, seeds, feedforward=, controller=)``."""
+
+    def __init__(self, name: str, params, track: str, duration: float | None,
+                 controller: str, nthread: int = 2):
+        from metacal.sim.mujoco_scenarios import build_scene_scenario
+
+        self.name, self.params, self.track, self.controller = name, params, track, controller
+        sc, self.plant = build_scene_scenario(name, params, seeds=[0], duration=duration,
+                                              nthread=nthread)
+        self.duration = sc.duration
+        self._ctrl = {}
+
+    def scenario(self, seeds):
+        from metacal.sim.mujoco_scenarios import build_scene_scenario, scene_config
+
+        sc, _ = build_scene_scenario(self.name, self.params, seeds=seeds, duration=self.duration,
+                                     nthread=0)
+        # one plant (thread pool, compiled models) for every batch; the scene's seeded parts
+        self.plant.scene = scene_config(self.name, self.params, seeds, self.duration)
+        return sc
+
+    def __call__(self, est, gains_list, seeds, *, feedforward=False, controller="dfbc",
+                 record=False):
+        from metacal.cli.common import build_controller
+
+        seeds = np.asarray(seeds)
+        B = len(seeds)
+        sc = self.scenario(seeds)
+        cfg = RunConfig(duration=self.duration, feedforward=feedforward)
+        if controller not in self._ctrl:
+            self._ctrl[controller] = build_controller(controller, self.params, cfg,
+                                                      sc.trajectory)
+        ctrl = self._ctrl[controller]
+        if hasattr(ctrl, "set_trajectory"):
+            ctrl.set_trajectory(sc.trajectory)
+        if est is not None:
+            est.reset(B, gains=list(gains_list))
+        self.plant.record = record
+        try:
+            return run_closed_loop(self.params, sc.trajectory, ctrl, est, x0=sc.x0, config=cfg,
+                                   mismatch=sc.mismatch, force=sc.force, plant=self.plant,
+                                   sensors=Sensors(SensorConfig(track=self.track)),
+                                   seeds=seeds)
+        finally:
+            self.plant.record = False
+
+
+def _ci95(diff: np.ndarray) -> list:
+    from scipy import stats
+
+    n = diff.shape[0]
+    if n < 2:
+        return [None, None]
+    half = stats.t.ppf(0.975, n - 1) * np.std(diff, ddof=1) / np.sqrt(n)
+    return [float(np.mean(diff) - half), float(np.mean(diff) + half)]
+
+
+def paired_differences(methods: dict) -> dict:
+    """Per method, the per-seed RMSE differences to the best tuned ``do``/``l1`` (see the
+    module docstring); empty when neither baseline has a result."""
+    base = [m for m in ("do", "l1") if methods.get(m, {}).get("estimation_rmse_seeds")]
+    if not base:
+        return {}
+    best = min(base, key=lambda m: methods[m]["estimation_rmse"]["mean"])
+    out = {"baseline": best}
+    for name, row in methods.items():
+        entry = {}
+        for key in ("estimation_rmse", "tracking_rmse"):
+            a, b = row.get(f"{key}_seeds"), methods[best].get(f"{key}_seeds")
+            if not a or not b:
+                continue
+            d = np.asarray(a) - np.asarray(b)
+            entry[key] = {"mean_difference": float(np.mean(d)), "ci95": _ci95(d),
+                          "ratio_of_means": float(np.mean(a) / np.mean(b))}
+        out[name] = entry
+    return out
+
+
+def run(args) -> int:
+    from metacal.bench import report
+    from metacal.bench.table1 import run_table1
+    from metacal.cli.common import load_vehicle
+    from metacal.sim.mujoco_scenarios import SCENE_SCENARIOS
+
+    if not args.no_render:  # the GL backend is chosen when mujoco is first imported
+        os.environ.setdefault("MUJOCO_GL", "egl")
+    names = [s.strip() for s in args.scenarios.split(",") if s.strip()]
+    bad = [s for s in names if s not in SCENE_SCENARIOS]
+    if bad or not names:
+        raise MetacalError(f"unknown scenario(s) {', '.join(bad) or '(none)'}; choose from "
+                           f"{', '.join(SCENE_SCENARIOS)}")
+    params = load_vehicle(args.vehicle)
+    models = common.Models.load(params, args.model, args.drag_model)
+    methods = common.parse_methods(args.methods)
+    for name in names:
+        runner = SceneRunner(name, params, args.sensing, args.duration, args.controller,
+                             args.threads)
+        out = args.out / name
+        res = run_table1(params, sensing=args.sensing, seeds=args.seeds,
+                         tuning_seeds=args.tuning_seeds, duration=runner.duration,
+                         controller=args.controller, grid=args.grid, methods=methods,
+                         models=models, out=out, runner=runner,
+                         scenario={"benchmark": "scenarios", "scenario": name,
+                                   "plant": "mujoco", "mismatch": "scene (see scenario)"})
+        res["paired"] = paired_differences(res["methods"])
+        table = report.table1_markdown(res).replace(
+            "lemniscate, paper mismatch", f"MuJoCo scenario {name}")
+        save_text(out / "table.md", table)
+        if not args.no_render:
+            from metacal.sim.mujoco_scene import render_strip
+
+            runner(None, [None], [0], record=True)
+            try:
+                render_strip(runner.plant, out / "flight.png")
+                res["render"] = "flight.png"
+            except Exception as exc:  # no OpenGL here: the numbers stand without the picture
+                res["render"] = f"not rendered: {type(exc).__name__}: {exc}".splitlines()[0]
+                print(f"note: {res['render']}")
+        save_json(out / "results.json", res)
+        print()
+        print(table)
+        pr = res["paired"]
+        for m in ("meta-adapt", "meta-adapt-fc", "meta-ls-fc", "meta-ls-window"):
+            e = pr.get(m, {}).get("estimation_rmse")
+            if e:
+                print(f"  {m:14s} / {pr['baseline']}: estimation RMSE x{e['ratio_of_means']:.2f}"
+                      f" (paired diff {e['mean_difference']:+.3f}, 95% CI "
+                      f"[{e['ci95'][0]:+.3f}, {e['ci95'][1]:+.3f}] m/s^2)")
+        print(f"-> {out} ({res['wall_time_s']:.1f} s)")
+        runner.plant.close()
+    return 0

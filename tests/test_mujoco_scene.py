@@ -173,3 +173,48 @@ def test_cli_simulate_scene_scenarios(tmp_path, capsys):
     assert res["config"]["plant"] == "mujoco" and res["config"]["scenario"] == "wind"
     assert cli_main(["simulate", "--scenario", "payload", "--out", str(tmp_path / "x")]) == 2
     assert "needs --plant mujoco" in capsys.readouterr().err
+
+
+def test_paired_differences_closed_form():
+    from scipy import stats
+
+    from metacal.bench.scenarios import paired_differences
+
+    do = [1.0, 2.0, 3.0]
+    meta = [0.5, 1.5, 2.0]
+    rows = {"do": {"estimation_rmse": {"mean": 2.0}, "estimation_rmse_seeds": do},
+            "l1": {"estimation_rmse": {"mean": 2.5}, "estimation_rmse_seeds": [2.5] * 3},
+            "meta-adapt": {"estimation_rmse": {"mean": 4 / 3}, "estimation_rmse_seeds": meta}}
+    pr = paired_differences(rows)
+    assert pr["baseline"] == "do"
+    d = np.array(meta) - np.array(do)                  # [-0.5, -0.5, -1.0]
+    half = stats.t.ppf(0.975, 2) * np.std(d, ddof=1) / np.sqrt(3)
+    e = pr["meta-adapt"]["estimation_rmse"]
+    assert e["mean_difference"] == pytest.approx(-2 / 3)
+    assert e["ci95"] == pytest.approx([-2 / 3 - half, -2 / 3 + half])
+    assert e["ratio_of_means"] == pytest.approx((4.0 / 3) / 2.0)
+    assert pr["do"]["estimation_rmse"]["mean_difference"] == 0.0
+
+
+@pytest.mark.slow
+def test_cli_bench_scenarios_schema(tmp_path):
+    import json
+
+    from metacal.cli import main as cli_main
+
+    out = tmp_path / "sc"
+    assert cli_main(["bench", "scenarios", "--scenarios", "payload", "--seeds", "2",
+                     "--tuning-seeds", "1", "--grid", "coarse", "--duration", "0.4",
+                     "--methods", "none,hold,do", "--no-render", "--out", str(out)]) == 0
+    res = json.loads((out / "payload" / "results.json").read_text())
+    assert res["config"]["scenario"] == "payload" and res["config"]["plant"] == "mujoco"
+    rows = res["methods"]
+    assert set(rows) == {"none", "hold", "do"}
+    # the none estimator's estimation error is the disturbance itself: its RMSE > 0 is the
+    # payload weight (about m_p g / (m + m_p) on z at least at the start)
+    assert rows["none"]["estimation_rmse"]["mean"] > 0.5
+    assert res["paired"]["baseline"] == "do"
+    d = np.array(rows["hold"]["estimation_rmse_seeds"]) - np.array(
+        rows["do"]["estimation_rmse_seeds"])
+    assert res["paired"]["hold"]["estimation_rmse"]["mean_difference"] == pytest.approx(
+        float(np.mean(d)))

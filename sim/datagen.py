@@ -287,3 +287,53 @@ def run_datagen(cfg: DatagenConfig, out: str | Path, progress=None) -> dict:
     return {"rollouts": cfg.rollouts, "steps": int(data["length"].sum()),
             "simulated_steps": int(data["length"].shape[0] * data["t"].shape[0]),
             "seconds": t1 - t0, "write_seconds": t2 - t1}
+
+
+def shard_configs(cfg: DatagenConfig, n_shards: int) -> list[DatagenConfig]:
+    """Split ``cfg`` into ``n_shards`` configs of about equal rollout counts, each with its
+    own seed (shard 0 keeps ``cfg.seed``, shard k > 0 a seed derived from (seed, k)), so that
+    :func:`merge_shards` of their datasets depends only on ``(cfg, n_shards)``, not on where
+    the shards ran (``--backend``)."""
+    if int(n_shards) != n_shards or not 1 <= n_shards <= cfg.rollouts:
+        raise MetacalError(f"shards must be an integer in [1, rollouts], got {n_shards}")
+    counts = np.full(n_shards, cfg.rollouts // n_shards)
+    counts[:cfg.rollouts % n_shards] += 1
+    seeds = [cfg.seed] + [int(np.random.SeedSequence([cfg.seed, k]).generate_state(1)[0])
+                          for k in range(1, n_shards)]
+    return [dataclasses.replace(cfg, rollouts=int(n), seed=s) for n, s in zip(counts, seeds)]
+
+
+def merge_shards(cfg: DatagenConfig, parts: list[dict]) -> dict:
+    """One dataset from the shard datasets of :func:`shard_configs` (rollouts concatenated in
+    shard order, time padded to the longest shard by repeating the last sample: padding
+    lies beyond every rollout's ``length``); ``config`` is ``cfg`` plus the shard seeds."""
+    if len(parts) == 1:
+        return parts[0]
+    T = max(p["t"].shape[0] for p in parts)
+    out = dict(parts[0])
+    for key, val in parts[0].items():
+        if key == "t":
+            out[key] = np.arange(T) * float(parts[0]["dt"])
+        elif val.ndim >= 2 and val.shape[1] == parts[0]["t"].shape[0]:
+            out[key] = np.concatenate([np.pad(p[key], [(0, 0), (0, T - p[key].shape[1])]
+                                              + [(0, 0)] * (p[key].ndim - 2), mode="edge")
+                                       for p in parts])
+        elif val.ndim >= 1:
+            out[key] = np.concatenate([p[key] for p in parts])
+    seeds = [int(p["seed"]) for p in parts]
+    out["config"] = np.array(json.dumps({**cfg.to_dict(), "shards": len(parts),
+                                         "shard_seeds": seeds}))
+    return out
+
+
+def run_sharded(cfg: DatagenConfig, out: str | Path, n_shards: int, mapper) -> dict:
+    """:func:`run_datagen` with the rollouts in ``n_shards`` seeded shards run by
+    ``mapper(fn, shards) -> results`` (local processes or Ray, chosen by the caller)."""
+    t0 = time.perf_counter()
+    parts = mapper(generate, shard_configs(cfg, n_shards))
+    data = merge_shards(cfg, parts)
+    t1 = time.perf_counter()
+    save_dataset(out, data)
+    return {"rollouts": cfg.rollouts, "steps": int(data["length"].sum()),
+            "simulated_steps": int(sum(p["length"].shape[0] * p["t"].shape[0] for p in parts)),
+            "seconds": t1 - t0, "write_seconds": time.perf_counter() - t1}

@@ -28,6 +28,12 @@ def add_arguments(p) -> None:
                    help="number of rollouts (default: the preset's, 500 / 200)")
     p.add_argument("--seed", type=nonneg_int, default=0)
     p.add_argument("--sensing", default=None, choices=TRACKS, help="sensing track (default imu)")
+    p.add_argument("--shards", type=_positive_int, default=1,
+                   help="split the rollouts into this many seeded shards (default 1)")
+    p.add_argument("--backend", default="local", choices=("local", "ray"),
+                   help="where the shards run (results depend only on --shards)")
+    p.add_argument("--workers", type=_positive_int, default=1, help="processes / Ray CPUs")
+    p.add_argument("--address", default=None, help="Ray cluster address (--backend ray)")
     p.add_argument("--plant", default=None, choices=("casadi", "mujoco"),
                    help="true plant (default: the preset's; payload and wind are MuJoCo)")
     p.add_argument("--out", type=Path, required=True, help="dataset .npz to write")
@@ -43,8 +49,15 @@ def run(args) -> int:
                         plant=args.plant)
     from tqdm import tqdm
 
-    stats = run_datagen(cfg, args.out, progress=lambda it: tqdm(
-        it, desc=f"datagen {cfg.preset}", unit="step", leave=False))
+    if args.shards > 1 or args.backend != "local" or args.workers > 1:
+        from metacal.backend import map_shards
+        from metacal.sim.datagen import run_sharded
+
+        stats = run_sharded(cfg, args.out, args.shards, lambda fn, shards: map_shards(
+            fn, shards, backend=args.backend, workers=args.workers, address=args.address))
+    else:
+        stats = run_datagen(cfg, args.out, progress=lambda it: tqdm(
+            it, desc=f"datagen {cfg.preset}", unit="step", leave=False))
     print(f"datagen {cfg.preset}: {stats['rollouts']} rollouts, {stats['steps']} valid steps "
           f"in {stats['seconds']:.2f} s (+{stats['write_seconds']:.2f} s write) -> {args.out}")
     return 0

@@ -142,7 +142,9 @@ def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFA
     eval_seeds = list(range(seeds))
     tune_seeds = list(range(common.TUNING_SEED0, common.TUNING_SEED0 + tuning_seeds))
     results, tuning_record, series = {}, {}, {}
-    log(f"table1: lemniscate, paper mismatch, {sensing} sensing, {controller}, "
+    where = (f"scenario {scenario['scenario']}" if scenario else
+             "lemniscate, paper mismatch")
+    log(f"table1: {where}, {sensing} sensing, {controller}, "
         f"{duration:g} s, {seeds} seeds, gains {gains_source}")
     for method in methods:
         why = models.missing(method)

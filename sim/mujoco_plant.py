@@ -23,7 +23,9 @@ Batching: one ``MjModel``/``MjData`` pair per rollout, created on first use (gro
 the true mass, inertia and drag of each rollout (:class:`PlantMismatch`) are written into
 its model before every step. ``d_true`` and ``accel_b`` are the outputs of the CasADi plant
 step at the state and input (one source of truth for their definition). Motor dynamics
-(``motor_tau``) are not simulated, as in the CasADi plant.
+(``motor_tau``) come from the runner's exact motor lag in front of the plant, as for the
+CasADi plant (:class:`metacal.sim.runner.PlantStepper`); the scenes of
+:mod:`metacal.sim.mujoco_scene` build on :func:`build_mjcf` and step natively in batches.
 """
 
 from __future__ import annotations

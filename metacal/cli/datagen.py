@@ -49,7 +49,7 @@ def run(args) -> int:
                         plant=args.plant)
     from tqdm import tqdm
 
-    if args.shards > 1 or args.backend != "local" or args.workers > 1:
+    if args.shards > 1 or args.backend != "local" or args.workers > 1 or args.address:
         from metacal.backend import map_shards
         from metacal.sim.datagen import run_sharded
 

@@ -56,3 +56,11 @@ def test_ray_equals_local(serial):
     finally:
         ray.shutdown()
     assert _same(out, serial)
+
+
+def test_backend_bad_input_one_line():
+    with pytest.raises(MetacalError, match="needs --backend ray"):
+        map_shards(abs, [1], address="10.0.0.1:6379")
+    with pytest.raises(MetacalError, match="unknown backend"):
+        map_shards(abs, [1], backend="dask")
+    assert map_shards(abs, [-1, -2]) == [1, 2]

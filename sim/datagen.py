@@ -21,7 +21,11 @@ One call of :func:`generate` runs all rollouts of a preset as a single batch on
 
 Presets: ``meta-learn`` (500 rollouts; Fourier bounds [2, 2, 1, 0.5] N at 0.1, 0.25, 0.5 Hz)
 and ``shifted`` (200 rollouts; larger *and* faster: [3, 3, 1.5, 0.75] N at 0.3, 0.9, 2 Hz, and
-stronger, faster gusts).
+stronger, faster gusts), on the CasADi batch plant; ``payload`` and ``wind`` (200 rollouts
+each) on the MuJoCo scenes of :mod:`metacal.sim.mujoco_scenarios` (``plant = "mujoco"``):
+the same trajectories, mismatch and Fourier forces, with the payload body on its cable or
+the fan/turbulence wind field, and motor lag, instead of the pendulum and gust force models.
+The plant is recorded in ``config``.
 
 The measured disturbance (the label an estimator regresses on online) is stored as ``d_meas``:
 IMU track ``d_meas_k = from_imu(q_k, accel_k, thrust_{k-1}, m)``, velocity track
@@ -117,8 +121,15 @@ class DatagenConfig:
     p_gust: float = 0.5
     gust_std: tuple = (0.2, 0.6)                       # N
     gust_cutoff: tuple = (0.2, 1.0)                    # Hz
+    plant: str = "casadi"                              # casadi | mujoco
+    scene: str = ""                                    # MuJoCo scene (mujoco plant only)
 
     def __post_init__(self):
+        if self.plant not in ("casadi", "mujoco"):
+            raise MetacalError(f"unknown plant {self.plant!r}; choose from casadi, mujoco")
+        if (self.plant == "mujoco") != bool(self.scene):
+            raise MetacalError(f"preset {self.preset!r} needs --plant "
+                               f"{'mujoco' if self.scene else 'casadi'}")
         if self.track not in TRACKS:
             raise MetacalError(f"unknown sensing track {self.track!r}; choose from {TRACKS}")
         if int(self.rollouts) != self.rollouts or self.rollouts < 1:
@@ -152,6 +163,10 @@ PRESETS: dict[str, dict] = {
     "meta-learn": {},
     "shifted": dict(rollouts=200, fourier_bounds=(3.0, 3.0, 1.5, 0.75),
                     fourier_freqs=(0.3, 0.9, 2.0), gust_std=(0.3, 1.0), gust_cutoff=(0.5, 2.0)),
+    # MuJoCo scenes (metacal.sim.mujoco_scenarios): the payload is a body on a cable and the
+    # wind a field acting through the aerodynamics, instead of the force models; motor lag on
+    "payload": dict(rollouts=200, plant="mujoco", scene="payload", p_payload=0.0, p_gust=0.0),
+    "wind": dict(rollouts=200, plant="mujoco", scene="wind", p_payload=0.0, p_gust=0.0),
 }
 
 
@@ -222,10 +237,18 @@ def generate(cfg: DatagenConfig, progress=None) -> dict:
     seeds = rng.integers(0, 2**31 - 1, B)
     from metacal.mpc.dfbc import DFBC
 
+    plant = None  # the CasADi batch plant
+    if cfg.plant == "mujoco":
+        from metacal.sim.mujoco_scenarios import scene_config
+        from metacal.sim.mujoco_scene import ScenePlant
+
+        plant = ScenePlant(params, run_cfg.dt_inner,
+                           scene_config(cfg.scene, params, seeds, horizon))
+        mismatch = mismatch.with_motors(params.motor_tau)
     log = run_closed_loop(params, traj, DFBC(params, run_cfg.dt_inner), x0=x0, config=run_cfg,
                           mismatch=mismatch, force=force,
                           sensors=Sensors(SensorConfig(track=cfg.track)), seeds=seeds,
-                          progress=progress)
+                          progress=progress, plant=plant)
     thrust = log["thrust"]
     # the runner starts from the hover input: collective thrust of quad.hover_input
     hover_collective = float(quad.mixer_matrix(params)[0] @ quad.hover_input(params))
@@ -264,3 +287,53 @@ def run_datagen(cfg: DatagenConfig, out: str | Path, progress=None) -> dict:
     return {"rollouts": cfg.rollouts, "steps": int(data["length"].sum()),
             "simulated_steps": int(data["length"].shape[0] * data["t"].shape[0]),
             "seconds": t1 - t0, "write_seconds": t2 - t1}
+
+
+def shard_configs(cfg: DatagenConfig, n_shards: int) -> list[DatagenConfig]:
+    """Split ``cfg`` into ``n_shards`` configs of about equal rollout counts, each with its
+    own seed (shard 0 keeps ``cfg.seed``, shard k > 0 a seed derived from (seed, k)), so that
+    :func:`merge_shards` of their datasets depends only on ``(cfg, n_shards)``, not on where
+    the shards ran (``--backend``)."""
+    if int(n_shards) != n_shards or not 1 <= n_shards <= cfg.rollouts:
+        raise MetacalError(f"shards must be an integer in [1, rollouts], got {n_shards}")
+    counts = np.full(n_shards, cfg.rollouts // n_shards)
+    counts[:cfg.rollouts % n_shards] += 1
+    seeds = [cfg.seed] + [int(np.random.SeedSequence([cfg.seed, k]).generate_state(1)[0])
+                          for k in range(1, n_shards)]
+    return [dataclasses.replace(cfg, rollouts=int(n), seed=s) for n, s in zip(counts, seeds)]
+
+
+def merge_shards(cfg: DatagenConfig, parts: list[dict]) -> dict:
+    """One dataset from the shard datasets of :func:`shard_configs` (rollouts concatenated in
+    shard order, time padded to the longest shard by repeating the last sample: padding
+    lies beyond every rollout's ``length``); ``config`` is ``cfg`` plus the shard seeds."""
+    if len(parts) == 1:
+        return parts[0]
+    T = max(p["t"].shape[0] for p in parts)
+    out = dict(parts[0])
+    for key, val in parts[0].items():
+        if key == "t":
+            out[key] = np.arange(T) * float(parts[0]["dt"])
+        elif val.ndim >= 2 and val.shape[1] == parts[0]["t"].shape[0]:
+            out[key] = np.concatenate([np.pad(p[key], [(0, 0), (0, T - p[key].shape[1])]
+                                              + [(0, 0)] * (p[key].ndim - 2), mode="edge")
+                                       for p in parts])
+        elif val.ndim >= 1:
+            out[key] = np.concatenate([p[key] for p in parts])
+    seeds = [int(p["seed"]) for p in parts]
+    out["config"] = np.array(json.dumps({**cfg.to_dict(), "shards": len(parts),
+                                         "shard_seeds": seeds}))
+    return out
+
+
+def run_sharded(cfg: DatagenConfig, out: str | Path, n_shards: int, mapper) -> dict:
+    """:func:`run_datagen` with the rollouts in ``n_shards`` seeded shards run by
+    ``mapper(fn, shards) -> results`` (local processes or Ray, chosen by the caller)."""
+    t0 = time.perf_counter()
+    parts = mapper(generate, shard_configs(cfg, n_shards))
+    data = merge_shards(cfg, parts)
+    t1 = time.perf_counter()
+    save_dataset(out, data)
+    return {"rollouts": cfg.rollouts, "steps": int(data["length"].sum()),
+            "simulated_steps": int(sum(p["length"].shape[0] * p["t"].shape[0] for p in parts)),
+            "seconds": t1 - t0, "write_seconds": time.perf_counter() - t1}

@@ -48,7 +48,6 @@ from metacal import MetacalError
 from metacal.sim import wind as wind_mod
 from metacal.sim.disturbances import PlantMismatch
 from metacal.sim.mujoco_plant import _fmt, build_mjcf
-from metacal.symbolic import dmeas
 from metacal.symbolic import quadrotor as quad
 from metacal.symbolic import rotations as rot
 from metacal.symbolic.params import QuadParams
@@ -380,9 +379,10 @@ class _SceneStepper:
         u_prev (B,4) N, accel_b (B,3) m/s^2 body: a zero-length step (forward evaluation)."""
         _, sens = self._roll(self.zero, self.control(u_prev, f_ext, self.t), 1)
         acc_b = sens[:, 0, 0:3]
-        q = self.state[:, self.o_qpos + 3:self.o_qpos + 7]
-        d_true = rot.rotate(q, acc_b) - dmeas.thrust_acceleration(
-            q, u_prev @ self.mixer_T, self.p.params.mass)
+        x = self.x
+        q, v = x[:, quad.STATE.q], x[:, quad.STATE.v]
+        d_true = rot.rotate(q, acc_b) + quad.GRAVITY_W - quad.nominal_acceleration(
+            q, v, u_prev @ self.mixer_T, self.p.params)
         return d_true, acc_b
 
     def step(self, u_cmd: np.ndarray, f_ext: np.ndarray, t: float) -> np.ndarray:

@@ -10,21 +10,15 @@ accordingly by the caller).
 
 from __future__ import annotations
 
-import os
-
 import casadi as ca
 import numpy as np
 
-from metacal.symbolic.codegen import compile_shared
-
-
-def _compile_default() -> bool:
-    return os.environ.get("METACAL_NO_COMPILE", "") == ""
+from metacal.symbolic.codegen import compile_enabled, compile_shared
 
 
 class BatchFunction:
     def __init__(self, fn: ca.Function, batch: int, compiled: bool | None = None):
-        compiled = _compile_default() if compiled is None else compiled
+        compiled = compile_enabled() if compiled is None else compiled
         base = (compile_shared(fn) if compiled else None) or fn
         self.fn, self.batch = fn, batch
         self.compiled = base is not fn

@@ -4,15 +4,15 @@ import pytest
 import scipy.linalg
 
 from metacal import MetacalError
-from metacal.mpc.mpc import (
-    MPC,
+from metacal.mpc.batch import BatchMPC
+from metacal.mpc.ocp import reduced_indices
+from metacal.mpc.rti import MPC
+from metacal.mpc.settings import (
     STATUS_FALLBACK,
     STATUS_OK,
     STATUS_SHIFTED,
-    BatchMPC,
     HorizonReference,
     MPCSettings,
-    reduced_indices,
 )
 from metacal.symbolic import quadrotor as quad
 from metacal.symbolic import rotations as rot
@@ -136,7 +136,7 @@ def test_failed_solve_triggers_shift_then_fallback():
     good = mpc.step(x, ref, np.zeros(3))
     assert good.status == STATUS_OK
     U_prev = mpc.U.copy()
-    mpc._solver.update_settings(max_iter=1)
+    mpc.qp._solver.update_settings(max_iter=1)
     r1 = mpc.step(x, ref, np.zeros(3))
     assert r1.status == STATUS_SHIFTED
     np.testing.assert_allclose(r1.u, U_prev[1])

@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from metacal.io import save_json
-from metacal.mpc.mpc import STATUS_OK, BatchMPC, MPCSettings
+from metacal.mpc.batch import BatchMPC, MPCCommand
+from metacal.mpc.settings import STATUS_OK, MPCSettings
 from metacal.sim import scenarios
 from metacal.sim.runner import RunConfig, run_closed_loop
 from metacal.sim.sensors import SensorConfig, Sensors
@@ -65,8 +66,6 @@ class _IpoptMPC(_RecordingMPC):
         self.times.append(st["time"])
         self.iters.append(st["iter"])
         self.statuses.append(STATUS_OK if st["success"] else 2)
-        from metacal.mpc.mpc import MPCCommand
-
         return MPCCommand(U[:1].copy(), np.zeros(1, dtype=bool), None)
 
 

@@ -23,12 +23,18 @@
 import argparse
 import os
 import sys
+from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
 
 from metacal.symbolic import stability as st
 from metacal.symbolic.gains import DEFAULT_GAINS, AdaptiveGains
+
+# the error recursion of the law in numpy (the test oracle of tests/oracles.py)
+_ROOT = Path(__file__).resolve().parents[1] if "__file__" in globals() else Path.cwd().parent
+sys.path.insert(0, str(_ROOT / "tests"))
+from oracles import simulate_adaptive_error  # noqa: E402
 
 H = DEFAULT_GAINS.dt
 
@@ -42,7 +48,7 @@ def scenario(T: int, k: int = 2, seed: int = 0):
     phi = np.tanh(1.5 * z + 0.3)
     theta_star = np.tile(rng.normal(size=3 * k), (T, 1)) + 0.3 * np.sin(0.2 * t)[:, None]
     gamma = 0.05 * np.stack([np.sin(1.7 * t), np.cos(1.3 * t), np.sin(0.9 * t)], 1)
-    d = np.einsum("tai,ti->ta", np.stack([st._phi_block(p) for p in phi]), theta_star) + gamma
+    d = np.einsum("tai,ti->ta", np.stack([st.phi_block(p) for p in phi]), theta_star) + gamma
     return phi, theta_star, gamma, d
 
 
@@ -63,7 +69,7 @@ def run(P: float = 3.0, smoke: bool = False, out=None) -> dict:
     gains = DEFAULT_GAINS.replace(adaptive=AdaptiveGains(P=P, n_c=10, theta_max=1e3))
     a = measured_assumptions(phi, theta_star, gamma, gains.adaptive.n_c)
     cert = st.certify_adaptive(gains, a)
-    e, te = st.simulate_adaptive_error(gains, phi, d, theta_star)
+    e, te = simulate_adaptive_error(gains, phi, d, theta_star)
     t = np.arange(T) * H
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
     axes[0].semilogy(t, np.linalg.norm(te, axis=1), label="|theta error|")

@@ -21,12 +21,18 @@
 import argparse
 import os
 import sys
+from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
 
 from metacal.symbolic import stability as st
 from metacal.symbolic.gains import DEFAULT_GAINS, Gains, ObserverGains
+
+# the error recursion of the law in numpy (the test oracle of tests/oracles.py)
+_ROOT = Path(__file__).resolve().parents[1] if "__file__" in globals() else Path.cwd().parent
+sys.path.insert(0, str(_ROOT / "tests"))
+from oracles import simulate_observer_error  # noqa: E402
 
 
 # %%
@@ -55,7 +61,7 @@ def run(gains: Gains = DEFAULT_GAINS, gdot: float = 5.0, smoke: bool = False, ou
                                                     [0.0, 0.5, 3.0]])),
                        ("L = 2 (outside the first certificate)", ObserverGains([2.0] * 3))):
         cert = st.certify_observer(obs, h, gdot)
-        e = np.linalg.norm(st.simulate_observer_error(obs.discrete_gain(h), d), axis=1)
+        e = np.linalg.norm(simulate_observer_error(obs.discrete_gain(h), d), axis=1)
         env = (np.sqrt(cert.bounds["kappa"]) * cert.contraction ** np.arange(T) * e[0]
                + cert.bounds["e_ultimate_m_s2"])
         summary[label] = {"certified": cert.certified, "bound": cert.bounds["e_ultimate_m_s2"],

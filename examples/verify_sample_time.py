@@ -21,12 +21,18 @@
 import argparse
 import os
 import sys
+from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
 
 from metacal.symbolic import stability as st
 from metacal.symbolic.gains import ObserverGains
+
+# the error recursion of the law in numpy (the test oracle of tests/oracles.py)
+_ROOT = Path(__file__).resolve().parents[1] if "__file__" in globals() else Path.cwd().parent
+sys.path.insert(0, str(_ROOT / "tests"))
+from oracles import simulate_observer_error  # noqa: E402
 
 
 # %%
@@ -42,7 +48,7 @@ def run(h: float = 0.02, gdot: float = 5.0, smoke: bool = False, out=None) -> di
         res[disc] = (np.array(rho), np.array(bound))
     c120 = st.certify_observer(ObserverGains([120.0] * 3), h, gdot)
     cont = st.certify_observer_continuous(np.diag([120.0] * 3), gdot)
-    e = st.simulate_observer_error(ObserverGains([120.0] * 3).discrete_gain(h),
+    e = simulate_observer_error(ObserverGains([120.0] * 3).discrete_gain(h),
                                    np.outer(np.arange(60) * h * gdot, [1.0, 0.0, 0.0]),
                                    d_hat0=np.array([0.1, 0.0, 0.0]))
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))

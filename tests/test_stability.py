@@ -2,12 +2,16 @@ import dataclasses
 import json
 import math
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from oracles import simulate_adaptive_error, simulate_observer_error
 
 from metacal import MetacalError
 from metacal.cli import main as cli_main
+from metacal.mpc.dfbc import DFBCGains
+from metacal.symbolic import network_bounds as nbm
 from metacal.symbolic import stability as st
 from metacal.symbolic.gains import DEFAULT_GAINS, AdaptiveGains, Gains, ObserverGains
 
@@ -86,7 +90,7 @@ def test_simulated_observer_error_stays_inside_certified_bound(L):
     d = _bounded_rate_disturbance(rng, T, gdot)
     n = rng.normal(size=(T, 3))
     n *= nbar / np.linalg.norm(n, axis=1).max()
-    e = st.simulate_observer_error(obs.discrete_gain(H), d, n)
+    e = simulate_observer_error(obs.discrete_gain(H), d, n)
     err = np.linalg.norm(e, axis=1)
     kappa, rho, bound = cert.bounds["kappa"], cert.contraction, cert.bounds["e_ultimate_m_s2"]
     envelope = math.sqrt(kappa) * rho ** np.arange(T) * err[0] + bound
@@ -100,10 +104,10 @@ def test_ramp_attains_the_bound_and_a_weaker_gain_violates_it():
     strong = ObserverGains([4.0, 4.0, 4.0])
     bound = st.certify_observer(strong, H, gdot).bounds["e_ultimate_m_s2"]
     assert bound == pytest.approx(gdot / 4.0)
-    e_strong = np.linalg.norm(st.simulate_observer_error(strong.discrete_gain(H), d), axis=1)
+    e_strong = np.linalg.norm(simulate_observer_error(strong.discrete_gain(H), d), axis=1)
     assert e_strong.max() <= bound + 1e-9 and e_strong[-1] > 0.999 * bound
     weak = ObserverGains([2.0, 2.0, 2.0])  # outside the L = 4 certificate
-    e_weak = np.linalg.norm(st.simulate_observer_error(weak.discrete_gain(H), d), axis=1)
+    e_weak = np.linalg.norm(simulate_observer_error(weak.discrete_gain(H), d), axis=1)
     assert e_weak.max() > 1.9 * bound
     assert e_weak.max() <= st.certify_observer(weak, H, gdot).bounds["e_ultimate_m_s2"] + 1e-9
 
@@ -118,7 +122,7 @@ def test_gain_stable_in_continuous_time_but_not_at_the_sample_time_is_rejected()
     # and the recursion does diverge
     rng = np.random.default_rng(2)
     d = _bounded_rate_disturbance(rng, 200, 5.0)
-    e = st.simulate_observer_error(obs.discrete_gain(H), d)
+    e = simulate_observer_error(obs.discrete_gain(H), d)
     assert np.linalg.norm(e[-1]) > 1e6
     # the same L is fine with the exact discretisation or at a shorter sample time
     assert st.certify_observer(dataclasses.replace(obs, discretization="exact"), H, 5.0).certified
@@ -147,7 +151,7 @@ def _adaptive_scenario(k, T, rng):
     z = np.stack([np.sin(2 * np.pi * f * t + p) for f, p in zip((2.3, 3.7, 1.1)[:k], (0, 1, 2))], 1)
     phi = np.tanh(1.5 * z + 0.3)
     theta_star = np.tile(rng.normal(size=3 * k), (T, 1)) + 0.3 * np.sin(0.2 * t)[:, None]
-    Phis = np.stack([st._phi_block(p) for p in phi])
+    Phis = np.stack([st.phi_block(p) for p in phi])
     gamma = 0.05 * np.stack([np.sin(1.7 * t), np.cos(1.3 * t), np.sin(0.9 * t)], 1)
     d = np.einsum("tai,ti->ta", Phis, theta_star) + gamma
     return phi, theta_star, gamma, d
@@ -176,7 +180,7 @@ def test_adaptive_certificate_bounds_simulated_errors():
     cert = st.certify_adaptive(gains, a)
     assert cert.certified, cert.limiting
     assert cert.details["rho_joint_lmi"] == pytest.approx(cert.details["rho_theta"], abs=2e-3)
-    e, te = st.simulate_adaptive_error(gains, phi, d, theta_star)
+    e, te = simulate_adaptive_error(gains, phi, d, theta_star)
     k0 = gains.adaptive.n_c  # excitation holds once the buffer is full
     steps = np.arange(T - k0)
     rho = cert.details["rho_theta"]
@@ -192,17 +196,17 @@ def test_adaptive_gain_overshooting_at_the_sample_time_is_rejected_and_diverges(
     k, T, n_c = 2, 400, 10
     phi = np.ones((T, k))  # saturated features: G = n_c 11^T, lambda_max = n_c k = 20
     theta_star = np.tile([1.0, -1.0, 0.5, 0.2, 0.0, 0.3], (T, 1))
-    d = np.einsum("tai,ti->ta", np.stack([st._phi_block(p) for p in phi]), theta_star)
+    d = np.einsum("tai,ti->ta", np.stack([st.phi_block(p) for p in phi]), theta_star)
     a = st.AdaptiveAssumptions(phi_bar=np.ones(k), phi_rate_bar=0.0, s_min=0.0, s_max=20.0,
                                gamma_bar=0.0, gamma_dot_bar=0.0, theta_dot_bar=0.0)
     bad = DEFAULT_GAINS.replace(adaptive=AdaptiveGains(P=6.0, n_c=n_c, leakage=0.1))  # h P s = 2.4
     cert = st.certify_adaptive(bad, a)
     assert not cert.certified and "overshoots" in cert.limiting
-    _, te = st.simulate_adaptive_error(bad, phi, d, theta_star)
+    _, te = simulate_adaptive_error(bad, phi, d, theta_star)
     assert np.linalg.norm(te[-1]) > 10 * np.linalg.norm(te[0])  # grows to the projection
     good = DEFAULT_GAINS.replace(adaptive=AdaptiveGains(P=3.0, n_c=n_c, leakage=0.1))
     assert st.certify_adaptive(good, a).certified
-    _, te = st.simulate_adaptive_error(good, phi, d, theta_star)
+    _, te = simulate_adaptive_error(good, phi, d, theta_star)
     assert np.linalg.norm(te[-1]) < np.linalg.norm(te[0])
 
 
@@ -247,7 +251,7 @@ def test_network_bounds_hold_on_samples():
             y = np.tanh(W @ y + b)
         return y
 
-    nb = st.network_bounds(layers, input_rate=2.0)
+    nb = nbm.network_bounds(layers, input_rate=2.0)
     assert np.all(nb.phi_bar < 1.0) and nb.k == 3
     zs = rng.normal(size=(500, 6)) * 10
     assert np.all(np.abs([net(z) for z in zs]) <= nb.phi_bar + 1e-12)
@@ -257,7 +261,7 @@ def test_network_bounds_hold_on_samples():
         assert np.linalg.norm(net(z + dz) - net(z)) <= lip
     assert nb.phi_rate_bar == pytest.approx(2.0 * nb.lipschitz)
     with pytest.raises(MetacalError):
-        st.network_bounds([(np.ones((3, 2)), np.ones(2))], 1.0)
+        nbm.network_bounds([(np.ones((3, 2)), np.ones(2))], 1.0)
 
 
 @pytest.mark.parametrize("kp, kv", [(2.0, 8.0), (1.4, 5.6), (4.0, 1.0), (9.0, 6.0)])
@@ -272,11 +276,16 @@ def test_loop_peak_gain_equals_impulse_response_l1_norm(kp, kv):
 
 
 def test_loop_certificate_dfbc_gains():
-    c = st.certify_loop(e_d_bound=1.0)
+    c = st.certify_loop(DFBCGains(), e_d_bound=1.0)
     assert c.certified
     assert c.bounds["peak_gain_e_d_to_e_p_s2"] == pytest.approx([0.5, 0.5, 1 / 1.4])
     assert c.decay_rate == pytest.approx(4 - math.sqrt(14), rel=1e-3)  # slow pole of s^2+8s+2
-    assert not st.certify_loop(kp=(2.0, -1.0, 1.4)).certified
+    # DFBCGains refuses kp <= 0; any object with kp and kv is certified as given
+    assert not st.certify_loop(SimpleNamespace(kp=(2.0, -1.0, 1.4), kv=(8.0, 8.0, 5.6))).certified
+    # the certificate is of the gains object it is given, not of a copy
+    other = st.certify_loop(DFBCGains(kp=(3.0, 3.0, 3.0), kv=(4.0, 4.0, 4.0)))
+    assert other.details["kp"] == [3.0] * 3 and other.details["kv"] == [4.0] * 3
+    assert other.bounds["dc_gain_s2"] == pytest.approx([1 / 3.0] * 3)
 
 
 def test_synthesis_maximises_rate_under_the_noise_limit(tmp_path):
@@ -295,7 +304,7 @@ def test_synthesis_maximises_rate_under_the_noise_limit(tmp_path):
             assert np.linalg.norm(other.discrete_gain(H), 2) > 0.4
     a = st.AdaptiveAssumptions(phi_bar=np.ones(3), phi_rate_bar=1.0, s_min=1.0, gamma_bar=0.5,
                                gamma_dot_bar=5.0, theta_dot_bar=0.1)
-    assert st.certify(g2, adaptive=a, joint_lmi=False).certified
+    assert st.certify(g2, dfbc=DFBCGains(), adaptive=a, joint_lmi=False).certified
 
 
 # ---------------------------------------------------------------- CLI
@@ -359,7 +368,7 @@ def test_cli_model_bounds_from_artifact(capsys, tmp_path):
                           "--input-rate", "5.0")
     assert code in (0, 1), err
     a = json.loads(out)["assumptions"]["adaptive"]
-    nb = st.network_bounds([(weights["W0"], weights["b0"]), (weights["W1"], weights["b1"])],
+    nb = nbm.network_bounds([(weights["W0"], weights["b0"]), (weights["W1"], weights["b1"])],
                            math.sqrt(2) * 5.0, input_scale=2.0)
     assert a["phi_bar"] == pytest.approx(nb.phi_bar.tolist())
     assert a["phi_rate_bar_1_s"] == pytest.approx(nb.phi_rate_bar)

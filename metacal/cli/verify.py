@@ -15,8 +15,10 @@ from pathlib import Path
 import numpy as np
 
 from metacal import MetacalError
+from metacal.mpc.dfbc import DFBCGains
 from metacal.symbolic import stability as st
 from metacal.symbolic.gains import DEFAULT_GAINS, Gains
+from metacal.symbolic.network_bounds import NetworkBounds, network_bounds
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -46,10 +48,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="assumed excitation: sum_i phi_i phi_i^T >= S_MIN I over the buffer [1]")
     a.add_argument("--s-max", type=float, metavar="X",
                    help="upper excitation bound (default n_c ||phi_bar||^2)")
-    a.add_argument("--kp", type=float, nargs=3, default=list(st.DFBC_KP), metavar="KP",
-                   help="DFBC position gains, 1/s^2 [2 2 1.4]")
-    a.add_argument("--kv", type=float, nargs=3, default=list(st.DFBC_KV), metavar="KV",
-                   help="DFBC velocity gains, 1/s [8 8 5.6]")
+    a.add_argument("--kp", type=float, nargs=3, metavar="KP",
+                   help="DFBC position gains, 1/s^2 [the controller's: 2 2 1.4]")
+    a.add_argument("--kv", type=float, nargs=3, metavar="KV",
+                   help="DFBC velocity gains, 1/s [the controller's: 8 8 5.6]")
     parser.add_argument("--no-adaptive", action="store_true",
                         help="certify the observer (DO / FC with fixed theta) and loop only")
     parser.add_argument("--no-joint-lmi", action="store_true",
@@ -76,7 +78,7 @@ def _check_nonneg(args) -> None:
         raise MetacalError(f"--dt must be positive, got {args.dt}")
 
 
-def load_model_bounds(model_dir: str | Path, signal_rate: float) -> st.NetworkBounds:
+def load_model_bounds(model_dir: str | Path, signal_rate: float) -> NetworkBounds:
     """Feature bounds of a trained artifact (validated by ``load_representation``).
 
     ``signal_rate``: bound on ``||s_dot||`` of one window sample (e.g. acceleration, m/s^2,
@@ -96,7 +98,7 @@ def load_model_bounds(model_dir: str | Path, signal_rate: float) -> st.NetworkBo
     with np.load(Path(model_dir) / "weights.npz", allow_pickle=False) as f:
         w = {k: np.asarray(f[k], dtype=float) for k in f.files}
     layers = [(w[f"W{i}"], w[f"b{i}"]) for i in range(rp.n_layers(w))]
-    return st.network_bounds(layers, math.sqrt(rep.history + 1) * signal_rate,
+    return network_bounds(layers, math.sqrt(rep.history + 1) * signal_rate,
                              output_activation=arch["output_activation"],
                              input_scale=w["x_std"])
 
@@ -125,9 +127,12 @@ def run(args) -> int:
             phi_bar=phi_bar, phi_rate_bar=phi_rate, s_min=args.excitation, s_max=args.s_max,
             gamma_bar=args.gamma_bar, gamma_dot_bar=args.gamma_dot, theta_dot_bar=args.theta_dot,
             noise_bar=args.noise)
-    report = st.certify(gains, gamma_dot_bar=args.gamma_dot, noise_bar=args.noise,
-                        adaptive=adaptive, kp=args.kp, kv=args.kv,
-                        joint_lmi=not args.no_joint_lmi)
+    dfbc = DFBCGains()
+    if args.kp is not None or args.kv is not None:
+        dfbc = DFBCGains(kp=dfbc.kp if args.kp is None else tuple(args.kp),
+                         kv=dfbc.kv if args.kv is None else tuple(args.kv))
+    report = st.certify(gains, dfbc=dfbc, gamma_dot_bar=args.gamma_dot, noise_bar=args.noise,
+                        adaptive=adaptive, joint_lmi=not args.no_joint_lmi)
     d = report.to_dict()
     d["gains"] = gains.to_dict()
     if args.synthesize:

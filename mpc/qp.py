@@ -135,17 +135,20 @@ class ConicQP:
     cost)``; ``recover(x) -> dw`` maps the solver's variables to the increments."""
 
     def __init__(self, name: str, data: ca.Function, plugin: str, opts: dict,
-                 settings: MPCSettings, recover=None):
+                 settings: MPCSettings, recover=None, buffered: bool = True,
+                 flags: tuple[str, ...] = ("-O2",)):
         self.name = name
-        fn, self.compiled = maybe_compile(data, settings)
+        fn, self.compiled = maybe_compile(data, settings, flags)
         self.data = _Buffered(fn)
-        qp = {"h": data.sparsity_out(0), "a": data.sparsity_out(2)}
+        self._keys = ("h", "g", "a", "lba", "uba", "lbx", "ubx")
+        self._sp = [data.sparsity_out(i) for i in range(len(self._keys))]
+        qp = {"h": self._sp[0], "a": self._sp[2]}
         self.solver = ca.conic(f"mpc_{name}", plugin, qp, dict(opts, error_on_fail=False))
+        self.buffered = buffered
         self.qp = _Buffered(self.solver)
         names = self.solver.name_in()
-        src = dict(zip(("h", "g", "a", "lba", "uba", "lbx", "ubx"), self.data.res))
         # the solver reads the data Function's output arrays directly (no copies)
-        for key, arr in src.items():
+        for key, arr in zip(self._keys, self.data.res, strict=False):
             i = names.index(key)
             self.qp.args[i] = arr
             self.qp.buf.set_arg(i, memoryview(arr))
@@ -164,9 +167,16 @@ class ConicQP:
         """Evaluate the QP data at ``z`` and solve."""
         self.data.args[0][:] = z
         self.data.eval()
-        self.qp.eval()
-        st = self.qp.buf.stats()
-        x = self._x if self._recover is None else self._recover(self._x)
+        if self.buffered:
+            self.qp.eval()
+            st = self.qp.buf.stats()
+            x = self._x
+        else:
+            args = {k: ca.DM(sp, arr) for k, sp, arr in zip(self._keys, self._sp, self.data.res,
+                                                             strict=False)}
+            x = np.array(self.solver.call(args)["x"]).ravel()
+            st = self.solver.stats()
+        x = x if self._recover is None else self._recover(x)
         ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(x)))
         return QPSolution(ok, x, int(st.get("iter_count", -1)), str(st.get("return_status", "")))
 
@@ -180,10 +190,12 @@ def make_qp(tr: Transcription, settings: MPCSettings):
         N = tr.N
         # "inf": the interface turns the free state increments into boxes of +-inf; with the
         # default 1e8 the interior point never meets its tolerances (state increments are
-        # far below 1e3 in any solve that matters).
+        # far below 1e3 in any solve that matters). Called through DM arguments: through
+        # Function.buffer() the CasADi 3.8 HPIPM interface returns wrong solutions from the
+        # second call on.
         opts = {"N": N, "nx": [NX] * (N + 1), "nu": [NU] * N + [0], "ng": [0] * (N + 1),
                 "inf": 1e3, "hpipm": {"iter_max": settings.qp_max_iter, "mode": "speed"}}
-        return ConicQP("hpipm", hpipm_data(tr), "hpipm", opts, settings)
+        return ConicQP("hpipm", hpipm_data(tr), "hpipm", opts, settings, buffered=False)
     if name in ("qpoases", "daqp"):
         from metacal.mpc.condensing import condensed_qp
 

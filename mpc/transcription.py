@@ -185,11 +185,12 @@ class Transcription:
             ca.Function("mpc_qp_data", [z], [out], ["z"], ["out"]), self.settings)
 
 
-def maybe_compile(fn: ca.Function, settings: MPCSettings) -> tuple[ca.Function, bool]:
+def maybe_compile(fn: ca.Function, settings: MPCSettings,
+                  flags: tuple[str, ...] = ("-O2",)) -> tuple[ca.Function, bool]:
     """``(compiled fn, True)`` when ``settings.codegen`` and compilation are enabled and a
-    compiler works, else ``(fn, False)``."""
+    compiler works (C flags ``flags``), else ``(fn, False)``."""
     if settings.codegen and compile_enabled():
-        compiled = compile_shared(fn)
+        compiled = compile_shared(fn, flags)
         if compiled is not None:
             return compiled, True
     return fn, False

@@ -6,8 +6,10 @@ import scipy.linalg
 from metacal import MetacalError
 from metacal.mpc.batch import BatchMPC
 from metacal.mpc.ocp import reduced_indices
+from metacal.mpc.qp import make_qp
 from metacal.mpc.rti import MPC
 from metacal.mpc.settings import (
+    QP_SOLVERS,
     STATUS_FALLBACK,
     STATUS_OK,
     STATUS_SHIFTED,
@@ -132,7 +134,7 @@ def test_failed_solve_triggers_shift_then_fallback():
     np.testing.assert_allclose(r.u, 1.234)
     assert calls == [1]
     # a good solve, then failures: shifted previous solution, then the fallback
-    mpc = MPC(P, S.replace(max_shifted=2), fallback=fallback)
+    mpc = MPC(P, S.replace(max_shifted=2, qp_solver="osqp"), fallback=fallback)
     good = mpc.step(x, ref, np.zeros(3))
     assert good.status == STATUS_OK
     U_prev = mpc.U.copy()
@@ -199,3 +201,37 @@ def test_bad_input_raises_metacal_error():
         MPCSettings.from_dict({"horizn": 10})
     with pytest.raises(MetacalError):
         MPCSettings(w_position=(1, -1, 1))
+
+
+def _available(name):
+    if name == "osqp":
+        return True
+    return ca.has_conic(name)
+
+
+@pytest.mark.parametrize("name", [n for n in QP_SOLVERS if n != "osqp"])
+def test_every_qp_solver_solves_the_same_qp(name):
+    """Structure-exploiting and condensed solvers return the increments of the sparse QP
+    (OSQP at tight tolerances) with input bounds active."""
+    if not _available(name):
+        pytest.skip(f"CasADi conic plugin {name} not in this build")
+    mpc = MPC(P, S.replace(qp_solver="osqp", **TIGHT))
+    plant = quad.build_discrete_dynamics(P, 0.02)
+    x = quad.hover_state((0, 0, 1))
+    ref = HorizonReference.hover(S.horizon + 1, (3.0, -3.0, 2.0), yaw=0.5)
+    other = make_qp(mpc.problem, S.replace(qp_solver=name))
+    for _ in range(6):
+        r = mpc.step(x, ref, np.array([0.3, -0.2, 0.1]), elapsed=0.02)
+        x = np.array(plant(x, r.u, np.zeros(3))).ravel()
+    z = mpc._z.copy()
+    expected = make_qp(mpc.problem, S.replace(qp_solver="osqp", **TIGHT)).solve(z)
+    got = other.solve(z)
+    assert expected.ok and got.ok
+    tr = mpc.problem
+    o = 13 + 13 * (S.horizon + 1)                    # z = [x0, X, U, REF, d]
+    U = z[o:o + 4 * S.horizon]                        # linearization inputs, stage-major
+    du = got.dw[tr.iu].ravel()
+    at_bound = np.isclose(U + du, P.thrust_max, atol=1e-6) | np.isclose(U + du, P.thrust_min,
+                                                                      atol=1e-6)
+    assert at_bound.sum() >= 4                              # the limits are active
+    np.testing.assert_allclose(got.dw, expected.dw, atol=1e-5)

@@ -1,27 +1,34 @@
-"""``metacal bench mpc [--out DIR]``: speed and tracking of the RTI-NMPC against ipopt.
+"""``metacal bench mpc [--out DIR] [--solvers A,B] [--repeat R]``: RTI-NMPC speed per QP solver.
 
-Closed loop on the paper's lemniscate (REFERENCE.md section 3) with the nominal plant (no
-mismatch, no external force, ideal sensing, 50 Hz control, runner of :mod:`metacal.sim.runner`),
-once with the real-time-iteration MPC (one OSQP-solved QP per control step) and once with the
-same optimal-control problem solved to convergence by ipopt at every step (warm-started from
-its shifted previous solution). Reports per-step solve times (median, p90, max over all steps
-but the first, which includes the solver setup and is reported as ``first_step_ms``), QP
-iterations, the ratio ipopt/RTI of the median times, and the per-axis position RMSE
-``sqrt(mean over axes and time of e^2)`` in m of each. Timing figures depend on the machine.
+Closed loop on the paper's lemniscate with the nominal plant (no mismatch, no external force,
+ideal sensing, 50 Hz control, runner of :mod:`metacal.sim.runner`), once per available QP
+solver of :data:`metacal.mpc.settings.QP_SOLVERS` (the same work for each: one RTI step per
+control step) and once with the same optimal-control problem solved to convergence by ipopt at
+every step (warm-started from its shifted previous solution). Per solver: step times (median,
+p90, p99, max over all steps but the first, which includes the solver setup; ``--repeat R``
+pools R closed loops), the median QP iterations (``None`` where the solver does not report
+them) and the position RMSE ``sqrt(mean over axes and time of e^2)`` in m. ``results.json``::
+
+    {"solvers": {NAME: {"rti_median_ms", "rti_p90_ms", "rti_p99_ms", "rti_max_ms",
+                        "qp_iterations_median", "tracking_rmse"}},
+     "default": NAME, "rti_median_ms": <default's>, "ipopt_median_ms": ..,
+     "tracking_rmse": <default's>, "ipopt_tracking_rmse": .., "config": {...}}
+
+``default`` is the solver of ``MPCSettings()``. Timing figures depend on the machine and on
+its load.
 """
 
 from __future__ import annotations
 
-import json
 import platform
-import time
 from pathlib import Path
 
 import numpy as np
 
+from metacal import MetacalError
 from metacal.io import save_json
 from metacal.mpc.batch import BatchMPC, MPCCommand
-from metacal.mpc.settings import STATUS_OK, MPCSettings
+from metacal.mpc.settings import QP_SOLVERS, STATUS_OK, MPCSettings
 from metacal.sim import scenarios
 from metacal.sim.runner import RunConfig, run_closed_loop
 from metacal.sim.sensors import SensorConfig, Sensors
@@ -31,6 +38,26 @@ from metacal.symbolic.params import preset
 def add_arguments(p) -> None:
     p.add_argument("--out", type=Path, default=Path("results/bench/mpc"))
     p.add_argument("--no-ipopt", action="store_true", help="skip the ipopt closed loop")
+    p.add_argument("--solvers", help=f"comma-separated subset of {','.join(QP_SOLVERS)} "
+                                     "[every available one]")
+    p.add_argument("--repeat", type=int, default=1, help="closed loops per solver [1]")
+
+
+def available_solvers() -> list[str]:
+    """The QP solvers of :data:`QP_SOLVERS` whose plugin or package is installed."""
+    import casadi as ca
+
+    out = []
+    for name in QP_SOLVERS:
+        if name == "osqp":
+            try:
+                import osqp  # noqa: F401
+            except ImportError:
+                continue
+            out.append(name)
+        elif ca.has_conic(name):
+            out.append(name)
+    return out
 
 
 class _RecordingMPC(BatchMPC):
@@ -72,59 +99,76 @@ class _IpoptMPC(_RecordingMPC):
 def _stats(times) -> dict:
     ms = np.asarray(times[1:]) * 1e3
     return {"median_ms": float(np.median(ms)), "p90_ms": float(np.percentile(ms, 90)),
-            "max_ms": float(np.max(ms)), "first_step_ms": float(times[0] * 1e3)}
+            "p99_ms": float(np.percentile(ms, 99)), "max_ms": float(np.max(ms))}
 
 
-def _rmse(log) -> tuple[float, list]:
+def _rmse(log) -> float:
     e = log["x_true"][0, :, 0:3] - log["p_ref"][0]
-    return float(np.sqrt(np.mean(e**2))), [float(v) for v in np.sqrt(np.mean(e**2, axis=0))]
+    return float(np.sqrt(np.mean(e**2)))
+
+
+def _closed_loop(controller, params, sc, cfg, sensors):
+    return run_closed_loop(params, sc.trajectory, controller, x0=sc.x0, config=cfg,
+                           mismatch=sc.mismatch, force=sc.force, sensors=sensors)
 
 
 def run(args) -> int:
+    names = available_solvers()
+    if args.solvers:
+        wanted = [n.strip() for n in args.solvers.split(",") if n.strip()]
+        bad = [n for n in wanted if n not in QP_SOLVERS]
+        if bad:
+            raise MetacalError(f"--solvers: unknown {', '.join(bad)}; choose from "
+                               f"{', '.join(QP_SOLVERS)}")
+        missing = [n for n in wanted if n not in names]
+        if missing:
+            raise MetacalError(f"--solvers: not installed: {', '.join(missing)}")
+        names = wanted
+    if args.repeat < 1:
+        raise MetacalError(f"--repeat must be >= 1, got {args.repeat}")
     params = preset("paper")
-    settings = MPCSettings()
+    base = MPCSettings()
     sc = scenarios.build_scenario("lemniscate", params, "none")
     cfg = RunConfig(duration=sc.duration)
     sensors = Sensors(SensorConfig(track="ideal"))
-
-    t0 = time.perf_counter()
-    rti = _RecordingMPC(params, settings, trajectory=sc.trajectory)
-    build_s = time.perf_counter() - t0
-    log = run_closed_loop(params, sc.trajectory, rti, x0=sc.x0, config=cfg, mismatch=sc.mismatch,
-                          force=sc.force, sensors=sensors)
-    s = _stats(rti.times)
-    rmse, rmse_axes = _rmse(log)
-    result = {
-        "rti_median_ms": s["median_ms"], "rti_p90_ms": s["p90_ms"], "rti_max_ms": s["max_ms"],
-        "rti_first_step_ms": s["first_step_ms"],
-        "qp_iterations": float(np.median(rti.iters)), "qp_iterations_max": int(np.max(rti.iters)),
-        "rti_failed_steps": int(np.sum(np.asarray(rti.statuses) != STATUS_OK)),
-        "tracking_rmse": rmse, "tracking_rmse_axes": rmse_axes,
-        "qp_data_compiled": bool(rti._instances[0].problem.qp_data_compiled),
-        "build_s": build_s,
-    }
+    table = {}
+    for name in names:
+        settings = base.replace(qp_solver=name)
+        times, iters, rmse, failed = [], [], None, 0
+        for _ in range(args.repeat):
+            rti = _RecordingMPC(params, settings, trajectory=sc.trajectory)
+            log = _closed_loop(rti, params, sc, cfg, sensors)
+            times += rti.times[1:] if times else rti.times
+            iters += rti.iters
+            failed += int(np.sum(np.asarray(rti.statuses) != STATUS_OK))
+            rmse = _rmse(log) if rmse is None else rmse
+        s = _stats(times)
+        it = [i for i in iters if i >= 0]
+        table[name] = {"rti_median_ms": s["median_ms"], "rti_p90_ms": s["p90_ms"],
+                       "rti_p99_ms": s["p99_ms"], "rti_max_ms": s["max_ms"],
+                       "qp_iterations_median": float(np.median(it)) if it else None,
+                       "tracking_rmse": rmse}
+        print(f"{name:8s} median {s['median_ms']:.3f} ms  p90 {s['p90_ms']:.3f}  p99 "
+              f"{s['p99_ms']:.3f}  max {s['max_ms']:.3f}  rmse {rmse:.6f} m  failed {failed}",
+              flush=True)
+    default = base.qp_solver if base.qp_solver in table else names[0]
+    result = {"solvers": table, "default": default,
+              "rti_median_ms": table[default]["rti_median_ms"], "ipopt_median_ms": None,
+              "tracking_rmse": table[default]["tracking_rmse"], "ipopt_tracking_rmse": None}
     if not args.no_ipopt:
-        ip = _IpoptMPC(params, settings, trajectory=sc.trajectory)
-        log_ip = run_closed_loop(params, sc.trajectory, ip, x0=sc.x0, config=cfg,
-                                 mismatch=sc.mismatch, force=sc.force, sensors=sensors)
-        si = _stats(ip.times)
-        ip_rmse, ip_axes = _rmse(log_ip)
-        result.update({
-            "ipopt_median_ms": si["median_ms"], "ipopt_p90_ms": si["p90_ms"],
-            "ipopt_max_ms": si["max_ms"], "ipopt_iterations": float(np.median(ip.iters)),
-            "ipopt_failed_steps": int(np.sum(np.asarray(ip.statuses) != STATUS_OK)),
-            "ipopt_tracking_rmse": ip_rmse, "ipopt_tracking_rmse_axes": ip_axes,
-            "ratio": si["median_ms"] / s["median_ms"],
-        })
+        ip = _IpoptMPC(params, base, trajectory=sc.trajectory)
+        log_ip = _closed_loop(ip, params, sc, cfg, sensors)
+        result["ipopt_median_ms"] = _stats(ip.times)["median_ms"]
+        result["ipopt_tracking_rmse"] = _rmse(log_ip)
+        print(f"ipopt    median {result['ipopt_median_ms']:.3f} ms  rmse "
+              f"{result['ipopt_tracking_rmse']:.6f} m")
     result["config"] = {
         "scenario": "lemniscate", "mismatch": "none", "sensing": "ideal", "dt": cfg.dt,
-        "inner_substeps": cfg.inner_substeps, "duration": cfg.duration,
-        "mpc": settings.to_dict(), "vehicle": params.to_dict(),
+        "inner_substeps": cfg.inner_substeps, "duration": cfg.duration, "repeat": args.repeat,
+        "mpc": base.to_dict(), "vehicle": params.to_dict(),
         "machine": platform.machine(), "python": platform.python_version(),
     }
     save_json(args.out / "results.json", result)
-    keys = ("rti_median_ms", "rti_p90_ms", "rti_max_ms", "qp_iterations", "ipopt_median_ms",
-            "ratio", "tracking_rmse", "ipopt_tracking_rmse", "rti_failed_steps")
-    print(json.dumps({k: result[k] for k in keys if k in result}, indent=1))
+    print(f"default {default}: median {result['rti_median_ms']:.3f} ms")
     print(f"-> {args.out / 'results.json'}")
     return 0

@@ -1,0 +1,118 @@
+"""Condensed QP of the real-time iteration: the state increments eliminated, the inputs kept.
+
+With ``dx_0 = x_meas - X_0`` fixed and ``dx_{k+1} = A_k dx_k + B_k du_k + c_k``
+(``c_k = F(X_k, U_k) - X_{k+1}``), the stacked state increments are affine in the stacked
+input increments ``du`` (4 N)::
+
+    dx = f + Gamma du,   f_0 = dx_0,  f_{k+1} = A_k f_k + c_k,
+    Gamma_{k+1} = [A_k Gamma_k[:, :4k], B_k]   (block lower triangular, 13 (N+1) x 4 N)
+
+and the QP of :mod:`metacal.mpc.transcription` becomes the dense box-constrained QP::
+
+    min 0.5 du^T Hc du + gc^T du   s.t.  thrust_min - U <= du <= thrust_max - U
+    Hc = Gamma^T Q Gamma + Gamma^T S + S^T Gamma + R,   gc = Gamma^T (Q f + q) + S^T f + r
+
+with ``Q``, ``S``, ``R`` the state, cross and input blocks of the stage Hessians (terminal
+Hessian last in ``Q``) and ``q``, ``r`` the gradient blocks. One CasADi Function (compiled like
+the QP data) evaluates ``Hc``, ``gc``, the bounds, ``Gamma`` and ``f``; the active-set solver
+(qpOASES, hot-started, or DAQP) works on 4 N = 80 variables and the state increments are
+recovered as ``f + Gamma du``.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from metacal.mpc.qp import ConicQP
+from metacal.mpc.settings import NU, NX, MPCSettings
+from metacal.mpc.transcription import Transcription
+
+
+def _full(sparsity: ca.Sparsity, nz: ca.MX) -> ca.MX:
+    """Symmetric matrix (sparse: the structural zeros of the stage Hessians, e.g. the empty
+    state-input block, cost no work) from upper-triangle nonzeros."""
+    Hu = ca.MX(sparsity, nz)
+    return Hu + Hu.T - ca.diag(ca.diag(Hu))
+
+
+def condensed_data(tr: Transcription) -> ca.Function:
+    """``mpc_condensed_data(z) -> (h, g, a (0 x 4N), lba, uba, lbx, ubx, cost, Gamma, f)``.
+
+    O(N^2) condensing: with ``P_N = Q_N``, ``P_k = Q_k + A_k^T P_{k+1} A_k`` and
+    ``Z_i = B_i^T P_{i+1} A_i + S_i^T``, the blocks are ``Hc_ii = R_i + B_i^T P_{i+1} B_i``,
+    ``Hc_ij = Z_i Gamma_ij`` (i > j); with ``lam_N = Q_N f_N + q_N``,
+    ``lam_k = Q_k f_k + q_k + A_k^T lam_{k+1}``: ``gc_j = B_j^T lam_{j+1} + S_j^T f_j + r_j``.
+    """
+    N, nu = tr.N, NU * tr.N
+    z = ca.MX.sym("z", tr.z_size)
+    x0, X, U, REF, dpar = tr.unpack(z)
+    Xn, Anz, Bnz, Hnz, G, C = tr.stage.map(N, "serial")(X[:, :N], U, REF[:, :N],
+                                                         ca.repmat(dpar, 1, N))
+    HN, gN, CN = tr.terminal(X[:, N], REF[:, N], dpar)
+    A = [ca.MX(tr.A_sp, Anz[:, k]) for k in range(N)]
+    B = [ca.MX(tr.B_sp, Bnz[:, k]) for k in range(N)]
+    Hk = [_full(tr.H_stage_sp, Hnz[:, k]) for k in range(N)]
+    Q = [H[:NX, :NX] for H in Hk] + [_full(tr.H_term_sp, HN)]
+    S = [H[:NX, NX:] for H in Hk]
+    R = [H[NX:, NX:] for H in Hk]
+    q = [G[:NX, k] for k in range(N)] + [gN]
+    r = [G[NX:, k] for k in range(N)]
+    f = [x0 - X[:, 0]]
+    for k in range(N):
+        f.append(ca.mtimes(A[k], f[k]) + Xn[:, k] - X[:, k + 1])
+    # Gamma_{k,j} (13 x 4) for j < k: Gamma_{j+1,j} = B_j, Gamma_{k+1,j} = A_k Gamma_{k,j}
+    Gam = {}
+    for k in range(1, N + 1):
+        for j in range(k):
+            Gam[k, j] = B[j] if j == k - 1 else ca.mtimes(A[k - 1], Gam[k - 1, j])
+    P = [None] * (N + 1)
+    lam = [None] * (N + 1)
+    P[N], lam[N] = Q[N], ca.mtimes(Q[N], f[N]) + q[N]
+    for k in range(N - 1, 0, -1):
+        P[k] = Q[k] + ca.mtimes([A[k].T, P[k + 1], A[k]])
+        lam[k] = ca.mtimes(Q[k], f[k]) + q[k] + ca.mtimes(A[k].T, lam[k + 1])
+    blocks = [[None] * N for _ in range(N)]
+    gc = []
+    for i in range(N):
+        BP = ca.mtimes(B[i].T, P[i + 1])
+        blocks[i][i] = R[i] + ca.mtimes(BP, B[i])
+        Zi = ca.mtimes(BP, A[i]) + S[i].T
+        for j in range(i):
+            blocks[i][j] = ca.mtimes(Zi, Gam[i, j])
+            blocks[j][i] = blocks[i][j].T
+        gc.append(ca.mtimes(B[i].T, lam[i + 1]) + ca.mtimes(S[i].T, f[i]) + r[i])
+    Hc = ca.densify(ca.vertcat(*[ca.horzcat(*row) for row in blocks]))
+    zero = ca.MX.zeros(NX, NU)
+    Gamma = ca.vertcat(*[ca.horzcat(*[Gam.get((k, j), zero) for j in range(N)])
+                         for k in range(N + 1)])
+    lbx = ca.vec(tr.params.thrust_min - U)
+    ubx = ca.vec(tr.params.thrust_max - U)
+    empty = ca.MX(0, 1)
+    return ca.Function("mpc_condensed_data", [z],
+                       [Hc, ca.vertcat(*gc), ca.MX(0, nu), empty, empty, lbx, ubx,
+                        ca.sum2(C) + CN, Gamma, ca.vertcat(*f)],
+                       ["z"], ["h", "g", "a", "lba", "uba", "lbx", "ubx", "cost", "Gamma", "f"])
+
+
+def condensed_qp(tr: Transcription, settings: MPCSettings) -> ConicQP:
+    """qpOASES or DAQP (``settings.qp_solver``) on the condensed QP."""
+    name = settings.qp_solver
+    if name == "qpoases":
+        opts = {"printLevel": "none", "sparse": False, "hessian_type": "posdef",
+                "nWSR": settings.qp_max_iter}
+    else:
+        opts = {"daqp": {"iter_limit": settings.qp_max_iter}}
+    qp = ConicQP(name, condensed_data(tr), name, opts, settings, flags=("-O3",))
+    Gamma = qp.data.res[8].reshape(NX * (tr.N + 1), NU * tr.N, order="F")
+    f = qp.data.res[9]
+    ix, iu = tr.ix.ravel(), tr.iu.ravel()
+    dw = np.zeros(tr.nw)
+
+    def recover(du: np.ndarray) -> np.ndarray:
+        dw[ix] = f + Gamma @ du
+        dw[iu] = du
+        return dw
+
+    qp._recover = recover
+    return qp

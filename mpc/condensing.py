@@ -104,14 +104,16 @@ def condensed_qp(tr: Transcription, settings: MPCSettings) -> ConicQP:
     else:
         opts = {"daqp": {"iter_limit": settings.qp_max_iter}}
     qp = ConicQP(name, condensed_data(tr), name, opts, settings, flags=("-O3",))
-    Gamma = qp.data.res[8].reshape(NX * (tr.N + 1), NU * tr.N, order="F")
-    f = qp.data.res[9]
-    ix, iu = tr.ix.ravel(), tr.iu.ravel()
-    dw = np.zeros(tr.nw)
+    N = tr.N
+    Gamma = qp.data.res[8].reshape(NX * (N + 1), NU * N, order="F")
+    f = qp.data.res[9].reshape(N + 1, NX)
+    # w = [dx_0, du_0, ..., dx_N] is stage-major: views of one (N+1, 17) buffer
+    buf = np.zeros((N + 1, NX + NU))
+    dw, dx, du_view = buf.reshape(-1)[:tr.nw], buf[:, :NX], buf[:N, NX:]
 
     def recover(du: np.ndarray) -> np.ndarray:
-        dw[ix] = f + Gamma @ du
-        dw[iu] = du
+        np.add(f, (Gamma @ du).reshape(N + 1, NX), out=dx)
+        du_view[...] = du.reshape(N, NU)
         return dw
 
     qp._recover = recover

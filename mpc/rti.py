@@ -106,22 +106,24 @@ class MPC:
         self.X, self.U = X.copy(), U.copy()
         self.qp.reset_warm_start()
 
-    def _shift_tables(self, s: float):
-        """Interpolation tables for a shift of ``s`` MPC steps (cached per s)."""
+    def _shift_matrices(self, s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Interpolation matrices ``(M_x (N+1, N+1), M_u (N, N))`` of a shift by ``s`` MPC
+        steps (node ``k`` becomes the value at ``k + s``, the last node held); cached per s."""
         key = round(s, 9)
-        tab = self._shift_cache.get(key)
-        if tab is None:
-            N = self.N
-
-            def table(n_nodes):
+        mats = self._shift_cache.get(key)
+        if mats is None:
+            def matrix(n_nodes):
                 tk = np.arange(n_nodes) + s
                 i0 = np.minimum(np.floor(tk).astype(int), n_nodes - 1)
                 i1 = np.minimum(i0 + 1, n_nodes - 1)
-                a = np.where(i0 == i1, 0.0, tk - np.floor(tk))[:, None]
-                return i0, i1, a
+                a = np.where(i0 == i1, 0.0, tk - np.floor(tk))
+                M = np.zeros((n_nodes, n_nodes))
+                M[np.arange(n_nodes), i0] += 1.0 - a
+                M[np.arange(n_nodes), i1] += a
+                return M
 
-            tab = self._shift_cache[key] = (table(N + 1), table(N))
-        return tab
+            mats = self._shift_cache[key] = (matrix(self.N + 1), matrix(self.N))
+        return mats
 
     def shift(self, elapsed: float | None = None) -> None:
         """Advance the warm start by ``elapsed`` s (default one MPC step) by linear
@@ -131,11 +133,11 @@ class MPC:
         s = 1.0 if elapsed is None else float(elapsed) / self.settings.dt
         if s <= 0:
             return
-        (i0, i1, a), (j0, j1, b) = self._shift_tables(s)
-        X = self.X[i0] + a * (self.X[i1] - self.X[i0])
-        X[:, quad.STATE.q] /= np.sqrt(np.einsum("ij,ij->i", X[:, quad.STATE.q],
-                                                X[:, quad.STATE.q]))[:, None]
-        self.U = self.U[j0] + b * (self.U[j1] - self.U[j0])
+        Mx, Mu = self._shift_matrices(s)
+        X = Mx @ self.X
+        q = X[:, quad.STATE.q]
+        q /= np.sqrt(np.einsum("ij,ij->i", q, q))[:, None]
+        self.U = Mu @ self.U
         self.X = X
 
     # -- solve

@@ -84,14 +84,14 @@ def condensed_data(tr: Transcription) -> ca.Function:
         gc.append(ca.mtimes(B[i].T, lam[i + 1]) + ca.mtimes(S[i].T, f[i]) + r[i])
     Hc = ca.densify(ca.vertcat(*[ca.horzcat(*row) for row in blocks]))
     zero = ca.MX.zeros(NX, NU)
-    Gamma = ca.vertcat(*[ca.horzcat(*[Gam.get((k, j), zero) for j in range(N)])
-                         for k in range(N + 1)])
+    Gamma = ca.densify(ca.vertcat(*[ca.horzcat(*[Gam.get((k, j), zero) for j in range(N)])
+                                    for k in range(N + 1)]))
     lbx = ca.vec(tr.params.thrust_min - U)
     ubx = ca.vec(tr.params.thrust_max - U)
     empty = ca.MX(0, 1)
     return ca.Function("mpc_condensed_data", [z],
-                       [Hc, ca.vertcat(*gc), ca.MX(0, nu), empty, empty, lbx, ubx,
-                        ca.sum2(C) + CN, Gamma, ca.vertcat(*f)],
+                       [Hc, ca.densify(ca.vertcat(*gc)), ca.MX(0, nu), empty, empty, lbx, ubx,
+                        ca.sum2(C) + CN, Gamma, ca.densify(ca.vertcat(*f))],
                        ["z"], ["h", "g", "a", "lba", "uba", "lbx", "ubx", "cost", "Gamma", "f"])
 
 

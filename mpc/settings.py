@@ -55,13 +55,15 @@ class MPCSettings:
 
     ``terminal``: ``"lqr"`` (DARE cost-to-go of the hover linearization at step ``dt``) or
     ``"stage"`` (stage state weights times ``terminal_scale``). ``qp_solver``: one of
-    :data:`QP_SOLVERS`. ``qp_max_iter`` bounds the iterations of every solver; the other
-    ``qp_*`` are OSQP settings (``qp_scaling`` = OSQP's Ruiz scaling iterations: 0 by
-    default because re-scaling on every matrix update costs ~0.3 ms here, more than the
-    iterations it saves). ``max_shifted``: consecutive failed solves answered by the shifted
-    previous solution before the fallback controller takes over. ``codegen``: compile the
-    QP-data Function to native code (:func:`metacal.symbolic.codegen.compile_shared`; the
-    interpreted Function without a C compiler or with ``METACAL_NO_COMPILE`` set).
+    :data:`QP_SOLVERS`; the default ``daqp`` (exact active-set solution of the condensed
+    QP) measured fastest in ``metacal bench mpc`` at N = 20 here. ``qp_max_iter`` bounds
+    the iterations of every solver; the other ``qp_*`` are OSQP settings (``qp_scaling`` =
+    OSQP's Ruiz scaling iterations: 0 by default because re-scaling on every matrix update
+    costs ~0.3 ms here, more than the iterations it saves). ``max_shifted``: consecutive
+    failed solves answered by the shifted previous solution before the fallback controller
+    takes over. ``codegen``: compile the QP-data Function to native code
+    (:func:`metacal.symbolic.codegen.compile_shared`; the interpreted Function without a C
+    compiler or with ``METACAL_NO_COMPILE`` set).
     """
 
     horizon: int = 20
@@ -82,7 +84,7 @@ class MPCSettings:
     qp_scaling: int = 0
     max_shifted: int = 5
     codegen: bool = True
-    qp_solver: str = "osqp"
+    qp_solver: str = "daqp"
 
     def __post_init__(self):
         for key in ("w_position", "w_velocity", "w_attitude", "w_rate"):

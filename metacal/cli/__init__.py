@@ -27,6 +27,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("metacal.cli.train", "meta-learn the representation -> artifact dir"),
     "evaluate": ("metacal.cli.evaluate", "offline query MSE vs trivial predictors"),
     "verify": ("metacal.cli.verify", "certify estimator gains (Lyapunov/LMI)"),
+    "export": ("metacal.cli.export", "nominal model for acados / do-mpc"),
 }
 
 

@@ -1,0 +1,96 @@
+"""``metacal export``: the exported model evaluates to the package's own dynamics."""
+
+import importlib.util
+import sys
+import types
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from metacal.cli import main as cli_main
+from metacal.mpc import export
+from metacal.symbolic import quadrotor as quad
+from metacal.symbolic import representation as rp
+from metacal.symbolic.params import preset
+
+P = preset("paper")
+RNG = np.random.default_rng(3)
+
+
+def _points(n_p, n=5):
+    for _ in range(n):
+        x = quad.hover_state(RNG.normal(size=3))
+        x[quad.STATE.v] = RNG.normal(size=3)
+        q = RNG.normal(size=4)
+        x[quad.STATE.q] = q / np.linalg.norm(q)
+        x[quad.STATE.omega] = RNG.normal(size=3)
+        yield x, RNG.uniform(0.5, 5.0, size=4), RNG.normal(size=n_p)
+
+
+def _load(path):
+    spec = importlib.util.spec_from_file_location(f"_export_{path.stem}", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_acados_fields_equal_the_nominal_dynamics():
+    f = quad.build_dynamics(P)
+    m = export.acados_fields(P)
+    fe = ca.Function("fe", [m["x"], m["u"], m["p"]], [m["f_expl_expr"]])
+    fi = ca.Function("fi", [m["x"], m["u"], m["p"], m["xdot"]], [m["f_impl_expr"]])
+    assert m["x"].shape == (13, 1) and m["u"].shape == (4, 1) and m["p"].shape == (3, 1)
+    for x, u, d in _points(3):
+        xdot = np.array(f(x, u, d)).ravel()
+        np.testing.assert_allclose(np.array(fe(x, u, d)).ravel(), xdot, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(np.array(fi(x, u, d, xdot)).ravel(), 0.0, atol=1e-12)
+        assert np.max(np.abs(np.array(fi(x, u, d, np.zeros(13))))) > 1.0   # not trivially 0
+
+
+def test_learned_disturbance_parameters_give_phi_theta():
+    rep = rp.load_representation(rp.default_model_dir())
+    fn = export.dynamics_function(P, rep)
+    f = quad.build_dynamics(P)
+    assert fn.numel_in(2) == rep.n_z + rep.n_theta
+    for x, u, p in _points(rep.n_z + rep.n_theta):
+        z, theta = p[:rep.n_z], p[rep.n_z:]
+        d = rep.predict(z, theta)
+        np.testing.assert_allclose(np.array(fn(x, u, p)).ravel(),
+                                   np.array(f(x, u, d)).ravel(), rtol=1e-10, atol=1e-10)
+
+
+def test_cli_acados_loader_builds_the_model_fields(tmp_path, monkeypatch):
+    assert cli_main(["export", "acados", "--out", str(tmp_path)]) == 0
+    fake = types.ModuleType("acados_template")       # acados is not on the package index
+
+    class AcadosModel:
+        pass
+
+    fake.AcadosModel = AcadosModel
+    monkeypatch.setitem(sys.modules, "acados_template", fake)
+    m = _load(tmp_path / "acados_model.py").model()
+    fe = ca.Function("fe", [m.x, m.u, m.p], [m.f_expl_expr])
+    f = quad.build_dynamics(P)
+    for x, u, d in _points(3):
+        np.testing.assert_allclose(np.array(fe(x, u, d)).ravel(), np.array(f(x, u, d)).ravel(),
+                                   rtol=1e-12, atol=1e-12)
+    assert m.name == "metacal_quadrotor"
+
+
+def test_cli_do_mpc_model_evaluates_to_our_dynamics(tmp_path):
+    pytest.importorskip("do_mpc")           # optional dependency of the export
+    assert cli_main(["export", "do-mpc", "--out", str(tmp_path), "--vehicle", "paper"]) == 0
+    m = _load(tmp_path / "do_mpc_model.py").model()
+    rhs = ca.Function("rhs", [m.x.cat, m.u.cat, m.tvp.cat], [m._rhs.cat])
+    f = quad.build_dynamics(P)
+    for x, u, d in _points(3):
+        np.testing.assert_allclose(np.array(rhs(x, u, d)).ravel(), np.array(f(x, u, d)).ravel(),
+                                   rtol=1e-12, atol=1e-12)
+
+
+def test_cli_export_bad_target_is_exit_2(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli_main(["export", "simulink", "--out", str(tmp_path)])
+    assert exc.value.code == 2
+    assert not list(tmp_path.iterdir())

@@ -131,26 +131,28 @@ def run(args) -> int:
     sc = scenarios.build_scenario("lemniscate", params, "none")
     cfg = RunConfig(duration=sc.duration)
     sensors = Sensors(SensorConfig(track="ideal"))
-    table = {}
-    for name in names:
-        settings = base.replace(qp_solver=name)
-        times, iters, rmse, failed = [], [], None, 0
-        for _ in range(args.repeat):
-            rti = _RecordingMPC(params, settings, trajectory=sc.trajectory)
+    # repeats interleave the solvers, so a change of machine load hits all of them alike
+    runs = {name: {"times": [], "iters": [], "rmse": None, "failed": 0} for name in names}
+    for _ in range(args.repeat):
+        for name in names:
+            rti = _RecordingMPC(params, base.replace(qp_solver=name), trajectory=sc.trajectory)
             log = _closed_loop(rti, params, sc, cfg, sensors)
-            times += rti.times[1:] if times else rti.times
-            iters += rti.iters
-            failed += int(np.sum(np.asarray(rti.statuses) != STATUS_OK))
-            rmse = _rmse(log) if rmse is None else rmse
-        s = _stats(times)
-        it = [i for i in iters if i >= 0]
+            r = runs[name]
+            r["times"] += rti.times[1:] if r["times"] else rti.times
+            r["iters"] += rti.iters
+            r["failed"] += int(np.sum(np.asarray(rti.statuses) != STATUS_OK))
+            r["rmse"] = _rmse(log) if r["rmse"] is None else r["rmse"]
+    table = {}
+    for name, r in runs.items():
+        s = _stats(r["times"])
+        it = [i for i in r["iters"] if i >= 0]
         table[name] = {"rti_median_ms": s["median_ms"], "rti_p90_ms": s["p90_ms"],
                        "rti_p99_ms": s["p99_ms"], "rti_max_ms": s["max_ms"],
                        "qp_iterations_median": float(np.median(it)) if it else None,
-                       "tracking_rmse": rmse}
+                       "tracking_rmse": r["rmse"]}
         print(f"{name:8s} median {s['median_ms']:.3f} ms  p90 {s['p90_ms']:.3f}  p99 "
-              f"{s['p99_ms']:.3f}  max {s['max_ms']:.3f}  rmse {rmse:.6f} m  failed {failed}",
-              flush=True)
+              f"{s['p99_ms']:.3f}  max {s['max_ms']:.3f}  rmse {r['rmse']:.6f} m  "
+              f"failed {r['failed']}", flush=True)
     default = base.qp_solver if base.qp_solver in table else names[0]
     result = {"solvers": table, "default": default,
               "rti_median_ms": table[default]["rti_median_ms"], "ipopt_median_ms": None,

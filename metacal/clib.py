@@ -75,14 +75,18 @@ def _fmt(a) -> str:
     return ", ".join(repr(float(v)) for v in a) if a.size else "0"
 
 
-def generate(estimator, params, out: Path, example_accel=(0.5, -0.2, 9.81), steps: int = 200):
-    """Write the library for a built :class:`~metacal.symbolic.estimators.Estimator`."""
+def generate(estimator, params, out: Path, example_accel=(0.5, -0.2, 9.81), steps: int = 200,
+             extra_functions=()):
+    """Write the library for a built :class:`~metacal.symbolic.estimators.Estimator`
+    (``extra_functions``: more CasADi Functions for the same file, e.g. the MPC step of
+    :func:`metacal.mpc.codegen.mpc_c_functions`)."""
     from metacal.mpc.dfbc import build_dfbc_inner, build_dfbc_outer
 
     if estimator.name == "none":
         raise MetacalError("nothing to generate for estimator 'none'")
     spec = estimator.spec
-    fns = [spec.step, build_dfbc_outer(params), build_dfbc_inner(params, 0.005)]
+    fns = [spec.step, build_dfbc_outer(params), build_dfbc_inner(params, 0.005),
+           *extra_functions]
     generate_c(fns, out, "metacal_gen")
     cfg = CONFIG_TEMPLATE.format(name=spec.name, track=estimator.track,
                                  dt=estimator.gains.dt, n_state=spec.n_state,

@@ -95,12 +95,20 @@ def condensed_data(tr: Transcription) -> ca.Function:
                        ["z"], ["h", "g", "a", "lba", "uba", "lbx", "ubx", "cost", "Gamma", "f"])
 
 
+def qrqp_options(settings: MPCSettings) -> dict:
+    """Options of CasADi's ``qrqp`` conic for the condensed QP (silent)."""
+    return {"max_iter": settings.qp_max_iter, "print_iter": False, "print_header": False,
+            "print_info": False}
+
+
 def condensed_qp(tr: Transcription, settings: MPCSettings) -> ConicQP:
-    """qpOASES or DAQP (``settings.qp_solver``) on the condensed QP."""
+    """qpOASES, DAQP or qrqp (``settings.qp_solver``) on the condensed QP."""
     name = settings.qp_solver
     if name == "qpoases":
         opts = {"printLevel": "none", "sparse": False, "hessian_type": "posdef",
                 "nWSR": settings.qp_max_iter}
+    elif name == "qrqp":
+        opts = qrqp_options(settings)
     else:
         opts = {"daqp": {"iter_limit": settings.qp_max_iter}}
     qp = ConicQP(name, condensed_data(tr), name, opts, settings, flags=("-O3",))

@@ -8,8 +8,10 @@ Transcription` (measured state, linearization trajectory, reference, disturbance
   updated and warm-started). Solved to OSQP's tolerances, not exactly.
 - ``hpipm``: the same QP in HPIPM's stage-structured form (CasADi ``conic`` plugin, Riccati
   recursion inside an interior-point method; options ``N``, ``nx``, ``nu``, ``ng``).
-- ``qpoases``, ``daqp``: the condensed QP of :mod:`metacal.mpc.condensing` (dense, in the
-  80 input increments only, box constraints) by an active-set method.
+- ``qpoases``, ``daqp``, ``qrqp``: the condensed QP of :mod:`metacal.mpc.condensing` (dense,
+  in the 80 input increments only, box constraints) by an active-set method; ``qrqp`` is
+  CasADi's own, for which CasADi generates self-contained C (the MPC of the C library,
+  :mod:`metacal.mpc.codegen`).
 """
 
 from __future__ import annotations
@@ -196,7 +198,7 @@ def make_qp(tr: Transcription, settings: MPCSettings):
         opts = {"N": N, "nx": [NX] * (N + 1), "nu": [NU] * N + [0], "ng": [0] * (N + 1),
                 "inf": 1e3, "hpipm": {"iter_max": settings.qp_max_iter, "mode": "speed"}}
         return ConicQP("hpipm", hpipm_data(tr), "hpipm", opts, settings, buffered=False)
-    if name in ("qpoases", "daqp"):
+    if name in ("qpoases", "daqp", "qrqp"):
         from metacal.mpc.condensing import condensed_qp
 
         return condensed_qp(tr, settings)

@@ -35,6 +35,23 @@ from metacal.symbolic.flatness import flat_state
 from metacal.symbolic.params import QuadParams
 
 
+def shift_matrices(N: int, s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Interpolation matrices ``(M_x (N+1, N+1), M_u (N, N))`` of a shift by ``s`` MPC steps:
+    node ``k`` takes the value at ``k + s`` (linear between nodes, the last node held), i.e.
+    ``X_shifted = M_x X`` for ``X`` (N+1, 13) and ``U_shifted = M_u U``."""
+    def matrix(n_nodes):
+        tk = np.arange(n_nodes) + s
+        i0 = np.minimum(np.floor(tk).astype(int), n_nodes - 1)
+        i1 = np.minimum(i0 + 1, n_nodes - 1)
+        a = np.where(i0 == i1, 0.0, tk - np.floor(tk))
+        M = np.zeros((n_nodes, n_nodes))
+        M[np.arange(n_nodes), i0] += 1.0 - a
+        M[np.arange(n_nodes), i1] += a
+        return M
+
+    return matrix(N + 1), matrix(N)
+
+
 class MPC:
     """One RTI-NMPC instance (own QP workspace and warm start; shared symbolic problem).
 
@@ -107,22 +124,11 @@ class MPC:
         self.qp.reset_warm_start()
 
     def _shift_matrices(self, s: float) -> tuple[np.ndarray, np.ndarray]:
-        """Interpolation matrices ``(M_x (N+1, N+1), M_u (N, N))`` of a shift by ``s`` MPC
-        steps (node ``k`` becomes the value at ``k + s``, the last node held); cached per s."""
+        """:func:`shift_matrices` of this horizon, cached per s."""
         key = round(s, 9)
         mats = self._shift_cache.get(key)
         if mats is None:
-            def matrix(n_nodes):
-                tk = np.arange(n_nodes) + s
-                i0 = np.minimum(np.floor(tk).astype(int), n_nodes - 1)
-                i1 = np.minimum(i0 + 1, n_nodes - 1)
-                a = np.where(i0 == i1, 0.0, tk - np.floor(tk))
-                M = np.zeros((n_nodes, n_nodes))
-                M[np.arange(n_nodes), i0] += 1.0 - a
-                M[np.arange(n_nodes), i1] += a
-                return M
-
-            mats = self._shift_cache[key] = (matrix(self.N + 1), matrix(self.N))
+            mats = self._shift_cache[key] = shift_matrices(self.N, s)
         return mats
 
     def shift(self, elapsed: float | None = None) -> None:

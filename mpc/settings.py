@@ -25,10 +25,11 @@ NREF = 14
 STATUS_OK, STATUS_SHIFTED, STATUS_FALLBACK = 0, 1, 2
 STATUS_NAMES = {STATUS_OK: "ok", STATUS_SHIFTED: "shifted", STATUS_FALLBACK: "fallback"}
 
-QP_SOLVERS = ("osqp", "hpipm", "qpoases", "daqp")
+QP_SOLVERS = ("osqp", "hpipm", "qpoases", "daqp", "qrqp")
 """QP solvers of the RTI step: ``osqp`` (sparse ADMM, OSQP's own interface), ``hpipm``
 (Riccati-based interior point on the stage-structured QP, CasADi ``conic`` plugin), ``qpoases``
-and ``daqp`` (active set on the condensed dense QP in the input increments only)."""
+and ``daqp`` (active set on the condensed dense QP in the input increments only), ``qrqp``
+(CasADi's active-set solver on the same condensed QP; the one the generated C uses)."""
 
 
 def _vec3(name: str, value) -> tuple[float, float, float]:

@@ -21,6 +21,7 @@ its load.
 from __future__ import annotations
 
 import platform
+import time
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +42,9 @@ def add_arguments(p) -> None:
     p.add_argument("--solvers", help=f"comma-separated subset of {','.join(QP_SOLVERS)} "
                                      "[every available one]")
     p.add_argument("--repeat", type=int, default=1, help="closed loops per solver [1]")
+    p.add_argument("--c-step", action="store_true",
+                   help="also time the generated C MPC step (metacal.mpc.codegen) in the loop "
+                        "-> c_step.json")
 
 
 def available_solvers() -> list[str]:
@@ -112,6 +116,48 @@ def _closed_loop(controller, params, sc, cfg, sensors):
                            mismatch=sc.mismatch, force=sc.force, sensors=sensors)
 
 
+def c_step_timing(params, sc, cfg, steps: int | None = None) -> dict:
+    """Median/p99 time (ms) of the generated C MPC step (compiled with the system compiler,
+    called through ``Function.buffer``) in a closed loop on the scenario's trajectory with the
+    nominal plant at the control period; tracking RMSE in m."""
+    from metacal.mpc.codegen import build_mpc_step
+    from metacal.mpc.qp import _Buffered
+    from metacal.mpc.rti import MPC
+    from metacal.symbolic import quadrotor as quad
+    from metacal.symbolic.codegen import compile_shared
+
+    settings = MPCSettings(qp_solver="qrqp")
+    lib = compile_shared(build_mpc_step(params, settings, cfg.dt))
+    if lib is None:
+        raise MetacalError("--c-step needs a C compiler (and METACAL_NO_COMPILE unset)")
+    fn = _Buffered(lib)
+    refs = BatchMPC(params, settings, trajectory=sc.trajectory)
+    plant = quad.build_discrete_dynamics(params, cfg.dt)
+    x = np.array(sc.x0[0], dtype=float)
+    cold = MPC(params, settings)
+    times, errs = [], []
+    n = steps or int(round(sc.duration / cfg.dt))
+    for k in range(n):
+        ref = refs.horizon_reference(k * cfg.dt, sc.trajectory)[0]
+        if k == 0:
+            cold.cold_start(x, ref, np.zeros(3))
+            fn.args[1][:], fn.args[2][:] = cold.X.ravel(), cold.U.ravel()
+        errs.append(x[0:3] - ref.p[0])
+        fn.args[0][:] = x
+        fn.args[3][:] = ref.stacked().ravel()
+        fn.args[4][:] = 0.0
+        fn.args[5][:] = float(k > 0)
+        t0 = time.perf_counter()
+        fn.eval()
+        times.append(time.perf_counter() - t0)
+        fn.args[1][:], fn.args[2][:] = fn.res[1], fn.res[2]
+        x = np.array(plant(x, fn.res[0], np.zeros(3))).ravel()
+    s = _stats(times)
+    return {"c_step_median_ms": s["median_ms"], "c_step_p99_ms": s["p99_ms"],
+            "c_step_max_ms": s["max_ms"], "tracking_rmse": float(np.sqrt(np.mean(
+                np.square(errs)))), "work_doubles": int(lib.sz_w()), "steps": n}
+
+
 def run(args) -> int:
     names = available_solvers()
     if args.solvers:
@@ -171,6 +217,11 @@ def run(args) -> int:
         "machine": platform.machine(), "python": platform.python_version(),
     }
     save_json(args.out / "results.json", result)
+    if args.c_step:
+        cs = c_step_timing(params, sc, cfg)
+        save_json(args.out / "c_step.json", cs)
+        print(f"C step   median {cs['c_step_median_ms']:.3f} ms  p99 {cs['c_step_p99_ms']:.3f}  "
+              f"rmse {cs['tracking_rmse']:.6f} m  work {cs['work_doubles']} doubles")
     print(f"default {default}: median {result['rti_median_ms']:.3f} ms")
     print(f"-> {args.out / 'results.json'}")
     return 0

@@ -12,6 +12,8 @@ def add_arguments(p) -> None:
     p.add_argument("--sensing", choices=("imu", "velocity"), default="imu")
     p.add_argument("--vehicle", default="paper")
     p.add_argument("--out", type=Path, default=Path("results/codegen"))
+    p.add_argument("--controller", choices=("dfbc", "mpc"), default="dfbc",
+                   help="mpc: add the RTI-NMPC step (metacal.mpc.codegen) beside the DFBC")
 
 
 def run(args) -> int:
@@ -22,7 +24,12 @@ def run(args) -> int:
     params = load_vehicle(args.vehicle)
     est = build_estimator(args.estimator, params, args.sensing, load_gains(args.gains),
                           args.model)
-    generate(est, params, args.out)
-    print(f"C library for '{args.estimator}' + DFBC -> {args.out} "
+    extra = []
+    if args.controller == "mpc":
+        from metacal.mpc.codegen import mpc_c_functions
+
+        extra = mpc_c_functions(params)
+    generate(est, params, args.out, extra_functions=extra)
+    print(f"C library for '{args.estimator}' + DFBC{' + MPC' if extra else ''} -> {args.out} "
           f"(metacal_gen.c/.h, metacal_config.h, example_main.c)")
     return 0

@@ -32,3 +32,8 @@ def test_thrust_limits_example_shows_the_fallback_chain(tmp_path):
     assert tl[first:first + 5] == ["shifted"] * 5 and tl[first + 5] == "fallback"
     assert tl[-1] == "ok" and "ok" in tl[:first]
     assert plain["tracking_rmse"] < res["dfbc"]["tracking_rmse"]
+
+
+def test_disturbance_prediction_along_the_horizon_beats_a_held_estimate(tmp_path):
+    res = _load("mpc_disturbance_prediction").main(["--smoke", "--out", str(tmp_path)])
+    assert res["predicted"] < 0.9 * res["constant"]

@@ -50,6 +50,11 @@ def condensed_data(tr: Transcription) -> ca.Function:
     Xn, Anz, Bnz, Hnz, G, C = tr.stage.map(N, "serial")(X[:, :N], U, REF[:, :N],
                                                          ca.repmat(dpar, 1, N))
     HN, gN, CN = tr.terminal(X[:, N], REF[:, N], dpar)
+    # the block products inside the O(N^2) loops as small straight-line SX kernels
+    a_sym, g_sym = ca.SX.sym("a", tr.A_sp.nnz()), ca.SX.sym("g", NX, NU)
+    z_sym = ca.SX.sym("zr", NU, NX)
+    times_A = ca.Function("cond_AG", [a_sym, g_sym], [ca.mtimes(ca.SX(tr.A_sp, a_sym), g_sym)])
+    times_Z = ca.Function("cond_ZG", [z_sym, g_sym], [ca.mtimes(z_sym, g_sym)])
     A = [ca.MX(tr.A_sp, Anz[:, k]) for k in range(N)]
     B = [ca.MX(tr.B_sp, Bnz[:, k]) for k in range(N)]
     Hk = [_full(tr.H_stage_sp, Hnz[:, k]) for k in range(N)]
@@ -65,7 +70,7 @@ def condensed_data(tr: Transcription) -> ca.Function:
     Gam = {}
     for k in range(1, N + 1):
         for j in range(k):
-            Gam[k, j] = B[j] if j == k - 1 else ca.mtimes(A[k - 1], Gam[k - 1, j])
+            Gam[k, j] = B[j] if j == k - 1 else times_A(Anz[:, k - 1], Gam[k - 1, j])
     P = [None] * (N + 1)
     lam = [None] * (N + 1)
     P[N], lam[N] = Q[N], ca.mtimes(Q[N], f[N]) + q[N]
@@ -77,9 +82,9 @@ def condensed_data(tr: Transcription) -> ca.Function:
     for i in range(N):
         BP = ca.mtimes(B[i].T, P[i + 1])
         blocks[i][i] = R[i] + ca.mtimes(BP, B[i])
-        Zi = ca.mtimes(BP, A[i]) + S[i].T
+        Zi = ca.densify(ca.mtimes(BP, A[i]) + S[i].T)
         for j in range(i):
-            blocks[i][j] = ca.mtimes(Zi, Gam[i, j])
+            blocks[i][j] = times_Z(Zi, Gam[i, j])
             blocks[j][i] = blocks[i][j].T
         gc.append(ca.mtimes(B[i].T, lam[i + 1]) + ca.mtimes(S[i].T, f[i]) + r[i])
     Hc = ca.densify(ca.vertcat(*[ca.horzcat(*row) for row in blocks]))

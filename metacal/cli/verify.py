@@ -18,6 +18,7 @@ from metacal import MetacalError
 from metacal.mpc.dfbc import DFBCGains
 from metacal.symbolic import stability as st
 from metacal.symbolic.gains import DEFAULT_GAINS, Gains
+from metacal.symbolic.network_bounds import NetworkBounds, network_bounds
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -78,7 +79,7 @@ def _check_nonneg(args) -> None:
         raise MetacalError(f"--dt must be positive, got {args.dt}")
 
 
-def load_model_bounds(model_dir: str | Path, signal_rate: float) -> st.NetworkBounds:
+def load_model_bounds(model_dir: str | Path, signal_rate: float) -> NetworkBounds:
     """Feature bounds of a trained artifact (validated by ``load_representation``).
 
     ``signal_rate``: bound on ``||s_dot||`` of one window sample (e.g. acceleration, m/s^2,
@@ -98,7 +99,7 @@ def load_model_bounds(model_dir: str | Path, signal_rate: float) -> st.NetworkBo
     with np.load(Path(model_dir) / "weights.npz", allow_pickle=False) as f:
         w = {k: np.asarray(f[k], dtype=float) for k in f.files}
     layers = [(w[f"W{i}"], w[f"b{i}"]) for i in range(rp.n_layers(w))]
-    return st.network_bounds(layers, math.sqrt(rep.history + 1) * signal_rate,
+    return network_bounds(layers, math.sqrt(rep.history + 1) * signal_rate,
                              output_activation=arch["output_activation"],
                              input_scale=w["x_std"])
 
@@ -128,9 +129,8 @@ def run(args) -> int:
             phi_bar=phi_bar, phi_rate_bar=phi_rate, s_min=args.excitation, s_max=args.s_max,
             gamma_bar=args.gamma_bar, gamma_dot_bar=args.gamma_dot, theta_dot_bar=args.theta_dot,
             noise_bar=args.noise)
-    report = st.certify(gains, gamma_dot_bar=args.gamma_dot, noise_bar=args.noise,
-                        adaptive=adaptive, kp=ctrl.kp, kv=ctrl.kv,
-                        joint_lmi=not args.no_joint_lmi)
+    report = st.certify(gains, dfbc=ctrl, gamma_dot_bar=args.gamma_dot, noise_bar=args.noise,
+                        adaptive=adaptive, joint_lmi=not args.no_joint_lmi)
     d = report.to_dict()
     d["gains"] = gains.to_dict()
     if args.synthesize:

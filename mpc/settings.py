@@ -81,7 +81,8 @@ class MPCSettings:
 
     def __post_init__(self):
         for key in ("w_position", "w_velocity", "w_attitude", "w_rate"):
-            object.__setattr__(self, key, vec3(key, getattr(self, key), nonnegative=True, scalar=True))
+            value = vec3(key, getattr(self, key), nonnegative=True, scalar=True)
+            object.__setattr__(self, key, value)
         if isinstance(self.horizon, bool) or not isinstance(self.horizon, int) or self.horizon < 1:
             raise MetacalError(f"horizon must be a positive integer, got {self.horizon!r}")
         for key in ("dt", "qp_eps_abs", "qp_eps_rel", "qp_rho", "terminal_scale"):

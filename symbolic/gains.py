@@ -40,6 +40,12 @@ from metacal.io import read_toml
 DISCRETIZATIONS = ("euler", "exact")
 
 
+N_C_MAX = 50
+"""Largest concurrent-learning buffer, samples: the buffer is part of the estimator state and
+the compiled step grows superlinearly (n_c = 50 takes ~70 s to compile once; 100 does not
+finish in minutes)."""
+
+
 def _number(name: str, value, *, integer: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise MetacalError(f"{name} must be a number, got {value!r}")
@@ -92,6 +98,9 @@ def _gain_matrix(value) -> np.ndarray:
     elif arr.shape == (3, 3):
         if not np.all(np.isfinite(arr)):
             raise MetacalError("observer.L entries must be finite")
+        if not np.all(np.linalg.eigvals(arr).real > 0):   # as the diagonal case: -L Hurwitz
+            raise MetacalError("observer.L must have eigenvalues with positive real parts "
+                               f"(e.g. positive definite), got {arr.tolist()}")
         mat = arr.copy()
     else:
         raise MetacalError(f"observer.L must be 3 numbers or a 3x3 nested list, "
@@ -168,8 +177,8 @@ class AdaptiveGains:
                 raise MetacalError(f"adaptive.P must be positive, got {p}")
         object.__setattr__(self, "P", p)
         n_c = _number("adaptive.n_c", self.n_c, integer=True)
-        if n_c < 1:
-            raise MetacalError(f"adaptive.n_c must be >= 1, got {n_c}")
+        if not 1 <= n_c <= N_C_MAX:
+            raise MetacalError(f"adaptive.n_c must be in [1, {N_C_MAX}] samples, got {n_c}")
         object.__setattr__(self, "n_c", n_c)
         for key in ("leakage", "gamma_track"):
             v = _finite(f"adaptive.{key}", getattr(self, key))

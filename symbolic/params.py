@@ -23,9 +23,12 @@ GRAVITY = 9.81
 
 
 def _vec3(name: str, value) -> tuple[float, float, float]:
-    arr = np.asarray(value, dtype=float).reshape(-1)
-    if arr.shape != (3,):
-        raise MetacalError(f"{name} must have 3 entries, got {arr.size}")
+    try:
+        arr = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise MetacalError(f"{name} must be 3 numbers, got {value!r}") from None
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise MetacalError(f"{name} must be 3 finite numbers, got {value!r}")
     return tuple(float(a) for a in arr)
 
 

@@ -30,11 +30,14 @@ Learned drag model (the ``vanilla-nn`` baseline): ``drag_model(x (13,)) -> d (3,
 tanh hidden layers and a linear output, input normalization baked in, d in m/s^2 world.
 
 Artifacts (DESIGN.md section 4): a directory with ``weights.npz`` (``W0, b0, W1, b1, ...``,
-``x_mean``, ``x_std``), ``meta.json`` and the exported Function (``phi.casadi`` or
-``drag_model.casadi``). The weights are the source of truth: loading rebuilds the Function from
-them, checks them against ``meta.json`` (format, version, shapes, SHA-256 of ``weights.npz``)
-and checks the stored ``.casadi`` file against the rebuilt Function; any mismatch is a
-one-line :class:`~metacal.MetacalError`.
+``x_mean``, ``x_std``) and ``meta.json``. The weights are the only source of truth: loading
+checks the SHA-256 of ``weights.npz`` against ``meta.json`` *before* parsing it (numeric arrays
+only, ``allow_pickle=False``), validates ``meta.json`` (format, version, kind, field types,
+shapes) and rebuilds the CasADi Function from the weights. No serialized CasADi file is ever
+read from a model directory (a ``.casadi`` file can reference and load external shared
+libraries), and none is written; ``.casadi`` files of older artifacts are ignored. Any
+mismatch is a one-line :class:`~metacal.MetacalError`. To use the Function elsewhere, save
+it from the loaded object (``load_representation(dir).phi.save(...)``).
 
 Everything here depends on casadi and numpy only (no torch).
 """
@@ -51,7 +54,7 @@ import casadi as ca
 import numpy as np
 
 from metacal import MetacalError, __version__
-from metacal.io import atomic_path, save_json
+from metacal.io import atomic_dir, save_json
 
 ARTIFACT_FORMAT = "metacal-model"
 ARTIFACT_VERSION = 1
@@ -245,23 +248,36 @@ def file_sha256(path: str | Path) -> str:
     return h.hexdigest()
 
 
-def save_artifact(out: str | Path, weights: dict, meta: dict, fn: ca.Function) -> None:
-    """Write ``weights.npz``, ``<fn name>.casadi`` and ``meta.json`` (last, with the weights'
-    SHA-256), each atomically. A run that fails midway leaves a directory that
-    :func:`load_representation` rejects rather than a silently mixed one."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    with atomic_path(out / "weights.npz", ".npz") as tmp:
-        np.savez(tmp, **{k: np.asarray(v, dtype=float) for k, v in weights.items()})
-        digest = file_sha256(tmp)
-    with atomic_path(out / f"{fn.name()}.casadi", ".casadi") as tmp:
-        fn.save(str(tmp))
-    meta = {"format": ARTIFACT_FORMAT, "version": ARTIFACT_VERSION,
-            "metacal_version": __version__, **meta, "weights_sha256": digest}
-    save_json(out / "meta.json", meta)
+MAX_FILE_BYTES = 64 << 20      # refuse larger meta.json / weights.npz (a model is < 1 MB)
+MAX_PARAMETERS = 10_000_000
+ARTIFACT_FILES = ("weights.npz", "meta.json")
+STALE_EXPORTS = ("phi.casadi", "drag_model.casadi")   # written by older versions; never read
+
+
+def save_artifact(out: str | Path, weights: dict, meta: dict) -> None:
+    """Write the artifact directory ``out``: ``weights.npz`` and ``meta.json`` (with the
+    weights' SHA-256). The complete directory is built beside ``out`` and swapped in
+    atomically (:func:`metacal.io.atomic_dir`): a failed or killed run leaves an existing
+    model directory untouched. Other files already in ``out`` (e.g. ``checkpoint.pt``) are
+    kept; stale ``.casadi`` exports are dropped."""
+    with atomic_dir(out, drop=STALE_EXPORTS) as tmp:
+        np.savez(tmp / "weights.npz", **{k: np.asarray(v, dtype=float) for k, v in weights.items()})
+        digest = file_sha256(tmp / "weights.npz")
+        meta = {"format": ARTIFACT_FORMAT, "version": ARTIFACT_VERSION,
+                "metacal_version": __version__, **meta, "weights_sha256": digest}
+        save_json(tmp / "meta.json", meta)
+
+
+def _int_field(meta: dict, key: str, where: str, minimum: int) -> int:
+    val = meta.get(key)
+    if isinstance(val, bool) or not isinstance(val, int) or val < minimum or val > 10_000:
+        raise MetacalError(f"{where}: '{key}' must be an integer in [{minimum}, 10000], "
+                           f"got {val!r}")
+    return val
 
 
 def _read_artifact(path: str | Path, kind: str):
+    """Validated ``(path, meta, weights)`` of an artifact directory (module docstring)."""
     path = Path(path)
     if not path.is_dir():
         raise MetacalError(f"model directory not found: {path}")
@@ -269,9 +285,11 @@ def _read_artifact(path: str | Path, kind: str):
     for p in (meta_path, w_path):
         if not p.is_file():
             raise MetacalError(f"{path}: incomplete model artifact (no {p.name})")
+        if p.stat().st_size > MAX_FILE_BYTES:
+            raise MetacalError(f"{p}: larger than {MAX_FILE_BYTES >> 20} MB, not a model file")
     try:
         meta = json.loads(meta_path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError):
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError):
         raise MetacalError(f"{meta_path}: not valid JSON") from None
     if not isinstance(meta, dict) or meta.get("format") != ARTIFACT_FORMAT:
         raise MetacalError(f"{meta_path}: not a metacal model (format != {ARTIFACT_FORMAT!r})")
@@ -280,49 +298,58 @@ def _read_artifact(path: str | Path, kind: str):
                            f"(expected {ARTIFACT_VERSION})")
     if meta.get("kind") != kind:
         raise MetacalError(f"{path}: model kind {meta.get('kind')!r}, expected {kind!r}")
-    if meta.get("weights_sha256") != file_sha256(w_path):
+    digest = meta.get("weights_sha256")
+    if not isinstance(digest, str) or digest != file_sha256(w_path):
         raise MetacalError(f"{w_path}: does not match meta.json (corrupt or from another run)")
+    arch = meta.get("architecture")
+    if not isinstance(arch, dict):
+        raise MetacalError(f"{meta_path}: 'architecture' must be a table")
+    for key in ("activation", "output_activation"):
+        if arch.get(key) not in ACTIVATIONS:
+            raise MetacalError(f"{meta_path}: architecture {key} must be one of {ACTIVATIONS}, "
+                               f"got {arch.get(key)!r}")
+    layers = arch.get("layers")
+    if layers is not None and (not isinstance(layers, list) or not all(
+            isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in layers)):
+        raise MetacalError(f"{meta_path}: architecture layers must be a list of positive "
+                           f"integers, got {layers!r}")
+    if not isinstance(arch.get("constant_feature", False), bool):
+        raise MetacalError(f"{meta_path}: architecture constant_feature must be true or false")
     try:
         with np.load(w_path, allow_pickle=False) as f:
-            weights = {k: np.asarray(f[k], dtype=float) for k in f.files}
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
+            names = list(f.files)
+            unknown = [n for n in names if not (n in ("x_mean", "x_std")
+                                                or (n[:1] in "Wb" and n[1:].isdigit()))]
+            if unknown:
+                raise MetacalError(f"{w_path}: unexpected array(s) {unknown[:3]}")
+            weights = {}
+            for k in names:
+                arr = f[k]
+                if arr.dtype.kind not in "fiu" or arr.size > MAX_PARAMETERS:
+                    raise MetacalError(f"{w_path}: array {k!r} must be real numbers "
+                                       f"(dtype {arr.dtype}, {arr.size} entries)")
+                weights[k] = np.asarray(arr, dtype=float)
+    except MetacalError:
+        raise
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError) as exc:
         raise MetacalError(f"{w_path}: unreadable ({type(exc).__name__})") from None
     return path, meta, weights
-
-
-def _check_exported(path: Path, fn: ca.Function, n_in: int, seed: int = 0) -> None:
-    """The stored ``.casadi`` must equal the Function rebuilt from the weights."""
-    file = path / f"{fn.name()}.casadi"
-    if not file.is_file():
-        raise MetacalError(f"{path}: incomplete model artifact (no {file.name})")
-    try:
-        stored = ca.Function.load(str(file))
-    except RuntimeError:
-        raise MetacalError(f"{file}: not a readable CasADi Function") from None
-    if (stored.n_in() != 1 or stored.n_out() != 1 or stored.nnz_in(0) != n_in
-            or stored.nnz_out(0) != fn.nnz_out(0)):
-        raise MetacalError(f"{file}: signature does not match the weights")
-    probe = np.random.default_rng(seed).normal(size=(n_in, 8))
-    a = np.asarray(stored.map(8)(probe))
-    b = np.asarray(fn.map(8)(probe))
-    if not np.allclose(a, b, rtol=1e-9, atol=1e-12):
-        raise MetacalError(f"{file}: values differ from the weights (corrupt or stale export)")
 
 
 def load_representation(path: str | Path) -> Representation:
     """Load and validate a representation artifact directory (module docstring)."""
     path, meta, weights = _read_artifact(path, "phi")
-    try:
-        signals = tuple(meta["signals"])
-        history, k = int(meta["history"]), int(meta["k"])
-        arch = meta["architecture"]
-        act, out_act = arch["activation"], arch["output_activation"]
-    except (KeyError, TypeError, ValueError) as exc:
-        raise MetacalError(f"{path}/meta.json: missing or bad field {exc}") from None
-    if act not in ACTIVATIONS or out_act not in ACTIVATIONS or history < 0 or k < 1:
-        raise MetacalError(f"{path}/meta.json: bad architecture {arch} / history / k")
+    where = f"{path}/meta.json"
+    signals = meta.get("signals")
+    if (not isinstance(signals, list) or not all(isinstance(s, str) for s in signals)
+            or len(set(signals)) != len(signals)):
+        raise MetacalError(f"{where}: 'signals' must be a list of distinct names, got {signals!r}")
+    signals = tuple(signals)
+    history, k = _int_field(meta, "history", where, 0), _int_field(meta, "k", where, 1)
+    arch = meta["architecture"]
+    act, out_act = arch["activation"], arch["output_activation"]
     n_s = signal_dim(signals)
-    if int(meta.get("signal_dim", n_s)) != n_s:
+    if meta.get("signal_dim", n_s) != n_s:
         raise MetacalError(f"{path}/meta.json: signal_dim does not match signals {signals}")
     n_z = n_s * (history + 1)
     constant = bool(arch.get("constant_feature", False))
@@ -334,7 +361,6 @@ def load_representation(path: str | Path) -> Representation:
         raise MetacalError(f"{path}: layer sizes {sizes} differ from meta.json {arch['layers']}")
     fn = build_phi(weights, activation=act, output_activation=out_act,
                    constant_feature=constant)
-    _check_exported(path, fn, n_z)
     return Representation(fn, history, signals, n_s, k, meta)
 
 
@@ -345,6 +371,6 @@ def load_drag_model(path: str | Path) -> ca.Function:
         check_weights(weights, 13, 3)
     except MetacalError as exc:
         raise MetacalError(f"{path}: weights do not match a drag model ({exc})") from None
-    fn = build_drag_model(weights)
-    _check_exported(path, fn, 13)
-    return fn
+    if meta["architecture"]["output_activation"] != "linear":
+        raise MetacalError(f"{path}/meta.json: a drag model has a linear output layer")
+    return build_drag_model(weights)

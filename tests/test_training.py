@@ -132,8 +132,7 @@ CFG = dict(history=2, support=6, epochs=2, hidden=(8,), batch_size=128, stride=3
 def test_end_to_end_generate_train_export_load_evaluate(tiny, tmp_path):
     out = tmp_path / "model"
     res = train(TrainConfig(**CFG), tiny / "train.npz", out=out, progress=False)
-    assert {p.name for p in out.iterdir()} >= {"weights.npz", "meta.json", "phi.casadi",
-                                              "checkpoint.pt"}
+    assert {p.name for p in out.iterdir()} == {"weights.npz", "meta.json", "checkpoint.pt"}
     model = rep.load_representation(out)
     assert model.history == 2 and model.signals == ("v",) and model.k == 3
     meta = json.loads((out / "meta.json").read_text())
@@ -159,7 +158,7 @@ def test_resume_continues_exactly(tiny, tmp_path):
               progress=False)
     b_dir = tmp_path / "b"
     train(TrainConfig(**{**cfg, "epochs": 2}), tiny / "train.npz", out=b_dir, progress=False)
-    assert torch.load(b_dir / "checkpoint.pt", weights_only=False)["state"]["epoch"] == 2
+    assert torch.load(b_dir / "checkpoint.pt", weights_only=True)["state"]["epoch"] == 2
     b = train(TrainConfig(**{**cfg, "epochs": 3}), tiny / "train.npz", out=b_dir, resume=True,
               progress=False, log=lambda *a: None)
     assert b["meta"]["training"]["epochs_run"] == 3
@@ -190,7 +189,7 @@ def _artifact(tmp_path):
             "architecture": {"layers": [9, 8, 3], "activation": "tanh",
                              "output_activation": "tanh"}}
     out = tmp_path / "art"
-    rep.save_artifact(out, net.weights(), meta, rep.build_phi(net.weights()))
+    rep.save_artifact(out, net.weights(), meta)
     return out, net
 
 
@@ -220,12 +219,12 @@ def test_corrupt_or_mismatched_artifacts_rejected(tmp_path):
     _one_line_error(variant("j", lambda d: (d / "meta.json").write_text("{")), "JSON")
     _one_line_error(variant("w", lambda d: (d / "weights.npz").write_bytes(b"xx")),
                     "does not match")
-    _one_line_error(variant("nophi", lambda d: (d / "phi.casadi").unlink()), "no phi.casadi")
-    other = _net(n_z=9, k=3, hidden=(8,), seed=5)
-    _one_line_error(variant("stale", lambda d: rep.build_phi(other.weights()).save(
-        str(d / "phi.casadi"))), "differ")
-    _one_line_error(variant("garbage", lambda d: (d / "phi.casadi").write_text("nope")),
-                    "CasADi")
+    _one_line_error(variant("now", lambda d: (d / "weights.npz").unlink()), "no weights.npz")
+    # a .casadi file in the directory is never read: garbage there changes nothing
+    garbage = variant("garbage", lambda d: (d / "phi.casadi").write_bytes(b"\x00nope" * 9))
+    z = np.random.default_rng(0).normal(size=(4, 9))
+    np.testing.assert_array_equal(rep.load_representation(garbage).features(z),
+                                  rep.load_representation(out).features(z))
     _one_line_error(tmp_path / "missing", "not found")
     with pytest.raises(MetacalError, match="kind"):
         rep.load_drag_model(out)

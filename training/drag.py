@@ -4,8 +4,8 @@ Trained by regression on the same datasets: input the *measured* state ``[p, v, 
 (what the estimator has online), target the true disturbance ``d_true`` (m/s^2 world; offline
 labels, as the representation's query labels). tanh hidden layers, linear output, input
 normalization baked in, MSE loss plus a small squared-L2 weight penalty, Adam, seeded, early
-stopping on a validation split. Exported as ``drag_model.casadi``
-(:func:`metacal.symbolic.representation.build_drag_model`).
+stopping on a validation split. Exported as weights (the Function is rebuilt by
+:func:`metacal.symbolic.representation.build_drag_model`).
 
 Limitations: a state-to-disturbance map cannot represent time-varying forces (Fourier series,
 payload swing, gusts); on this data it learns the mean disturbance per state, which is what the
@@ -107,5 +107,5 @@ def train_drag(cfg: DragConfig, data_path, out=None, progress: bool = True) -> d
             "metrics": {"val_mse": best, "zero_mse": zero_mse},
             "export_check": {"max_abs_diff": diff}}
     if out is not None:
-        rep.save_artifact(Path(out), weights, meta, fn)
+        rep.save_artifact(Path(out), weights, meta)
     return {"meta": meta, "net": net, "seconds": seconds}

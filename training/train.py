@@ -136,6 +136,50 @@ def _save_checkpoint(path: Path, state: dict) -> None:
         torch.save(state, tmp)
 
 
+CHECKPOINT_KEYS = {"config", "net", "opt", "state", "numpy_rng", "torch_rng"}
+
+
+def load_checkpoint(path: Path, cfg: TrainConfig) -> dict:
+    """Read and validate ``checkpoint.pt``: tensors and plain Python types only
+    (``torch.load(weights_only=True)``: no code can run), with the expected structure and a
+    training config equal to ``cfg`` except for the number of epochs."""
+    import pickle
+
+    try:
+        saved = torch.load(path, weights_only=True, map_location="cpu")
+    except (pickle.UnpicklingError, RuntimeError, EOFError, OSError, ValueError, TypeError,
+            AttributeError, ImportError, IndexError, KeyError, MemoryError) as exc:
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:120]
+        raise MetacalError(f"{path}: not a valid metacal checkpoint (tensors and plain types "
+                           f"only): {first}") from None
+    if not isinstance(saved, dict) or set(saved) != CHECKPOINT_KEYS:
+        raise MetacalError(f"{path}: not a metacal checkpoint (expected keys "
+                           f"{sorted(CHECKPOINT_KEYS)})")
+    st = saved["state"]
+    ok = (isinstance(saved["config"], dict) and isinstance(saved["net"], dict)
+          and isinstance(saved["opt"], dict) and isinstance(saved["numpy_rng"], dict)
+          and isinstance(saved["torch_rng"], torch.Tensor)
+          and saved["torch_rng"].dtype == torch.uint8
+          and all(isinstance(v, torch.Tensor) for v in saved["net"].values())
+          and isinstance(st, dict)
+          and {"epoch", "best_val", "best_epoch", "bad", "history", "best_state"} <= set(st)
+          and all(isinstance(st[k], int) and not isinstance(st[k], bool) and 0 <= st[k]
+                  for k in ("epoch", "best_epoch", "bad"))
+          and isinstance(st["best_val"], float) and isinstance(st["history"], list)
+          and (st["best_state"] is None or isinstance(st["best_state"], dict)))
+    if not ok:
+        raise MetacalError(f"{path}: malformed checkpoint (wrong types or missing fields)")
+    if st["epoch"] > cfg.epochs:
+        raise MetacalError(f"{path}: checkpoint is at epoch {st['epoch']}, beyond --epochs "
+                           f"{cfg.epochs}")
+    same = {k: v for k, v in cfg.to_dict().items() if k != "epochs"}
+    stored = {k: (tuple(v) if isinstance(v, list) else v)
+              for k, v in saved["config"].items() if k != "epochs"}
+    if stored != same:
+        raise MetacalError(f"{path}: checkpoint was made with a different training config")
+    return saved
+
+
 def train(cfg: TrainConfig, data_path, val_path=None, out=None, resume: bool = False,
           progress: bool = True, log=print) -> dict:
     """Train, export and (when ``out``) write the artifact; returns the result dict."""
@@ -163,16 +207,23 @@ def train(cfg: TrainConfig, data_path, val_path=None, out=None, resume: bool = F
              "best_state": None}
     out = Path(out) if out is not None else None
     ckpt = out / "checkpoint.pt" if out is not None else None
-    if resume and ckpt is not None and ckpt.is_file():
-        saved = torch.load(ckpt, weights_only=False)
-        same = {k: v for k, v in cfg.to_dict().items() if k != "epochs"}
-        if {k: v for k, v in saved.get("config", {}).items() if k != "epochs"} != same:
-            raise MetacalError(f"{ckpt}: checkpoint was made with a different training config")
-        net.load_state_dict(saved["net"])
-        opt.load_state_dict(saved["opt"])
+    if resume:
+        if ckpt is None or not ckpt.is_file():
+            raise MetacalError(f"--resume: no checkpoint {ckpt} to resume from "
+                               f"(run without --resume to train from scratch)")
+        saved = load_checkpoint(ckpt, cfg)
+        try:
+            net.load_state_dict(saved["net"])
+            opt.load_state_dict(saved["opt"])
+            rng.bit_generator.state = saved["numpy_rng"]
+            torch.set_rng_state(saved["torch_rng"])
+            if saved["state"]["best_state"] is not None:
+                MLP(sizes, x_mean, x_std, "tanh", constant_feature=cfg.constant_feature
+                    ).load_state_dict(saved["state"]["best_state"])
+        except (RuntimeError, ValueError, KeyError, TypeError) as exc:
+            raise MetacalError(f"{ckpt}: checkpoint does not fit this network "
+                               f"({str(exc).splitlines()[0][:120]})") from None
         state = saved["state"]
-        rng.bit_generator.state = saved["numpy_rng"]
-        torch.set_rng_state(saved["torch_rng"])
         log(f"resuming from epoch {state['epoch']}")
 
     from tqdm import tqdm
@@ -228,7 +279,7 @@ def train(cfg: TrainConfig, data_path, val_path=None, out=None, resume: bool = F
         "window": rep.WINDOW_CONVENTION, "theta_order": rep.THETA_ORDER,
         "architecture": {"layers": sizes, "activation": "tanh", "output_activation": "tanh",
                          "constant_feature": cfg.constant_feature},
-        "normalization": "phi sees (z - x_mean) / x_std (weights.npz), baked into phi.casadi",
+        "normalization": "phi sees (z - x_mean) / x_std (weights.npz), baked into phi",
         "base_learner": {"type": "ridge", "lambda": cfg.lam, "support": cfg.support,
                          "horizon": cfg.horizon},
         "training": {**cfg.to_dict(), "epochs_run": state["epoch"],
@@ -240,7 +291,7 @@ def train(cfg: TrainConfig, data_path, val_path=None, out=None, resume: bool = F
         "metrics": {"val": val}, "export_check": check,
     }
     if out is not None:
-        rep.save_artifact(out, weights, meta, fn)
+        rep.save_artifact(out, weights, meta)
     return {"meta": meta, "net": net, "seconds": seconds}
 
 

@@ -11,22 +11,26 @@ import tempfile
 import time
 from pathlib import Path
 
-from metacal.cli.common import nonneg_int
-
 
 def add_arguments(p) -> None:
     p.add_argument("--preset", default="meta-learn", choices=("meta-learn", "shifted"))
-    p.add_argument("--rollouts", type=nonneg_int, default=None)
+    from metacal.cli.datagen import _positive_int
+
+    p.add_argument("--rollouts", type=_positive_int, default=None,
+                   help="rollouts (>= 1; default: the preset's)")
     p.add_argument("--cold", action="store_true",
                    help="compile into a fresh, empty cache (measures C compilation too)")
     p.add_argument("--out", type=Path, default=Path("results/bench/datagen"))
 
 
 def run(args) -> int:
-    from metacal.io import save_json
+    from metacal.cli.datagen import estimated_bytes
+    from metacal.io import check_allocation, check_output_dir, save_json
     from metacal.sim.datagen import generate, preset_config
 
-    cfg = preset_config(args.preset, rollouts=args.rollouts or None)
+    check_output_dir(args.out)
+    cfg = preset_config(args.preset, rollouts=args.rollouts)
+    check_allocation(estimated_bytes(cfg), f"datagen of {cfg.rollouts} rollouts")
     tmp = None
     if args.cold:
         tmp = tempfile.TemporaryDirectory(prefix="metacal-cache-")

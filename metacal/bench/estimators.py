@@ -22,7 +22,10 @@ from metacal.symbolic.params import preset
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--repeat", type=int, default=2000)
+    from metacal.cli.datagen import _positive_int
+
+    p.add_argument("--repeat", type=_positive_int, default=2000,
+                   help="timed calls per estimator (>= 1)")
     p.add_argument("--out", type=Path, default=Path("results/bench_estimators"))
 
 
@@ -52,6 +55,9 @@ def _representation():
 
 
 def run(args) -> int:
+    from metacal.io import check_output_dir
+
+    check_output_dir(args.out)
     params = preset("paper")
     rep, rep_name = _representation()
     rows = {}

@@ -17,7 +17,10 @@ def add_arguments(p) -> None:
 def run(args) -> int:
     from metacal.cli.common import load_gains, load_vehicle
     from metacal.clib import generate
+    from metacal.io import check_output_dir
     from metacal.symbolic.estimators import build_estimator
+
+    check_output_dir(args.out)
 
     params = load_vehicle(args.vehicle)
     est = build_estimator(args.estimator, params, args.sensing, load_gains(args.gains),

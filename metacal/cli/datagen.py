@@ -1,6 +1,8 @@
 """``metacal datagen``: domain-randomized rollouts -> dataset ``.npz`` (:mod:`metacal.sim.datagen`).
 
-The output is written atomically: a failed or interrupted run leaves any existing file intact.
+The output is written atomically: a failed or interrupted run leaves any existing file intact,
+and the hidden temporary of a killed run is removed by the next write to the same place
+(:mod:`metacal.io`). A run that would need more memory than available is refused up front.
 """
 
 from __future__ import annotations
@@ -20,6 +22,15 @@ def _positive_int(text: str) -> int:
     return val
 
 
+BYTES_PER_SAMPLE = 1200   # runner log + dataset arrays + batch buffers, float64, per (B, T) sample
+
+
+def estimated_bytes(cfg) -> float:
+    """Memory a datagen run needs, bytes: rollouts x samples of the longest rollout x
+    :data:`BYTES_PER_SAMPLE` (measured ~1 kB: 50 logged and 60 dataset doubles per sample)."""
+    return float(cfg.rollouts) * (max(cfg.duration) / cfg.dt + 1) * BYTES_PER_SAMPLE
+
+
 def add_arguments(p) -> None:
     from metacal.sim.datagen import PRESETS
 
@@ -33,11 +44,16 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     from metacal import MetacalError
+    from metacal.io import check_allocation, check_output_dir
     from metacal.sim.datagen import preset_config, run_datagen
 
     if args.out.suffix != ".npz":
         raise MetacalError(f"--out must be a .npz file, got {args.out}")
+    if args.out.is_dir():
+        raise MetacalError(f"cannot write {args.out}: it is an existing directory")
+    check_output_dir(args.out.parent)
     cfg = preset_config(args.preset, rollouts=args.rollouts, seed=args.seed, track=args.sensing)
+    check_allocation(estimated_bytes(cfg), f"datagen of {cfg.rollouts} rollouts")
     from tqdm import tqdm
 
     stats = run_datagen(cfg, args.out, progress=lambda it: tqdm(

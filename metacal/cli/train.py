@@ -40,7 +40,8 @@ def add_arguments(p) -> None:
     p.add_argument("--loss", default="l1", choices=("l1", "mse"))
     p.add_argument("--lr", type=positive_float, default=None)
     p.add_argument("--stride", type=nonneg_int, default=2, help="segment stride (default 2)")
-    p.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.pt")
+    p.add_argument("--resume", action="store_true",
+                   help="continue from OUT/checkpoint.pt (refused when there is none)")
     p.add_argument("--drag", action="store_true",
                    help="train the state->disturbance drag model (vanilla-nn) instead")
     p.add_argument("--no-progress", action="store_true")
@@ -48,6 +49,9 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
+    from metacal.io import check_output_dir
+
+    check_output_dir(args.out)
     import torch
 
     from metacal.training.drag import DragConfig, train_drag

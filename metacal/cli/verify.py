@@ -74,6 +74,10 @@ def _check_nonneg(args) -> None:
         raise MetacalError("--s-max must be finite and >= --excitation")
     if args.dt is not None and not (math.isfinite(args.dt) and args.dt > 0):
         raise MetacalError(f"--dt must be positive, got {args.dt}")
+    for name in ("kp", "kv"):
+        if not all(math.isfinite(v) and v > 0 for v in getattr(args, name)):
+            raise MetacalError(f"--{name} must be 3 finite positive gains, "
+                               f"got {getattr(args, name)}")
 
 
 def load_model_bounds(model_dir: str | Path, signal_rate: float) -> st.NetworkBounds:
@@ -118,7 +122,12 @@ def run(args) -> int:
                                     s_max=s_max, base=gains,
                                     discretization=gains.observer.discretization)
         out = Path(args.synthesize)
-        gains.save_toml(out)
+        out = out if out.suffix == ".toml" else out.with_name(out.name + ".toml")
+        import tomli_w
+
+        from metacal.io import save_text
+
+        save_text(out, tomli_w.dumps(gains.to_dict()))
     adaptive = None
     if not args.no_adaptive:
         adaptive = st.AdaptiveAssumptions(
@@ -131,13 +140,13 @@ def run(args) -> int:
     d = report.to_dict()
     d["gains"] = gains.to_dict()
     if args.synthesize:
-        d["written"] = str(args.synthesize)
+        d["written"] = str(out)
     if args.json:
         print(json.dumps(d, indent=2, allow_nan=False))
     else:
         print(format_report(report))
         if args.synthesize:
-            print(f"wrote {args.synthesize}")
+            print(f"wrote {out}")
     return 0 if report.certified else 1
 
 

@@ -28,11 +28,13 @@ def cache_dir() -> Path:
     return path
 
 
-def generate_c(functions: list[ca.Function], out_dir: str | Path, name: str) -> Path:
-    """Write ``out_dir/name.c`` and ``out_dir/name.h`` containing ``functions``."""
+def generate_c(functions: list[ca.Function], out_dir: str | Path, name: str,
+               options: dict | None = None) -> Path:
+    """Write ``out_dir/name.c`` and ``out_dir/name.h`` containing ``functions``
+    (``options``: extra ``casadi.CodeGenerator`` options, e.g. ``prefix``)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    cg = ca.CodeGenerator(f"{name}.c", {"with_header": True})
+    cg = ca.CodeGenerator(f"{name}.c", {"with_header": True, **(options or {})})
     for fn in functions:
         cg.add(fn)
     cg.generate(str(out_dir) + os.sep)

@@ -13,6 +13,7 @@ from metacal.symbolic.measurement import Measurement
 from metacal.symbolic.params import preset
 
 P = preset("paper")
+STRICT = ("-std=c99", "-Wall", "-Wextra", "-Werror")
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
 
 
@@ -23,8 +24,7 @@ def test_generated_c_matches_python(tmp_path, name):
     src = (tmp_path / "metacal_gen.c").read_text()
     assert "malloc" not in src and "free(" not in src     # static memory only
     exe = tmp_path / "ex"
-    subprocess.run(["gcc", "-O2", "-std=c99", "-Wall", "-Werror=implicit-function-declaration",
-                    "-o", str(exe), str(tmp_path / "example_main.c"),
+    subprocess.run(["gcc", "-O2", *STRICT, "-o", str(exe), str(tmp_path / "example_main.c"),
                     str(tmp_path / "metacal_gen.c"), "-lm"], check=True)
     c_out = np.array(subprocess.run([str(exe)], capture_output=True, text=True,
                                     check=True).stdout.split(), dtype=float)
@@ -48,7 +48,7 @@ def test_generated_dfbc_matches_casadi(tmp_path):
 
     rng = np.random.default_rng(0)
     for ref_fn in (build_dfbc_outer(P), build_dfbc_inner(P, 0.005)):
-        ext = ca.external(ref_fn.name(), str(lib))
+        ext = ca.external(f"metacal_do_{ref_fn.name()}", str(lib))
         for _ in range(5):
             args = [rng.normal(size=ref_fn.size_in(i)) for i in range(ref_fn.n_in())]
             q = rng.normal(size=4)
@@ -57,3 +57,64 @@ def test_generated_dfbc_matches_casadi(tmp_path):
                 args[1] = np.array([[8.0]])
             for a, b in zip(ref_fn(*args), ext(*args)):
                 np.testing.assert_allclose(np.array(a), np.array(b), rtol=1e-13, atol=1e-13)
+
+
+@pytest.mark.parametrize("name", ["meta-ls-fc", "l1"])
+def test_generated_library_compiles_without_warnings(tmp_path, name):
+    generate(build_estimator(name, P, "imu"), P, tmp_path)
+    subprocess.run(["gcc", *STRICT, "-c", str(tmp_path / "metacal_gen.c"), "-o",
+                    str(tmp_path / "gen.o")], check=True)
+
+
+TWO_MAIN = """
+#include <stdio.h>
+#include "a/metacal_gen.h"
+#include "b/metacal_gen.h"
+int main(void) {
+  casadi_int a0, a1, a2, a3, b0, b1, b2, b3;
+  metacal_do_step_work(&a0, &a1, &a2, &a3);
+  metacal_meta_adapt_fc_step_work(&b0, &b1, &b2, &b3);
+  printf("%d %d\\n", (int) metacal_do_step_n_in(), (int) metacal_meta_adapt_fc_step_n_in());
+  return 0;
+}
+"""
+
+
+def test_two_generated_libraries_link_into_one_program(tmp_path):
+    generate(build_estimator("do", P, "imu"), P, tmp_path / "a")
+    generate(build_estimator("meta-adapt-fc", P, "imu"), P, tmp_path / "b")
+    (tmp_path / "main.c").write_text(TWO_MAIN)
+    exe = tmp_path / "two"
+    subprocess.run(["gcc", *STRICT, "-I", str(tmp_path), "-o", str(exe), str(tmp_path / "main.c"),
+                    str(tmp_path / "a" / "metacal_gen.c"), str(tmp_path / "b" / "metacal_gen.c"),
+                    "-lm"], check=True)
+    assert subprocess.run([str(exe)], capture_output=True, text=True,
+                          check=True).stdout.split() == ["5", "5"]
+
+
+def test_checked_step_treats_non_finite_sample_as_missing(tmp_path):
+    """One NaN with valid = 1: the raw step ruins the state, the checked step holds it."""
+    est = build_estimator("meta-adapt-fc", P, "imu")
+    generate(est, P, tmp_path)
+    lib = tmp_path / "lib.so"
+    subprocess.run(["gcc", "-O2", "-fPIC", "-shared", "-o", str(lib),
+                    str(tmp_path / "metacal_gen.c"), "-lm"], check=True)
+    raw = ca.external("metacal_meta_adapt_fc_step", str(lib))
+    checked = ca.external("metacal_meta_adapt_fc_step_checked", str(lib))
+    y = np.r_[0, 0, 1.5, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0.5, -0.2, 10.3]
+    u, pv = np.full(4, P.hover_thrust), est.pvec[0]
+    state = est.spec.x0
+    for _ in range(50):
+        state = np.asarray(checked(state, y, u, pv, 1)[0]).ravel()
+    bad = y.copy()
+    bad[4] = np.nan
+    for fn, held in ((raw, False), (checked, True)):
+        nxt, d = (np.asarray(v).ravel() for v in fn(state, bad, u, pv, 1))
+        assert np.all(np.isfinite(nxt)) == held
+        if held:
+            np.testing.assert_array_equal(nxt, state)
+    for bad_u in (np.full(4, np.inf), np.full(4, 1e6)):
+        np.testing.assert_array_equal(np.asarray(checked(state, y, bad_u, pv, 1)[0]).ravel(),
+                                      state)
+    np.testing.assert_array_equal(np.asarray(checked(state, y, u, pv, np.nan)[0]).ravel(),
+                                  state)

@@ -11,6 +11,9 @@ def add_arguments(p) -> None:
     p.add_argument("--gains", type=Path, default=None, help="estimator gains TOML")
     p.add_argument("--sensing", choices=("imu", "velocity"), default="imu")
     p.add_argument("--vehicle", default="paper")
+    p.add_argument("--prefix", default=None,
+                   help="prefix of every exported C symbol (default metacal_<estimator>_), so "
+                        "libraries of several estimators link into one program")
     p.add_argument("--out", type=Path, default=Path("results/codegen"))
 
 
@@ -25,7 +28,10 @@ def run(args) -> int:
     params = load_vehicle(args.vehicle)
     est = build_estimator(args.estimator, params, args.sensing, load_gains(args.gains),
                           args.model)
-    generate(est, params, args.out)
-    print(f"C library for '{args.estimator}' + DFBC -> {args.out} "
+    generate(est, params, args.out, prefix=args.prefix)
+    from metacal.clib import default_prefix
+
+    prefix = args.prefix if args.prefix is not None else default_prefix(args.estimator)
+    print(f"C library for '{args.estimator}' + DFBC (symbols {prefix}*) -> {args.out} "
           f"(metacal_gen.c/.h, metacal_config.h, example_main.c)")
     return 0

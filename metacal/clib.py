@@ -101,7 +101,7 @@ static const casadi_real {prefix}y_limit[16] = {{{y_limits}}};
 CASADI_SYMBOL_EXPORT int {prefix}step_checked(const casadi_real** arg, casadi_real** res,
                                               casadi_int* iw, casadi_real* w, int mem) {{
   casadi_real y[16], u[4], valid;
-  const casadi_real* a[5];
+  const casadi_real* a[3];
   int i, ok = 1;
   for (i = 0; i < 16; ++i) {{
     y[i] = arg[1] ? arg[1][i] : 0;
@@ -117,8 +117,12 @@ CASADI_SYMBOL_EXPORT int {prefix}step_checked(const casadi_real** arg, casadi_re
     for (i = 0; i < 16; ++i) y[i] = 0;
     for (i = 0; i < 4; ++i) u[i] = 0;
   }}
-  a[0] = arg[0]; a[1] = y; a[2] = u; a[3] = arg[3]; a[4] = &valid;
-  return {prefix}step(a, res, iw, w, mem);
+  /* the caller's arg array has the step's full work size: swap the checked inputs in */
+  a[0] = arg[1]; a[1] = arg[2]; a[2] = arg[4];
+  arg[1] = y; arg[2] = u; arg[4] = &valid;
+  i = {prefix}step(arg, res, iw, w, mem);
+  arg[1] = a[0]; arg[2] = a[1]; arg[4] = a[2];
+  return i;
 }}
 
 /* the same signature metadata as {prefix}step (for loaders such as casadi.external) */

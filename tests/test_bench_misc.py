@@ -18,3 +18,6 @@ def test_bench_estimators_smoke(tmp_path):
     r = json.loads((tmp_path / "results.json").read_text())
     assert set(r["methods"]) >= {"do", "meta-adapt-fc", "l1"}
     assert all(v["wrapper_step_us"] > 0 for v in r["methods"].values())
+    rec = r["recovery"]["tracks"]
+    assert set(rec) == {"imu", "velocity"} and set(rec["imu"]) == set(r["methods"])
+    assert set(rec["imu"]["do"]) == {"clean_rmse", "nan_burst", "spike", "gap"}

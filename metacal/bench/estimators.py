@@ -1,8 +1,25 @@
-"""``metacal bench estimators``: cost of one step of each estimator.
+"""``metacal bench estimators``: cost of one step of each estimator, and its recovery from
+bad samples.
 
-Per estimator: the plain ``casadi.Function`` call (interpreted, DM arguments), the compiled
-Function through a bound buffer, and the batched Python wrapper :meth:`Estimator.step` for a
-batch of one, in microseconds (median of repeated calls). Writes ``DIR/results.json``.
+Cost, per estimator: the plain ``casadi.Function`` call (interpreted, DM arguments), the
+compiled Function through a bound buffer, and the batched Python wrapper
+:meth:`Estimator.step` for a batch of one, in microseconds (median of repeated calls).
+
+Recovery, per estimator (:func:`recovery_metrics`): one closed-loop hover flight with the
+paper's plant mismatch (DFBC, :data:`RECOVERY_DURATION` s) is logged once per sensing track
+(IMU and velocity); the
+estimator runs causally over the clean log and over three perturbed copies, each with one
+event at :data:`EVENT_TIME` s:
+
+- ``nan_burst``: 50 samples (1 s) of NaN velocity;
+- ``spike``: one sample whose collective thrust is 1e6 N (rotor thrust 2.5e5 N each);
+- ``gap``: 50 samples (1 s) missing entirely (every signal NaN).
+
+The recovery time is the time from the end of the event until the estimation error (m/s^2,
+RMS over a sliding 0.5 s window) returns within 2x the clean run's windowed error (floored
+at 0.02 m/s^2) and stays there to the end of the log; ``null`` when it never does. Also
+reported: the peak error after the event. Writes ``DIR/results.json`` (``methods``, and
+``recovery.tracks.<track>.<estimator>.<event>``).
 """
 
 from __future__ import annotations
@@ -54,6 +71,101 @@ def _representation():
         return Synthetic(), "synthetic 12-32-3 tanh MLP"
 
 
+TRACKS = ("imu", "velocity")
+RECOVERY_DURATION = 16.0     # s of logged hover flight
+EVENT_TIME = 6.0             # s, start of the injected event
+BURST = 50                   # samples of the NaN burst and of the gap (1 s at 50 Hz)
+WINDOW = 25                  # samples of the sliding RMS window (0.5 s)
+ERROR_FLOOR = 0.02           # m/s^2, lowest clean error the 2x criterion uses
+EVENTS = ("nan_burst", "spike", "gap")
+
+
+def recovery_log(params, track: str = "imu") -> dict:
+    """The clean flight log of the recovery metric (module docstring), sensing ``track``."""
+    from metacal.cli.common import build_controller
+    from metacal.sim import scenarios
+    from metacal.sim.runner import RunConfig, run_closed_loop
+    from metacal.sim.sensors import SensorConfig, Sensors
+
+    sc = scenarios.build_scenario("hover", params, "paper")
+    cfg = RunConfig(duration=RECOVERY_DURATION, feedforward=False)
+    log = run_closed_loop(params, sc.trajectory, build_controller("dfbc", params, cfg),
+                          x0=sc.x0, config=cfg, mismatch=sc.mismatch, force=sc.force,
+                          sensors=Sensors(SensorConfig(track=track)), seeds=np.array([0]))
+    return log.flight_log(0)
+
+
+def perturbed(log: dict, event: str, dt: float) -> tuple[dict, int]:
+    """A copy of ``log`` with ``event`` injected; returns it and the index after the event."""
+    out = {k: np.array(v, dtype=float, copy=True) for k, v in log.items()}
+    k0 = int(round(EVENT_TIME / dt))
+    if event == "nan_burst":
+        out["v"][k0:k0 + BURST] = np.nan
+        return out, k0 + BURST
+    if event == "spike":
+        out["rotor_thrust"][k0] = 2.5e5
+        out["thrust"][k0] = 1e6
+        return out, k0 + 1
+    if event == "gap":
+        for key in ("p", "v", "q", "omega", "accel", "rotor_thrust", "thrust"):
+            if key in out:
+                out[key][k0:k0 + BURST] = np.nan
+        return out, k0 + BURST
+    raise ValueError(event)
+
+
+def _windowed_rms(err: np.ndarray) -> np.ndarray:
+    """RMS of the last :data:`WINDOW` samples (inf while the window is incomplete or holds a
+    non-finite error)."""
+    out = np.full(len(err), np.inf)
+    if len(err) >= WINDOW:
+        win = np.lib.stride_tricks.sliding_window_view(np.asarray(err, dtype=float), WINDOW)
+        rms = np.sqrt(np.mean(win ** 2, axis=1))
+        out[WINDOW - 1:] = np.where(np.isfinite(rms), rms, np.inf)
+    return out
+
+
+def recovery_time(err: np.ndarray, clean: np.ndarray, k_end: int, dt: float) -> float | None:
+    """Seconds from sample ``k_end`` until the windowed error ``err`` stays within twice the
+    clean windowed error (floored at :data:`ERROR_FLOOR`) to the end; None if never.
+    ``err``, ``clean``: (T,) error norms, m/s^2."""
+    bound = 2.0 * np.maximum(_windowed_rms(clean), ERROR_FLOOR)
+    bad = ~(_windowed_rms(err) <= bound)
+    bad[:k_end] = False
+    if bad[-1]:
+        return None
+    idx = np.flatnonzero(bad)
+    k_ok = k_end if idx.size == 0 else idx[-1] + 1
+    return float((k_ok - k_end) * dt)
+
+
+def recovery_metrics(est, params, log: dict) -> dict:
+    """Per event of the module docstring: recovery time (s) and peak error after the event
+    (m/s^2) of estimator ``est`` on ``log`` (a flight log with ``d_true``)."""
+    from metacal.cli.estimate import run_estimator_on_log
+
+    dt = float(log["t"][1] - log["t"][0])
+
+    def error(lg):
+        d = run_estimator_on_log(est, lg, params)
+        return np.linalg.norm(d - log["d_true"], axis=1)
+
+    clean = error(log)
+    out = {"clean_rmse": float(np.sqrt(np.mean(clean ** 2)))}
+    for event in EVENTS:
+        lg, k_end = perturbed(log, event, dt)
+        err = error(lg)
+        after = err[k_end:]
+        out[event] = {"recovery_s": recovery_time(err, clean, k_end, dt),
+                      "peak_error": float(np.max(np.where(np.isfinite(after), after, np.inf)))}
+    return out
+
+
+def _fmt_recovery(r: dict) -> str:
+    t = "never" if r["recovery_s"] is None else f"{r['recovery_s']:.2f}"
+    return f"{t} / {r['peak_error']:.3g}"
+
+
 def run(args) -> int:
     from metacal.io import check_output_dir
 
@@ -86,6 +198,25 @@ def run(args) -> int:
         print(f"{name:15s} casadi {r['casadi_call_us']:7.1f} us  "
               f"compiled {r['compiled_buffer_us']:6.2f} us  "
               f"wrapper {r['wrapper_step_us']:6.1f} us  (state {r['n_state']})")
-    save_json(args.out / "results.json", {"methods": rows, "representation": rep_name,
-                                          "repeat": args.repeat})
+    recovery = {}
+    for track in TRACKS:
+        print(f"recovery ({track} track; hover, paper mismatch, event at {EVENT_TIME:g} s): "
+              f"time back within 2x the clean error, s / peak error after, m/s^2")
+        log = recovery_log(params, track)
+        recovery[track] = {}
+        for name in rows:
+            est = Estimator(name, params, DEFAULT_GAINS, track,
+                            representation=rep if name in NEEDS_MODEL else None)
+            r = recovery[track][name] = recovery_metrics(est, params, log)
+            cells = "  ".join(f"{ev} {_fmt_recovery(r[ev])}" for ev in EVENTS)
+            print(f"  {name:15s} clean RMSE {r['clean_rmse']:.3f}  {cells}")
+    save_json(args.out / "results.json", {
+        "methods": rows, "representation": rep_name, "repeat": args.repeat,
+        "recovery": {"events": {"nan_burst": f"{BURST} samples of NaN velocity",
+                                "spike": "one sample of 1e6 N collective thrust",
+                                "gap": f"{BURST} samples with every signal missing"},
+                     "event_time_s": EVENT_TIME, "duration_s": RECOVERY_DURATION,
+                     "criterion": f"windowed ({WINDOW} samples) RMS error within 2x the clean "
+                                  f"run's (floor {ERROR_FLOOR} m/s^2) until the end",
+                     "tracks": recovery}})
     return 0

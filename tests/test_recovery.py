@@ -20,6 +20,8 @@ def test_recovery_time_known_answer():
     assert be.recovery_time(clean, clean, k_end, DT) == 0.0
     err[-1] = 5.0                        # still bad at the end: never recovered
     assert be.recovery_time(err, clean, k_end, DT) is None
+    assert be.recovery_time(np.full(T, 0.21), clean, k_end, DT) is None    # just above 2x
+    assert be.recovery_time(np.full(T, 0.19), clean, k_end, DT) == 0.0     # just below
     err = np.full(T, 0.035)              # within 2 x the floor although 3.5 x the clean error
     assert be.recovery_time(err, np.full(T, 0.01), k_end, DT) == 0.0
     err[k_end + 10] = np.nan             # a non-finite error counts as not recovered

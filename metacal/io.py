@@ -14,7 +14,8 @@ A process killed while writing leaves its temporary behind; the next write into 
 directory removes temporaries whose writing process is gone (:func:`clean_stale`).
 
 Every failure to write (a file where a directory should be, a directory where a file should be,
-no permission, disk full) is a one-line :class:`metacal.MetacalError`.
+no permission, disk full) is a one-line :class:`WriteError` (a :class:`metacal.MetacalError`
+and an :class:`OSError`).
 
 :func:`check_allocation` refuses, before allocating, array sizes the machine cannot hold.
 """
@@ -93,11 +94,18 @@ def clean_stale(directory: str | Path, name: str | None = None) -> list[Path]:
     return removed
 
 
-def _os_error(path: Path, exc: OSError) -> MetacalError:
-    reason = exc.strerror or type(exc).__name__
+class WriteError(MetacalError, OSError):
+    """A failed write: a one-line :class:`~metacal.MetacalError` for the CLI that is also an
+    :class:`OSError` for callers that handle I/O errors."""
+
+
+def _os_error(path: Path, exc: OSError) -> WriteError:
+    if isinstance(exc, WriteError):
+        return exc
+    reason = exc.strerror or str(exc) or type(exc).__name__
     if isinstance(exc, NotADirectoryError | FileExistsError) or exc.errno == errno.ENOTDIR:
         reason = "a file is in the way where a directory is needed"
-    return MetacalError(f"cannot write {path}: {reason}")
+    return WriteError(f"cannot write {path}: {reason}")
 
 
 def ensure_dir(path: str | Path) -> Path:

@@ -254,12 +254,14 @@ ARTIFACT_FILES = ("weights.npz", "meta.json")
 STALE_EXPORTS = ("phi.casadi", "drag_model.casadi")   # written by older versions; never read
 
 
-def save_artifact(out: str | Path, weights: dict, meta: dict) -> None:
+def save_artifact(out: str | Path, weights: dict, meta: dict, fn: ca.Function | None = None
+                  ) -> None:
     """Write the artifact directory ``out``: ``weights.npz`` and ``meta.json`` (with the
     weights' SHA-256). The complete directory is built beside ``out`` and swapped in
     atomically (:func:`metacal.io.atomic_dir`): a failed or killed run leaves an existing
     model directory untouched. Other files already in ``out`` (e.g. ``checkpoint.pt``) are
-    kept; stale ``.casadi`` exports are dropped."""
+    kept; stale ``.casadi`` exports are dropped. ``fn`` is ignored (accepted for callers of
+    the earlier signature: the Function is always rebuilt from the weights)."""
     with atomic_dir(out, drop=STALE_EXPORTS) as tmp:
         np.savez(tmp / "weights.npz", **{k: np.asarray(v, dtype=float) for k, v in weights.items()})
         digest = file_sha256(tmp / "weights.npz")

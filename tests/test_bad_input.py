@@ -261,7 +261,11 @@ def _cases() -> list[Case]:
           Case("bench-estimators-out-file", ["bench", "estimators", "--repeat", "1", "--out",
                                              "{afile}"], 2, "not a directory"),
           Case("bench-datagen-out-file", ["bench", "datagen", "--rollouts", "1", "--out",
-                                          "{afile}"], 2, "not a directory")]
+                                          "{afile}"], 2, "not a directory"),
+          Case("demo-out-file", ["demo", "--quick", "--out", "{afile}"], 2, "not a directory"),
+          Case("bench-table1-out-file", ["bench", "table1", "--methods", "do", "--seeds", "1",
+                                         "--tuning-seeds", "0", "--duration", "0.2", "--out",
+                                         "{afile}"], 2, "not a directory")]
     # ---------------------------------------------------------------- bad files
     c += [Case("estimate-empty-npz", [*EST, "{empty_npz}", "--out", _out("e")], 2,
                "not a readable", xfail="metacal/cli/estimate.py load_flight_log: EOFError "

@@ -123,7 +123,7 @@ def _build(name: str, tmp_path) -> tuple:
     src = DRIVER.replace("PFX_", pfx).replace("P_N_STATE", pfx.upper() + "N_STATE")
     (d / "fuzz.c").write_text(src)
     exe = d / "fuzz"
-    subprocess.run(["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-O1", "-g",
+    subprocess.run(["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-O0",
                     "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
                     "-fno-omit-frame-pointer", "-o", str(exe), str(d / "fuzz.c"),
                     str(d / "metacal_gen.c"), "-lm"], check=True, capture_output=True)

@@ -24,7 +24,7 @@ def test_generated_c_matches_python(tmp_path, name):
     src = (tmp_path / "metacal_gen.c").read_text()
     assert "malloc" not in src and "free(" not in src     # static memory only
     exe = tmp_path / "ex"
-    subprocess.run(["gcc", "-O2", *STRICT, "-o", str(exe), str(tmp_path / "example_main.c"),
+    subprocess.run(["gcc", "-O0", *STRICT, "-o", str(exe), str(tmp_path / "example_main.c"),
                     str(tmp_path / "metacal_gen.c"), "-lm"], check=True)
     c_out = np.array(subprocess.run([str(exe)], capture_output=True, text=True,
                                     check=True).stdout.split(), dtype=float)
@@ -97,7 +97,7 @@ def test_checked_step_treats_non_finite_sample_as_missing(tmp_path):
     est = build_estimator("meta-adapt-fc", P, "imu")
     generate(est, P, tmp_path)
     lib = tmp_path / "lib.so"
-    subprocess.run(["gcc", "-O2", "-fPIC", "-shared", "-o", str(lib),
+    subprocess.run(["gcc", "-O0", "-fPIC", "-shared", "-o", str(lib),
                     str(tmp_path / "metacal_gen.c"), "-lm"], check=True)
     raw = ca.external("metacal_meta_adapt_fc_step", str(lib))
     checked = ca.external("metacal_meta_adapt_fc_step_checked", str(lib))

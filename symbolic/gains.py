@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from metacal import MetacalError
-from metacal.io import read_toml
+from metacal.io import read_toml, save_text
 
 DISCRETIZATIONS = ("euler", "exact")
 
@@ -304,7 +304,7 @@ class Gains:
     def save_toml(self, path: str | Path) -> None:
         import tomli_w
 
-        Path(path).write_text(tomli_w.dumps(self.to_dict()))
+        save_text(path, tomli_w.dumps(self.to_dict()))   # atomic
 
     @classmethod
     def load_toml(cls, path: str | Path) -> Gains:

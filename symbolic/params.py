@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from metacal import MetacalError
-from metacal.io import read_toml
+from metacal.io import read_toml, save_text
 
 GRAVITY = 9.81
 """Magnitude of gravity, m/s^2. World frame ENU: gravity vector is [0, 0, -GRAVITY]."""
@@ -104,7 +104,7 @@ class QuadParams:
     def save_toml(self, path: str | Path) -> None:
         import tomli_w
 
-        Path(path).write_text(tomli_w.dumps({"vehicle": self.to_dict()}))
+        save_text(path, tomli_w.dumps({"vehicle": self.to_dict()}))   # atomic
 
     @classmethod
     def load_toml(cls, path: str | Path) -> QuadParams:

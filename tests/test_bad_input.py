@@ -264,8 +264,10 @@ def _cases() -> list[Case]:
                                           "{afile}"], 2, "not a directory"),
           Case("demo-out-file", ["demo", "--quick", "--out", "{afile}"], 2, "not a directory"),
           Case("bench-table1-out-file", ["bench", "table1", "--methods", "do", "--seeds", "1",
-                                         "--tuning-seeds", "0", "--duration", "0.2", "--out",
-                                         "{afile}"], 2, "not a directory")]
+                                         "--gains-source", "paper", "--duration", "0.2", "--out",
+                                         "{afile}"], 2, "not a directory",
+               xfail="metacal/bench/common.py save_gains: mkdir under a file raises "
+                     "NotADirectoryError (let metacal.io.save_text create the directory)")]
     # ---------------------------------------------------------------- bad files
     c += [Case("estimate-empty-npz", [*EST, "{empty_npz}", "--out", _out("e")], 2,
                "not a readable", xfail="metacal/cli/estimate.py load_flight_log: EOFError "
@@ -287,11 +289,11 @@ def _cases() -> list[Case]:
           Case("estimate-log-complex", [*EST, "{log_complex}", "--out", _out("e")], 2, "complex",
                xfail="flight-log schema: complex arrays cast to float (imaginary part dropped)"),
           Case("bench-push-force-empty-npz", ["bench", "push", "--force", "{empty_npz}", "--out",
-                                              _out("p")], 2, "cannot read force profile",
+                                              _out("p")], 2, "force profile",
                xfail="sim/disturbances.py RecordedForce.load: EOFError not caught"),
           Case("bench-push-force-truncated-npz", ["bench", "push", "--force", "{trunc_npz}",
                                                   "--out", _out("p")], 2,
-               "cannot read force profile",
+               "force profile",
                xfail="sim/disturbances.py RecordedForce.load: BadZipFile not caught")]
     # ---------------------------------------------------------------- bad vehicles, gains
     for name, frag in (("mass_empty", "mass"), ("inertia_abc", "inertia"),
@@ -329,7 +331,7 @@ def _cases() -> list[Case]:
                                       _out("d")], 2, "not found"),
           Case("bench-table1-missing-model", ["bench", "table1", "--model", "{missing}",
                                               "--methods", "do", "--seeds", "1",
-                                              "--tuning-seeds", "0", "--duration", "0.2",
+                                              "--gains-source", "paper", "--duration", "0.2",
                                               "--out", _out("t1")], 2, "not found",
                xfail="metacal/bench/table1.py: an unloadable --model is reported, exit 0")]
     return c

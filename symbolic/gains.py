@@ -39,11 +39,17 @@ from pathlib import Path
 import numpy as np
 
 from metacal import MetacalError
-from metacal.io import read_toml
+from metacal.io import read_toml, save_text
 
 DISCRETIZATIONS = ("euler", "exact")
 DEFAULT_PERIOD = 0.02
 """Default loop period (estimator and control sample time), s: 50 Hz."""
+
+
+N_C_MAX = 50
+"""Largest concurrent-learning buffer, samples: the buffer is part of the estimator state and
+the compiled step grows superlinearly (n_c = 50 takes ~70 s to compile once; 100 does not
+finish in minutes)."""
 
 
 def _number(name: str, value, *, integer: bool = False) -> float:
@@ -178,8 +184,8 @@ class AdaptiveGains:
                 raise MetacalError(f"adaptive.P must be positive, got {p}")
         object.__setattr__(self, "P", p)
         n_c = _number("adaptive.n_c", self.n_c, integer=True)
-        if n_c < 1:
-            raise MetacalError(f"adaptive.n_c must be >= 1, got {n_c}")
+        if not 1 <= n_c <= N_C_MAX:
+            raise MetacalError(f"adaptive.n_c must be in [1, {N_C_MAX}] samples, got {n_c}")
         object.__setattr__(self, "n_c", n_c)
         v = _finite("adaptive.leakage", self.leakage)
         if v < 0:
@@ -325,7 +331,7 @@ class Gains:
     def save_toml(self, path: str | Path) -> None:
         import tomli_w
 
-        Path(path).write_text(tomli_w.dumps(self.to_dict()))
+        save_text(path, tomli_w.dumps(self.to_dict()))   # atomic
 
     @classmethod
     def load_toml(cls, path: str | Path) -> Gains:

@@ -83,5 +83,5 @@ def test_cli_codegen_adds_the_mpc_step(tmp_path, capsys):
     assert cli_main(["codegen", "--controller", "mpc", "--estimator", "do",
                      "--out", str(tmp_path)]) == 0
     header = (tmp_path / "metacal_gen.h").read_text()
-    assert "int mpc_step(" in header and "int dfbc_outer(" in header
+    assert "int metacal_do_mpc_step(" in header and "int metacal_do_dfbc_outer(" in header
     assert "+ MPC" in capsys.readouterr().out

@@ -9,30 +9,30 @@ TORCH_PIN ?= torch==2.13.0
 export MPLBACKEND ?= Agg
 export MUJOCO_GL ?= egl
 
-.PHONY: setup demo test test-fast lint clean model
+.PHONY: setup demo test test-fast lint docs wheel-check clean model
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml setup.py
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q "$(TORCH_PIN)"
-	$(PY) -m pip install -q -e ".[dev]"
+	$(PY) -m pip install -q -e ".[all,dev]"
 	touch $(STAMP)
 
 demo: setup
 	$(VENV)/bin/metacal demo --out results/demo
 
-# The shipped models (models/default: velocity + thrust-acceleration window, constant feature; models/imu: v, q, accel window;
-# models/drag: vanilla-nn drag model), trained from freshly generated data (~3 min, 2 cores).
+# The shipped models (metacal/models/default: velocity + thrust-acceleration window, constant feature; metacal/models/imu: v, q, accel window;
+# metacal/models/drag: vanilla-nn drag model), trained from freshly generated data (~3 min, 2 cores).
 MODEL_DATA ?= results/model-data
 model: setup
 	$(VENV)/bin/metacal datagen --preset meta-learn --seed 0 --out $(MODEL_DATA)/train.npz
 	$(VENV)/bin/metacal datagen --preset meta-learn --rollouts 100 --seed 1 --out $(MODEL_DATA)/val.npz
-	$(VENV)/bin/metacal train --data $(MODEL_DATA)/train.npz --val $(MODEL_DATA)/val.npz --signals v,thrust_acc --k 8 --constant-feature --support 25 --epochs 30 --no-progress --out models/default
-	$(VENV)/bin/metacal train --data $(MODEL_DATA)/train.npz --val $(MODEL_DATA)/val.npz --signals v,q,accel --k 6 --hidden 64 --epochs 30 --no-progress --out models/imu
-	$(VENV)/bin/metacal train --data $(MODEL_DATA)/train.npz --drag --no-progress --out models/drag
-	rm -f models/default/checkpoint.pt models/imu/checkpoint.pt
+	$(VENV)/bin/metacal train --data $(MODEL_DATA)/train.npz --val $(MODEL_DATA)/val.npz --signals v,thrust_acc --k 8 --constant-feature --support 25 --epochs 30 --no-progress --out metacal/models/default
+	$(VENV)/bin/metacal train --data $(MODEL_DATA)/train.npz --val $(MODEL_DATA)/val.npz --signals v,q,accel --k 6 --hidden 64 --epochs 30 --no-progress --out metacal/models/imu
+	$(VENV)/bin/metacal train --data $(MODEL_DATA)/train.npz --drag --no-progress --out metacal/models/drag
+	rm -f metacal/models/default/checkpoint.pt metacal/models/imu/checkpoint.pt
 
 test: setup
 	$(PY) -m pytest -q
@@ -43,5 +43,13 @@ test-fast: setup
 lint: setup
 	$(VENV)/bin/ruff check .
 
+# The documentation site (mkdocs + mkdocstrings API reference) -> results/site
+docs: setup
+	$(VENV)/bin/mkdocs build --strict --site-dir results/site
+
+# Build the wheel, install it without extras in a clean venv, run the main commands.
+wheel-check: setup
+	PYTHON=$(PY) .ci/wheel-check
+
 clean:
-	rm -rf $(VENV) results build *.egg-info
+	rm -rf $(VENV) results build site *.egg-info

@@ -8,7 +8,12 @@ Subpackages (each a top-level folder of the repository):
 - :mod:`metacal.sim` -- trajectories, disturbances, sensors, batch simulator, benchmarks
 """
 
-__version__ = "0.1.0"
+from importlib import metadata as _metadata
+
+try:  # one source for the version: the installed package's metadata (pyproject.toml)
+    __version__: str = _metadata.version("metacal")
+except _metadata.PackageNotFoundError:  # a source tree on sys.path without an install
+    __version__ = "0+unknown"
 
 
 class MetacalError(ValueError):

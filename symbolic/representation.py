@@ -45,6 +45,7 @@ import hashlib
 import json
 import zipfile
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 
 import casadi as ca
@@ -61,14 +62,20 @@ THETA_ORDER = "axis-major: theta[0:k] -> d_x, theta[k:2k] -> d_y, theta[2k:3k] -
 ACTIVATIONS = ("tanh", "linear")
 
 
+def shipped_model_dir(name: str) -> Path:
+    """The folder of a trained model shipped as package data (``metacal/models/<name>``:
+    ``default``, ``imu``, ``drag``), found with :mod:`importlib.resources`."""
+    return Path(str(resources.files("metacal").joinpath("models", name)))
+
+
 def default_model_dir() -> Path:
-    """The shipped default representation (``models/default`` of the repository)."""
-    return Path(__file__).resolve().parents[1] / "models" / "default"
+    """The shipped default representation (package data ``metacal/models/default``)."""
+    return shipped_model_dir("default")
 
 
 def default_drag_dir() -> Path:
-    """The shipped default drag model (``models/drag``)."""
-    return Path(__file__).resolve().parents[1] / "models" / "drag"
+    """The shipped default drag model (package data ``metacal/models/drag``)."""
+    return shipped_model_dir("drag")
 
 
 def signal_dim(signals) -> int:

@@ -148,3 +148,26 @@ def test_simulate_is_the_cli_run(tmp_path):
         np.testing.assert_array_equal(log["d_hat"][0], cli_log["d_hat"])
         np.testing.assert_array_equal(log["p"][0], cli_log["p"])
     assert log["d_hat"].shape == (1, 50, 3) and log.t.shape == (50,)
+
+
+@pytest.mark.slow
+def test_docs_site_builds_with_the_api_reference(tmp_path):
+    """`mkdocs build --strict` (as `make docs`): every page of the nav is built and the API
+    page carries the docstrings of the public API and of the libraries."""
+    import yaml
+
+    site = tmp_path / "site"
+    out = subprocess.run([Path(sys.executable).parent / "mkdocs", "build", "--strict",
+                          "--site-dir", site], cwd=ROOT, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-3000:]
+    nav = yaml.safe_load((ROOT / "mkdocs.yml").read_text().split("\nhooks:")[0])["nav"]
+    for entry in nav:
+        (page,) = entry.values()
+        built = site / ("index.html" if page == "index.md" else f"{page[:-3]}/index.html")
+        assert built.exists(), page
+    api = (site / "api" / "index.html").read_text()
+    for anchor in ("metacal.api.SampleEstimator.step", "metacal.api.simulate",
+                   "metacal.symbolic.estimators.Estimator", "metacal.sim.runner.run_closed_loop",
+                   "metacal.io.atomic_path"):
+        assert f'id="{anchor}"' in api, anchor
+    assert "<code>d_hat</code> (3,), m/s^2, world" in api

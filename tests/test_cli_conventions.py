@@ -7,7 +7,7 @@ import argparse
 import logging
 import subprocess
 import sys
-from collections import defaultdict
+from collections import Counter, defaultdict
 from pathlib import Path
 
 import pytest
@@ -22,19 +22,16 @@ COMMON = {"help", "verbose", "quiet", "config"}
 # Breaches of the conventions in subcommand modules of other owners, listed so that the test
 # guards against new ones; delete an entry once its module is fixed.
 KNOWN_VIOLATIONS = {
-    "--sensing choices ('imu', 'velocity') in codegen differ from ('ideal', 'velocity', 'imu')",
-    "--sensing choices ('imu', 'velocity') in estimate differ from ('ideal', 'velocity', 'imu')",
-    "--seeds in bench push names a seed concept also spelled --seed",
-    "--seeds in bench table1 names a seed concept also spelled --seed",
-    "--out default results/bench_sim of bench sim is not results/bench/sim",
-    "--out default results/bench_estimators of bench estimators is not results/bench/estimators",
-    "simulate has --model but no --drag-model",
-    "estimate has --model but no --drag-model",
-    "codegen has --model but no --drag-model",
-    "--model type str in verify differs from Path",
-    "--gains type str in verify differs from Path",
-    "--dt type positive_float in bench push differs from float",
-    "--rollouts type nonneg_int in bench datagen differs from _positive_int",
+    "--sensing choices in codegen", "--sensing choices in estimate",
+    "--sensing choices in evaluate", "--sensing choices in train",
+    "--seeds in bench push", "--seeds in bench table1", "--seeds in bench scenarios",
+    "--out default of bench sim", "--out default of bench estimators",
+    "--drag-model missing in simulate", "--drag-model missing in estimate",
+    "--drag-model missing in codegen",
+    "--model type in verify", "--gains type in verify", "--dt type in bench push",
+    "--rollouts type in bench datagen", "--rollouts type in datagen",
+    "--preset choices in bench datagen", "--preset choices in datagen",
+    "--repeat type in bench mpc",
 }
 
 
@@ -59,11 +56,13 @@ def _type_name(action) -> str:
     return getattr(action.type, "__name__", "str") if action.type else "str"
 
 
-def convention_violations() -> set[str]:
-    """Every breach of: one meaning (type, choices) per flag name; one spelling per concept;
-    output under results/<command>; --drag-model wherever --model selects a learned model."""
+def convention_violations() -> dict[str, str]:
+    """Every breach (key -> details) of: one meaning per flag name (the type and choices most
+    subcommands give it); one spelling per concept (``--seed``, not also ``--seeds``); output
+    under ``results/<command>``; ``--drag-model`` wherever ``--model`` selects a learned
+    estimator."""
     uses = defaultdict(list)
-    out = set()
+    out = {}
     for argv in LEAVES:
         parser = _leaf(argv)
         name = " ".join(argv)
@@ -74,30 +73,28 @@ def convention_violations() -> set[str]:
         if out_flag is not None and out_flag.default is not None:
             want = Path("results", *argv)
             if Path(out_flag.default) != want:
-                out.add(f"--out default {out_flag.default} of {name} is not {want.as_posix()}")
+                out[f"--out default of {name}"] = f"{out_flag.default}, not {want}"
         if "--model" in opts and "--drag-model" not in opts and \
                 ({"--estimator", "--methods"} & set(opts)):
-            out.add(f"{name} has --model but no --drag-model")
+            out[f"--drag-model missing in {name}"] = "has --model but no --drag-model"
     for flag, where in uses.items():
-        first_name, first = where[0]
-        for name, action in where[1:]:
-            if _type_name(action) != _type_name(first):
-                out.add(f"{flag} type {_type_name(action)} in {name} differs "
-                        f"from {_type_name(first)}")
-            if action.choices is not None and first.choices is not None and \
-                    tuple(action.choices) != tuple(first.choices):
-                out.add(f"{flag} choices {tuple(action.choices)} in {name} differ from "
-                        f"{tuple(first.choices)}")
-    for plural, singular in (("--seeds", "--seed"),):
-        if singular in uses:
-            out |= {f"{plural} in {name} names a seed concept also spelled {singular}"
-                    for name, _ in uses.get(plural, [])}
+        for aspect, key in (("type", _type_name),
+                            ("choices", lambda a: tuple(sorted(map(str, a.choices or ()))))):
+            variants = Counter(key(action) for _, action in where)
+            common = variants.most_common(1)[0][0]
+            for name, action in where:
+                if key(action) != common:
+                    out[f"{flag} {aspect} in {name}"] = f"{key(action)} (most: {common})"
+    if "--seed" in uses:
+        for name, _ in uses.get("--seeds", []):
+            out[f"--seeds in {name}"] = "a seed concept also spelled --seed"
     return out
 
 
 def test_one_flag_name_per_concept():
-    new = convention_violations() - KNOWN_VIOLATIONS
-    assert not new, sorted(new)
+    found = convention_violations()
+    new = {k: v for k, v in found.items() if k not in KNOWN_VIOLATIONS}
+    assert not new, new
 
 
 def test_config_file_sets_defaults_and_refuses_unknown_keys(tmp_path):

@@ -53,7 +53,7 @@ EXTRAS: dict[str, str] = {"torch": "train", "mujoco": "mujoco", "ray": "ray",
 # argparse dests that are not settings of a run (never read from or saved to a config)
 _NOT_SETTINGS = {"help", "version", "config", "verbose", "quiet", "command", "target", "_module"}
 
-log = logging.getLogger("metacal")
+_logger = logging.getLogger("metacal")
 _NO_HELP = "(default: %(default)s)"   # help given to flags declared without one
 
 
@@ -229,9 +229,9 @@ def _setup_logging(args: argparse.Namespace) -> None:
     level = logging.INFO + 10 * (getattr(args, "quiet", 0) - getattr(args, "verbose", 0))
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(logging.Formatter("%(message)s"))
-    log.handlers[:] = [handler]
-    log.setLevel(max(logging.DEBUG, min(level, logging.CRITICAL)))
-    log.propagate = False
+    _logger.handlers[:] = [handler]
+    _logger.setLevel(max(logging.DEBUG, min(level, logging.CRITICAL)))
+    _logger.propagate = False
 
 
 def _missing_extra(exc: ModuleNotFoundError) -> str | None:

@@ -85,11 +85,20 @@ def _document_defaults(parser: argparse.ArgumentParser) -> None:
 
 
 def _add_common_flags(p: argparse.ArgumentParser, top: bool) -> None:
+    """-v/-q (and --config on a command) unless the command declares them itself."""
     default = 0 if top else argparse.SUPPRESS
-    p.add_argument("-v", "--verbose", action="count", default=default,
-                   help="more log output on stderr (-v: debug)")
-    p.add_argument("-q", "--quiet", action="count", default=default,
-                   help="less log output on stderr (-q: warnings only, -qq: errors only)")
+    flags = [(("-v", "--verbose"), dict(action="count", default=default,
+                                        help="more log output on stderr (-v: debug)")),
+             (("-q", "--quiet"), dict(action="count", default=default,
+                                      help="less log output on stderr (-q: warnings only, "
+                                           "-qq: errors only)"))]
+    if not top:
+        flags.append((("--config",), dict(type=Path, metavar="FILE.toml", default=None,
+                                          help="settings file: keys are this command's flag "
+                                               "names")))
+    for names, kwargs in flags:
+        if not set(names) & set(p._option_string_actions):
+            p.add_argument(*names, **kwargs)
 
 
 def _first_positional(argv: list[str]) -> str | None:
@@ -117,8 +126,6 @@ def add_subcommands(parser: argparse.ArgumentParser, table: dict[str, tuple[str,
         else:
             mod.add_arguments(p)
             _add_common_flags(p, top=False)
-            p.add_argument("--config", type=Path, metavar="FILE.toml", default=None,
-                           help="settings file: keys are this command's flag names")
             _document_defaults(p)
             leaf = p
     return leaf

@@ -62,13 +62,11 @@ def test_every_package_folder_is_discovered():
 
 def test_version_is_the_package_metadata():
     import metacal
-    from metacal.cli import main
 
     version = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
     assert metacal.__version__ == importlib.metadata.version("metacal") == version
     out = subprocess.run([BIN / "metacal", "--version"], capture_output=True, text=True)
     assert out.returncode == 0 and out.stdout.strip() == f"metacal {version}"
-    assert main is not None
 
 
 def test_shipped_models_are_package_data():

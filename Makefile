@@ -16,8 +16,8 @@ setup: $(STAMP)
 $(STAMP): pyproject.toml setup.py
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q "$(TORCH_PIN)"
-	$(PY) -m pip install -q -e ".[all,dev]"
+	$(PY) -m pip install -q --no-compile "$(TORCH_PIN)"
+	$(PY) -m pip install -q --no-compile -e ".[all,dev]"
 	touch $(STAMP)
 
 demo: setup

@@ -137,8 +137,11 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
 
 
 def _build(argv: list[str]) -> tuple[argparse.ArgumentParser, argparse.ArgumentParser | None]:
-    parser = _Parser(prog="metacal", description=__doc__.splitlines()[0],
-                     formatter_class=HelpFormatter)
+    parser = _Parser(prog="metacal", formatter_class=HelpFormatter,
+                     description="Learn, verify and deploy disturbance estimators and trackers "
+                                 "for quadrotors (reference: docs/cli.md).",
+                     epilog="Every command takes -q/-v and --config FILE.toml; "
+                            "`metacal COMMAND --help` lists its flags and their defaults.")
     parser.add_argument("--version", action="version", version=f"metacal {__version__}")
     _add_common_flags(parser, top=True)
     leaf = add_subcommands(parser, COMMANDS, argv, "command")

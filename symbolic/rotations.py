@@ -184,3 +184,26 @@ def rotate(q, v_b):
     if _is_casadi(q) or _is_casadi(v_b):
         return ca.mtimes(R, v_b)
     return np.einsum("...ij,...j->...i", R, np.asarray(v_b, dtype=float))
+
+
+def quat_slerp(q0, q1, s):
+    """Spherical linear interpolation from ``q0`` (s = 0) to ``q1`` (s = 1); numpy only.
+
+    q0, q1: (..., 4) unit quaternions wxyz; s: (...) fraction in [0, 1]. Takes the shorter
+    arc (``q1`` is sign-flipped when ``q0 . q1 < 0``, the same rotation) and falls back to
+    normalized linear interpolation for nearly equal quaternions. Returns (..., 4) unit
+    quaternions.
+    """
+    q0 = np.asarray(q0, dtype=float)
+    q1 = np.asarray(q1, dtype=float)
+    s = np.asarray(s, dtype=float)[..., None]
+    dot = np.sum(q0 * q1, axis=-1, keepdims=True)
+    q1 = np.where(dot < 0, -q1, q1)
+    dot = np.clip(np.abs(dot), -1.0, 1.0)
+    theta = np.arccos(dot)
+    sin_t = np.sin(theta)
+    small = sin_t < 1e-9
+    safe = np.where(small, 1.0, sin_t)
+    w0 = np.where(small, 1 - s, np.sin((1 - s) * theta) / safe)
+    w1 = np.where(small, s, np.sin(s * theta) / safe)
+    return quat_normalize(w0 * q0 + w1 * q1)

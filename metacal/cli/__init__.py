@@ -27,6 +27,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("metacal.cli.train", "meta-learn the representation -> artifact dir"),
     "evaluate": ("metacal.cli.evaluate", "offline query MSE vs trivial predictors"),
     "verify": ("metacal.cli.verify", "certify estimator gains (Lyapunov/LMI)"),
+    "log": ("metacal.cli.log", "flight-log summary: duration, rates, gaps, plausibility"),
+    "import": ("metacal.cli.import_", "convert a ULog or CSV flight record to a flight log"),
+    "calibrate": ("metacal.cli.calibrate", "fit the thrust map and command delay from logs"),
+    "tune": ("metacal.cli.tune", "tune estimator gains on flight logs (certified only)"),
 }
 
 

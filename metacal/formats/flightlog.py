@@ -114,20 +114,20 @@ def resample(t_src: np.ndarray, x: np.ndarray, t_grid: np.ndarray, method: str,
         return out, np.zeros(t_grid.shape[0], dtype=bool)
     if max_gap is None:
         max_gap = GAP_FACTOR * median_step(t_src)
-    i = np.searchsorted(t_src, t_grid, side="right") - 1        # last source index <= t
+    eps = 1e-6 * median_step(t_src)       # a grid time this close to a source time is on it
+    i = np.searchsorted(t_src, t_grid + eps, side="right") - 1  # last source index <= t
     if method == "hold":
         ok = i >= 0
         ic = np.clip(i, 0, t_src.shape[0] - 1)
         nxt = np.minimum(ic + 1, t_src.shape[0] - 1)
         step = np.where(nxt > ic, t_src[nxt] - t_src[ic], t_grid - t_src[ic])
-        ok &= (step <= max_gap) & (t_grid - t_src[ic] <= max_gap)
+        ok &= (step <= max_gap + eps) & (t_grid - t_src[ic] <= max_gap)
         out[ok] = x[ic[ok]]
         return out, ok
-    ok = (i >= 0) & (t_grid <= t_src[-1])
+    ok = (i >= 0) & (t_grid <= t_src[-1] + eps)
     i0 = np.clip(i, 0, t_src.shape[0] - 2)
-    i0 = np.where(t_grid == t_src[-1], t_src.shape[0] - 2, i0)
     t0, t1 = t_src[i0], t_src[i0 + 1]
-    ok &= (t1 - t0) <= max_gap
+    ok &= ((t1 - t0) <= max_gap) | (np.abs(t_grid - t0) <= eps) | (np.abs(t_grid - t1) <= eps)
     s = np.clip((t_grid - t0) / (t1 - t0), 0.0, 1.0)
     if method == "linear":
         sb = s.reshape((-1,) + (1,) * (x.ndim - 1))

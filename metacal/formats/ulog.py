@@ -1,0 +1,204 @@
+"""PX4 ULog -> flight log (``metacal import ulog``); needs the ``pyulog`` package.
+
+Topics (the first one present wins):
+
+- position, velocity: ``vehicle_local_position`` (``x, y, z``, ``vx, vy, vz``; NED, m, m/s;
+  samples with ``xy_valid``/``z_valid``/``v_xy_valid``/``v_z_valid`` false are dropped), or
+  the old ``control_state`` (``x_pos..``, ``x_vel..``);
+- attitude: ``vehicle_attitude`` ``q`` (wxyz, body FRD -> world NED);
+- body rate: ``vehicle_angular_velocity`` ``xyz``, else ``sensor_combined`` ``gyro_rad``, else
+  ``vehicle_attitude`` ``rollspeed, pitchspeed, yawspeed`` (FRD, rad/s);
+- specific force: ``sensor_combined`` ``accelerometer_m_s2`` (time stamp plus
+  ``accelerometer_timestamp_relative``), else ``vehicle_acceleration`` ``xyz`` (FRD, m/s^2);
+- collective command: ``vehicle_thrust_setpoint`` ``-xyz[2]``, else the mean of
+  ``actuator_motors`` ``control[0..n_rotors-1]``, else ``actuator_controls_0``
+  ``control[3]`` (normalized throttle in [0, 1]);
+- battery: ``battery_status`` ``voltage_v`` (V), when present;
+- events: the log's text messages (``event_name`` ``"LEVEL: text"``).
+
+Time: each topic's ``timestamp_sample`` (when it has one, the time the data was sampled),
+else ``timestamp``; microseconds since boot -> seconds since the first grid sample. Topics
+are merged on one uniform grid by :func:`metacal.formats.flightlog.merge_sources`.
+
+Frames (``docs/conventions.md``): world NED -> ENU is ``(x, y, z) -> (y, x, -z)``
+(``M = [[0,1,0],[1,0,0],[0,0,-1]]``, a half turn about ``(1, 1, 0)/sqrt 2``); body FRD ->
+FLU is ``(x, y, z) -> (x, -y, -z)`` (``B = diag(1, -1, -1)``, a half turn about x). So
+``p, v <- M p, M v``; ``omega, accel <- B omega, B accel``; ``R_enu_flu = M R_ned_frd B``,
+i.e. ``q <- q_M (x) q (x) q_B`` with ``q_M = [0, 1/sqrt 2, 1/sqrt 2, 0]``,
+``q_B = [0, 1, 0, 0]``.
+
+The command is stored as ``throttle``; with a thrust map (``metacal calibrate``) it is also
+converted to ``thrust`` in newtons.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from metacal import MetacalError
+from metacal.formats import flightlog as fl
+from metacal.symbolic import rotations as rot
+
+M_NED_ENU = np.array([[0.0, 1, 0], [1, 0, 0], [0, 0, -1]])
+B_FRD_FLU = np.diag([1.0, -1.0, -1.0])
+Q_M = np.array([0.0, np.sqrt(0.5), np.sqrt(0.5), 0.0])
+Q_B = np.array([0.0, 1.0, 0.0, 0.0])
+
+
+def ned_to_enu(x: np.ndarray) -> np.ndarray:
+    """(..., 3) world NED -> world ENU."""
+    return np.asarray(x, dtype=float) @ M_NED_ENU.T
+
+
+def frd_to_flu(x: np.ndarray) -> np.ndarray:
+    """(..., 3) body FRD -> body FLU."""
+    return np.asarray(x, dtype=float) @ B_FRD_FLU.T
+
+
+def quat_ned_frd_to_enu_flu(q: np.ndarray) -> np.ndarray:
+    """(..., 4) wxyz body FRD -> world NED  ->  wxyz body FLU -> world ENU (w >= 0)."""
+    q = np.asarray(q, dtype=float)
+    out = rot.quat_multiply(rot.quat_multiply(np.broadcast_to(Q_M, q.shape), q),
+                            np.broadcast_to(Q_B, q.shape))
+    return out * np.where(out[..., :1] < 0, -1.0, 1.0)
+
+
+def _topic(ulog, name: str):
+    for d in ulog.data_list:
+        if d.name == name and d.multi_id == 0:
+            return d.data
+    return None
+
+
+def _times(data, origin_us: int, relative: str | None = None) -> np.ndarray:
+    """Seconds since ``origin_us`` (integer microseconds subtracted before the conversion to
+    float: epoch time stamps would otherwise lose sub-microsecond steps)."""
+    t = data["timestamp_sample"] if "timestamp_sample" in data else data["timestamp"]
+    t = np.asarray(t, dtype=np.int64) - np.int64(origin_us)
+    if relative and relative in data:
+        t = (np.asarray(data["timestamp"], dtype=np.int64) - np.int64(origin_us)
+             + np.asarray(data[relative], dtype=np.int64))
+    return t.astype(float) * 1e-6
+
+
+def _cols(data, fields) -> np.ndarray:
+    return np.stack([np.asarray(data[f], dtype=float) for f in fields], axis=1)
+
+
+def read_ulog(path: str | Path, mass: float, rate: float = 50.0, n_rotors: int = 4,
+              thrust_map=None, vehicle: dict | None = None,
+              use_valid_flags: bool = True) -> dict:
+    """Read a ULog into flight-log arrays (module docstring) on a uniform grid at ``rate``
+    Hz; ``mass`` kg; ``thrust_map`` an optional
+    :class:`~metacal.formats.thrustmap.ThrustMap` for ``thrust`` in N. Returns the arrays
+    for :func:`~metacal.formats.flightlog.save_flight_log`. ``use_valid_flags=False`` keeps
+    position and velocity samples that PX4 flags invalid (e.g. no horizontal fix)."""
+    try:
+        from pyulog import ULog
+    except ImportError:
+        raise MetacalError("reading ULog needs the pyulog package (pip install pyulog)") from None
+    path = Path(path)
+    if not path.is_file():
+        raise MetacalError(f"ULog file not found: {path}")
+    try:
+        ulog = ULog(str(path))
+    except Exception as exc:  # pyulog raises bare exceptions on corrupt files
+        raise MetacalError(f"{path}: not a readable ULog file ({type(exc).__name__})") from None
+    t0 = int(ulog.start_timestamp)
+    sources: dict[str, tuple[np.ndarray, dict]] = {}
+    lp = _topic(ulog, "vehicle_local_position")
+    if lp is not None:
+        p = ned_to_enu(_cols(lp, ("x", "y", "z")))
+        v = ned_to_enu(_cols(lp, ("vx", "vy", "vz")))
+        for flag, arr in (("xy_valid", p), ("z_valid", p), ("v_xy_valid", v), ("v_z_valid", v)):
+            if flag in lp and use_valid_flags:
+                arr[np.asarray(lp[flag]) == 0] = np.nan
+        sources["position"] = (_times(lp, t0), {"p": p, "v": v})
+    else:
+        cs = _topic(ulog, "control_state")
+        if cs is None:
+            raise MetacalError(f"{path}: no vehicle_local_position (or control_state) topic")
+        sources["position"] = (_times(cs, t0), {
+            "p": ned_to_enu(_cols(cs, ("x_pos", "y_pos", "z_pos"))),
+            "v": ned_to_enu(_cols(cs, ("x_vel", "y_vel", "z_vel")))})
+    att = _topic(ulog, "vehicle_attitude")
+    if att is None:
+        raise MetacalError(f"{path}: no vehicle_attitude topic")
+    q = rot.quat_normalize(_cols(att, [f"q[{i}]" for i in range(4)]))
+    sources["attitude"] = (_times(att, t0), {"q": quat_ned_frd_to_enu_flu(q)})
+    sc = _topic(ulog, "sensor_combined")
+    av = _topic(ulog, "vehicle_angular_velocity")
+    if av is not None:
+        sources["rate"] = (_times(av, t0), {"omega": frd_to_flu(_cols(av, [f"xyz[{i}]"
+                                                                      for i in range(3)]))})
+    elif sc is not None:
+        sources["rate"] = (_times(sc, t0), {"omega": frd_to_flu(_cols(sc, [f"gyro_rad[{i}]"
+                                                                      for i in range(3)]))})
+    elif "rollspeed" in att:
+        sources["rate"] = (_times(att, t0), {"omega": frd_to_flu(_cols(
+            att, ("rollspeed", "pitchspeed", "yawspeed")))})
+    else:
+        raise MetacalError(f"{path}: no body-rate topic (vehicle_angular_velocity, "
+                           "sensor_combined)")
+    va = _topic(ulog, "vehicle_acceleration")
+    if sc is not None and "accelerometer_m_s2[0]" in sc:
+        sources["accel"] = (_times(sc, t0, "accelerometer_timestamp_relative"), {
+            "accel": frd_to_flu(_cols(sc, [f"accelerometer_m_s2[{i}]" for i in range(3)]))})
+    elif va is not None:
+        sources["accel"] = (_times(va, t0), {"accel": frd_to_flu(_cols(
+            va, [f"xyz[{i}]" for i in range(3)]))})
+    ts = _topic(ulog, "vehicle_thrust_setpoint")
+    am = _topic(ulog, "actuator_motors")
+    ac = _topic(ulog, "actuator_controls_0")
+    if ts is not None:
+        throttle = -np.asarray(ts["xyz[2]"], dtype=float)
+        sources["command"] = (_times(ts, t0), {"throttle": throttle})
+    elif am is not None:
+        u = _cols(am, [f"control[{i}]" for i in range(n_rotors)])
+        sources["command"] = (_times(am, t0), {"throttle": np.mean(u, axis=1)})
+    elif ac is not None:
+        throttle = np.asarray(ac["control[3]"], dtype=float)
+        sources["command"] = (_times(ac, t0), {"throttle": throttle})
+    else:
+        raise MetacalError(f"{path}: no thrust command topic (vehicle_thrust_setpoint, "
+                           "actuator_motors, actuator_controls_0)")
+    sources["command"][1]["throttle"] = np.clip(sources["command"][1]["throttle"], 0.0, 1.0)
+    bs = _topic(ulog, "battery_status")
+    optional = {}
+    if bs is not None and "voltage_v" in bs:
+        volt = np.asarray(bs["voltage_v"], dtype=float)
+        volt[volt <= 0] = np.nan
+        if np.isfinite(volt).sum() >= 2:
+            optional["battery"] = (_times(bs, t0), {"voltage": volt})
+    required = {k: sources[k] for k in ("position", "attitude", "rate", "command")}
+    t_start = max(float(np.nanmin(t)) for t, _ in required.values())
+    t_end = min(float(np.nanmax(t)) for t, _ in required.values())
+    if t_end - t_start < 2.0 / rate:
+        raise MetacalError(f"{path}: the required topics do not overlap in time")
+    grid, arrays, covered = fl.merge_sources({**sources, **optional}, rate, t_start, t_end)
+    out = {"t": grid - grid[0], "mass": np.array(float(mass)),
+           "source": f"ulog:{path.name}"}
+    for k in ("p", "v", "q", "omega", "throttle"):
+        out[k] = arrays[k]
+    if "accel" in arrays and covered["accel"].mean() > 0.5:
+        out["accel"] = arrays["accel"]
+    if "voltage" in arrays and covered["voltage"].mean() > 0.5:
+        out["voltage"] = arrays["voltage"]
+    valid = np.ones(grid.shape[0], dtype=bool)
+    for k in ("p", "v", "q", "omega", "throttle"):
+        valid &= covered[k] & np.isfinite(out[k].reshape(grid.shape[0], -1)).all(axis=1)
+    out["valid"] = valid
+    out["throttle"] = np.where(np.isfinite(out["throttle"]), out["throttle"], 0.0)
+    if thrust_map is not None:
+        out["thrust"] = thrust_map.thrust(out["throttle"], out.get("voltage"))
+    msgs = [((m.timestamp - t0) * 1e-6 - grid[0], f"{m.log_level_str()}: {m.message}")
+            for m in getattr(ulog, "logged_messages", [])]
+    msgs = [(a, b) for a, b in msgs if 0 <= a <= out["t"][-1]]
+    if msgs:
+        out["event_t"] = np.array([a for a, _ in msgs])
+        out["event_name"] = np.array([b for _, b in msgs], dtype=str)
+    if vehicle is not None:
+        out["vehicle"] = vehicle
+    return out

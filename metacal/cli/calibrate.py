@@ -52,4 +52,7 @@ def run(args) -> int:
           f"{1e3 * tm.delay:.0f} ms, voltage ref {tm.voltage_ref:.2f} V; residual "
           f"{fit['residual_rms']:.4f} N rms ({100 * fit['residual_rel']:.2f}% of m g, "
           f"{fit['samples']} samples, target {fit['target']}) -> {out}")
+    if tm.model == "quadratic" and fit["throttle_span"] < 0.15:
+        print(f"  note: the throttle spans only {fit['throttle_span']:.3f}: the curvature is "
+              "poorly determined; consider --model hover or a log with climbs and descents")
     return 0

@@ -19,6 +19,7 @@ import numpy as np
 from metacal import MetacalError
 from metacal.cli.common import load_gains, load_vehicle
 from metacal.formats.flightlog import FlightLog, load_flight_log
+from metacal.formats.thrustmap import apply_calibration, load_calibration
 from metacal.io import save_json, save_npz
 from metacal.sim import metrics
 from metacal.symbolic.estimators import build_estimator
@@ -32,6 +33,8 @@ def add_arguments(p) -> None:
     p.add_argument("--gains", type=Path, default=None, help="estimator gains TOML")
     p.add_argument("--vehicle", default="paper", help="preset or vehicle TOML (mass from log)")
     p.add_argument("--sensing", choices=("imu", "velocity"), default=None)
+    p.add_argument("--calibration", type=Path, default=None,
+                   help="thrust-map file (metacal calibrate) for logs with throttle only")
     p.add_argument("--rate", type=float, default=None,
                    help="resampling rate, Hz (default: the log's own median rate)")
     p.add_argument("--no-checks", action="store_true",
@@ -60,6 +63,7 @@ def run_estimator_on_log(est, log: FlightLog, params, rotor: np.ndarray | None =
 
 def run(args) -> int:
     log = load_flight_log(args.log, rate=args.rate, check=not args.no_checks)
+    log = apply_calibration(log, load_calibration(args.calibration))
     params = load_vehicle(args.vehicle)
     params = params.replace(mass=log.mass)
     has_accel = log.has_accel

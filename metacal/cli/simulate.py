@@ -43,6 +43,9 @@ def add_arguments(p) -> None:
     p.add_argument("--seed", type=nonneg_int, default=0)
     p.add_argument("--duration", type=positive_float, default=None, help="s")
     p.add_argument("--out", type=Path, default=Path("results/simulate"))
+    p.add_argument("--export-log", type=Path, default=None,
+                   help="also write a realistic flight log (jitter, dropouts, latency, "
+                        "throttle, motor lag; metacal.sim.logexport)")
 
 
 def run(args) -> int:
@@ -85,6 +88,11 @@ def run(args) -> int:
             metrics.paper_metric(e_est, metrics.PAPER_N_ESTIMATION))
     out: Path = args.out
     save_npz(out / "log.npz", **fl)
+    if args.export_log is not None:
+        from metacal.sim.logexport import save_exported_log
+
+        save_exported_log(args.export_log, fl, params, seed=args.seed,
+                          source=f"simulate:{args.scenario}:{args.mismatch}")
     save_json(out / "metrics.json", result)
     from metacal.sim.plots import plot_tracking
 

@@ -39,7 +39,7 @@ Version 1 (the first flight-log format: ``t, p, v, q, omega, thrust | rotor_thru
 Reading (:func:`load_flight_log`) always returns a log on a *uniform* grid:
 
 - if ``t`` is uniform (steps within 1e-6 relative) the arrays are kept as they are;
-- otherwise the log is resampled to ``rate`` (default: 1 / median step) on
+- otherwise the log is resampled to ``rate`` (default: :func:`nominal_rate`) on
   ``t0 + k / rate``: vectors (``p, v, omega, accel, d_true, p_ref``) linearly, quaternions
   by SLERP, inputs (``thrust, rotor_thrust, throttle, voltage``) by zero-order hold (the
   last command at or before the grid time);
@@ -147,6 +147,16 @@ def method_of(key: str) -> str:
     if key in INPUT_KEYS:
         return "hold"
     return "linear"
+
+
+def nominal_rate(t: np.ndarray) -> float:
+    """The sample rate (Hz) of a jittered source: 1 / the mean of the steps that are not
+    gaps (a jitter telescopes out of the mean, a median would keep it), rounded to a whole
+    Hz when within 0.5 % of one."""
+    steps = np.diff(np.asarray(t, dtype=float))
+    rate = 1.0 / float(np.mean(steps[steps <= GAP_FACTOR * np.median(steps)]))
+    whole = round(rate)
+    return float(whole) if whole >= 1 and abs(rate / whole - 1) < 5e-3 else rate
 
 
 def uniform_grid(t_start: float, t_end: float, rate: float) -> np.ndarray:
@@ -338,7 +348,7 @@ def load_flight_log(path: str | Path, *, rate: float | None = None, check: bool 
     """Read a flight log onto a uniform grid (module docstring).
 
     rate: resampling rate (Hz); default keeps a uniform log as it is and resamples a
-    non-uniform one at 1 / (median step). check: run :func:`plausibility` and raise a
+    non-uniform one at :func:`nominal_rate`. check: run :func:`plausibility` and raise a
     one-line :class:`MetacalError` with a hint on the first failed check.
     """
     raw = read_arrays(path)
@@ -362,7 +372,7 @@ def load_flight_log(path: str | Path, *, rate: float | None = None, check: bool 
         valid = stored_valid.copy()
         info["resampled"] = False
     else:
-        rate = rate or 1.0 / median_step(t)
+        rate = rate or nominal_rate(t)
         grid = uniform_grid(t[0], t[-1], rate)
         arrays = {"t": grid}
         valid = np.ones(grid.shape[0], dtype=bool)

@@ -137,7 +137,8 @@ def fit_thrust_map(logs, mass: float, model: str = "quadratic", use_voltage: boo
     does not bias the delay. For every delay on the grid ``0 .. max_delay`` (one sample
     steps), the map is fitted by least squares over the valid samples of all logs; the
     delay with the smallest residual wins. Returns the map with ``fit`` = {residual_rms (N),
-    residual_rel (of m g), samples, delay_residuals, voltage_compensated}.
+    residual_rel (of m g), samples, throttle_span (5-95 % range of the command: below about
+    0.15 a quadratic is poorly determined), delay_residual_rms, voltage_compensated}.
     """
     from metacal.formats.flightlog import reference_disturbance
     from metacal.symbolic import rotations as rot
@@ -201,10 +202,31 @@ def fit_thrust_map(logs, mass: float, model: str = "quadratic", use_voltage: boo
             raise MetacalError(f"thrust map fit failed: no hover throttle in (0, 1] "
                                f"(c1 = {c1:.3g}, c2 = {c2:.3g})")
         tm = ThrustMap("quadratic", float(u_hover), mass, (c1, c2), vref, float(delays[best]))
-    fit = {"residual_rms": rms, "residual_rel": rms / mg, "samples": n,
+    u_all = np.concatenate([log["throttle"][log.valid] for log in logs])
+    span = float(np.nanpercentile(u_all, 95) - np.nanpercentile(u_all, 5))
+    fit = {"residual_rms": rms, "residual_rel": rms / mg, "samples": n, "throttle_span": span,
            "logs": [str(log.path) for log in logs], "voltage_compensated": vref > 0,
            "delay_grid_s": [float(d) for d in delays],
            "delay_residual_rms": [r[0] for r in results],
            "target": "accelerometer" if all(log.has_accel for log in logs) else "velocity",
            "cutoff_hz": cutoff}
     return Calibration(tm, fit)
+
+
+def apply_calibration(log, calibration: Calibration | None):
+    """Give a throttle-only :class:`~metacal.formats.flightlog.FlightLog` its ``thrust``
+    (N, delay applied) from ``calibration``; a log with thrust is returned as it is. A
+    throttle-only log without a calibration is a one-line error."""
+    if "thrust" in log or "rotor_thrust" in log:
+        return log
+    if calibration is None:
+        raise MetacalError(f"{log.path}: has throttle but no thrust in N; pass --calibration "
+                           "(written by `metacal calibrate`)")
+    thr = np.where(np.isfinite(log["throttle"]), log["throttle"], 0.0)
+    log.arrays["thrust"] = calibration.thrust_map.thrust_on_grid(log.t, thr, log.get("voltage"))
+    return log
+
+
+def load_calibration(path) -> Calibration | None:
+    """:meth:`Calibration.load`, or None for ``path`` None."""
+    return None if path is None else Calibration.load(path)

@@ -4,9 +4,11 @@ The log is read by :func:`metacal.formats.flightlog.load_flight_log` (resampled 
 grid, gaps marked invalid, plausibility checked unless ``--no-checks``).
 Writes ``DIR/estimates.npz`` (``t``, ``d_hat`` (T,3) m/s^2 world, ``valid`` (T,) the log's
 valid mask) and
-``DIR/metrics.json`` (``estimation_rmse`` against ``d_true`` when the log has it) and prints
-the RMSE. The sensing track is ``imu`` when the log has a finite ``accel`` array, otherwise
-``velocity`` (or as given by ``--sensing``). The input applied over ``[t_{k-1}, t_k)`` is
+``DIR/metrics.json`` (``estimation_rmse`` against ``d_true`` when the log has it, else against
+``d_ref``, :func:`metacal.formats.flightlog.scoring_reference`; ``reference`` names it) and
+prints the RMSE. Gains made for another sample time are re-derived at the log's and
+re-certified (:func:`gains_at_rate`). The sensing track is ``imu`` when the log has a finite
+``accel`` array, otherwise ``velocity`` (or as given by ``--sensing``). The input applied over ``[t_{k-1}, t_k)`` is
 ``rotor_thrust[k-1]`` (or ``thrust[k-1] / 4`` per rotor); before the first sample, hover thrust.
 """
 
@@ -18,7 +20,7 @@ import numpy as np
 
 from metacal import MetacalError
 from metacal.cli.common import load_gains, load_vehicle
-from metacal.formats.flightlog import FlightLog, load_flight_log
+from metacal.formats.flightlog import REFERENCES, FlightLog, load_flight_log, scoring_reference
 from metacal.formats.thrustmap import apply_calibration, load_calibration
 from metacal.io import save_json, save_npz
 from metacal.sim import metrics
@@ -33,6 +35,9 @@ def add_arguments(p) -> None:
     p.add_argument("--gains", type=Path, default=None, help="estimator gains TOML")
     p.add_argument("--vehicle", default="paper", help="preset or vehicle TOML (mass from log)")
     p.add_argument("--sensing", choices=("imu", "velocity"), default=None)
+    p.add_argument("--reference", choices=REFERENCES, default="auto",
+                   help="score against d_true (simulation) or d_ref (zero-phase low-pass of "
+                        "the measured disturbance); auto: d_true when the log has it")
     p.add_argument("--calibration", type=Path, default=None,
                    help="thrust-map file (metacal calibrate) for logs with throttle only")
     p.add_argument("--rate", type=float, default=None,
@@ -42,23 +47,60 @@ def add_arguments(p) -> None:
     p.add_argument("--out", type=Path, default=Path("results/estimate"))
 
 
-def run_estimator_on_log(est, log: FlightLog, params, rotor: np.ndarray | None = None
-                         ) -> np.ndarray:
+def run_estimator_on_log(est, log: FlightLog, params, rotor: np.ndarray | None = None,
+                         gains: list | None = None) -> np.ndarray:
     """Run ``est`` causally over ``log``: (T, 3) d_hat, m/s^2 world. Invalid samples are NaN
     in the log's measured signals, so the estimator holds its state there. ``rotor`` (T, 4) N
-    overrides the log's rotor thrusts (e.g. calibrated from throttle)."""
+    overrides the log's rotor thrusts (e.g. calibrated from throttle). With ``gains`` (a list
+    of B gain sets sharing dt and n_c) the log runs once per set as one batch and the result
+    is (B, T, 3)."""
     T = log.samples
     rotor = log.rotor_thrust() if rotor is None else rotor
-    hover = np.full((1, 4), params.hover_thrust)
+    B = 1 if gains is None else len(gains)
+    hover = np.full((B, 4), params.hover_thrust)
     accel = log.get("accel") if est.track == "imu" else None
-    est.reset(1)
-    out = np.zeros((T, 3))
+    est.reset(B, gains)
+    out = np.zeros((B, T, 3))
+
+    def rows(x, k):
+        return np.repeat(x[k:k + 1], B, axis=0)
+
     for k in range(T):
-        m = Measurement(float(log["t"][k]), log["p"][k:k + 1], log["v"][k:k + 1],
-                        log["q"][k:k + 1], log["omega"][k:k + 1],
-                        accel[k:k + 1] if accel is not None else None)
-        out[k] = est.step(m, rotor[k - 1:k] if k else hover)[0]
-    return out
+        m = Measurement(float(log["t"][k]), rows(log["p"], k), rows(log["v"], k),
+                        rows(log["q"], k), rows(log["omega"], k),
+                        rows(accel, k) if accel is not None else None)
+        out[:, k] = est.step(m, rows(rotor, k - 1) if k else hover)
+    return out[0] if gains is None else out
+
+
+def basis_size(method: str, model_dir) -> int | None:
+    """The representation's k for the meta-* methods (their certificates need it)."""
+    from metacal.symbolic import observers as obs
+
+    if method not in obs.NEEDS_MODEL:
+        return None
+    from metacal.symbolic import representation as rp
+
+    return rp.load_representation(model_dir or rp.default_model_dir()).k
+
+
+def gains_at_rate(gains, dt: float, method: str, k: int | None, where: str = ""):
+    """``gains`` (or the defaults) at the log's sample time ``dt``. Gains made for another
+    rate are re-derived at ``dt`` (the continuous-time gains kept) and the sample-time
+    certificate (:func:`metacal.bench.tuning.certified`) is re-run: an uncertified result is
+    a one-line error. Returns (gains, note or "")."""
+    from metacal.bench.tuning import certified
+    from metacal.symbolic.gains import DEFAULT_GAINS
+
+    base = gains or DEFAULT_GAINS
+    if abs(base.dt - dt) <= 1e-9 * max(dt, 1.0):
+        return base, ""
+    new = base.replace(dt=dt)
+    if not certified(method, new, k):
+        raise MetacalError(f"{where}gains made for dt = {base.dt:g} s are not certified at the "
+                           f"log's dt = {dt:g} s for {method}: re-tune with `metacal tune`")
+    return new, (f"gains re-derived from dt = {base.dt:g} s to {dt:g} s; sample-time "
+                 "certificate re-run: certified")
 
 
 def run(args) -> int:
@@ -70,25 +112,24 @@ def run(args) -> int:
     track = args.sensing or ("imu" if has_accel else "velocity")
     if track == "imu" and not has_accel:
         raise MetacalError(f"{args.log}: --sensing imu needs an 'accel' array")
-    gains = load_gains(args.gains)
-    dt = log.dt
-    from metacal.symbolic.gains import DEFAULT_GAINS
-
-    gains = (gains or DEFAULT_GAINS)
-    if abs(gains.dt - dt) > 1e-9:
-        gains = gains.replace(dt=dt)
+    gains, note = gains_at_rate(load_gains(args.gains), log.dt, args.estimator,
+                                basis_size(args.estimator, args.model))
+    if note:
+        print(note)
     est = build_estimator(args.estimator, params, track, gains, args.model)
     d_hat = run_estimator_on_log(est, log, params)
     result = {"estimator": args.estimator, "track": track, "samples": int(len(d_hat)),
               "missing_samples": int(est.missing[0]), "invalid_log_samples":
               int((~log.valid).sum()), "log": str(args.log)}
     msg = f"{args.estimator} on {args.log} ({track} track, {est.missing[0]} missing samples)"
-    if "d_true" in log:
-        e = d_hat - log["d_true"]
-        ok = np.all(np.isfinite(e), axis=1)
+    ref_name, ref = scoring_reference(log, args.reference)
+    e = d_hat - ref
+    ok = np.all(np.isfinite(e), axis=1)
+    if ok.any():
+        result["reference"] = ref_name
         result["estimation_rmse"] = float(metrics.rmse(e[ok]))
         result["estimation_rmse_paper"] = float(metrics.paper_metric(e[ok], 12))
-        msg += f": estimation RMSE {result['estimation_rmse']:.4f} m/s^2"
+        msg += f": estimation RMSE {result['estimation_rmse']:.4f} m/s^2 against {ref_name}"
     save_npz(args.out / "estimates.npz", t=log.t, d_hat=d_hat, valid=log.valid)
     save_json(args.out / "metrics.json", result)
     print(msg + f" -> {args.out}")

@@ -612,3 +612,24 @@ def summary(log: FlightLog) -> dict:
             "accel": log.has_accel, "d_true": "d_true" in log, "p_ref": "p_ref" in log,
             "vehicle": "embedded" if log.vehicle else (log.vehicle_file or None),
             "events": len(log.events), "ranges": ranges, "plausibility": plausibility(log)}
+
+
+REFERENCES = ("auto", "d_true", "d_ref")
+
+
+def scoring_reference(log: FlightLog, kind: str = "auto",
+                      cutoff: float = REFERENCE_CUTOFF_HZ) -> tuple[str, np.ndarray]:
+    """The disturbance a log is scored against: ``(name, (T, 3) m/s^2 world)``.
+
+    ``d_true`` when the log has it (``kind`` ``auto`` or ``d_true``), otherwise ``d_ref``:
+    :func:`reference_disturbance` of :func:`disturbance_measurement` on the IMU track when
+    the log has an accelerometer, else on the velocity track. Non-causal: never an
+    estimator input. Invalid samples are NaN."""
+    if kind not in REFERENCES:
+        raise MetacalError(f"reference must be one of {REFERENCES}, got {kind!r}")
+    if kind in ("auto", "d_true") and "d_true" in log:
+        ref = np.where(log.valid[:, None], log["d_true"], np.nan)
+        return "d_true", ref
+    if kind == "d_true":
+        raise MetacalError(f"{log.path}: no d_true in the log (use the reference d_ref)")
+    return "d_ref", reference_disturbance(disturbance_measurement(log), log.dt, cutoff)

@@ -9,7 +9,8 @@ valid mask) and
 prints the RMSE. Gains made for another sample time are re-derived at the log's and
 re-certified (:func:`gains_at_rate`). The sensing track is ``imu`` when the log has a finite
 ``accel`` array, otherwise ``velocity`` (or as given by ``--sensing``). The input applied over
-``[t_{k-1}, t_k)`` is ``rotor_thrust[k-1]`` (or ``thrust[k-1] / 4`` per rotor); before the first sample, hover thrust.
+``[t_{k-1}, t_k)`` is ``rotor_thrust[k-1]`` (or ``thrust[k-1] / 4`` per rotor); before the
+first sample, hover thrust.
 """
 
 from __future__ import annotations

@@ -39,12 +39,7 @@ def add_arguments(p) -> None:
     p.add_argument("--reference", choices=REFERENCES, default="auto",
                    help="score against d_true (simulation) or d_ref (zero-phase low-pass of "
                         "the measured disturbance); auto: d_true when the log has it")
-    p.add_argument("--calibration", type=Path, default=None,
-                   help="thrust-map file (metacal calibrate) for logs with throttle only")
-    p.add_argument("--rate", type=float, default=None,
-                   help="resampling rate, Hz (default: the log's own median rate)")
-    p.add_argument("--no-checks", action="store_true",
-                   help="skip the unit and quaternion-order plausibility checks")
+    add_log_arguments(p)
     p.add_argument("--out", type=Path, default=Path("results/estimate"))
 
 
@@ -104,9 +99,41 @@ def gains_at_rate(gains, dt: float, method: str, k: int | None, where: str = "")
                  "certificate re-run: certified")
 
 
+def load_logs(paths, calibration=None, rate: float | None = None, check: bool = True
+              ) -> list[FlightLog]:
+    """Flight logs read onto one grid, throttle-only ones given thrust by ``calibration``
+    (path or None); all must share one sample time."""
+    cal = load_calibration(calibration)
+    logs = [apply_calibration(load_flight_log(p, rate=rate, check=check), cal) for p in paths]
+    dts = sorted({round(log.dt, 9) for log in logs})
+    if len(dts) > 1:
+        raise MetacalError(f"logs have different sample times {dts} s: pass --rate")
+    return logs
+
+
+def add_log_arguments(p) -> None:
+    """The flags every command that reads flight logs shares."""
+    p.add_argument("--calibration", type=Path, default=None,
+                   help="thrust-map file (metacal calibrate) for logs with throttle only")
+    p.add_argument("--rate", type=float, default=None, help="resampling rate of the logs, Hz")
+    p.add_argument("--no-checks", action="store_true",
+                   help="skip the unit and quaternion-order plausibility checks")
+
+
+def log_datasets(args) -> tuple[Path, Path]:
+    """``train --logs``: the training and validation datasets (split by flight) written to
+    ``OUT.data/{train,val}.npz``; returns their paths."""
+    from metacal.training.logs import split_by_flight, write_log_datasets
+
+    train_p, val_p = split_by_flight(args.logs, args.val_logs)
+    logs = load_logs([*train_p, *val_p], args.calibration, args.rate, not args.no_checks)
+    track = args.sensing or ("imu" if all(log.has_accel for log in logs) else "velocity")
+    return write_log_datasets(logs[:len(train_p)], logs[len(train_p):],
+                              Path(str(args.out) + ".data"), track, args.labels, args.chunk)
+
+
 def run(args) -> int:
-    log = load_flight_log(args.log, rate=args.rate, check=not args.no_checks)
-    log = apply_calibration(log, load_calibration(args.calibration))
+    log = load_logs([args.log], args.calibration, args.rate, not args.no_checks)[0]
     params = load_vehicle(args.vehicle)
     params = params.replace(mass=log.mass)
     has_accel = log.has_accel

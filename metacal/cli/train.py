@@ -21,7 +21,17 @@ def _ints(text: str) -> tuple:
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--data", type=Path, required=True, help="training dataset .npz")
+    p.add_argument("--data", type=Path, default=None, help="training dataset .npz")
+    p.add_argument("--logs", type=Path, nargs="+", default=None,
+                   help="train on flight logs instead of --data (tasks: chunks of flights)")
+    p.add_argument("--val-logs", type=Path, nargs="+", default=None,
+                   help="validation flight logs (default: every fifth of --logs)")
+    p.add_argument("--vehicle", default=None, help="vehicle preset or TOML (logs: mass check)")
+    p.add_argument("--sensing", choices=("imu", "velocity"), default=None,
+                   help="logs: support-label track (default imu when every log has accel)")
+    p.add_argument("--labels", choices=("auto", "d_true", "d_ref"), default="auto",
+                   help="logs: query labels (auto: d_true when every log has it)")
+    p.add_argument("--chunk", type=nonneg_int, default=250, help="logs: task length, samples")
     p.add_argument("--val", type=Path, default=None,
                    help="validation dataset .npz (default: 10 %% of the training rollouts)")
     p.add_argument("--history", type=nonneg_int, default=3, help="window M (default 3)")
@@ -45,14 +55,24 @@ def add_arguments(p) -> None:
                    help="train the state->disturbance drag model (vanilla-nn) instead")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--out", type=Path, required=True, help="artifact directory")
+    from metacal.cli.estimate import add_log_arguments
+
+    add_log_arguments(p)
 
 
 def run(args) -> int:
     import torch
 
+    from metacal import MetacalError
     from metacal.training.drag import DragConfig, train_drag
     from metacal.training.train import TrainConfig, train
 
+    if (args.data is None) == (args.logs is None):
+        raise MetacalError("give exactly one of --data or --logs")
+    if args.logs is not None:
+        from metacal.cli.estimate import log_datasets
+
+        args.data, args.val = log_datasets(args)
     torch.set_num_threads(1)
     opt = {k: v for k, v in (("epochs", args.epochs), ("hidden", args.hidden), ("lr", args.lr))
            if v is not None}

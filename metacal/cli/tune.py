@@ -1,0 +1,123 @@
+"""``metacal tune --logs LOG... --estimators all|NAMES --out DIR``: the benchmarks' gain-tuning
+procedure (:mod:`metacal.bench.tuning`: same grids, certified gains only) scored on flight
+logs instead of simulated runs.
+
+Each log plays the part of a tuning seed: a candidate's score on a log is its estimation RMSE
+(m/s^2, all axes) over the log's scored samples (valid, reference finite) against the
+reference (``d_true``, else ``d_ref``; :func:`metacal.formats.flightlog.scoring_reference`),
+and its score is the mean over the logs. The base gains are the defaults at the logs' sample
+time, so every certificate is checked at that sample time. Writes ``DIR/gains/<method>.toml``
+(the certified winner, ``dt`` = the logs' sample time) and ``DIR/tuning.json``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from metacal import MetacalError
+
+
+def add_arguments(p) -> None:
+    from metacal.cli.estimate import add_log_arguments
+
+    p.add_argument("--logs", type=Path, nargs="+", required=True, help="flight logs .npz")
+    p.add_argument("--estimators", default="all",
+                   help="'all' or comma-separated names (default all)")
+    p.add_argument("--model", type=Path, default=None, help="representation artifact dir")
+    p.add_argument("--vehicle", default="paper", help="preset or vehicle TOML (mass from logs)")
+    p.add_argument("--sensing", choices=("imu", "velocity"), default=None,
+                   help="default imu when every log has accel")
+    p.add_argument("--reference", choices=("auto", "d_true", "d_ref"), default="auto")
+    p.add_argument("--grid", choices=("full", "coarse"), default="full")
+    p.add_argument("--out", type=Path, required=True, help="output directory")
+    add_log_arguments(p)
+
+
+def method_names(spec: str, table) -> list[str]:
+    """``all`` (every method with a tuning grid except ``none``) or a comma-separated list."""
+    if spec == "all":
+        return [m for m in table if m not in ("none", "vanilla-nn")]
+    names = [s.strip() for s in spec.split(",") if s.strip()]
+    bad = [n for n in names if n not in table]
+    if bad or not names:
+        raise MetacalError(f"unknown estimator(s) {', '.join(bad) or spec!r}; choose from "
+                           f"{', '.join(table)}")
+    return names
+
+
+def scored(d_hat: np.ndarray, ref: np.ndarray) -> float:
+    """RMSE (m/s^2) of ``d_hat`` (T, 3) against ``ref`` over the rows where both are finite;
+    inf when the estimate is non-finite where the reference is not."""
+    ok = np.isfinite(ref).all(axis=1)
+    e = d_hat[ok] - ref[ok]
+    if not ok.any():
+        raise MetacalError("no scored sample (the reference is nowhere finite)")
+    if not np.all(np.isfinite(e)):
+        return float("inf")
+    return float(np.sqrt(np.mean(e ** 2)))
+
+
+def tune_on_logs(method: str, logs, refs, params, track: str, model, grid: str = "full"):
+    """:func:`metacal.bench.tuning.tune` with each log as one tuning seed (module docstring)."""
+    from metacal.bench import tuning
+    from metacal.cli.estimate import basis_size, run_estimator_on_log
+    from metacal.symbolic.estimators import build_estimator
+    from metacal.symbolic.gains import DEFAULT_GAINS
+
+    base = DEFAULT_GAINS.replace(dt=logs[0].dt)
+
+    def make(m, gains):
+        return build_estimator(m, params, track, gains, model)
+
+    def run_batch(est, gains_list, seed_list):
+        score = np.zeros(len(gains_list))
+        seeds = np.asarray(seed_list)
+        for s in np.unique(seeds):
+            idx = np.flatnonzero(seeds == s)
+            d_hat = run_estimator_on_log(est, logs[s], params,
+                                         gains=[gains_list[i] for i in idx])
+            score[idx] = [scored(d, refs[s]) for d in d_hat]
+        # tuning.tune scores rmse(d_hat - d_true) per entry: hand it the per-log RMSE itself
+        return {"d_hat": score[:, None, None], "d_true": np.zeros((len(score), 1, 1))}
+
+    return tuning.tune(method, make, run_batch, range(len(logs)), base, grid,
+                       basis_size(method, model))
+
+
+def run(args) -> int:
+    from metacal.bench.tuning import GRIDS
+    from metacal.cli.common import load_vehicle
+    from metacal.cli.estimate import load_logs
+    from metacal.formats.flightlog import scoring_reference
+    from metacal.io import atomic_path, save_json
+
+    if args.out.exists() and not args.out.is_dir():
+        raise MetacalError(f"--out must be a directory: {args.out}")
+    methods = method_names(args.estimators, GRIDS)
+    logs = load_logs(args.logs, args.calibration, args.rate, not args.no_checks)
+    params = load_vehicle(args.vehicle).replace(mass=logs[0].mass)
+    track = args.sensing or ("imu" if all(log.has_accel for log in logs) else "velocity")
+    if track == "imu" and not all(log.has_accel for log in logs):
+        raise MetacalError("--sensing imu needs an accelerometer in every log")
+    refs = [scoring_reference(log, args.reference) for log in logs]
+    names = {name for name, _ in refs}
+    if len(names) > 1:
+        raise MetacalError("some logs have d_true and some not: pass --reference d_ref")
+    ref_arrays = [r for _, r in refs]
+    out = {"reference": names.pop(), "track": track, "dt": logs[0].dt,
+           "logs": [str(p) for p in args.logs], "grid": args.grid,
+           "score": "mean over logs of the estimation RMSE (m/s^2) against the reference",
+           "methods": {}}
+    for m in methods:
+        res = tune_on_logs(m, logs, ref_arrays, params, track, args.model, args.grid)
+        with atomic_path(args.out / "gains" / f"{m}.toml") as tmp:
+            res.best.save_toml(tmp)
+        out["methods"][m] = res.to_dict()
+        edge = f" (at grid edge: {', '.join(res.at_edge)})" if res.at_edge else ""
+        print(f"{m:15s} {res.best_score:.4f} m/s^2 with {res.best_values}{edge}")
+    save_json(args.out / "tuning.json", out)
+    print(f"tuned {len(methods)} method(s) on {len(logs)} log(s) against {out['reference']} "
+          f"({track} track, dt {logs[0].dt:g} s) -> {args.out}")
+    return 0

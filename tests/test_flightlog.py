@@ -3,6 +3,8 @@ methods, version-1 files unchanged, plausibility checks with hints, ``metacal lo
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -191,3 +193,31 @@ def test_log_info_cli(tmp_path, capsys):
     assert "CHECK FAILED" in capsys.readouterr().out
     assert main(["estimate", "--log", str(tmp_path / "ms.npz"), "--estimator", "do",
                  "--out", str(tmp_path / "e")]) == 2
+
+
+def test_logs_to_dataset_chunks_at_gaps_and_splits_by_flight(tmp_path):
+    from metacal.formats.dataset import load_dataset
+    from metacal.training.logs import logs_to_dataset, split_by_flight, write_log_datasets
+
+    src = truth(np.arange(0, 6, 0.02))            # 300 samples
+    src["valid"] = np.ones(300, dtype=bool)
+    src["valid"][100:110] = False                   # a gap: runs [1, 100) and [110, 300)
+    fl.save_flight_log(tmp_path / "a.npz", src)
+    log = fl.load_flight_log(tmp_path / "a.npz")
+    arrays = logs_to_dataset([log], "velocity", "d_ref", chunk=80, min_chunk=19)
+    # velocity track: d_meas needs the previous sample, so the runs are [1, 100) and
+    # [111, 300): chunks 80 + 19 and 80 + 80 + 29
+    assert arrays["length"].tolist() == [80, 19, 80, 80, 29]
+    assert np.isfinite(arrays["d_meas"]).all() and np.isfinite(arrays["d_true"]).all()
+    assert json.loads(str(arrays["config"]))["labels"] == "d_ref"
+    train, val = split_by_flight([f"f{i}" for i in range(6)], None)
+    assert val == ["f0", "f5"] and train == ["f1", "f2", "f3", "f4"]
+    with pytest.raises(MetacalError, match="split by flight"):
+        split_by_flight(["only"], None)
+    with pytest.raises(MetacalError, match="both in training and validation"):
+        split_by_flight(["a", "b"], ["b"])
+    p_tr, p_va = write_log_datasets([log], [log], tmp_path / "ds", "velocity", chunk=80)
+    data = load_dataset(p_tr)
+    # the support labels are the online velocity-difference measurement of the log
+    d_meas = fl.disturbance_measurement(log, "velocity")
+    np.testing.assert_allclose(data["d_meas"][0, :80], d_meas[1:81])

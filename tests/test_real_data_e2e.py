@@ -1,0 +1,75 @@
+"""End to end on realistic exported logs, leave one condition out:
+simulate --export-log (several conditions) -> calibrate -> train --logs -> tune --logs ->
+evaluate --logs on the held-out condition (velocity-only sensing, reference d_ref)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from metacal.cli import main
+
+# condition = (scenario, mismatch); two flights (seeds) each
+CONDITIONS = {"circle-nominal": ("circle", "none"), "circle-wind": ("circle", "paper"),
+              "lemniscate-wind": ("lemniscate", "paper")}
+HELD_OUT = "lemniscate-wind"
+
+
+@pytest.mark.slow
+def test_simulate_calibrate_train_tune_evaluate_loco(tmp_path):
+    logs = {}
+    for cond, (scenario, mismatch) in CONDITIONS.items():
+        for seed in (0, 1):
+            path = tmp_path / f"{cond}-{seed}.npz"
+            assert main(["simulate", "--scenario", scenario, "--mismatch", mismatch,
+                         "--sensing", "velocity", "--duration", "6", "--seed", str(seed),
+                         "--out", str(tmp_path / "sim" / f"{cond}-{seed}"),
+                         "--export-log", str(path)]) == 0
+            logs.setdefault(cond, []).append(str(path))
+    train = [p for c, ps in logs.items() if c != HELD_OUT for p in ps]
+    test = logs[HELD_OUT]
+    cal = tmp_path / "cal.toml"
+    assert main(["calibrate", "--logs", *train, "--vehicle", "paper", "--out", str(cal)]) == 0
+    common = ["--calibration", str(cal), "--sensing", "velocity"]
+    model = tmp_path / "model"
+    assert main(["train", "--logs", *train, "--out", str(model), "--epochs", "2",
+                 "--support", "10", "--k", "3", "--labels", "d_ref", "--chunk", "100",
+                 "--no-progress", *common]) == 0
+    assert (tmp_path / "model.data" / "val.npz").is_file()
+    # the query labels are d_ref; validation holds out whole flights (every fifth log)
+    meta = json.loads((model / "meta.json").read_text())
+    assert meta["data"]["val_rollouts"] >= 1
+    estimators = "do,hold,mean-n,meta-ls-fc"
+    assert main(["tune", "--logs", *train, "--estimators", estimators, "--model", str(model),
+                 "--grid", "coarse", "--reference", "d_ref", "--out", str(tmp_path / "tune"),
+                 *common]) == 0
+    tuning = json.loads((tmp_path / "tune" / "tuning.json").read_text())
+    assert tuning["reference"] == "d_ref" and tuning["dt"] == pytest.approx(0.02)
+    assert all(c["certified"] or c["values"] != tuning["methods"][m]["best"]
+               for m in tuning["methods"] for c in tuning["methods"][m]["candidates"])
+    out = tmp_path / "eval"
+    assert main(["evaluate", "--logs", *test, "--model", str(model), "--gains-dir",
+                 str(tmp_path / "tune"), "--estimators", estimators, "--reference", "d_ref",
+                 "--out", str(out), *common]) == 0
+    res = json.loads((out / "results.json").read_text())
+    assert res["reference"] == "d_ref" and res["track"] == "velocity"
+    assert set(res["methods"]) == set(estimators.split(","))
+    for m, e in res["methods"].items():
+        assert set(e["estimation_rmse"]["per_log"]) == set(test)
+        assert e["estimation_rmse"]["mean"] == pytest.approx(
+            np.mean(list(e["estimation_rmse"]["per_log"].values())))
+        lo, hi = e["paired_vs_do"]["ci95"]
+        assert lo <= e["paired_vs_do"]["mean"] <= hi
+    assert res["methods"]["do"]["paired_vs_do"] == {"mean": 1.0, "ci95": [1.0, 1.0]}
+    # on the velocity track the tuned filter beats the raw velocity difference
+    assert (res["methods"]["do"]["estimation_rmse"]["mean"]
+            < res["methods"]["hold"]["estimation_rmse"]["mean"])
+    assert "| do |" in (out / "results.md").read_text()
+    # the offline dataset evaluation compares with the tuned filter, not only hold
+    assert main(["evaluate", "--data", str(tmp_path / "model.data" / "val.npz"), "--model",
+                 str(model), "--out", str(tmp_path / "offline")]) == 0
+    off = json.loads((tmp_path / "offline" / "results.json").read_text())
+    assert off["filter_mse"] < off["hold_mse"] and off["filter_L"] in (
+        1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 48.0)

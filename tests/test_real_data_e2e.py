@@ -56,7 +56,7 @@ def test_simulate_calibrate_train_tune_evaluate_loco(tmp_path):
     res = json.loads((out / "results.json").read_text())
     assert res["reference"] == "d_ref" and res["track"] == "velocity"
     assert set(res["methods"]) == set(estimators.split(","))
-    for m, e in res["methods"].items():
+    for e in res["methods"].values():
         assert set(e["estimation_rmse"]["per_log"]) == set(test)
         assert e["estimation_rmse"]["mean"] == pytest.approx(
             np.mean(list(e["estimation_rmse"]["per_log"].values())))

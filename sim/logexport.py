@@ -130,3 +130,52 @@ def save_exported_log(path: str | Path, sim_log: dict, params: QuadParams,
     arrays, tm = export_log(sim_log, params, defects, seed, source)
     fl.save_flight_log(path, arrays)
     return tm
+
+
+# name -> (wind speed m/s, gust std m/s^2, gust cutoff Hz)
+WIND_CONDITIONS: dict[str, tuple[float, float, float]] = {
+    "calm": (0.0, 0.05, 0.5),
+    "breeze": (2.0, 0.15, 0.5),
+    "wind": (4.0, 0.3, 1.0),
+    "gusty": (3.0, 0.6, 2.0),
+}
+
+
+def simulate_condition(params: QuadParams, condition: str, seeds, duration: float = 20.0,
+                       sensing: str = "velocity", drag=(0.4, 0.4, 0.15),
+                       mass_ratio: float = 1.1) -> list[dict]:
+    """Simulated flights of one wind condition (:data:`WIND_CONDITIONS`), one per seed:
+    the lemniscate under DFBC without disturbance feed-forward, the true plant with body drag
+    ``drag`` (1/s) and mass ``mass_ratio`` times the nominal, a steady wind (a drag force
+    ``m D v_w`` from a direction drawn per seed) and gusts (second-order low-passed noise,
+    :class:`~metacal.sim.disturbances.GustForce`). Returns the rollouts' flight-log dicts
+    (uniform, before :func:`export_log`)."""
+    from metacal.mpc.dfbc import DFBC
+    from metacal.sim import trajectories as tr
+    from metacal.sim.disturbances import ConstantForce, GustForce, PlantMismatch, SumForce
+    from metacal.sim.runner import RunConfig, run_closed_loop
+    from metacal.sim.scenarios import initial_states
+    from metacal.sim.sensors import SensorConfig, Sensors
+    from metacal.symbolic.estimators import build_estimator
+
+    if condition not in WIND_CONDITIONS:
+        raise MetacalError(f"unknown condition {condition!r}; choose from "
+                           f"{', '.join(WIND_CONDITIONS)}")
+    speed, gust_std, cutoff = WIND_CONDITIONS[condition]
+    seeds = [int(s) for s in seeds]
+    B = len(seeds)
+    rng = np.random.default_rng([hash(condition) % 2**31, *seeds])
+    m_true = params.mass * mass_ratio
+    ang = rng.uniform(0, 2 * np.pi, B)
+    wind = speed * np.stack([np.cos(ang), np.sin(ang), np.zeros(B)], axis=1)
+    D = np.asarray(drag, dtype=float)
+    force = SumForce(ConstantForce(m_true * D * wind, B),
+                     GustForce.random(rng, B, duration + 1.0, gust_std * m_true, cutoff))
+    mm = PlantMismatch(np.full(B, m_true), np.tile(params.inertia, (B, 1)), np.tile(D, (B, 1)))
+    traj = tr.lemniscate(B)
+    cfg = RunConfig(duration=duration, feedforward=False)
+    log = run_closed_loop(params, traj, DFBC(params, cfg.dt_inner),
+                          build_estimator("none", params, sensing), x0=initial_states(traj),
+                          config=cfg, mismatch=mm, force=force,
+                          sensors=Sensors(SensorConfig(track=sensing)), seeds=np.array(seeds))
+    return [log.flight_log(b) for b in range(B)]

@@ -1,0 +1,102 @@
+"""Leave-one-condition-out on realistic simulated logs, with the real-data commands only.
+
+Flights: the lemniscate in four wind conditions (``metacal.sim.logexport.WIND_CONDITIONS``),
+three flights each, velocity-only sensing, exported with the defects of real logs (time
+jitter, dropouts, 20 ms motion-capture latency, 30 ms motor lag, throttle instead of thrust).
+For each held-out condition: ``metacal calibrate`` and ``metacal train --logs`` and
+``metacal tune --logs`` on the other three conditions, ``metacal evaluate --logs`` on the
+held-out one, against ``d_ref`` (what a user without truth has) and ``d_true``.
+
+    python examples/real_logs_loco.py OUT [--signals v] [--k 3] [--history 3] [--support 10]
+        [--epochs 15] [--labels d_ref] [--constant-feature]
+
+Prints, per held-out condition and over all, each method's RMSE ratio to the tuned ``do``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from metacal.cli import main as metacal
+from metacal.formats.flightlog import save_flight_log
+from metacal.sim.logexport import WIND_CONDITIONS, export_log, simulate_condition
+from metacal.symbolic.params import preset
+
+METHODS = "hold,mean-n,do,l1,meta-ls-fc,meta-adapt-fc"
+
+
+def make_logs(out: Path, flights: int, duration: float) -> dict[str, list[str]]:
+    params = preset("paper")
+    logs = {}
+    for ci, cond in enumerate(WIND_CONDITIONS):
+        seeds = [100 * ci + s for s in range(flights)]
+        for seed, sim in zip(seeds, simulate_condition(params, cond, seeds, duration)):
+            path = out / "logs" / f"{cond}-{seed}.npz"
+            if not path.is_file():
+                arrays, _ = export_log(sim, params, seed=seed, source=f"sim:{cond}")
+                save_flight_log(path, arrays)
+            logs.setdefault(cond, []).append(str(path))
+    return logs
+
+
+def run(cmd: list[str]) -> None:
+    print("$ metacal " + " ".join(cmd), flush=True)
+    if metacal(cmd) != 0:
+        raise SystemExit(f"failed: metacal {' '.join(cmd)}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("out", type=Path)
+    ap.add_argument("--signals", default="v")
+    ap.add_argument("--k", default="3")
+    ap.add_argument("--history", default="3")
+    ap.add_argument("--support", default="10")
+    ap.add_argument("--epochs", default="15")
+    ap.add_argument("--labels", default="d_ref")
+    ap.add_argument("--constant-feature", action="store_true")
+    ap.add_argument("--flights", type=int, default=3)
+    ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--methods", default=METHODS)
+    a = ap.parse_args()
+    logs = make_logs(a.out, a.flights, a.duration)
+    summary = {}
+    for held in logs:
+        fold = a.out / f"holdout-{held}"
+        train = [p for c, ps in logs.items() if c != held for p in ps]
+        cal = fold / "cal.toml"
+        run(["calibrate", "--logs", *train, "--vehicle", "paper", "--out", str(cal)])
+        common = ["--calibration", str(cal), "--sensing", "velocity"]
+        model = fold / "model"
+        extra = ["--constant-feature"] if a.constant_feature else []
+        run(["train", "--logs", *train, "--out", str(model), "--signals", a.signals, "--k", a.k,
+             "--history", a.history, "--support", a.support, "--epochs", a.epochs,
+             "--labels", a.labels, "--no-progress", *extra, *common])
+        run(["tune", "--logs", *train, "--estimators", a.methods, "--model", str(model),
+             "--reference", "d_ref", "--out", str(fold / "tune"), *common])
+        for ref in ("d_ref", "d_true"):
+            run(["evaluate", "--logs", *logs[held], "--model", str(model), "--gains-dir",
+                 str(fold / "tune"), "--estimators", a.methods, "--reference", ref, "--out",
+                 str(fold / f"eval-{ref}"), *common])
+            res = json.loads((fold / f"eval-{ref}" / "results.json").read_text())
+            summary.setdefault(ref, {})[held] = {
+                m: (e["estimation_rmse"]["mean"], e["paired_vs_do"]["mean"])
+                for m, e in res["methods"].items()}
+    for ref, folds in summary.items():
+        print(f"\nagainst {ref}: RMSE m/s^2 (ratio to tuned do) per held-out condition")
+        methods = list(next(iter(folds.values())))
+        print("method".ljust(15) + "".join(c.rjust(18) for c in folds) + "mean ratio".rjust(12))
+        for m in methods:
+            cells = "".join(f"{folds[c][m][0]:8.4f} ({folds[c][m][1]:.3f})".rjust(18)
+                            for c in folds)
+            print(m.ljust(15) + cells + f"{np.mean([folds[c][m][1] for c in folds]):12.3f}")
+    (a.out / "summary.json").write_text(json.dumps({"args": vars(a) | {"out": str(a.out)},
+                                                    "summary": summary}, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -164,7 +164,7 @@ def simulate_condition(params: QuadParams, condition: str, seeds, duration: floa
     speed, gust_std, cutoff = WIND_CONDITIONS[condition]
     seeds = [int(s) for s in seeds]
     B = len(seeds)
-    rng = np.random.default_rng([hash(condition) % 2**31, *seeds])
+    rng = np.random.default_rng([list(WIND_CONDITIONS).index(condition), *seeds])
     m_true = params.mass * mass_ratio
     ang = rng.uniform(0, 2 * np.pi, B)
     wind = speed * np.stack([np.cos(ang), np.sin(ang), np.zeros(B)], axis=1)

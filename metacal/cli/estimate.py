@@ -120,6 +120,21 @@ def add_log_arguments(p) -> None:
                    help="skip the unit and quaternion-order plausibility checks")
 
 
+def scored_logs(args):
+    """``tune``/``evaluate --logs``: (logs, vehicle with the logs' mass, sensing track,
+    reference name, [reference (T, 3)] per log) from the shared flags."""
+    logs = load_logs(args.logs, args.calibration, args.rate, not args.no_checks)
+    params = load_vehicle(args.vehicle).replace(mass=logs[0].mass)
+    track = args.sensing or ("imu" if all(log.has_accel for log in logs) else "velocity")
+    if track == "imu" and not all(log.has_accel for log in logs):
+        raise MetacalError("--sensing imu needs an accelerometer in every log")
+    refs = [scoring_reference(log, args.reference) for log in logs]
+    names = {name for name, _ in refs}
+    if len(names) > 1:
+        raise MetacalError("some logs have d_true and some not: pass --reference d_ref")
+    return logs, params, track, names.pop(), [r for _, r in refs]
+
+
 def log_datasets(args) -> tuple[Path, Path]:
     """``train --logs``: the training and validation datasets (split by flight) written to
     ``OUT.data/{train,val}.npz``; returns their paths."""

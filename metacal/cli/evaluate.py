@@ -64,10 +64,9 @@ def paired_ratio(r: np.ndarray, r_do: np.ndarray) -> dict:
 
 def _evaluate_logs(args) -> int:
     from metacal.bench.tuning import GRIDS
-    from metacal.cli.common import load_gains, load_vehicle
-    from metacal.cli.estimate import basis_size, gains_at_rate, load_logs, run_estimator_on_log
+    from metacal.cli.common import load_gains
+    from metacal.cli.estimate import basis_size, gains_at_rate, run_estimator_on_log, scored_logs
     from metacal.cli.tune import method_names, scored
-    from metacal.formats.flightlog import scoring_reference
     from metacal.io import save_json, save_text
     from metacal.symbolic.estimators import build_estimator
 
@@ -76,15 +75,7 @@ def _evaluate_logs(args) -> int:
     methods = method_names(args.estimators, GRIDS)
     if "do" not in methods:
         methods.append("do")           # the paired comparison needs it
-    logs = load_logs(args.logs, args.calibration, args.rate, not args.no_checks)
-    params = load_vehicle(args.vehicle).replace(mass=logs[0].mass)
-    track = args.sensing or ("imu" if all(log.has_accel for log in logs) else "velocity")
-    if track == "imu" and not all(log.has_accel for log in logs):
-        raise MetacalError("--sensing imu needs an accelerometer in every log")
-    refs = [scoring_reference(log, args.reference) for log in logs]
-    names = {name for name, _ in refs}
-    if len(names) > 1:
-        raise MetacalError("some logs have d_true and some not: pass --reference d_ref")
+    logs, params, track, ref_name, ref_arrays = scored_logs(args)
     keys = [str(p) for p in args.logs]
     per = {}
     gains_used = {}
@@ -98,13 +89,13 @@ def _evaluate_logs(args) -> int:
                          else "defaults") + (f" ({note})" if note else "")
         est = build_estimator(m, params, track, gains, args.model)
         r = []
-        for i, (log, (_, ref)) in enumerate(zip(logs, refs)):
+        for i, (log, ref) in enumerate(zip(logs, ref_arrays)):
             d_hat = run_estimator_on_log(est, log, params)
             r.append(scored(d_hat, ref))
             if i == 0:
                 first[m] = d_hat
         per[m] = np.array(r)
-    results = {"reference": names.pop(), "track": track, "methods": {}}
+    results = {"reference": ref_name, "track": track, "methods": {}}
     for m in methods:
         results["methods"][m] = {
             "estimation_rmse": {"mean": float(np.mean(per[m])),
@@ -129,7 +120,7 @@ def _evaluate_logs(args) -> int:
         from metacal.sim.plots import plot_estimates
 
         show = {m: first[m] for m in order[:4]}
-        plot_estimates(logs[0].t, show, refs[0][1], args.out / "estimates.png",
+        plot_estimates(logs[0].t, show, ref_arrays[0], args.out / "estimates.png",
                        f"{keys[0]}: estimates vs {ref}")
     except (ImportError, TypeError, ValueError):    # figures are optional
         pass

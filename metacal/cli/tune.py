@@ -88,25 +88,14 @@ def tune_on_logs(method: str, logs, refs, params, track: str, model, grid: str =
 
 def run(args) -> int:
     from metacal.bench.tuning import GRIDS
-    from metacal.cli.common import load_vehicle
-    from metacal.cli.estimate import load_logs
-    from metacal.formats.flightlog import scoring_reference
+    from metacal.cli.estimate import scored_logs
     from metacal.io import atomic_path, save_json
 
     if args.out.exists() and not args.out.is_dir():
         raise MetacalError(f"--out must be a directory: {args.out}")
     methods = method_names(args.estimators, GRIDS)
-    logs = load_logs(args.logs, args.calibration, args.rate, not args.no_checks)
-    params = load_vehicle(args.vehicle).replace(mass=logs[0].mass)
-    track = args.sensing or ("imu" if all(log.has_accel for log in logs) else "velocity")
-    if track == "imu" and not all(log.has_accel for log in logs):
-        raise MetacalError("--sensing imu needs an accelerometer in every log")
-    refs = [scoring_reference(log, args.reference) for log in logs]
-    names = {name for name, _ in refs}
-    if len(names) > 1:
-        raise MetacalError("some logs have d_true and some not: pass --reference d_ref")
-    ref_arrays = [r for _, r in refs]
-    out = {"reference": names.pop(), "track": track, "dt": logs[0].dt,
+    logs, params, track, ref_name, ref_arrays = scored_logs(args)
+    out = {"reference": ref_name, "track": track, "dt": logs[0].dt,
            "logs": [str(p) for p in args.logs], "grid": args.grid,
            "score": "mean over logs of the estimation RMSE (m/s^2) against the reference",
            "methods": {}}

@@ -204,3 +204,23 @@ mass = 0.5
     (tmp_path / "badmap.toml").write_text("[columns]\nt = 'time_ms'\n")
     assert main(["import", "csv", str(tmp_path / "f.csv"), "--columns",
                  str(tmp_path / "badmap.toml"), "--out", str(tmp_path / "y.npz")]) == 2
+
+
+def test_ulog_old_topic_set_falls_back_to_sensor_combined(tmp_path):
+    """Without vehicle_angular_velocity (old PX4 topic sets) the body rate comes from
+    sensor_combined's gyro, with the same FRD -> FLU conversion."""
+    from pyulog import ULog
+
+    ulog = ULog(str(_constructed_ulog(tmp_path)))
+    ulog._data_list = [d for d in ulog.data_list if d.name != "vehicle_angular_velocity"]
+    for d in ulog.data_list:
+        if d.name == "sensor_combined":
+            for i, w in enumerate((-0.1, 0.05, 0.2)):
+                d.data[f"gyro_rad[{i}]"][:] = w
+    old = tmp_path / "old.ulg"
+    ulog.write_ulog(str(old))
+    out = tmp_path / "old.npz"
+    assert main(["import", "ulog", str(old), "--vehicle", "paper", "--out", str(out)]) == 0
+    log = fl.load_flight_log(out)
+    np.testing.assert_allclose(log["omega"][log.valid],
+                               np.tile([-0.1, -0.05, -0.2], (log.valid.sum(), 1)), atol=1e-6)

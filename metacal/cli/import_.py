@@ -62,8 +62,14 @@ def run(args) -> int:
             arrays["thrust"] = cal.thrust_map.thrust(arrays["throttle"], arrays.get("voltage"))
     if args.vehicle and not (params.name in ("paper", "crazyflie") and args.vehicle == params.name):
         arrays["vehicle_file"] = str(args.vehicle)
-    fl.save_flight_log(args.out, arrays)
-    log = fl.load_flight_log(args.out, check=False)
+    # written under a temporary name and read back first: a log the reader refuses never
+    # replaces anything at --out
+    from metacal.io import atomic_path
+
+    with atomic_path(args.out, ".npz") as tmp:
+        fl.save_flight_log(tmp, arrays)
+        log = fl.load_flight_log(tmp, check=False)
+        log.path = str(args.out)
     s = fl.summary(log)
     print(f"{args.file} -> {args.out}: {s['duration_s']:.2f} s at {s['rate_hz']:.1f} Hz, "
           f"{s['invalid_samples']} invalid samples, thrust signal {s['thrust_signal']}, "

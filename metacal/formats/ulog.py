@@ -189,6 +189,9 @@ def read_ulog(path: str | Path, mass: float, rate: float = 50.0, n_rotors: int =
     valid = np.ones(grid.shape[0], dtype=bool)
     for k in ("p", "v", "q", "omega", "throttle"):
         valid &= covered[k] & np.isfinite(out[k].reshape(grid.shape[0], -1)).all(axis=1)
+    if not valid.any():
+        raise MetacalError(f"{path}: no sample with valid position, attitude, rate and command "
+                           "(PX4 flags the position invalid without a fix: --keep-flagged)")
     out["valid"] = valid
     out["throttle"] = np.where(np.isfinite(out["throttle"]), out["throttle"], 0.0)
     if thrust_map is not None:

@@ -45,6 +45,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("metacal.cli.evaluate", "offline query MSE vs trivial predictors"),
     "verify": ("metacal.cli.verify", "certify estimator gains (Lyapunov/LMI)"),
     "export": ("metacal.cli.export", "nominal model for acados / do-mpc"),
+    "log": ("metacal.cli.log", "flight-log summary: duration, rates, gaps, plausibility"),
+    "import": ("metacal.cli.import_", "convert a ULog or CSV flight record to a flight log"),
+    "calibrate": ("metacal.cli.calibrate", "fit the thrust map and command delay from logs"),
+    "tune": ("metacal.cli.tune", "tune estimator gains on flight logs (certified only)"),
 }
 
 # optional dependency (top-level module) -> the extra of pyproject.toml that installs it

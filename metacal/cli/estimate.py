@@ -1,10 +1,16 @@
-"""``metacal estimate``: run an estimator causally over a flight log (DESIGN.md section 5).
+"""``metacal estimate``: run an estimator causally over a flight log (``docs/formats.md``).
 
-Writes ``DIR/estimates.npz`` (``t``, ``d_hat`` (T,3) m/s^2 world, ``valid`` (T,)) and
-``DIR/metrics.json`` (``estimation_rmse`` against ``d_true`` when the log has it) and prints
-the RMSE. The sensing track is ``imu`` when the log has a finite ``accel`` array, otherwise
-``velocity`` (or as given by ``--sensing``). The input applied over ``[t_{k-1}, t_k)`` is
-``rotor_thrust[k-1]`` (or ``thrust[k-1] / 4`` per rotor); before the first sample, hover thrust.
+The log is read by :func:`metacal.formats.flightlog.load_flight_log` (resampled to a uniform
+grid, gaps marked invalid, plausibility checked unless ``--no-checks``).
+Writes ``DIR/estimates.npz`` (``t``, ``d_hat`` (T,3) m/s^2 world, ``valid`` (T,) the log's
+valid mask) and
+``DIR/metrics.json`` (``estimation_rmse`` against ``d_true`` when the log has it, else against
+``d_ref``, :func:`metacal.formats.flightlog.scoring_reference`; ``reference`` names it) and
+prints the RMSE. Gains made for another sample time are re-derived at the log's and
+re-certified (:func:`gains_at_rate`). The sensing track is ``imu`` when the log has a finite
+``accel`` array, otherwise ``velocity`` (or as given by ``--sensing``). The input applied over
+``[t_{k-1}, t_k)`` is ``rotor_thrust[k-1]`` (or ``thrust[k-1] / 4`` per rotor); before the
+first sample, hover thrust.
 """
 
 from __future__ import annotations
@@ -15,12 +21,12 @@ import numpy as np
 
 from metacal import MetacalError
 from metacal.cli.common import load_gains, load_vehicle
+from metacal.formats.flightlog import REFERENCES, FlightLog, load_flight_log, scoring_reference
+from metacal.formats.thrustmap import apply_calibration, load_calibration
 from metacal.io import save_json, save_npz
 from metacal.sim import metrics
 from metacal.symbolic.estimators import build_estimator
 from metacal.symbolic.measurement import Measurement
-
-REQUIRED = {"t": 1, "p": 2, "v": 2, "q": 2, "omega": 2}
 
 
 def add_arguments(p) -> None:
@@ -30,87 +36,144 @@ def add_arguments(p) -> None:
     p.add_argument("--gains", type=Path, default=None, help="estimator gains TOML")
     p.add_argument("--vehicle", default="paper", help="preset or vehicle TOML (mass from log)")
     p.add_argument("--sensing", choices=("imu", "velocity"), default=None)
+    p.add_argument("--reference", choices=REFERENCES, default="auto",
+                   help="score against d_true (simulation) or d_ref (zero-phase low-pass of "
+                        "the measured disturbance); auto: d_true when the log has it")
+    add_log_arguments(p)
     p.add_argument("--out", type=Path, default=Path("results/estimate"))
 
 
-def load_flight_log(path: Path) -> dict:
-    if not path.is_file():
-        raise MetacalError(f"flight log not found: {path}")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            log = {k: np.asarray(data[k], dtype=float) for k in data.files}
-    except (ValueError, OSError) as exc:
-        raise MetacalError(f"{path}: not a readable .npz flight log ({exc})") from None
-    missing = [k for k in (*REQUIRED, "mass") if k not in log]
-    if "thrust" not in log and "rotor_thrust" not in log:
-        missing.append("thrust or rotor_thrust")
-    if missing:
-        raise MetacalError(f"{path}: missing key(s): {', '.join(missing)}")
-    T = log["t"].shape[0] if log["t"].ndim == 1 else -1
-    if T < 2:
-        raise MetacalError(f"{path}: 't' must be a 1-D array of at least 2 samples")
-    shapes = {"p": (T, 3), "v": (T, 3), "q": (T, 4), "omega": (T, 3), "accel": (T, 3),
-              "d_true": (T, 3), "thrust": (T,), "rotor_thrust": (T, 4)}
-    for key, shape in shapes.items():
-        if key in log and log[key].shape != shape:
-            raise MetacalError(f"{path}: '{key}' has shape {log[key].shape}, expected {shape}")
-    dt = np.diff(log["t"])
-    if not np.all(np.isfinite(log["t"])) or np.any(dt <= 0) or np.ptp(dt) > 1e-6 * dt.mean():
-        raise MetacalError(f"{path}: 't' must be finite, increasing and uniformly sampled (s)")
-    mass = float(np.ravel(log["mass"])[0])
-    if not mass > 0:
-        raise MetacalError(f"{path}: 'mass' must be positive (kg), got {mass}")
-    qn = np.linalg.norm(log["q"], axis=1)
-    if np.nanmax(np.abs(qn - 1)) > 1e-3:
-        raise MetacalError(f"{path}: 'q' must be unit quaternions [w, x, y, z]")
-    if "accel" in log and np.nanmax(np.abs(log["accel"])) > 200:
-        raise MetacalError(f"{path}: 'accel' beyond 200 m/s^2: expected m/s^2 specific force")
-    return log
-
-
-def run_estimator_on_log(est, log: dict, params) -> np.ndarray:
-    T = log["t"].shape[0]
-    rotor = log["rotor_thrust"] if "rotor_thrust" in log else np.repeat(
-        log["thrust"][:, None] / 4, 4, axis=1)
-    hover = np.full((1, 4), params.hover_thrust)
+def run_estimator_on_log(est, log: FlightLog, params, rotor: np.ndarray | None = None,
+                         gains: list | None = None) -> np.ndarray:
+    """Run ``est`` causally over ``log``: (T, 3) d_hat, m/s^2 world. Invalid samples are NaN
+    in the log's measured signals, so the estimator holds its state there. ``rotor`` (T, 4) N
+    overrides the log's rotor thrusts (e.g. calibrated from throttle). With ``gains`` (a list
+    of B gain sets sharing dt and n_c) the log runs once per set as one batch and the result
+    is (B, T, 3)."""
+    T = log.samples
+    rotor = log.rotor_thrust() if rotor is None else rotor
+    B = 1 if gains is None else len(gains)
+    hover = np.full((B, 4), params.hover_thrust)
     accel = log.get("accel") if est.track == "imu" else None
-    est.reset(1)
-    out = np.zeros((T, 3))
+    est.reset(B, gains)
+    out = np.zeros((B, T, 3))
+
+    def rows(x, k):
+        return np.repeat(x[k:k + 1], B, axis=0)
+
     for k in range(T):
-        m = Measurement(float(log["t"][k]), log["p"][k:k + 1], log["v"][k:k + 1],
-                        log["q"][k:k + 1], log["omega"][k:k + 1],
-                        accel[k:k + 1] if accel is not None else None)
-        out[k] = est.step(m, rotor[k - 1:k] if k else hover)[0]
-    return out
+        m = Measurement(float(log["t"][k]), rows(log["p"], k), rows(log["v"], k),
+                        rows(log["q"], k), rows(log["omega"], k),
+                        rows(accel, k) if accel is not None else None)
+        out[:, k] = est.step(m, rows(rotor, k - 1) if k else hover)
+    return out[0] if gains is None else out
+
+
+def basis_size(method: str, model_dir) -> int | None:
+    """The representation's k for the meta-* methods (their certificates need it)."""
+    from metacal.symbolic import observers as obs
+
+    if method not in obs.NEEDS_MODEL:
+        return None
+    from metacal.symbolic import representation as rp
+
+    return rp.load_representation(model_dir or rp.default_model_dir()).k
+
+
+def gains_at_rate(gains, dt: float, method: str, k: int | None, where: str = ""):
+    """``gains`` (or the defaults) at the log's sample time ``dt``. Gains made for another
+    rate are re-derived at ``dt`` (the continuous-time gains kept) and the sample-time
+    certificate (:func:`metacal.bench.tuning.certified`) is re-run: an uncertified result is
+    a one-line error. Returns (gains, note or "")."""
+    from metacal.bench.tuning import certified
+    from metacal.symbolic.gains import DEFAULT_GAINS
+
+    base = gains or DEFAULT_GAINS
+    if abs(base.dt - dt) <= 1e-9 * max(dt, 1.0):
+        return base, ""
+    new = base.replace(dt=dt)
+    if not certified(method, new, k):
+        raise MetacalError(f"{where}gains made for dt = {base.dt:g} s are not certified at the "
+                           f"log's dt = {dt:g} s for {method}: re-tune with `metacal tune`")
+    return new, (f"gains re-derived from dt = {base.dt:g} s to {dt:g} s; sample-time "
+                 "certificate re-run: certified")
+
+
+def load_logs(paths, calibration=None, rate: float | None = None, check: bool = True
+              ) -> list[FlightLog]:
+    """Flight logs read onto one grid, throttle-only ones given thrust by ``calibration``
+    (path or None); all must share one sample time."""
+    cal = load_calibration(calibration)
+    logs = [apply_calibration(load_flight_log(p, rate=rate, check=check), cal) for p in paths]
+    dts = sorted({round(log.dt, 9) for log in logs})
+    if len(dts) > 1:
+        raise MetacalError(f"logs have different sample times {dts} s: pass --rate")
+    return logs
+
+
+def add_log_arguments(p) -> None:
+    """The flags every command that reads flight logs shares."""
+    p.add_argument("--calibration", type=Path, default=None,
+                   help="thrust-map file (metacal calibrate) for logs with throttle only")
+    p.add_argument("--rate", type=float, default=None, help="resampling rate of the logs, Hz")
+    p.add_argument("--no-checks", action="store_true",
+                   help="skip the unit and quaternion-order plausibility checks")
+
+
+def scored_logs(args):
+    """``tune``/``evaluate --logs``: (logs, vehicle with the logs' mass, sensing track,
+    reference name, [reference (T, 3)] per log) from the shared flags."""
+    logs = load_logs(args.logs, args.calibration, args.rate, not args.no_checks)
+    params = load_vehicle(args.vehicle).replace(mass=logs[0].mass)
+    track = args.sensing or ("imu" if all(log.has_accel for log in logs) else "velocity")
+    if track == "imu" and not all(log.has_accel for log in logs):
+        raise MetacalError("--sensing imu needs an accelerometer in every log")
+    refs = [scoring_reference(log, args.reference) for log in logs]
+    names = {name for name, _ in refs}
+    if len(names) > 1:
+        raise MetacalError("some logs have d_true and some not: pass --reference d_ref")
+    return logs, params, track, names.pop(), [r for _, r in refs]
+
+
+def log_datasets(args) -> tuple[Path, Path]:
+    """``train --logs``: the training and validation datasets (split by flight) written to
+    ``OUT.data/{train,val}.npz``; returns their paths."""
+    from metacal.training.logs import split_by_flight, write_log_datasets
+
+    train_p, val_p = split_by_flight(args.logs, args.val_logs)
+    logs = load_logs([*train_p, *val_p], args.calibration, args.rate, not args.no_checks)
+    track = args.sensing or ("imu" if all(log.has_accel for log in logs) else "velocity")
+    return write_log_datasets(logs[:len(train_p)], logs[len(train_p):],
+                              Path(str(args.out) + ".data"), track, args.labels, args.chunk)
 
 
 def run(args) -> int:
-    log = load_flight_log(args.log)
+    log = load_logs([args.log], args.calibration, args.rate, not args.no_checks)[0]
     params = load_vehicle(args.vehicle)
-    params = params.replace(mass=float(np.ravel(log["mass"])[0]))
-    has_accel = "accel" in log and np.isfinite(log["accel"]).mean() > 0.5
+    params = params.replace(mass=log.mass)
+    has_accel = log.has_accel
     track = args.sensing or ("imu" if has_accel else "velocity")
     if track == "imu" and not has_accel:
         raise MetacalError(f"{args.log}: --sensing imu needs an 'accel' array")
-    gains = load_gains(args.gains)
-    dt = float(np.mean(np.diff(log["t"])))
-    from metacal.symbolic.gains import DEFAULT_GAINS
-
-    gains = (gains or DEFAULT_GAINS)
-    if abs(gains.dt - dt) > 1e-9:
-        gains = gains.replace(dt=dt)
+    gains, note = gains_at_rate(load_gains(args.gains), log.dt, args.estimator,
+                                basis_size(args.estimator, args.model))
+    if note:
+        print(note)
     est = build_estimator(args.estimator, params, track, gains, args.model)
     d_hat = run_estimator_on_log(est, log, params)
     result = {"estimator": args.estimator, "track": track, "samples": int(len(d_hat)),
-              "missing_samples": int(est.missing[0]), "log": str(args.log)}
+              "missing_samples": int(est.missing[0]), "invalid_log_samples":
+              int((~log.valid).sum()), "log": str(args.log)}
     msg = f"{args.estimator} on {args.log} ({track} track, {est.missing[0]} missing samples)"
-    if "d_true" in log:
-        e = d_hat - log["d_true"]
-        ok = np.all(np.isfinite(e), axis=1)
+    ref_name, ref = scoring_reference(log, args.reference)
+    e = d_hat - ref
+    ok = np.all(np.isfinite(e), axis=1)
+    if ok.any():
+        result["reference"] = ref_name
         result["estimation_rmse"] = float(metrics.rmse(e[ok]))
         result["estimation_rmse_paper"] = float(metrics.paper_metric(e[ok], 12))
-        msg += f": estimation RMSE {result['estimation_rmse']:.4f} m/s^2"
-    save_npz(args.out / "estimates.npz", t=log["t"], d_hat=d_hat)
+        msg += f": estimation RMSE {result['estimation_rmse']:.4f} m/s^2 against {ref_name}"
+    save_npz(args.out / "estimates.npz", t=log.t, d_hat=d_hat, valid=log.valid)
     save_json(args.out / "metrics.json", result)
     print(msg + f" -> {args.out}")
     return 0

@@ -93,7 +93,8 @@ def test_two_generated_libraries_link_into_one_program(tmp_path):
 
 
 def test_checked_step_treats_non_finite_sample_as_missing(tmp_path):
-    """One NaN with valid = 1: the raw step ruins the state, the checked step holds it."""
+    """One NaN with valid = 1: the checked step holds the state exactly (the step Function's own
+    input guard also keeps it finite, counting the sample as invalid)."""
     est = build_estimator("meta-adapt-fc", P, "imu")
     generate(est, P, tmp_path)
     lib = tmp_path / "lib.so"
@@ -108,13 +109,19 @@ def test_checked_step_treats_non_finite_sample_as_missing(tmp_path):
         state = np.asarray(checked(state, y, u, pv, 1)[0]).ravel()
     bad = y.copy()
     bad[4] = np.nan
+    gap = est.spec.state_slices["gap"]
+    keep = np.ones(state.size, bool)
+    keep[gap] = False
+
+    def assert_held(nxt):
+        """Every block held; only the gap flag is raised (a missing sample)."""
+        np.testing.assert_array_equal(nxt[keep], state[keep])
+        assert np.all(nxt[gap] == 1.0)
     for fn, held in ((raw, False), (checked, True)):
         nxt, d = (np.asarray(v).ravel() for v in fn(state, bad, u, pv, 1))
-        assert np.all(np.isfinite(nxt)) == held
+        assert np.all(np.isfinite(nxt)) and np.all(np.isfinite(d))
         if held:
-            np.testing.assert_array_equal(nxt, state)
+            assert_held(nxt)
     for bad_u in (np.full(4, np.inf), np.full(4, 1e6)):
-        np.testing.assert_array_equal(np.asarray(checked(state, y, bad_u, pv, 1)[0]).ravel(),
-                                      state)
-    np.testing.assert_array_equal(np.asarray(checked(state, y, u, pv, np.nan)[0]).ravel(),
-                                  state)
+        assert_held(np.asarray(checked(state, y, bad_u, pv, 1)[0]).ravel())
+    assert_held(np.asarray(checked(state, y, u, pv, np.nan)[0]).ravel())

@@ -172,5 +172,5 @@ def test_verify_certifies_the_controller_gains_and_refuses_nan(capsys):
     from metacal.cli import main as cli_main
 
     assert cli_main(["verify", "--kp", "nan", "nan", "nan", "--no-adaptive"]) == 2
-    assert "DFBC gain kp must be finite" in capsys.readouterr().err
+    assert "--kp must be 3 finite positive gains" in capsys.readouterr().err
 

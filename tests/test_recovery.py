@@ -29,12 +29,13 @@ def test_recovery_time_known_answer():
 
 
 def test_recovery_metrics_of_a_spike():
-    """A 1e6 N thrust sample perturbs the DO; it is back within 2x the clean error before the
-    end, and the NaN burst does not leave the estimate non-finite."""
+    """A 1e6 N thrust sample is rejected by the estimator's input guard (no excursion, recovery
+    at once; without the guard its peak error is > 10x the clean RMSE), and no event leaves
+    the estimate non-finite."""
     params = preset("paper")
     log = be.recovery_log(params)
     r = be.recovery_metrics(Estimator("do", params, DEFAULT_GAINS, "imu"), params, log)
-    assert r["spike"]["peak_error"] > 10 * r["clean_rmse"]
-    assert 0 < r["spike"]["recovery_s"] < be.RECOVERY_DURATION - be.EVENT_TIME
+    assert r["spike"]["peak_error"] < 3 * r["clean_rmse"]
+    assert r["spike"]["recovery_s"] == 0.0
     for ev in be.EVENTS:
         assert np.isfinite(r[ev]["peak_error"])

@@ -143,11 +143,14 @@ def recovery_metrics(est, params, log: dict) -> dict:
     """Per event of the module docstring: recovery time (s) and peak error after the event
     (m/s^2) of estimator ``est`` on ``log`` (a flight log with ``d_true``)."""
     from metacal.cli.estimate import run_estimator_on_log
+    from metacal.formats.flightlog import FlightLog
 
     dt = float(log["t"][1] - log["t"][0])
 
     def error(lg):
-        d = run_estimator_on_log(est, lg, params)
+        arrays = {k: v for k, v in lg.items() if k != "mass"}
+        fl = FlightLog(arrays, np.ones(arrays["t"].shape[0], bool), dt, float(lg["mass"]))
+        d = run_estimator_on_log(est, fl, params)
         return np.linalg.norm(d - log["d_true"], axis=1)
 
     clean = error(log)

@@ -165,14 +165,8 @@ def compare_controllers(params, models, out: Path, seeds: int, duration: float,
 def run(args) -> int:
     from metacal.bench import report
     from metacal.io import check_output_dir
-    from metacal.symbolic import representation as rp
 
     check_output_dir(args.out)
-    # an explicitly named model must load (one-line error), not silently fall back
-    if args.model is not None:
-        rp.load_representation(args.model)
-    if args.drag_model is not None:
-        rp.load_drag_model(args.drag_model)
 
     res = run_demo(args.out, args.quick, args.model, args.drag_model)
     print()

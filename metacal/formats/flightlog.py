@@ -68,7 +68,7 @@ from metacal import MetacalError
 from metacal.io import save_npz
 from metacal.symbolic import dmeas
 from metacal.symbolic import rotations as rot
-from metacal.symbolic.params import GRAVITY
+from metacal.symbolic.params import GRAVITY, QuadParams
 
 FLIGHTLOG_FORMAT = "metacal-flightlog"
 FLIGHTLOG_VERSION = 2
@@ -530,13 +530,24 @@ def _up_z(log: FlightLog, q: np.ndarray) -> float:
 
 
 # ----------------------------------------------------------------------------- labels
+def log_params(log: FlightLog) -> QuadParams:
+    """The nominal vehicle of ``log``: its embedded parameters, else the default vehicle with
+    the log's mass (no nominal drag)."""
+    if log.vehicle is not None:
+        return QuadParams.from_dict(log.vehicle)
+    return QuadParams(mass=log.mass)
+
+
 def disturbance_measurement(log: FlightLog, track: str | None = None,
-                            thrust: np.ndarray | None = None) -> np.ndarray:
+                            thrust: np.ndarray | None = None,
+                            params: QuadParams | None = None) -> np.ndarray:
     """(T, 3) measured disturbance acceleration ``d_meas`` (m/s^2 world) by
     :mod:`metacal.symbolic.dmeas`: from the accelerometer on the ``imu`` track, from the
     velocity difference on the ``velocity`` track (default: ``imu`` when the log has accel).
-    ``thrust`` (T,) N overrides the log's collective thrust (e.g. calibrated from throttle).
-    Row 0 (velocity track) and invalid rows are NaN."""
+    ``thrust`` (T,) N overrides the log's collective thrust (e.g. calibrated from throttle);
+    ``params`` the nominal vehicle (default :func:`log_params`), whose nominal drag is part of
+    the model, not of ``d``. Row 0 (velocity track) and invalid rows are NaN."""
+    params = log_params(log) if params is None else params.replace(mass=log.mass)
     track = track or ("imu" if log.has_accel else "velocity")
     T = log.samples
     thr = log.collective_thrust() if thrust is None else np.asarray(thrust, dtype=float)
@@ -544,10 +555,10 @@ def disturbance_measurement(log: FlightLog, track: str | None = None,
     if track == "imu":
         # the thrust applied over [t_{k-1}, t_k) acts at t_k
         thr_prev = np.concatenate([[np.nan], thr[:-1]])
-        out = dmeas.from_imu(log["q"], log["accel"], thr_prev, log.mass)
+        out = dmeas.from_imu(log["q"], log["accel"], thr_prev, params, log["v"])
     else:
         out[1:] = dmeas.from_velocity(log["v"][:-1], log["v"][1:], log["q"][:-1], thr[:-1],
-                                      log.mass, log.dt)
+                                      params, log.dt)
     out[~log.valid] = np.nan
     return out
 

@@ -2,7 +2,7 @@
 
 A literate walk through the toolkit's foundation:
 
-1. the vehicle (``QuadParams`` preset ``paper``, REFERENCE.md section 1);
+1. the vehicle (``QuadParams`` preset ``paper``, docs/paper.md section 1);
 2. the scenario: the lemniscate reference, the true plant (mass 1.13 kg instead of 0.83 kg,
    drag D = diag(0.6, 0.6, 0.1) 1/s, constant force [1, 1, 0] N), the initial state on the
    reference at speed;

@@ -21,7 +21,7 @@ Inner loops (attitude and rate, at ``dt_inner``; may be faster than the outer lo
     u         = clip(A^-1 [T, tau], thrust_min, thrust_max)   rotor thrusts, N
 
 The controller state is ``[int(e_w) (3), derivative-filter state (3)]``. ``saturated`` is 1 when
-any rotor command was clipped. Gains default to REFERENCE.md section 2 (the paper's).
+any rotor command was clipped. Gains default to docs/paper.md section 2 (the paper's).
 Every piece is a ``casadi.Function`` (``dfbc_outer``, ``dfbc_inner``) so the C generator can
 compile it; :class:`DFBC` is the batched Python wrapper the simulator calls.
 
@@ -50,7 +50,7 @@ from metacal.symbolic.params import GRAVITY, QuadParams, vec3
 
 @dataclass(frozen=True)
 class DFBCGains:
-    """Gains of REFERENCE.md section 2 (units: 1/s^2, 1/s, 1/s, 1/s, 1/s^2, 1)."""
+    """Gains of docs/paper.md section 2 (units: 1/s^2, 1/s, 1/s, 1/s, 1/s^2, 1)."""
 
     kp: tuple = (2.0, 2.0, 1.4)
     kv: tuple = (8.0, 8.0, 5.6)

@@ -1,10 +1,10 @@
-"""Domain-randomized training data: batched DFBC closed-loop rollouts (DESIGN.md sections 2, 5).
+"""Domain-randomized training data: batched DFBC closed-loop rollouts (docs/formats.md).
 
 One call of :func:`generate` runs all rollouts of a preset as a single batch on
 :func:`metacal.sim.runner.run_closed_loop` (compiled CasADi plant and controller):
 
 - reference: random septic-spline trajectories through 2-4 waypoints in the box
-  ``x, y in [-3, 3] m, z in [-2, 2] m``, 4-10 s, from and to rest (REFERENCE.md section 5);
+  ``x, y in [-3, 3] m, z in [-2, 2] m``, 4-10 s, from and to rest (docs/paper.md section 5);
   rollouts of different lengths share the batch: the batch runs to the longest, and
   ``length[b]`` is the number of valid samples of rollout ``b`` (its trajectory's end);
 - initial state: on the reference, perturbed uniformly by up to ``pos_perturb`` m,
@@ -14,7 +14,7 @@ One call of :func:`generate` runs all rollouts of a preset as a single batch on
   probability ``p_drag`` a drag ``-R D R^T v`` with ``D_ii`` uniform in ``[0, drag_max_i]`` 1/s;
 - external force per rollout (N, world), the sum of
   a random Fourier series (constant plus sines at ``fourier_freqs`` Hz, amplitudes uniform in
-  ``+-fourier_bounds``, REFERENCE.md section 5), with probability ``p_payload`` a swinging
+  ``+-fourier_bounds``, docs/paper.md section 5), with probability ``p_payload`` a swinging
   payload (:class:`~metacal.sim.disturbances.PendulumForce`) and with probability ``p_gust``
   broadband gusts (:class:`~metacal.sim.disturbances.GustForce`);
 - sensors: the benchmark sensor models (``imu`` track by default), noise seeded per rollout.

@@ -65,7 +65,7 @@ class PlantMismatch:
 
     @staticmethod
     def paper(params: QuadParams, batch: int = 1) -> PlantMismatch:
-        """REFERENCE.md section 3: true mass 1.13 kg for the 0.83 kg paper vehicle (scaled by
+        """docs/paper.md section 3: true mass 1.13 kg for the 0.83 kg paper vehicle (scaled by
         the same ratio for other vehicles), drag D = diag(0.6, 0.6, 0.1) 1/s."""
         return PlantMismatch(np.full(batch, params.mass * 1.13 / 0.83),
                              np.tile(params.inertia, (batch, 1)),
@@ -124,7 +124,7 @@ class FourierForce(ForceSignal):
     @staticmethod
     def random(rng: np.random.Generator, batch: int, bounds, freqs) -> FourierForce:
         """Amplitudes uniform in +-bounds; bounds = [B_const, B_1, ..., B_J] (N) for
-        frequencies ``freqs`` (Hz) (REFERENCE.md section 5)."""
+        frequencies ``freqs`` (Hz) (docs/paper.md section 5)."""
         bounds = np.asarray(bounds, dtype=float)
         J = len(freqs)
         const = rng.uniform(-bounds[0], bounds[0], size=(batch, 3))
@@ -327,7 +327,7 @@ def synthetic_push_profile(rng: np.random.Generator, duration: float = 42.0, dt:
                            n_pushes: int = 7, amplitude=(1.5, 2.8), push_duration=(0.3, 2.8),
                            vertical_offset=(0.8, 1.7), max_rate: float = 14.0) -> np.ndarray:
     """A push-rod-like force profile (T, 3) N, world ENU, one sample per ``dt`` s, in the
-    manner of the paper's recording (REFERENCE.md section 3; used by ``metacal bench push``).
+    manner of the paper's recording (docs/paper.md section 3; used by ``metacal bench push``).
 
     - ``n_pushes`` pushes, one at a random time in each of ``n_pushes`` equal slots of
       ``[2 s, duration - 3 s]``; amplitude uniform in ``amplitude`` (N); width at half

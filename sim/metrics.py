@@ -1,9 +1,9 @@
-"""Error metrics (DESIGN.md section 7).
+"""Error metrics (docs/protocol.md).
 
 - :func:`rmse`: per-axis RMSE ``sqrt(mean over axes and time of e^2)`` -- the primary metric.
 - :func:`rmse_axes`: the RMSE of each axis separately, (3,).
 - :func:`paper_metric`: ``mean_t ||e_t|| / sqrt(n)`` as in the paper's Table I, with
-  ``n = 12`` for estimation and ``n = 3`` for tracking (REFERENCE.md section 7).
+  ``n = 12`` for estimation and ``n = 3`` for tracking (docs/paper.md section 7).
 
 ``e`` has time on axis -2 and the 3 axes on axis -1; leading axes (rollouts) are kept.
 """

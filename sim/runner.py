@@ -34,7 +34,7 @@ Besides the flight-log arrays the log keeps ``thrust_acc`` (the representation s
 ``(T_{k-1}/m) R(q_k) e3`` from the measured attitude, m/s^2 world).
 
 The result is a :class:`RunLog` of ``(B, T, ...)`` arrays; :meth:`RunLog.flight_log` gives one
-rollout in the flight-log format of DESIGN.md section 5.
+rollout in the flight-log format of docs/formats.md.
 """
 
 from __future__ import annotations
@@ -131,7 +131,7 @@ class RunLog:
         return self.arrays["p"].shape[0]
 
     def flight_log(self, b: int = 0) -> dict:
-        """Rollout ``b`` as a flight-log dict (DESIGN.md section 5)."""
+        """Rollout ``b`` as a flight-log dict (docs/formats.md)."""
         out = {"t": self.t, "mass": np.array(self.mass)}
         for key, arr in self.arrays.items():
             if arr is not None:

@@ -1,5 +1,5 @@
 """Named scenarios: a reference trajectory, the true plant's mismatch and external force,
-the initial state and a default duration (REFERENCE.md section 3).
+the initial state and a default duration (docs/paper.md section 3).
 
 ``--mismatch paper`` is the Table I plant: true mass 1.13 kg (nominal 0.83 kg), drag
 ``D = diag(0.6, 0.6, 0.1)`` 1/s and a constant external force ``[1, 1, 0]`` N (world).

@@ -20,7 +20,7 @@ Off by default (so the benchmark figures above are unchanged), the IMU can add
   (the rotor rate, aliased by the sampling) with a random phase and RMS ``accel_vibration``
   m/s^2, plus white noise of the same RMS (the broadband part).
 
-Tracks (DESIGN.md section 7): ``ideal`` (no noise, no bias, exact specific force),
+Tracks (docs/protocol.md): ``ideal`` (no noise, no bias, exact specific force),
 ``velocity`` (noisy mocap, no accelerometer: ``accel`` is None), ``imu`` (noisy mocap plus
 noisy, biased accelerometer). ``latency_steps`` delays every signal by whole samples through
 the one ring-buffer helper. Noise is drawn per rollout from its own seed in

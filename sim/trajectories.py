@@ -5,7 +5,7 @@ array of times in s, returning a :class:`TrajectorySample` whose fields are ``(B
 (world ENU, m, m/s, m/s^2, m/s^3, m/s^4) and ``(B,)`` yaw (rad) and yaw rate (rad/s).
 
 - :class:`SinusoidTrajectory` -- per-axis ``c + A sin(w t + phase)``: hover, circle, and the
-  paper's lemniscate (:func:`lemniscate`, REFERENCE.md section 3).
+  paper's lemniscate (:func:`lemniscate`, docs/paper.md section 3).
 - :class:`WaypointTrajectory` -- piecewise septic (7th-order) polynomials through waypoints,
   with position, velocity, acceleration and jerk matched at every knot (so the reference is
   C^3 and snap is bounded); knot velocities from central differences, acceleration and jerk
@@ -86,7 +86,7 @@ def circle(radius: float = 1.5, period: float = 5.0, altitude: float = 1.0,
 
 
 def lemniscate(batch: int = 1) -> SinusoidTrajectory:
-    """REFERENCE.md section 3:
+    """docs/paper.md section 3:
     ``[3 sin(2 pi t/7.5), 3 sin(2 pi t/3.75), 0.5 - 0.5 cos(2 pi t/3.75)]`` m."""
     w1, w2 = 2 * np.pi / 7.5, 2 * np.pi / 3.75
     return SinusoidTrajectory((0, 0, 0.5), (3, 3, 0.5), (w1, w2, w2), (0, 0, -np.pi / 2),
@@ -174,7 +174,7 @@ class WaypointTrajectory(Trajectory):
 def random_waypoint_trajectories(rng: np.random.Generator, batch: int,
                                  n_waypoints=(2, 4), duration=(4.0, 10.0),
                                  box=((-3, 3), (-3, 3), (-2, 2))) -> WaypointTrajectory:
-    """REFERENCE.md section 5: 2-4 waypoints uniform in ``box`` (m), total 4-10 s, from and to
+    """docs/paper.md section 5: 2-4 waypoints uniform in ``box`` (m), total 4-10 s, from and to
     rest. The first waypoint is the start; times are split proportional to distance."""
     lo, hi = n_waypoints
     counts = rng.integers(lo, hi + 1, size=batch)

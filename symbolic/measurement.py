@@ -1,4 +1,4 @@
-"""The measurement every estimator receives (DESIGN.md section 7: one stream for all).
+"""The measurement every estimator receives (docs/protocol.md: one stream for all).
 
 Batched over B rollouts. World ENU, body FLU, SI units.
 """

@@ -50,7 +50,7 @@ axis-major):
   piecewise-constant adaptation ``sigma_k = -a_s e^{a_s h} / (e^{a_s h} - 1) (v^_k - v_k)``,
   output ``d_hat`` = first-order low-pass of ``sigma`` with bandwidth ``cutoff``.
 - ``meta-adapt``: ``d_hat_k = Phi(z_k) theta_k`` with the concurrent-learning law (correct sign,
-  REFERENCE.md 8.6) over a buffer of the last ``n_c`` pairs ``(phi_i, d_meas_i)`` (the current one
+  docs/paper.md 8.6) over a buffer of the last ``n_c`` pairs ``(phi_i, d_meas_i)`` (the current one
   included): ``theta_k = Proj(theta_{k-1} + h [P sum_i Phi_i^T (d_meas_i - Phi_i theta_{k-1})
   - sigma theta_{k-1}])``, ``Proj`` scaling onto ``||theta|| <= theta_max``.
 - ``meta-adapt-fc``: the same, then the FC observer with ``d_model_k = Phi_k theta_k``.
@@ -59,7 +59,7 @@ axis-major):
   (``Phi`` is block-diagonal), started at ``P_0 = I / lam``, theta projected onto
   ``||theta|| <= theta_max``; then the FC observer.
   ``meta-ls-window`` is the naive per-step ridge solve over the last ``n_c`` samples (the
-  authors' variant, REFERENCE.md 8.4), kept for comparison.
+  authors' variant, docs/paper.md 8.4), kept for comparison.
 - ``vanilla-nn``: the DO on top of a fixed learned model ``d_model = drag_model(x_meas)``.
 """
 

@@ -127,7 +127,7 @@ class QuadParams:
 
 
 PRESETS: dict[str, QuadParams] = {
-    # REFERENCE.md section 1
+    # docs/paper.md section 1
     "paper": QuadParams(name="paper", mass=0.83, inertia=(3e-3, 3e-3, 4e-3), arm_length=0.15,
                         yaw_coeff=0.01, thrust_min=0.0, thrust_max=6.0, motor_tau=0.04),
     # Crazyflie 2.x sized (public datasheet-order values)

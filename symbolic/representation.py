@@ -1,6 +1,6 @@
 """The learned representation ``phi_t(z)`` and the learned drag model as CasADi Functions.
 
-Representation (paper eq. 7; DESIGN.md section 4). A window of ``M + 1`` samples of the
+Representation (paper eq. 7; docs/formats.md). A window of ``M + 1`` samples of the
 selected measured signals (default: velocity), flat, *time-major, newest last*
 (:mod:`metacal.symbolic.window`)::
 
@@ -17,7 +17,7 @@ and the disturbance model is ``d = Phi(z) theta`` with the block-diagonal regres
     theta  = [theta_x (k), theta_y (k), theta_z (k)]   (axis-major: theta[0:k] -> d_x,
                                                          theta[k:2k] -> d_y, theta[2k:3k] -> d_z)
 
-Signals are named like the flight log (DESIGN.md section 5): ``p`` (3, m, world), ``v``
+Signals are named like the flight log (docs/formats.md): ``p`` (3, m, world), ``v``
 (3, m/s, world), ``q`` (4, wxyz), ``omega`` (3, rad/s, body), ``accel`` (3, m/s^2, body
 specific force), ``thrust_acc`` (3, m/s^2, world: ``(T_{k-1}/m) R_k e3``, the nominal thrust
 acceleration of the input applied over the last interval, :func:`metacal.symbolic.dmeas.
@@ -29,7 +29,7 @@ feature is the constant 1, so the base learner can always represent a constant f
 Learned drag model (the ``vanilla-nn`` baseline): ``drag_model(x (13,)) -> d (3,)``, an MLP with
 tanh hidden layers and a linear output, input normalization baked in, d in m/s^2 world.
 
-Artifacts (DESIGN.md section 4): a directory with ``weights.npz`` (``W0, b0, W1, b1, ...``,
+Artifacts (docs/formats.md): a directory with ``weights.npz`` (``W0, b0, W1, b1, ...``,
 ``x_mean``, ``x_std``) and ``meta.json``. The weights are the only source of truth: loading
 checks the SHA-256 of ``weights.npz`` against ``meta.json`` *before* parsing it (numeric arrays
 only, ``allow_pickle=False``), validates ``meta.json`` (format, version, kind, field types,

@@ -93,7 +93,7 @@ def test_dfbc_with_paper_mismatch_has_large_error():
     log = _lemniscate_run("paper")
     e = log["x_true"][0, :, 0:3] - log["p_ref"][0]
     assert 0.7 <= metrics.paper_metric(e, 3) <= 0.8
-    # the true disturbance along the path matches REFERENCE.md section 3
+    # the true disturbance along the path matches docs/paper.md section 3
     np.testing.assert_allclose(metrics.rmse_axes(log["d_true"][0]), [1.8, 3.1, 3.2], atol=0.1)
 
 

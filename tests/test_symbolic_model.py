@@ -41,7 +41,7 @@ def test_hover_thrust_gives_zero_acceleration():
 
 
 def test_free_fall_discrete_matches_kinematics():
-    # catches a mass division applied twice (REFERENCE 8.5): the RK4 map is exact here
+    # catches a mass division applied twice (docs/paper.md 8.5): the RK4 map is exact here
     step = quad.build_discrete_dynamics(P, 0.02)
     x = quad.hover_state((0, 0, 10))
     for _ in range(50):

@@ -1,4 +1,4 @@
-"""Meta-learning of the representation (paper Algorithm 1) and its export (DESIGN.md section 4).
+"""Meta-learning of the representation (paper Algorithm 1) and its export (docs/formats.md).
 
 Per mini-batch of segments (:mod:`metacal.training.dataset`): encode the windows, solve the
 ridge base learner on the support (measured labels), predict the query (true labels), and take

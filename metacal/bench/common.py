@@ -1,7 +1,7 @@
 """Shared pieces of the estimator benchmarks (``table1``, ``push``): the method list, loading
 the learned models once, building estimators, tuning or paper gains, summary statistics.
 
-Seeds (DESIGN.md section 7): evaluation seeds are ``0 .. K-1``; tuning seeds start at
+Seeds (docs/protocol.md): evaluation seeds are ``0 .. K-1``; tuning seeds start at
 :data:`TUNING_SEED0`, so the two sets never overlap.
 """
 
@@ -105,7 +105,7 @@ def select_gains(method: str, models: Models, track: str, run_batch, *, source: 
         raise MetacalError(f"unknown gains source {source!r}; choose from {GAINS_SOURCES}")
     if source == "paper":
         vals, g = tuning.paper_gains(method, scenario, DEFAULT_GAINS)
-        return g, {"source": "paper (REFERENCE.md section 4)", "values": vals}
+        return g, {"source": "paper (docs/paper.md section 4)", "values": vals}
     t0 = time.perf_counter()
     rep = getattr(models, "representation", None)
     res = tuning.tune(method, lambda m, g: models.make_estimator(m, g, track), run_batch, seeds,

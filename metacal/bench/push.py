@@ -1,4 +1,4 @@
-"""``metacal bench push``: estimating push-rod forces at hover (REFERENCE.md section 3).
+"""``metacal bench push``: estimating push-rod forces at hover (docs/paper.md section 3).
 
 Scenario: hover at ``[0, 0, 1.5]`` m, nominal plant (no model mismatch), DFBC, 50 Hz, for
 42 s while an external force profile (N, world ENU) is applied:

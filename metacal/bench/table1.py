@@ -1,6 +1,6 @@
-"""``metacal bench table1``: the paper's Table I, fairly (DESIGN.md section 7).
+"""``metacal bench table1``: the paper's Table I, fairly (docs/protocol.md).
 
-Scenario (REFERENCE.md section 3): the lemniscate with the paper's plant mismatch (true mass
+Scenario (docs/paper.md section 3): the lemniscate with the paper's plant mismatch (true mass
 1.13 kg for the 0.83 kg nominal model, drag ``D = diag(0.6, 0.6, 0.1)`` 1/s, constant force
 ``[1, 1, 0]`` N), starting on the trajectory at speed; default duration three periods
 (22.5 s; ``--duration 7.5`` is the paper's single period). Controller DFBC (or the RTI-MPC),

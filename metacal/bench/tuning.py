@@ -1,4 +1,4 @@
-"""One gain-tuning procedure for every estimator (DESIGN.md section 7).
+"""One gain-tuning procedure for every estimator (docs/protocol.md).
 
 Procedure (the same for every method and benchmark):
 
@@ -24,7 +24,7 @@ Procedure (the same for every method and benchmark):
 Methods without gains (``none``, ``hold``) have a single candidate. ``grid="coarse"`` keeps
 every other grid value (used by ``metacal demo --quick``).
 
-:data:`PAPER_GAINS` holds the authors' settings (REFERENCE.md section 4) for the
+:data:`PAPER_GAINS` holds the authors' settings (docs/paper.md section 4) for the
 reproduction mode.
 """
 

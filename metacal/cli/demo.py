@@ -7,7 +7,7 @@ Runs, with the shipped representation (``models/default``) and drag model (``mod
 2. ``push`` (synthetic push-rod profiles, tuned gains, :mod:`metacal.bench.push`) ->
    ``DIR/push/``;
 3. (full mode only) the reproduction: ``table1`` with ideal sensing, the paper's gains and the
-   paper's single 7.5 s period, beside REFERENCE.md section 7 -> ``DIR/reproduction/``;
+   paper's single 7.5 s period, beside docs/paper.md section 7 -> ``DIR/reproduction/``;
 
 then writes ``DIR/report.md`` (tables, figures, goal check, protocol) and prints the table.
 A missing or corrupt model is refused before anything runs (exit 2, naming the methods).

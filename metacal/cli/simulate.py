@@ -1,5 +1,5 @@
 """``metacal simulate``: one closed-loop run of a named scenario; writes ``log.npz`` (flight-log
-format, DESIGN.md section 5, plus the true state), ``metrics.json`` and ``trajectory.png``."""
+format, docs/formats.md, plus the true state), ``metrics.json`` and ``trajectory.png``."""
 
 from __future__ import annotations
 
@@ -30,7 +30,7 @@ from metacal.symbolic.params import PRESETS
 def add_arguments(p) -> None:
     p.add_argument("--scenario", required=True, choices=scenarios.SCENARIOS + SCENE_SCENARIOS)
     p.add_argument("--mismatch", default="paper", choices=scenarios.MISMATCHES,
-                   help="true-plant mismatch (default: paper, REFERENCE.md section 3)")
+                   help="true-plant mismatch (default: paper, docs/paper.md section 3)")
     p.add_argument("--controller", default="dfbc", choices=CONTROLLERS)
     p.add_argument("--plant", default="casadi", choices=PLANTS,
                    help="true plant: the CasADi batch plant (default) or MuJoCo")

@@ -1,5 +1,5 @@
 """``metacal train``: meta-learn the representation (or, with ``--drag``, the vanilla-nn drag
-model) from a dataset and write the artifact directory (DESIGN.md section 4)."""
+model) from a dataset and write the artifact directory (docs/formats.md)."""
 
 from __future__ import annotations
 

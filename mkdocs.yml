@@ -15,6 +15,10 @@ nav:
   - Command line: cli.md
   - Benchmark protocol: protocol.md
   - Certificates: certificates.md
+  - Your own flights: real-data.md
+  - Simulation: simulation.md
+  - MPC: mpc.md
+  - Reliability: reliability.md
   - The paper: paper.md
   - Results: results.md
   - Limitations: limitations.md

@@ -4,7 +4,8 @@ Every writer builds its output next to the target under a hidden, pid-named temp
 (``.<name>.tmp-<pid>-<random>``) and renames it into place only when complete (``os.replace``
 is atomic on one file system):
 
-- :func:`atomic_path` / :func:`save_npz` / :func:`save_json` / :func:`save_text`: one file;
+- :func:`atomic_path` / :func:`save_npz` / :func:`save_json` / :func:`save_toml` /
+  :func:`save_text`: one file;
 - :func:`atomic_dir`: a multi-file output (a model directory, a results directory). The new
   directory is built complete beside the target, then swapped in with one atomic exchange
   (``renameat2(RENAME_EXCHANGE)`` on Linux; elsewhere two renames). Files of the old directory
@@ -287,6 +288,22 @@ def save_text(path: str | Path, text: str) -> None:
     """Write ``text`` atomically."""
     with atomic_path(path) as tmp:
         tmp.write_text(text)
+
+
+def save_toml(path: str | Path, data: dict) -> None:
+    """Write the mapping ``data`` (tables, numbers, strings, lists) as TOML atomically.
+
+    The one TOML writer of the project (gains, vehicle, calibration and config files); read
+    back with :func:`read_toml`. A value TOML cannot hold (``None``, an object) is a one-line
+    :class:`metacal.MetacalError` and nothing is written.
+    """
+    import tomli_w
+
+    try:
+        text = tomli_w.dumps(data)
+    except TypeError as exc:
+        raise MetacalError(f"{path}: cannot write as TOML ({exc})") from None
+    save_text(path, text)
 
 
 def available_memory() -> int:

@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from metacal import MetacalError
-from metacal.io import read_toml, save_text
+from metacal.io import read_toml, save_toml
 
 DISCRETIZATIONS = ("euler", "exact")
 DEFAULT_PERIOD = 0.02
@@ -329,9 +329,7 @@ class Gains:
         return from_mapping(cls, data, "gains")
 
     def save_toml(self, path: str | Path) -> None:
-        import tomli_w
-
-        save_text(path, tomli_w.dumps(self.to_dict()))   # atomic
+        save_toml(path, self.to_dict())
 
     @classmethod
     def load_toml(cls, path: str | Path) -> Gains:

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from metacal import MetacalError
-from metacal.io import read_toml, save_text
+from metacal.io import read_toml, save_toml
 
 GRAVITY = 9.81
 """Magnitude of gravity, m/s^2. World frame ENU: gravity vector is [0, 0, -GRAVITY]."""
@@ -110,9 +110,7 @@ class QuadParams:
         return from_mapping(cls, data, "vehicle")
 
     def save_toml(self, path: str | Path) -> None:
-        import tomli_w
-
-        save_text(path, tomli_w.dumps({"vehicle": self.to_dict()}))   # atomic
+        save_toml(path, {"vehicle": self.to_dict()})
 
     @classmethod
     def load_toml(cls, path: str | Path) -> QuadParams:

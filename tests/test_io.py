@@ -147,3 +147,16 @@ def test_verify_synthesize_writes_out_toml(tmp_path):
     from metacal.symbolic.gains import Gains
 
     Gains.load_toml(tmp_path / "g.toml")
+
+
+def test_save_toml_round_trips_and_refuses_unwritable_values(tmp_path):
+    from metacal.io import read_toml, save_toml
+
+    path = tmp_path / "g.toml"
+    data = {"dt": 0.02, "observer": {"L": [1.0, 2.5], "name": "do"}}
+    save_toml(path, data)
+    assert read_toml(path, "test file") == data
+    with pytest.raises(MetacalError, match="cannot write as TOML"):
+        save_toml(path, {"dt": None})
+    assert read_toml(path, "test file") == data          # the old file is untouched
+    assert [p.name for p in tmp_path.iterdir()] == ["g.toml"]

@@ -218,3 +218,23 @@ def test_import_contracts_hold(wheel, tmp_path):
     out = lint_imports(wheel, tmp_path)
     assert out.returncode == 0, out.stdout[-4000:] + out.stderr[-2000:]
     assert "0 broken" in out.stdout
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("module, line, contract", [
+    ("symbolic/window.py", "import metacal.sim.metrics", "symbolic imports no mpc, sim"),
+    ("symbolic/gains.py", "import cvxpy", "cvxpy is imported only by the LMI module"),
+    ("cli/train.py", "import torch", "torch is imported only by modules of metacal.training"),
+])
+def test_a_wrong_import_breaks_its_contract(wheel, tmp_path, module, line, contract):
+    """The contracts can fail: one forbidden import added to an installed copy breaks the
+    contract that names it (and only that one)."""
+    lint_imports(wheel, tmp_path, config=ROOT / "nonexistent")   # installs the copy
+    path = tmp_path / "metacal" / module
+    path.write_text(path.read_text() + f"\n{line}  # noqa\n")
+    out = lint_imports(wheel, tmp_path)
+    assert out.returncode != 0
+    assert "1 broken" in out.stdout, out.stdout[-3000:]
+    report = out.stdout.split("Broken contracts")[1]
+    importer = "metacal." + module.removesuffix(".py").replace("/", ".")
+    assert contract in report and f"{importer} -> {line.split()[1]}" in report, report

@@ -64,15 +64,14 @@ def _ints(text: str) -> tuple:
 
 
 def run(args) -> int:
-    import torch
-
     from metacal.formats.dataset import load_dataset
     from metacal.io import save_json
     from metacal.symbolic import representation as rep
     from metacal.training.evaluate import evaluate
+    from metacal.training.runtime import set_threads
     from metacal.training.train import TrainConfig, train
 
-    torch.set_num_threads(1)
+    set_threads(1)
     out: Path = args.out
     histories, supports = _ints(args.histories), _ints(args.supports)
     t_start = time.perf_counter()

@@ -65,10 +65,9 @@ def run(args) -> int:
     from metacal.io import check_output_dir
 
     check_output_dir(args.out)
-    import torch
-
     from metacal import MetacalError
     from metacal.training.drag import DragConfig, train_drag
+    from metacal.training.runtime import set_threads
     from metacal.training.train import TrainConfig, train
 
     if (args.data is None) == (args.logs is None):
@@ -77,7 +76,7 @@ def run(args) -> int:
         from metacal.cli.estimate import log_datasets
 
         args.data, args.val = log_datasets(args)
-    torch.set_num_threads(1)
+    set_threads(1)
     opt = {k: v for k, v in (("epochs", args.epochs), ("hidden", args.hidden), ("lr", args.lr))
            if v is not None}
     if args.drag:

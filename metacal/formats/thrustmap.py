@@ -35,7 +35,7 @@ import numpy as np
 
 from metacal import MetacalError
 from metacal.config import from_mapping, to_mapping
-from metacal.io import read_toml, save_text
+from metacal.io import read_toml, save_toml
 from metacal.symbolic.params import GRAVITY
 
 MODELS = ("hover", "quadratic")
@@ -105,10 +105,8 @@ class Calibration:
     fit: dict = field(default_factory=dict)
 
     def save(self, path: str | Path) -> None:
-        import tomli_w
-
         data = {"thrust_map": to_mapping(self.thrust_map), "fit": to_mapping(self.fit)}
-        save_text(path, tomli_w.dumps(data))
+        save_toml(path, data)
 
     @classmethod
     def load(cls, path: str | Path) -> Calibration:

@@ -65,14 +65,22 @@ from pathlib import Path
 import numpy as np
 
 from metacal import MetacalError
+
+# the checks, labels and resampling live in their own modules; their names are importable
+# from here too (this module is the flight-log format's one entry point)
+from metacal.formats.loglabels import REFERENCE_CUTOFF_HZ as REFERENCE_CUTOFF_HZ
+from metacal.formats.loglabels import REFERENCE_ORDER as REFERENCE_ORDER
+from metacal.formats.loglabels import REFERENCES as REFERENCES
+from metacal.formats.loglabels import disturbance_measurement as disturbance_measurement
+from metacal.formats.loglabels import log_params as log_params
+from metacal.formats.loglabels import plausibility
+from metacal.formats.loglabels import reference_disturbance as reference_disturbance
+from metacal.formats.loglabels import scoring_reference as scoring_reference
+from metacal.formats.resampling import GAP_FACTOR, median_step, nominal_rate, resample, uniform_grid
 from metacal.io import save_npz
-from metacal.symbolic import dmeas
-from metacal.symbolic import rotations as rot
-from metacal.symbolic.params import GRAVITY, QuadParams
 
 FLIGHTLOG_FORMAT = "metacal-flightlog"
 FLIGHTLOG_VERSION = 2
-GAP_FACTOR = 2.5          # a source step longer than this many median steps is a gap
 
 VECTOR_KEYS = {"p": 3, "v": 3, "omega": 3, "accel": 3, "d_true": 3, "p_ref": 3}
 QUAT_KEYS = {"q": 4}
@@ -89,57 +97,6 @@ def _shape(key: str, T: int) -> tuple:
 
 
 # ----------------------------------------------------------------------------- resampling
-def median_step(t: np.ndarray) -> float:
-    """Median sample step of an increasing time array (s)."""
-    return float(np.median(np.diff(t)))
-
-
-def resample(t_src: np.ndarray, x: np.ndarray, t_grid: np.ndarray, method: str,
-             max_gap: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Resample ``x`` (N, ...) given at increasing ``t_src`` (N,) onto ``t_grid`` (M,).
-
-    method: ``"linear"`` (per component), ``"slerp"`` (wxyz quaternions, (N, 4)) or
-    ``"hold"`` (zero-order hold: the last source value at or before the grid time).
-    A grid time is covered (second output, (M,) bool) when it lies inside the source span
-    (for ``hold``: at or after the first source time) and the source step around it is at
-    most ``max_gap`` s (default ``GAP_FACTOR`` times the median step); uncovered samples get
-    NaN. Non-finite source rows are dropped first (they become gaps).
-    """
-    t_src = np.asarray(t_src, dtype=float)
-    x = np.asarray(x, dtype=float)
-    rows = np.isfinite(x.reshape(x.shape[0], -1)).all(axis=1) & np.isfinite(t_src)
-    t_src, x = t_src[rows], x[rows]
-    out = np.full((t_grid.shape[0],) + x.shape[1:], np.nan)
-    if t_src.shape[0] < 2:
-        return out, np.zeros(t_grid.shape[0], dtype=bool)
-    if max_gap is None:
-        max_gap = GAP_FACTOR * median_step(t_src)
-    eps = 1e-6 * median_step(t_src)       # a grid time this close to a source time is on it
-    i = np.searchsorted(t_src, t_grid + eps, side="right") - 1  # last source index <= t
-    if method == "hold":
-        ok = i >= 0
-        ic = np.clip(i, 0, t_src.shape[0] - 1)
-        nxt = np.minimum(ic + 1, t_src.shape[0] - 1)
-        step = np.where(nxt > ic, t_src[nxt] - t_src[ic], t_grid - t_src[ic])
-        ok &= (step <= max_gap + eps) & (t_grid - t_src[ic] <= max_gap)
-        out[ok] = x[ic[ok]]
-        return out, ok
-    ok = (i >= 0) & (t_grid <= t_src[-1] + eps)
-    i0 = np.clip(i, 0, t_src.shape[0] - 2)
-    t0, t1 = t_src[i0], t_src[i0 + 1]
-    ok &= ((t1 - t0) <= max_gap) | (np.abs(t_grid - t0) <= eps) | (np.abs(t_grid - t1) <= eps)
-    s = np.clip((t_grid - t0) / (t1 - t0), 0.0, 1.0)
-    if method == "linear":
-        sb = s.reshape((-1,) + (1,) * (x.ndim - 1))
-        val = x[i0] + sb * (x[i0 + 1] - x[i0])
-    elif method == "slerp":
-        val = rot.quat_slerp(x[i0], x[i0 + 1], s)
-    else:
-        raise MetacalError(f"unknown resampling method {method!r}")
-    out[ok] = val[ok]
-    return out, ok
-
-
 def method_of(key: str) -> str:
     """The resampling method of a flight-log key (module docstring)."""
     if key in QUAT_KEYS:
@@ -147,28 +104,6 @@ def method_of(key: str) -> str:
     if key in INPUT_KEYS:
         return "hold"
     return "linear"
-
-
-def nominal_rate(t: np.ndarray) -> float:
-    """The sample rate (Hz) of a jittered source: 1 / the mean of the steps that are not
-    gaps (a jitter telescopes out of the mean, a median would keep it), rounded to a whole
-    Hz when within 0.5 % of one."""
-    steps = np.diff(np.asarray(t, dtype=float))
-    rate = 1.0 / float(np.mean(steps[steps <= GAP_FACTOR * np.median(steps)]))
-    whole = round(rate)
-    return float(whole) if whole >= 1 and abs(rate / whole - 1) < 5e-3 else rate
-
-
-def uniform_grid(t_start: float, t_end: float, rate: float) -> np.ndarray:
-    """``t_start + k / rate`` for all k with the time at most ``t_end`` (s)."""
-    if not (rate > 0 and np.isfinite(rate)):
-        raise MetacalError(f"resampling rate must be a positive number (Hz), got {rate}")
-    n = int(np.floor((t_end - t_start) * rate + 1e-9)) + 1
-    if n < 2:
-        raise MetacalError("the log spans less than two samples at the resampling rate")
-    if n > 10_000_000:
-        raise MetacalError(f"{n} samples at {rate} Hz: too many (check the rate and t units)")
-    return t_start + np.arange(n) / rate
 
 
 def merge_sources(sources: dict[str, tuple[np.ndarray, dict]], rate: float,
@@ -444,160 +379,6 @@ def gaps_of(t: np.ndarray, valid: np.ndarray) -> list[tuple[float, float]]:
     return out
 
 
-# ----------------------------------------------------------------------------- checks
-def _quat_kinematic_error(q: np.ndarray, omega: np.ndarray, dt: float) -> float:
-    """Median |omega from consecutive quaternions - logged omega| (rad/s)."""
-    dq = rot.quat_multiply(rot.quat_conjugate(q[:-1]), q[1:])
-    dq = dq * np.where(dq[:, :1] < 0, -1.0, 1.0)
-    w_q = 2 * dq[:, 1:] / dt
-    w_m = 0.5 * (omega[:-1] + omega[1:])
-    err = np.linalg.norm(w_q - w_m, axis=1)
-    return float(np.nanmedian(err))
-
-
-def plausibility(log: FlightLog) -> list[str]:
-    """Unit and convention checks; each failed check is one line with a hint (empty: all
-    pass). Checks: sample time in [0.5 ms, 0.5 s] (else ``t`` in ms or us); median collective
-    thrust within [0.3, 3] m g (gram-force or normalized throttle otherwise); median |accel|
-    within [0.3, 3] g (accel in g otherwise); quaternion order from the gravity direction
-    (the world thrust or specific-force direction must point up, z of R e3 > 0.5 on average)
-    and from the kinematics (consecutive quaternions must agree with ``omega``)."""
-    out = []
-    dt, v = log.dt, log.valid
-    if dt > 0.5:
-        unit = "us" if dt > 500 else "ms"
-        out.append(f"sample time {dt:g} s is implausible: 't' looks like {unit}; store seconds")
-    elif dt < 5e-4:
-        out.append(f"sample time {dt:g} s is implausible (< 0.5 ms): check the units of 't'")
-    mg = log.mass * GRAVITY
-    if "thrust" in log or "rotor_thrust" in log:
-        thr = log.collective_thrust()[v]
-        thr = thr[np.isfinite(thr)]
-        med = float(np.median(thr)) if thr.size else np.nan
-        if thr.size and not 0.3 * mg <= med <= 3 * mg:
-            if 30 <= med / mg <= 300:
-                hint = "thrust looks like gram-force; store newtons (x 0.00981)"
-            elif med <= 1.5 and np.max(thr) <= 1.0 + 1e-9:
-                hint = "thrust looks like a normalized throttle; store it as 'throttle'"
-            else:
-                hint = "check the thrust units (N) and the mass (kg)"
-            out.append(f"median thrust {med:.4g} N vs m g = {mg:.4g} N: {hint}")
-    if "throttle" in log:
-        thr = log["throttle"][v]
-        if thr.size and (np.nanmin(thr) < -1e-6 or np.nanmax(thr) > 1 + 1e-6):
-            out.append("'throttle' outside [0, 1]: store a normalized command")
-    if log.has_accel:
-        a = log["accel"][v]
-        a = a[np.isfinite(a).all(1)]
-        med = float(np.median(np.linalg.norm(a, axis=1)))
-        if not 0.3 * GRAVITY <= med <= 3 * GRAVITY:
-            hint = ("accel looks like g units; store m/s^2 (x 9.81)" if 0.3 <= med <= 3
-                    else "check the accel units (m/s^2 specific force)")
-            out.append(f"median |accel| {med:.4g} m/s^2 vs g: {hint}")
-    q = log["q"]
-    up = _up_z(log, q)
-    up_alt = _up_z(log, q[:, [3, 0, 1, 2]])
-    kin = kin_alt = np.nan
-    if "omega" in log and np.nanstd(log["omega"][v]) > 0.05:
-        kin = _quat_kinematic_error(q, log["omega"], dt)
-        kin_alt = _quat_kinematic_error(q[:, [3, 0, 1, 2]], log["omega"], dt)
-    hint = "'q' looks like [x, y, z, w] order; store [w, x, y, z]"
-    if np.isfinite(up) and up < 0.5:
-        if np.isfinite(up_alt) and up_alt > 0.5:
-            out.append(f"gravity direction: the up-component of the thrust axis is {up:.2f}: "
-                       + hint)
-        else:
-            out.append(f"gravity direction: the up-component of the thrust axis is {up:.2f}: "
-                       "check the frames (world ENU, body FLU)")
-    elif np.isfinite(kin) and kin > 0.3 and kin_alt < 0.3 * kin:
-        out.append(f"quaternion rates disagree with omega by {kin:.2f} rad/s: " + hint)
-    return out
-
-
-def _up_z(log: FlightLog, q: np.ndarray) -> float:
-    """Mean world z of the thrust axis R e3 (or of the unit specific force with accel)."""
-    v = log.valid
-    qv = q[v]
-    qv = qv / np.linalg.norm(qv, axis=1, keepdims=True)
-    if log.has_accel:
-        a = log["accel"][v]
-        ok = np.isfinite(a).all(1)
-        f = rot.rotate(qv[ok], a[ok])
-        n = np.linalg.norm(f, axis=1)
-        return float(np.mean(f[:, 2] / np.maximum(n, 1e-9))) if ok.any() else np.nan
-    R = rot.rotation_matrix_from_quaternion_wxyz(qv)
-    return float(np.mean(R[:, 2, 2]))
-
-
-# ----------------------------------------------------------------------------- labels
-def log_params(log: FlightLog) -> QuadParams:
-    """The nominal vehicle of ``log``: its embedded parameters, else the default vehicle with
-    the log's mass (no nominal drag)."""
-    if log.vehicle is not None:
-        return QuadParams.from_dict(log.vehicle)
-    return QuadParams(mass=log.mass)
-
-
-def disturbance_measurement(log: FlightLog, track: str | None = None,
-                            thrust: np.ndarray | None = None,
-                            params: QuadParams | None = None) -> np.ndarray:
-    """(T, 3) measured disturbance acceleration ``d_meas`` (m/s^2 world) by
-    :mod:`metacal.symbolic.dmeas`: from the accelerometer on the ``imu`` track, from the
-    velocity difference on the ``velocity`` track (default: ``imu`` when the log has accel).
-    ``thrust`` (T,) N overrides the log's collective thrust (e.g. calibrated from throttle);
-    ``params`` the nominal vehicle (default :func:`log_params`), whose nominal drag is part of
-    the model, not of ``d``. Row 0 (velocity track) and invalid rows are NaN."""
-    params = log_params(log) if params is None else params.replace(mass=log.mass)
-    track = track or ("imu" if log.has_accel else "velocity")
-    T = log.samples
-    thr = log.collective_thrust() if thrust is None else np.asarray(thrust, dtype=float)
-    out = np.full((T, 3), np.nan)
-    if track == "imu":
-        # the thrust applied over [t_{k-1}, t_k) acts at t_k
-        thr_prev = np.concatenate([[np.nan], thr[:-1]])
-        out = dmeas.from_imu(log["q"], log["accel"], thr_prev, params, log["v"])
-    else:
-        out[1:] = dmeas.from_velocity(log["v"][:-1], log["v"][1:], log["q"][:-1], thr[:-1],
-                                      params, log.dt)
-    out[~log.valid] = np.nan
-    return out
-
-
-REFERENCE_CUTOFF_HZ = 3.0
-REFERENCE_ORDER = 2
-
-
-def reference_disturbance(d_meas: np.ndarray, dt: float, cutoff: float = REFERENCE_CUTOFF_HZ
-                          ) -> np.ndarray:
-    """``d_ref`` (T, 3): the zero-phase low-pass of ``d_meas`` used to score logs without
-    ``d_true``. Filter: Butterworth of order 2 at ``cutoff`` Hz applied forward and
-    backward (``scipy.signal.filtfilt``, so order 4 in magnitude and no phase lag), over
-    each run of finite samples separately (NaN elsewhere; runs shorter than 4 filter
-    lengths are left NaN). Non-causal: for scoring and for training labels only."""
-    from scipy import signal
-
-    nyq = 0.5 / dt
-    if not 0 < cutoff < nyq:
-        raise MetacalError(f"reference cutoff {cutoff} Hz must be in (0, {nyq:g}) Hz")
-    b, a = signal.butter(REFERENCE_ORDER, cutoff / nyq)
-    out = np.full_like(d_meas, np.nan, dtype=float)
-    ok = np.isfinite(d_meas).all(axis=1)
-    pad = 3 * max(len(a), len(b))
-    k = 0
-    T = d_meas.shape[0]
-    while k < T:
-        if not ok[k]:
-            k += 1
-            continue
-        j = k
-        while j < T and ok[j]:
-            j += 1
-        if j - k > 4 * pad:
-            out[k:j] = signal.filtfilt(b, a, d_meas[k:j], axis=0, padlen=pad)
-        k = j
-    return out
-
-
 def summary(log: FlightLog) -> dict:
     """Duration, rates, gaps, ranges and plausibility of a log (for ``metacal log info``)."""
     v = log.valid
@@ -623,24 +404,3 @@ def summary(log: FlightLog) -> dict:
             "accel": log.has_accel, "d_true": "d_true" in log, "p_ref": "p_ref" in log,
             "vehicle": "embedded" if log.vehicle else (log.vehicle_file or None),
             "events": len(log.events), "ranges": ranges, "plausibility": plausibility(log)}
-
-
-REFERENCES = ("auto", "d_true", "d_ref")
-
-
-def scoring_reference(log: FlightLog, kind: str = "auto",
-                      cutoff: float = REFERENCE_CUTOFF_HZ) -> tuple[str, np.ndarray]:
-    """The disturbance a log is scored against: ``(name, (T, 3) m/s^2 world)``.
-
-    ``d_true`` when the log has it (``kind`` ``auto`` or ``d_true``), otherwise ``d_ref``:
-    :func:`reference_disturbance` of :func:`disturbance_measurement` on the IMU track when
-    the log has an accelerometer, else on the velocity track. Non-causal: never an
-    estimator input. Invalid samples are NaN."""
-    if kind not in REFERENCES:
-        raise MetacalError(f"reference must be one of {REFERENCES}, got {kind!r}")
-    if kind in ("auto", "d_true") and "d_true" in log:
-        ref = np.where(log.valid[:, None], log["d_true"], np.nan)
-        return "d_true", ref
-    if kind == "d_true":
-        raise MetacalError(f"{log.path}: no d_true in the log (use the reference d_ref)")
-    return "d_ref", reference_disturbance(disturbance_measurement(log), log.dt, cutoff)

@@ -123,7 +123,7 @@ class SampleEstimator:
         return np.asarray(self.batched.step(meas, u[None]), dtype=float)[0]
 
 
-def _vector(name: str, value, n: int) -> np.ndarray:
+def _vector(name: str, value: object, n: int) -> np.ndarray:
     arr = np.asarray(value, dtype=float).reshape(-1)
     if arr.shape != (n,):
         raise MetacalError(f"{name} must have {n} entries, got {arr.size}")
@@ -174,7 +174,8 @@ def simulate(scenario: str = "lemniscate", estimator: str = "none", *,
                            seeds=np.array([seed]))
 
 
-def _controller(name: str, params: QuadParams, cfg, sc):
+def _controller(name: str, params: QuadParams, cfg: LoopConfig, sc: Scenario
+                ) -> DFBC | BatchMPC:
     from metacal.mpc.dfbc import DFBC
 
     if name == "dfbc":

@@ -45,7 +45,7 @@ def map_shards(fn: Callable[[Any], Any], shards: Sequence, *, backend: str = "lo
         return list(pool.map(fn, shards))
 
 
-def _ray_map(fn, shards: list, workers: int, address: str | None) -> list:
+def _ray_map(fn: Callable, shards: list, workers: int, address: str | None) -> list:
     try:
         import ray
     except ImportError:

@@ -255,7 +255,7 @@ def save_npz(path: str | Path, **arrays) -> None:
         np.savez(tmp, **arrays)
 
 
-def _default(o):
+def _default(o: object) -> object:
     if isinstance(o, np.ndarray):
         return o.tolist()
     if isinstance(o, np.generic):
@@ -265,7 +265,7 @@ def _default(o):
     raise TypeError(f"not JSON serializable: {type(o)}")
 
 
-def _finite(o):
+def _finite(o: object) -> object:
     """JSON has no NaN/Inf: non-finite floats become ``null``."""
     if isinstance(o, float):
         return o if np.isfinite(o) else None
@@ -276,7 +276,7 @@ def _finite(o):
     return o
 
 
-def save_json(path: str | Path, data) -> None:
+def save_json(path: str | Path, data: object) -> None:
     """Write ``data`` as strict JSON atomically (numpy values converted; NaN/Inf -> null)."""
     text = json.dumps(_finite(json.loads(json.dumps(data, default=_default))), indent=2,
                       allow_nan=False)

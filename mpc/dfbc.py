@@ -206,7 +206,8 @@ class DFBC:
         """(B,) outer plus inner steps whose inputs were rejected (last good command held)."""
         return self.rejected_outer + self.rejected_inner
 
-    def outer(self, t, x: np.ndarray, ref, d_hat: np.ndarray) -> DFBCCommand:
+    def outer(self, t: float, x: np.ndarray, ref: TrajectorySample, d_hat: np.ndarray
+              ) -> DFBCCommand:
         """x (B,13); ref a trajectory sample at t (fields p, v, a, j (B,3), yaw, yaw_rate (B,));
         d_hat (B,3) m/s^2 world (zeros for no feed-forward). A rejected step (non-finite
         input) repeats the last good command and is counted in ``rejected_outer``."""
@@ -219,7 +220,7 @@ class DFBC:
         self.last = DFBCCommand(T[:, 0], R.reshape(B, 3, 3).transpose(0, 2, 1), w)
         return self.last
 
-    def inner(self, x: np.ndarray, cmd: DFBCCommand):
+    def inner(self, x: np.ndarray, cmd: DFBCCommand) -> tuple[np.ndarray, np.ndarray]:
         """-> (u (B,4) N, saturated (B,) bool); advances the controller state. A rejected step
         repeats the last rotor command and is counted in ``rejected_inner``."""
         B = x.shape[0]

@@ -30,7 +30,7 @@ from metacal.symbolic.params import QuadParams
 TARGETS = ("acados", "do-mpc")
 
 
-def dynamics_function(params: QuadParams, representation=None,
+def dynamics_function(params: QuadParams, representation: Representation | None = None,
                       name: str = "metacal_quadrotor") -> ca.Function:
     """``f(x (13), u (4), p) -> x_dot (13)``: the nominal dynamics with the disturbance
     parameter ``p`` of the module docstring (3 entries, or ``n_z + 3k`` with a
@@ -47,7 +47,7 @@ def dynamics_function(params: QuadParams, representation=None,
     return ca.Function(name, [x, u, p], [f(x, u, d)], ["x", "u", "p"], ["x_dot"])
 
 
-def acados_fields(params: QuadParams, representation=None,
+def acados_fields(params: QuadParams, representation: Representation | None = None,
                   name: str = "metacal_quadrotor") -> dict:
     """The ``AcadosModel`` fields (explicit and implicit forms) as CasADi SX objects."""
     f = dynamics_function(params, representation, name)
@@ -126,7 +126,8 @@ def model():
 '''
 
 
-def loader_source(target: str, fn: ca.Function, representation=None) -> str:
+def loader_source(target: str, fn: ca.Function, representation: Representation | None = None
+                  ) -> str:
     """Python source of the loader script for ``target`` (one of :data:`TARGETS`)."""
     if target not in TARGETS:
         raise MetacalError(f"unknown export target {target!r}; choose from {', '.join(TARGETS)}")

@@ -102,7 +102,7 @@ class OsqpQP:
         return QPSolution(ok, res.x, int(res.info.iter), _osqp_status(res.info.status_val))
 
 
-def _osqp_status(val) -> str:
+def _osqp_status(val: int) -> str:
     try:
         import osqp
 
@@ -137,7 +137,8 @@ class ConicQP:
     cost)``; ``recover(x) -> dw`` maps the solver's variables to the increments."""
 
     def __init__(self, name: str, data: ca.Function, plugin: str, opts: dict,
-                 settings: MPCSettings, recover=None, buffered: bool = True,
+                 settings: MPCSettings, recover: ca.Function | None = None,
+                 buffered: bool = True,
                  flags: tuple[str, ...] = ("-O2",)):
         self.name = name
         fn, self.compiled = maybe_compile(data, settings, flags)
@@ -183,7 +184,7 @@ class ConicQP:
         return QPSolution(ok, x, int(st.get("iter_count", -1)), str(st.get("return_status", "")))
 
 
-def make_qp(tr: Transcription, settings: MPCSettings):
+def make_qp(tr: Transcription, settings: MPCSettings) -> OsqpQP | CasadiQP:
     """The QP backend named by ``settings.qp_solver`` for the transcription ``tr``."""
     name = settings.qp_solver
     if name == "osqp":

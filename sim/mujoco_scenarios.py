@@ -32,7 +32,8 @@ SCENE_SCENARIOS = ("payload", "wind", "push")
 DT_INNER = 0.005
 
 
-def scene_config(name: str, params: QuadParams, seeds, duration: float):
+def scene_config(name: str, params: QuadParams, seeds: Sequence[int] | np.ndarray,
+                 duration: float) -> SceneConfig:
     """The :class:`~metacal.sim.mujoco_scene.SceneConfig` of scenario ``name``."""
     from metacal.sim import mujoco_scene as ms
     from metacal.sim import wind
@@ -63,9 +64,10 @@ def scene_config(name: str, params: QuadParams, seeds, duration: float):
                           start=(0.0, 0.0, 1.5))
 
 
-def build_scene_scenario(name: str, params: QuadParams, plant: str = "mujoco", seeds=(0,),
+def build_scene_scenario(name: str, params: QuadParams, plant: str = "mujoco",
+                         seeds: Sequence[int] | np.ndarray = (0,),
                          dt_inner: float = DT_INNER, duration: float | None = None,
-                         nthread: int = 2):
+                         nthread: int = 2) -> tuple[Scenario, ScenePlant]:
     """-> (Scenario, ScenePlant) for ``name`` in :data:`SCENE_SCENARIOS` with one rollout per
     seed (the seeds drive the initial swing, the turbulence and the push profile)."""
     if name not in SCENE_SCENARIOS:

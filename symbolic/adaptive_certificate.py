@@ -86,6 +86,7 @@ class AdaptiveAssumptions:
     theta_star_bar: float | None = None
 
     def to_dict(self) -> dict:
+        """The bounds as a plain mapping (JSON-ready; units in the key names)."""
         return {"phi_bar": [float(x) for x in np.atleast_1d(self.phi_bar)],
                 "phi_rate_bar_1_s": self.phi_rate_bar, "s_min": self.s_min, "s_max": self.s_max,
                 "gamma_bar_m_s2": self.gamma_bar, "gamma_dot_bar_m_s3": self.gamma_dot_bar,

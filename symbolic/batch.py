@@ -17,6 +17,10 @@ from metacal.symbolic.codegen import compile_enabled, compile_shared
 
 
 class BatchFunction:
+    """A CasADi Function evaluated on a batch of B rows (``fn.map(B)``, compiled when enabled
+    by :func:`metacal.symbolic.codegen.compile_enabled`) through preallocated buffers:
+    inputs (B, nnz_in(i)), outputs (B, nnz_out(i))."""
+
     def __init__(self, fn: ca.Function, batch: int, compiled: bool | None = None):
         compiled = compile_enabled() if compiled is None else compiled
         base = (compile_shared(fn) if compiled else None) or fn
@@ -46,7 +50,9 @@ class BatchCache:
     def __init__(self, fn: ca.Function, compiled: bool | None = None):
         self.fn, self.compiled, self._by_batch = fn, compiled, {}
 
-    def __call__(self, *args):
+    def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
+        """As :meth:`BatchFunction.__call__` at the batch size ``B`` of the first argument
+        (B, ...)."""
         B = np.shape(args[0])[0]
         if B not in self._by_batch:
             self._by_batch[B] = BatchFunction(self.fn, B, self.compiled)

@@ -18,6 +18,7 @@ from metacal.symbolic import dmeas, guard, registry
 from metacal.symbolic.measurement import TRACKS
 from metacal.symbolic.params import QuadParams
 from metacal.symbolic.quadrotor import nominal_acceleration
+from metacal.symbolic.types import CasadiExpr
 
 NY = 16
 Y = {"p": slice(0, 3), "v": slice(3, 6), "q": slice(6, 10), "omega": slice(10, 13),
@@ -67,7 +68,8 @@ class Builder:
         self.innovation_from = "velocity" if track == "velocity" else "accel"
         self._prev: dict[str, ca.SX] = {}
 
-    def state(self, name: str, n: int, init_value, reinit=None):
+    def state(self, name: str, n: int, init_value: CasadiExpr,
+              reinit: CasadiExpr | None = None) -> ca.SX:
         """A state block; ``init_value`` (expression of y) is its value at the first sample,
         ``reinit`` (default: keep the state) its value at the first sample after a gap."""
         s = ca.SX.sym(name, n)
@@ -77,20 +79,22 @@ class Builder:
         self.reinit_vals.append(s if reinit is None else reinit)
         return s
 
-    def set_next(self, s, value):
+    def set_next(self, s: ca.SX, value: CasadiExpr) -> None:
+        """Declare ``value`` (an expression of this step) as the next value of state block ``s``."""
         self.next.append((s, value))
 
-    def param(self, name: str):
+    def param(self, name: str) -> ca.SX:
         """The gain block ``name`` (declared in :mod:`metacal.symbolic.registry`)."""
         if name not in self.blocks:
             raise RuntimeError(f"{self.name}: gain block {name!r} is not in its registry entry")
         self.used.add(name)
         return self.blocks[name]
 
-    def sig(self, key: str):
+    def sig(self, key: str) -> ca.SX:
+        """The current measured signal ``key`` (a slice of ``y``, see :data:`Y`)."""
         return self.y[Y[key]]
 
-    def prev(self, key: str):
+    def prev(self, key: str) -> ca.SX:
         """The previous used sample of signal ``key`` (one state block per signal, shared by
         every law; re-initialized to the current sample after a gap)."""
         if key not in self._prev:
@@ -99,18 +103,18 @@ class Builder:
             self._prev[key] = s
         return self._prev[key]
 
-    def a_nominal(self, q, v):
+    def a_nominal(self, q: CasadiExpr, v: CasadiExpr) -> CasadiExpr:
         """The nominal model ``g + (T/m) R(q) e3 + a_drag(q, v)`` with the last applied
         thrust (:func:`~metacal.symbolic.quadrotor.nominal_acceleration`), m/s^2 world."""
         return nominal_acceleration(q, v, self.thrust, self.params)
 
-    def velocity_difference(self):
+    def velocity_difference(self) -> CasadiExpr:
         """The raw velocity-track ``d_meas`` over the last interval (garbage unless
         ``has_prev``)."""
         return dmeas.from_velocity(self.prev("v"), self.sig("v"), self.prev("q"), self.thrust,
                                    self.params, self.dt)
 
-    def d_meas(self):
+    def d_meas(self) -> CasadiExpr:
         """The disturbance measurement of this track (see module docstring)."""
         if self.track in ("imu", "ideal"):
             return dmeas.from_imu(self.sig("q"), self.sig("accel"), self.thrust, self.params,
@@ -122,7 +126,7 @@ class Builder:
         self.set_next(filt, filt_next)
         return filt_next
 
-    def innovation(self):
+    def innovation(self) -> CasadiExpr:
         """``r_k``: this estimator's disturbance measurement minus its last estimate (zero
         where no measurement exists yet), m/s^2 -- what the gate tests."""
         if self.innovation_from == "accel":
@@ -130,7 +134,7 @@ class Builder:
                                   self.sig("v")) - self.d_last
         return self.has_prev * (self.velocity_difference() - self.d_last)
 
-    def _guards(self, valid):
+    def _guards(self, valid: ca.SX) -> CasadiExpr:
         """1 when the sample is usable: flagged valid, finite in the signals this estimator
         uses and physically possible (:mod:`metacal.symbolic.guard`)."""
         used = self.y if self.innovation_from == "accel" else self.y[:13]
@@ -138,7 +142,9 @@ class Builder:
             self.thrust, self.params.thrust_max) * guard.plausible_quaternion(self.sig("q"))
         return usable
 
-    def build(self, d_hat) -> EstimatorSpec:
+    def build(self, d_hat: CasadiExpr) -> EstimatorSpec:
+        """Close the law with its estimate ``d_hat`` (3,) m/s^2 world: add the guards, the gate
+        and the state updates and return the :class:`EstimatorSpec` (step Function and layout)."""
         d_last, valid = self.d_last, ca.SX.sym("valid")
         gate_s2, streak = ca.SX.sym("gate_s2"), ca.SX.sym("gate_streak")
         n_gated, n_invalid = ca.SX.sym("n_gated"), ca.SX.sym("n_invalid")

@@ -35,7 +35,7 @@ class Certificate:
     def to_dict(self) -> dict:
         """JSON-ready mapping (arrays as lists, infinities as strings, NaN as ``None``)."""
 
-        def clean(v):
+        def clean(v: object) -> object:
             if isinstance(v, float | np.floating):
                 v = float(v)
                 return v if math.isfinite(v) else (None if math.isnan(v) else str(v))

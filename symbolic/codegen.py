@@ -21,6 +21,8 @@ import casadi as ca
 
 
 def cache_dir() -> Path:
+    """The compile cache directory (``$METACAL_CACHE``, else ``$XDG_CACHE_HOME/metacal`` or
+    ``~/.cache/metacal``, then ``codegen/``), created if missing."""
     root = os.environ.get("METACAL_CACHE") or os.path.join(
         os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "metacal")
     path = Path(root) / "codegen"

@@ -23,20 +23,22 @@ import casadi as ca
 from metacal.symbolic import rotations as rot
 from metacal.symbolic.params import QuadParams
 from metacal.symbolic.quadrotor import GRAVITY_W, nominal_acceleration, thrust_acceleration
+from metacal.symbolic.types import Expr
 
 __all__ = ["from_imu", "from_velocity", "thrust_acceleration"]
 
 
-def _gravity(like):
+def _gravity(like: Expr) -> Expr:
     return ca.DM(GRAVITY_W) if isinstance(like, ca.SX | ca.MX | ca.DM) else GRAVITY_W
 
 
-def from_imu(q, accel_b, thrust, params: QuadParams, v):
+def from_imu(q: Expr, accel_b: Expr, thrust: Expr, params: QuadParams, v: Expr) -> Expr:
     """``R(q) f_b + g - a_nom(q, v, T)``; q wxyz, accel_b body specific force m/s^2,
     thrust N, v m/s world (for the nominal drag). Returns m/s^2 world."""
     return rot.rotate(q, accel_b) + _gravity(accel_b) - nominal_acceleration(q, v, thrust, params)
 
 
-def from_velocity(v_prev, v, q_prev, thrust_prev, params: QuadParams, dt: float):
+def from_velocity(v_prev: Expr, v: Expr, q_prev: Expr, thrust_prev: Expr, params: QuadParams,
+                  dt: float) -> Expr:
     """``(v - v_prev)/dt - a_nom(q_prev, v_prev, T_prev)`` (see module docstring), m/s^2."""
     return (v - v_prev) / dt - nominal_acceleration(q_prev, v_prev, thrust_prev, params)

@@ -9,6 +9,10 @@ missing samples (NaN) into ``valid = 0`` (the state is held, the last estimate r
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import casadi as ca
 import numpy as np
 
 from metacal import MetacalError
@@ -17,6 +21,10 @@ from metacal.symbolic import registry
 from metacal.symbolic.batch import BatchCache
 from metacal.symbolic.gains import DEFAULT_GAINS, Gains, check_period
 from metacal.symbolic.params import QuadParams
+
+if TYPE_CHECKING:
+    from metacal.symbolic.measurement import Measurement
+    from metacal.symbolic.representation import Representation
 
 
 def param_vector(spec: obs.EstimatorSpec, gains: Gains) -> np.ndarray:
@@ -35,7 +43,8 @@ class Estimator:
     """
 
     def __init__(self, name: str, params: QuadParams, gains: Gains = DEFAULT_GAINS,
-                 track: str = "imu", *, representation=None, drag_model=None,
+                 track: str = "imu", *, representation: Representation | None = None,
+                 drag_model: ca.Function | None = None,
                  form: str | None = None, compiled: bool | None = None,
                  period: float | None = None):
         self.name, self.params, self.track = name, params, track
@@ -51,6 +60,8 @@ class Estimator:
         self.reset(1)
 
     def reset(self, batch: int, gains: Gains | list[Gains] | None = None) -> None:
+        """Start ``batch`` rollouts from the initial estimator state (``d_hat = 0``), with
+        ``gains`` (one for all, or one per rollout; default: the current gains)."""
         if gains is not None:
             self.gains = gains
         g = self.gains if isinstance(self.gains, list) else [self.gains] * batch
@@ -92,10 +103,11 @@ class Estimator:
 
     @property
     def spec_n_c(self) -> int:
+        """Concurrent-learning buffer length of the gains, samples."""
         g = self.gains[0] if isinstance(self.gains, list) else self.gains
         return g.adaptive.n_c
 
-    def step(self, meas, u_prev) -> np.ndarray:
+    def step(self, meas: Measurement, u_prev: np.ndarray) -> np.ndarray:
         """meas: :class:`~metacal.symbolic.measurement.Measurement` (B rows); u_prev (B,4) N.
         Returns d_hat (B,3) m/s^2 world."""
         B = meas.batch
@@ -112,7 +124,8 @@ class Estimator:
 
 
 def build_estimator(name: str, params: QuadParams, track: str = "imu", gains: Gains | None = None,
-                    model_dir=None, drag_dir=None, **kwargs) -> Estimator:
+                    model_dir: str | Path | None = None, drag_dir: str | Path | None = None,
+                    **kwargs: object) -> Estimator:
     """An :class:`Estimator` by name (:mod:`metacal.symbolic.registry`). The meta-* estimators
     load the representation artifact ``model_dir`` (default: the shipped ``models/default``),
     ``vanilla-nn`` the learned drag model ``drag_dir`` (default ``models/drag``). ``kwargs`` go to

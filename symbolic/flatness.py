@@ -16,9 +16,11 @@ import casadi as ca
 import numpy as np
 
 from metacal.symbolic.quadrotor import GRAVITY_W
+from metacal.symbolic.types import CasadiExpr
 
 
-def flat_attitude(a_w, yaw, j_w=None, yaw_rate=0.0):
+def flat_attitude(a_w: CasadiExpr, yaw: CasadiExpr | float, j_w: CasadiExpr | None = None,
+                  yaw_rate: CasadiExpr | float = 0.0) -> tuple[CasadiExpr, CasadiExpr, CasadiExpr]:
     """(R_des (3,3), |a - g| in m/s^2, omega_ff_b (3,) rad/s) from CasADi expressions."""
     thrust_vec = a_w - ca.DM(GRAVITY_W)
     acc = ca.norm_2(thrust_vec)
@@ -48,7 +50,8 @@ def build_flat_attitude(name: str = "flat_attitude") -> ca.Function:
 _FLAT = None
 
 
-def flat_state(p, v, a, yaw, j=None, yaw_rate=0.0) -> np.ndarray:
+def flat_state(p: np.ndarray, v: np.ndarray, a: np.ndarray, yaw: float, j: np.ndarray | None = None,
+               yaw_rate: float = 0.0) -> np.ndarray:
     """(13,) state on a reference: position, velocity, flat attitude and body rates."""
     from metacal.symbolic import quadrotor as quad
     from metacal.symbolic import rotations as rot

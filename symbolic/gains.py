@@ -52,7 +52,7 @@ the compiled step grows superlinearly (n_c = 50 takes ~70 s to compile once; 100
 finish in minutes)."""
 
 
-def _number(name: str, value, *, integer: bool = False) -> float:
+def _number(name: str, value: object, *, integer: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise MetacalError(f"{name} must be a number, got {value!r}")
     if integer:
@@ -64,7 +64,7 @@ def _number(name: str, value, *, integer: bool = False) -> float:
     return float(value)
 
 
-def _finite(name: str, value) -> float:
+def _finite(name: str, value: object) -> float:
     v = _number(name, value)
     if not math.isfinite(v):
         raise MetacalError(f"{name} must be finite, got {v}")
@@ -87,7 +87,7 @@ def expm(a: np.ndarray) -> np.ndarray:
     return out
 
 
-def _gain_matrix(value) -> np.ndarray:
+def _gain_matrix(value: object) -> np.ndarray:
     """Observer gain from a scalar, a length-3 diagonal or a 3x3 nested list; (3, 3), 1/s."""
     if isinstance(value, bool):
         raise MetacalError(f"observer.L must be numbers, got {value!r}")
@@ -135,6 +135,7 @@ class ObserverGains:
 
     @property
     def is_diagonal(self) -> bool:
+        """True when ``L`` is diagonal (saved as a list of 3 entries)."""
         return bool(np.all(self.L == np.diag(np.diag(self.L))))
 
     def discrete_gain(self, dt: float) -> np.ndarray:
@@ -146,7 +147,7 @@ class ObserverGains:
             return dt * np.array(self.L)
         return np.eye(3) - expm(-dt * np.array(self.L))
 
-    def __eq__(self, other):
+    def __eq__(self, other: object) -> bool:
         return (isinstance(other, ObserverGains) and self.discretization == other.discretization
                 and np.array_equal(self.L, other.L))
 
@@ -157,6 +158,7 @@ class ObserverGains:
         return f"ObserverGains(L={self.to_dict()['L']!r}, discretization={self.discretization!r})"
 
     def to_dict(self) -> dict:
+        """This section as a plain mapping (the keys of its TOML table)."""
         L = [float(v) for v in np.diag(self.L)] if self.is_diagonal else self.L.tolist()
         return {"L": L, "discretization": self.discretization}
 
@@ -207,6 +209,7 @@ class AdaptiveGains:
         return self.P * np.eye(n_theta)
 
     def to_dict(self) -> dict:
+        """This section as a plain mapping (the keys of its TOML table)."""
         d = dataclasses.asdict(self)
         if isinstance(self.P, tuple):
             d["P"] = list(self.P)
@@ -230,6 +233,7 @@ class L1Gains:
         object.__setattr__(self, "cutoff", cutoff)
 
     def to_dict(self) -> dict:
+        """This section as a plain mapping (the keys of its TOML table)."""
         return dataclasses.asdict(self)
 
 
@@ -257,6 +261,7 @@ class LSGains:
         object.__setattr__(self, "cov_bound", cb)
 
     def to_dict(self) -> dict:
+        """This section as a plain mapping (the keys of its TOML table)."""
         return dataclasses.asdict(self)
 
 
@@ -282,10 +287,11 @@ class Gains:
             if not isinstance(getattr(self, name), cls):
                 raise MetacalError(f"{name} must be a table [{name}] (an {cls.__name__})")
 
-    def replace(self, **changes) -> Gains:
+    def replace(self, **changes: object) -> Gains:
+        """A copy with sections (or ``dt``) replaced (:func:`dataclasses.replace`)."""
         return dataclasses.replace(self, **changes)
 
-    def with_values(self, **values) -> Gains:
+    def with_values(self, **values: float) -> Gains:
         """These gains with named gains replaced (the names of the tuning grids): ``L``
         (observer, one scalar for the diagonal, 1/s), ``P``, ``n_c``, ``leakage``,
         ``theta_max`` (adaptive), ``a_s``, ``cutoff`` (l1), ``lam``, ``forgetting``,
@@ -305,6 +311,7 @@ class Gains:
                                for name, kw in sections.items() if kw})
 
     def to_dict(self) -> dict:
+        """This section as a plain mapping (the keys of its TOML table)."""
         d: dict = {"dt": self.dt}
         for name in _SECTIONS:
             d[name] = getattr(self, name).to_dict()
@@ -329,10 +336,12 @@ class Gains:
         return from_mapping(cls, data, "gains")
 
     def save_toml(self, path: str | Path) -> None:
+        """Write the gains file (module docstring) atomically (:func:`metacal.io.save_toml`)."""
         save_toml(path, self.to_dict())
 
     @classmethod
     def load_toml(cls, path: str | Path) -> Gains:
+        """Read a gains file; every error is one line naming the file."""
         path = Path(path)
         data = read_toml(path, "gains file")
         try:

@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import casadi as ca
 
+from metacal.symbolic.types import CasadiExpr
+
 FINITE_LIMIT = 1e300
 """Magnitudes above this count as non-finite (NaN fails every comparison)."""
 THRUST_MARGIN = 2.0
@@ -51,17 +53,18 @@ def all_finite(*exprs) -> ca.SX:
     return ok
 
 
-def plausible_thrust(thrust, thrust_max: float) -> ca.SX:
+def plausible_thrust(thrust: CasadiExpr, thrust_max: float) -> ca.SX:
     """1 when the collective thrust (N) is in ``[0, THRUST_MARGIN * 4 * thrust_max]``."""
     return (thrust >= 0) * (thrust <= THRUST_MARGIN * 4.0 * thrust_max)
 
 
-def plausible_quaternion(q) -> ca.SX:
+def plausible_quaternion(q: CasadiExpr) -> ca.SX:
     """1 when ``| ||q|| - 1 | <= QUAT_NORM_TOL``."""
     return ca.fabs(ca.norm_2(q) - 1) <= QUAT_NORM_TOL
 
 
-def innovation_gate(r, s2, streak, first):
+def innovation_gate(r: CasadiExpr, s2: CasadiExpr, streak: CasadiExpr,
+                    first: CasadiExpr) -> tuple[CasadiExpr, CasadiExpr]:
     """The gate of the module docstring on the innovation ``r`` (3,) m/s^2.
 
     ``s2`` the running mean of ``||r||^2`` ((m/s^2)^2; ignored when ``first`` is 1: the

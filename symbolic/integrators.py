@@ -8,8 +8,14 @@ callable on CasADi expressions or a ``casadi.Function``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 
-def rk4_step(f, x, u, dt, *args):
+from metacal.symbolic.types import Expr
+
+
+def rk4_step(f: Callable[..., Expr], x: Expr, u: Expr, dt: float, *args: Expr) -> Expr:
+    """One RK4 step of ``dt`` s of ``x_dot = f(x, u, *args)`` with ``u`` and ``args`` held
+    (module docstring); CasADi expressions or numpy arrays."""
     k1 = f(x, u, *args)
     k2 = f(x + 0.5 * dt * k1, u, *args)
     k3 = f(x + 0.5 * dt * k2, u, *args)

@@ -10,16 +10,20 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from metacal import MetacalError
 
+if TYPE_CHECKING:
+    import cvxpy as cp
+
 KAPPA_MAX = 1e4
 """Largest condition number allowed for a Lyapunov matrix."""
 
 
-def _solve(problem) -> None:
+def _solve(problem: cp.Problem) -> None:
     import cvxpy as cp
 
     try:
@@ -37,7 +41,7 @@ def _solve(problem) -> None:
         raise MetacalError(f"LMI solvers failed (status {problem.status})")
 
 
-def sym(x):
+def sym(x: np.ndarray | cp.Expression) -> np.ndarray | cp.Expression:
     """Symmetric part ``(x + x^T) / 2`` (numpy array or cvxpy expression)."""
     return (x + x.T) / 2
 

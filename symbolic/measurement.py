@@ -33,6 +33,7 @@ class Measurement:
 
     @property
     def batch(self) -> int:
+        """Number of rows B."""
         return self.p.shape[0]
 
     def state(self) -> np.ndarray:

@@ -65,6 +65,8 @@ axis-major):
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import casadi as ca
 
 from metacal import MetacalError
@@ -73,15 +75,20 @@ from metacal.symbolic.builder import D_MAX, NY, STATE_TAIL, Builder, EstimatorSp
 from metacal.symbolic.params import QuadParams
 from metacal.symbolic.quadrotor import thrust_acceleration
 from metacal.symbolic.representation import blockdiag_phi
+from metacal.symbolic.types import CasadiExpr
+
+if TYPE_CHECKING:
+    from metacal.symbolic.representation import Representation
 
 __all__ = ["D_MAX", "ESTIMATOR_NAMES", "NEEDS_MODEL", "NY", "STATE_TAIL", "Y", "EstimatorSpec",
            "build_estimator_step", "ridge_window"]
 
-def _clip(x, lim=D_MAX):
+def _clip(x: CasadiExpr, lim: float = D_MAX) -> CasadiExpr:
     return ca.fmin(ca.fmax(x, -lim), lim)
 
 
-def _observer(b: Builder, d_model, d_model_prev=None, form: str = "accelerometer"):
+def _observer(b: Builder, d_model: CasadiExpr, d_model_prev: CasadiExpr | None = None,
+              form: str = "accelerometer") -> CasadiExpr:
     """FC observer on top of ``d_model`` (zero for the DO). Returns d_hat_k."""
     K = ca.reshape(b.param("K"), 3, 3)
     if form == "auxiliary":
@@ -106,7 +113,7 @@ def _observer(b: Builder, d_model, d_model_prev=None, form: str = "accelerometer
     return d_model + w_k
 
 
-def _phi_window(b: Builder, rep):
+def _phi_window(b: Builder, rep: Representation) -> CasadiExpr:
     """Push the newest representation sample into the z window; return phi(z_k) (k,)."""
     parts = []
     for name in rep.signals:
@@ -125,12 +132,12 @@ def _phi_window(b: Builder, rep):
     return rep.phi(z_k)
 
 
-def _project(theta, theta_max):
+def _project(theta: CasadiExpr, theta_max: CasadiExpr) -> CasadiExpr:
     """Scale ``theta`` onto the ball ``||theta|| <= theta_max``."""
     return theta * ca.fmin(1, theta_max / (ca.norm_2(theta) + 1e-12))
 
 
-def _cl_theta(b: Builder, rep, phi, dm):
+def _cl_theta(b: Builder, rep: Representation, phi: CasadiExpr, dm: CasadiExpr) -> CasadiExpr:
     """Concurrent-learning update; returns theta_k (3k,)."""
     k = rep.k
     n_c = b.n_c
@@ -156,7 +163,7 @@ def _cl_theta(b: Builder, rep, phi, dm):
     return theta_new
 
 
-def _rls_theta(b: Builder, rep, phi, dm):
+def _rls_theta(b: Builder, rep: Representation, phi: CasadiExpr, dm: CasadiExpr) -> CasadiExpr:
     """Recursive ridge least squares with forgetting, bounded covariance trace and theta
     projected onto ``||theta|| <= theta_max`` (as the concurrent-learning law)."""
     k = rep.k
@@ -182,7 +189,7 @@ def _rls_theta(b: Builder, rep, phi, dm):
     return theta_new
 
 
-def ridge_window(Phi_s, D_s, lam):
+def ridge_window(Phi_s: CasadiExpr, D_s: CasadiExpr, lam: CasadiExpr | float) -> CasadiExpr:
     """Batch ridge per axis over the buffer: argmin ||Phi_s Theta - D_s||^2 + lam ||Theta||^2
     (CasADi). Phi_s (n, k), D_s (n, 3) -> Theta (k, 3). The numpy twin used offline is
     :func:`metacal.training.dataset.ridge_theta` (same shared Gram matrix)."""
@@ -190,7 +197,8 @@ def ridge_window(Phi_s, D_s, lam):
     return ca.solve(ca.mtimes(Phi_s.T, Phi_s) + lam * ca.DM.eye(k), ca.mtimes(Phi_s.T, D_s))
 
 
-def _window_ls_theta(b: Builder, rep, phi, dm):
+def _window_ls_theta(b: Builder, rep: Representation, phi: CasadiExpr,
+                     dm: CasadiExpr) -> CasadiExpr:
     k, n_c = rep.k, b.n_c
     lam = b.param("lam")
     buf = b.state("ls_buffer", (k + 3) * n_c, ca.DM.zeros((k + 3) * n_c))
@@ -208,7 +216,8 @@ NEEDS_MODEL = tuple(n for n in registry.NAMES if registry.needs(n, registry.REPR
 
 
 def build_estimator_step(name: str, params: QuadParams, dt: float, track: str, *,
-                         representation=None, drag_model: ca.Function | None = None,
+                         representation: Representation | None = None,
+                         drag_model: ca.Function | None = None,
                          n_c: int = 10, form: str | None = None) -> EstimatorSpec:
     """Build the step Function of estimator ``name`` (see module docstring).
 

@@ -22,7 +22,7 @@ GRAVITY = 9.81
 """Magnitude of gravity, m/s^2. World frame ENU: gravity vector is [0, 0, -GRAVITY]."""
 
 
-def vec3(name: str, value, *, nonnegative: bool = False, scalar: bool = False
+def vec3(name: str, value: object, *, nonnegative: bool = False, scalar: bool = False
          ) -> tuple[float, float, float]:
     """``value`` as a 3-tuple of finite floats, or a one-line :class:`MetacalError` naming
     ``name``. ``nonnegative``: entries must be >= 0; ``scalar``: one number means three equal
@@ -92,10 +92,12 @@ class QuadParams:
         """Per-rotor thrust that balances gravity, N."""
         return self.mass * GRAVITY / 4.0
 
-    def replace(self, **changes) -> QuadParams:
+    def replace(self, **changes: object) -> QuadParams:
+        """A copy with fields replaced (:func:`dataclasses.replace`)."""
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:
+        """The parameters as a plain mapping (the keys of a ``[vehicle]`` table)."""
         d = dataclasses.asdict(self)
         d["inertia"] = list(self.inertia)
         d["drag"] = list(self.drag)
@@ -110,10 +112,12 @@ class QuadParams:
         return from_mapping(cls, data, "vehicle")
 
     def save_toml(self, path: str | Path) -> None:
+        """Write a vehicle file (one ``[vehicle]`` table) atomically."""
         save_toml(path, {"vehicle": self.to_dict()})
 
     @classmethod
     def load_toml(cls, path: str | Path) -> QuadParams:
+        """Read a vehicle file written by :meth:`save_toml`; errors are one line naming the file."""
         path = Path(path)
         data = read_toml(path, "parameter file")
         if set(data) != {"vehicle"}:
@@ -136,6 +140,8 @@ PRESETS: dict[str, QuadParams] = {
 
 
 def preset(name: str) -> QuadParams:
+    """The vehicle preset ``name`` of :data:`PRESETS`; an unknown name is a one-line
+    :class:`~metacal.MetacalError` listing the presets."""
     try:
         return PRESETS[name]
     except KeyError:

@@ -38,12 +38,15 @@ true plant (per-rollout values as Function inputs) are the same expression.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import casadi as ca
 import numpy as np
 
 from metacal.symbolic import rotations as rot
 from metacal.symbolic.integrators import rk4_step
 from metacal.symbolic.params import GRAVITY, QuadParams
+from metacal.symbolic.types import CasadiExpr, Expr
 
 NX, NU, ND = 13, 4, 3
 GRAVITY_W = np.array([0.0, 0.0, -GRAVITY])
@@ -85,7 +88,7 @@ def _is_casadi(*args) -> bool:
     return any(isinstance(a, ca.SX | ca.MX | ca.DM) for a in args)
 
 
-def _translational(R, v, thrust, mass, drag_diag):
+def _translational(R: Expr, v: Expr, thrust: Expr, mass: float | Expr, drag_diag: Expr) -> Expr:
     """``g + (T/m) R e3 - R D R^T v`` from the rotation matrix (casadi or numpy batched)."""
     if _is_casadi(R, v, thrust, mass, drag_diag):
         a_drag = -ca.mtimes(R, drag_diag * ca.mtimes(R.T, v))
@@ -97,7 +100,8 @@ def _translational(R, v, thrust, mass, drag_diag):
     return GRAVITY_W + scale[..., None] * R[..., :, 2] + a_drag
 
 
-def translational_acceleration(q, v, thrust, mass, drag_diag):
+def translational_acceleration(q: Expr, v: Expr, thrust: Expr, mass: float | Expr,
+                               drag_diag: Expr) -> Expr:
     """The translational model without the disturbance: ``g + (T/m) R(q) e3 - R D R^T v``.
 
     q wxyz body->world, v m/s world, thrust collective N, mass kg, drag_diag (3,) 1/s.
@@ -108,7 +112,7 @@ def translational_acceleration(q, v, thrust, mass, drag_diag):
                           drag_diag)
 
 
-def nominal_acceleration(q, v, thrust, params: QuadParams):
+def nominal_acceleration(q: Expr, v: Expr, thrust: Expr, params: QuadParams) -> Expr:
     """The nominal translational model ``v_dot - d = g + (T/m) R e3 + a_drag_nominal``.
 
     :func:`translational_acceleration` with the nominal ``params.mass`` and ``params.drag``:
@@ -118,7 +122,7 @@ def nominal_acceleration(q, v, thrust, params: QuadParams):
     return translational_acceleration(q, v, thrust, params.mass, drag)
 
 
-def thrust_acceleration(q, thrust, mass: float):
+def thrust_acceleration(q: Expr, thrust: Expr, mass: float) -> Expr:
     """``(T/m) R(q) e3``: the thrust part of the model, m/s^2 world (the representation
     signal ``thrust_acc``); q wxyz, thrust N (casadi scalar or numpy (...)), mass kg."""
     R = rot.rotation_matrix_from_quaternion_wxyz(q)
@@ -127,7 +131,8 @@ def thrust_acceleration(q, thrust, mass: float):
     return (np.asarray(thrust, dtype=float) / mass)[..., None] * np.asarray(R)[..., :, 2]
 
 
-def rhs(x, u, d, mass, inertia_diag, drag_diag, mixer):
+def rhs(x: Expr, u: Expr, d: Expr, mass: float | Expr, inertia_diag: Expr, drag_diag: Expr,
+        mixer: Expr) -> CasadiExpr:
     """Continuous-time dynamics on CasADi expressions (see module docstring).
 
     x (13,), u (4,) N, d (3,) m/s^2 world; mass kg; inertia_diag (3,) kg m^2;
@@ -156,7 +161,7 @@ def build_dynamics(params: QuadParams, name: str = "dynamics") -> ca.Function:
     return ca.Function(name, [x, u, d], [xdot], ["x", "u", "d"], ["x_dot"])
 
 
-def normalize_state_quaternion(x):
+def normalize_state_quaternion(x: Expr) -> CasadiExpr:
     """Return x with its quaternion slice divided by its norm (CasADi expression)."""
     q = x[STATE.q]
     return ca.vertcat(x[STATE.p], x[STATE.v], q / ca.norm_2(q), x[STATE.omega])
@@ -179,7 +184,7 @@ def _plant(params: QuadParams, dt: float | None):
     mass, inertia, drag = _sym("mass", 1), _sym("inertia", 3), _sym("drag", 3)
     mix = ca.DM(mixer_matrix(params))
 
-    def f(xx, uu):
+    def f(xx: Expr, uu: Expr) -> CasadiExpr:
         return rhs(xx, uu, f_ext / mass, mass, inertia, drag, mix)
 
     v_dot = f(x, u)[STATE.v]
@@ -220,7 +225,8 @@ def build_plant_output(params: QuadParams, name: str = "plant_output") -> ca.Fun
     return ca.Function(name, ins, outs, _PLANT_IN, ["d_true", "accel_b"])
 
 
-def hover_state(position=(0.0, 0.0, 0.0), yaw: float = 0.0) -> np.ndarray:
+def hover_state(position: Sequence[float] | np.ndarray = (0.0, 0.0, 0.0),
+                yaw: float = 0.0) -> np.ndarray:
     """(13,) state at rest at ``position`` (m, world) with heading ``yaw`` (rad)."""
     x = np.zeros(NX)
     x[STATE.p] = position
@@ -234,6 +240,7 @@ def hover_input(params: QuadParams) -> np.ndarray:
 
 
 def free_fall_input() -> np.ndarray:
+    """(4,) zero rotor thrusts, N."""
     return np.zeros(NU)
 
 
@@ -249,7 +256,8 @@ def build_linearization(params: QuadParams, dt: float | None = None,
                        ["x", "u", "d"], ["A", "B", "E"])
 
 
-def linearize_hover(params: QuadParams, dt: float | None = None):
+def linearize_hover(params: QuadParams, dt: float | None = None) -> tuple[np.ndarray, np.ndarray,
+                    np.ndarray]:
     """Numeric (A, B, E) at hover (origin, yaw 0, hover thrust, d = 0), numpy arrays."""
     lin = build_linearization(params, dt)
     A, B, E = lin(hover_state(), hover_input(params), np.zeros(ND))

@@ -36,7 +36,7 @@ feature value, ``dt (P s_max + sigma) < 2`` with ``s_max = n_c k`` (tanh feature
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -64,7 +64,7 @@ class GainBlock:
     value: Callable[[Gains, int], object]
 
 
-def _one(fn):
+def _one(fn: Callable[[Gains], object]) -> Callable[[Gains, int], list]:
     return lambda g, n: [fn(g)]
 
 
@@ -183,7 +183,7 @@ def block_size(block: str, k: int | None) -> int:
     return BLOCKS[block].size(k)
 
 
-def param_vector(names, sizes, gains: Gains) -> np.ndarray:
+def param_vector(names: Sequence[str], sizes: Sequence[int], gains: Gains) -> np.ndarray:
     """The run-time parameter vector for blocks ``names`` of ``sizes`` from ``gains``."""
     out = []
     for name, size in zip(names, sizes):

@@ -47,6 +47,7 @@ from __future__ import annotations
 import hashlib
 import json
 import zipfile
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -56,6 +57,7 @@ import numpy as np
 
 from metacal import MetacalError, __version__
 from metacal.io import atomic_dir, save_json
+from metacal.symbolic.types import Expr
 
 ARTIFACT_FORMAT = "metacal-model"
 ARTIFACT_VERSION = 1
@@ -81,7 +83,8 @@ def default_drag_dir() -> Path:
     return shipped_model_dir("drag")
 
 
-def signal_dim(signals) -> int:
+def signal_dim(signals: Sequence[str]) -> int:
+    """Entries per sample of the per-sample signals ``signals`` (names of :data:`SIGNALS`)."""
     unknown = [s for s in signals if s not in SIGNALS]
     if unknown or not signals:
         raise MetacalError(f"unknown or empty input signals {list(signals)}; "
@@ -90,13 +93,14 @@ def signal_dim(signals) -> int:
 
 
 def n_layers(weights: dict) -> int:
+    """Number of dense layers ``W0, W1, ...`` in a weights mapping."""
     n = 0
     while f"W{n}" in weights:
         n += 1
     return n
 
 
-def _mlp(h, weights: dict, hidden_act: str, output_act: str):
+def _mlp(h: ca.MX, weights: dict, hidden_act: str, output_act: str) -> ca.MX:
     L = n_layers(weights)
     for i in range(L):
         h = ca.mtimes(ca.DM(weights[f"W{i}"]), h) + ca.DM(weights[f"b{i}"])
@@ -154,7 +158,7 @@ def build_drag_model(weights: dict, name: str = "drag_model") -> ca.Function:
     return ca.Function(name, [x], [_mlp(h, weights, "tanh", "linear")], ["x"], ["d"])
 
 
-def blockdiag_phi(phi):
+def blockdiag_phi(phi: Expr) -> Expr:
     """``blockdiag(phi^T, phi^T, phi^T)``: casadi (k,) -> (3, 3k); numpy (..., k) -> (..., 3, 3k).
     """
     if isinstance(phi, ca.SX | ca.MX | ca.DM):
@@ -186,17 +190,20 @@ class Representation:
 
     @property
     def n_theta(self) -> int:
+        """Number of adapted parameters ``3 k``."""
         return 3 * self.k
 
     @property
     def window_length(self) -> int:
+        """Samples in the window, ``M + 1``."""
         return self.history + 1
 
     @property
     def n_z(self) -> int:
+        """Entries of the flat window ``z``: ``signal_dim (M + 1)``."""
         return self.signal_dim * (self.history + 1)
 
-    def sample(self, meas):
+    def sample(self, meas: Mapping | object) -> Expr:
         """The per-sample signal vector ``s`` of one time step, ``(..., signal_dim)``.
 
         ``meas``: a mapping or an object with attributes named like the flight log
@@ -218,7 +225,7 @@ class Representation:
         lead = np.broadcast_shapes(*[p.shape[:-1] for p in parts])
         return np.concatenate([np.broadcast_to(p, lead + p.shape[-1:]) for p in parts], axis=-1)
 
-    def features(self, z) -> np.ndarray:
+    def features(self, z: np.ndarray) -> np.ndarray:
         """``phi`` of a batch of windows: numpy ``(..., n_z)`` -> ``(..., k)``."""
         z = np.asarray(z, dtype=float)
         if z.shape[-1] != self.n_z:
@@ -229,14 +236,14 @@ class Representation:
         out = np.asarray(self.phi.map(flat.shape[0])(flat.T)).T
         return out.reshape(z.shape[:-1] + (self.k,))
 
-    def Phi(self, z):
+    def Phi(self, z: Expr) -> Expr:
         """The regressor ``blockdiag(phi^T, phi^T, phi^T)``: casadi ``z (n_z,)`` -> ``(3, 3k)``;
         numpy ``(..., n_z)`` -> ``(..., 3, 3k)``."""
         if isinstance(z, ca.SX | ca.MX | ca.DM):
             return blockdiag_phi(self.phi(z))
         return blockdiag_phi(self.features(z))
 
-    def predict(self, z, theta):
+    def predict(self, z: Expr, theta: Expr) -> Expr:
         """``d = Phi(z) theta`` (m/s^2 world): casadi, or numpy ``(..., n_z)``, ``(..., 3k)``."""
         if isinstance(z, ca.SX | ca.MX | ca.DM) or isinstance(theta, ca.SX | ca.MX | ca.DM):
             return ca.mtimes(self.Phi(z), theta)
@@ -248,6 +255,7 @@ class Representation:
 # ---------------------------------------------------------------------------------------- I/O
 
 def file_sha256(path: str | Path) -> str:
+    """Hex SHA-256 of a file's bytes."""
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for chunk in iter(lambda: f.read(1 << 20), b""):

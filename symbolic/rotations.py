@@ -15,14 +15,16 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from metacal.symbolic.types import Expr
+
 _CASADI_TYPES = (ca.SX, ca.MX, ca.DM)
 
 
-def _is_casadi(a) -> bool:
+def _is_casadi(a: Expr) -> bool:
     return isinstance(a, _CASADI_TYPES)
 
 
-def _parts(a, n: int):
+def _parts(a: Expr, n: int) -> list:
     if _is_casadi(a):
         return [a[i] for i in range(n)]
     a = np.asarray(a, dtype=float)
@@ -31,24 +33,24 @@ def _parts(a, n: int):
     return [a[..., i] for i in range(n)]
 
 
-def _vec(parts, like):
+def _vec(parts: list, like: Expr) -> Expr:
     if _is_casadi(like):
         return ca.vertcat(*parts)
     return np.stack(np.broadcast_arrays(*parts), axis=-1)
 
 
-def _mat(rows, like):
+def _mat(rows: list[list], like: Expr) -> Expr:
     """rows: 3 lists of 3 entries."""
     if _is_casadi(like):
         return ca.vertcat(*[ca.horzcat(*r) for r in rows])
     return np.stack([np.stack(np.broadcast_arrays(*r), axis=-1) for r in rows], axis=-2)
 
 
-def _sqrt(a):
+def _sqrt(a: Expr) -> Expr:
     return ca.sqrt(a) if _is_casadi(a) else np.sqrt(a)
 
 
-def quat_multiply(q1, q2):
+def quat_multiply(q1: Expr, q2: Expr) -> Expr:
     """Hamilton product ``q1 (x) q2``; shapes (4,) or (..., 4)."""
     w1, x1, y1, z1 = _parts(q1, 4)
     w2, x2, y2, z2 = _parts(q2, 4)
@@ -60,17 +62,19 @@ def quat_multiply(q1, q2):
     ], q1)
 
 
-def quat_conjugate(q):
+def quat_conjugate(q: Expr) -> Expr:
+    """``[w, -x, -y, -z]`` (the inverse of a unit quaternion); shapes (4,) or (..., 4)."""
     w, x, y, z = _parts(q, 4)
     return _vec([w, -x, -y, -z], q)
 
 
-def quat_norm(q):
+def quat_norm(q: Expr) -> Expr:
+    """``|q|``: a scalar, or (...,) for (..., 4)."""
     w, x, y, z = _parts(q, 4)
     return _sqrt(w * w + x * x + y * y + z * z)
 
 
-def quat_normalize(q):
+def quat_normalize(q: Expr) -> Expr:
     """``q / |q|``."""
     n = quat_norm(q)
     if _is_casadi(q):
@@ -78,14 +82,14 @@ def quat_normalize(q):
     return np.asarray(q, dtype=float) / n[..., None]
 
 
-def quat_derivative(q, omega_b):
+def quat_derivative(q: Expr, omega_b: Expr) -> Expr:
     """``q_dot = 0.5 q (x) [0, omega_b]`` with ``omega_b`` in rad/s, body frame."""
     wx, wy, wz = _parts(omega_b, 3)
     zero = 0 * wx
     return 0.5 * quat_multiply(q, _vec([zero, wx, wy, wz], omega_b))
 
 
-def rotation_matrix_from_quaternion_wxyz(q):
+def rotation_matrix_from_quaternion_wxyz(q: Expr) -> Expr:
     """``R_wb`` (3, 3) or (..., 3, 3) from a unit quaternion (not renormalized here)."""
     w, x, y, z = _parts(q, 4)
     return _mat([
@@ -95,7 +99,7 @@ def rotation_matrix_from_quaternion_wxyz(q):
     ], q)
 
 
-def quaternion_wxyz_from_rotation_matrix(R):
+def quaternion_wxyz_from_rotation_matrix(R: Expr) -> Expr:
     """Unit quaternion with ``w >= 0`` from ``R_wb``; numpy only, shape (3, 3) or (..., 3, 3).
 
     Shepperd's method: picks the largest of w, x, y, z to divide by, so it is accurate for
@@ -132,7 +136,7 @@ def quaternion_wxyz_from_rotation_matrix(R):
     return q.reshape(batch + (4,))
 
 
-def quaternion_wxyz_from_euler_zyx(roll, pitch, yaw):
+def quaternion_wxyz_from_euler_zyx(roll: Expr, pitch: Expr, yaw: Expr) -> Expr:
     """Quaternion of ``Rz(yaw) Ry(pitch) Rx(roll)``; angles in rad (scalars or arrays)."""
     if _is_casadi(roll) or _is_casadi(pitch) or _is_casadi(yaw):
         cos, sin = ca.cos, ca.sin
@@ -148,7 +152,7 @@ def quaternion_wxyz_from_euler_zyx(roll, pitch, yaw):
     return _vec(parts, like)
 
 
-def euler_zyx_from_quaternion_wxyz(q):
+def euler_zyx_from_quaternion_wxyz(q: Expr) -> Expr:
     """``(roll, pitch, yaw)`` in rad of a unit quaternion; pitch in [-pi/2, pi/2]."""
     w, x, y, z = _parts(q, 4)
     if _is_casadi(q):
@@ -163,14 +167,14 @@ def euler_zyx_from_quaternion_wxyz(q):
     return np.stack([roll, pitch, yaw], axis=-1)
 
 
-def skew(v):
+def skew(v: Expr) -> Expr:
     """``[v]_x`` with ``skew(a) b = a x b``."""
     a, b, c = _parts(v, 3)
     zero = 0 * a
     return _mat([[zero, -c, b], [c, zero, -a], [-b, a, zero]], v)
 
 
-def vee(S):
+def vee(S: Expr) -> Expr:
     """Inverse of :func:`skew` for a (3, 3) skew-symmetric matrix (casadi or numpy (...,3,3))."""
     if _is_casadi(S):
         return ca.vertcat(S[2, 1], S[0, 2], S[1, 0])
@@ -178,7 +182,7 @@ def vee(S):
     return np.stack([S[..., 2, 1], S[..., 0, 2], S[..., 1, 0]], axis=-1)
 
 
-def rotate(q, v_b):
+def rotate(q: Expr, v_b: Expr) -> Expr:
     """``R_wb(q) v_b``: a body vector in world coordinates (casadi (3,) or numpy (..., 3))."""
     R = rotation_matrix_from_quaternion_wxyz(q)
     if _is_casadi(q) or _is_casadi(v_b):
@@ -186,7 +190,7 @@ def rotate(q, v_b):
     return np.einsum("...ij,...j->...i", R, np.asarray(v_b, dtype=float))
 
 
-def quat_slerp(q0, q1, s):
+def quat_slerp(q0: Expr, q1: Expr, s: float | np.ndarray) -> Expr:
     """Spherical linear interpolation from ``q0`` (s = 0) to ``q1`` (s = 1); numpy only.
 
     q0, q1: (..., 4) unit quaternions wxyz; s: (...) fraction in [0, 1]. Takes the shorter

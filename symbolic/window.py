@@ -15,8 +15,10 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from metacal.symbolic.types import Expr
 
-def push(buffer, sample):
+
+def push(buffer: Expr, sample: Expr) -> Expr:
     """Drop the oldest sample and append ``sample`` (length ``n``) as the newest."""
     if isinstance(buffer, ca.SX | ca.MX | ca.DM):
         n = sample.shape[0]
@@ -26,7 +28,7 @@ def push(buffer, sample):
     return np.concatenate([buffer[..., n:], sample], axis=-1)
 
 
-def fill(sample, length: int):
+def fill(sample: Expr, length: int) -> Expr:
     """A window of ``length`` copies of ``sample`` (used to initialize consistently)."""
     if isinstance(sample, ca.SX | ca.MX | ca.DM):
         return ca.repmat(sample, length, 1)
@@ -34,18 +36,19 @@ def fill(sample, length: int):
     return np.concatenate([sample] * length, axis=-1)
 
 
-def newest(buffer, n: int):
+def newest(buffer: Expr, n: int) -> Expr:
     """The newest sample of a flat window of ``n``-vectors."""
     if isinstance(buffer, ca.SX | ca.MX | ca.DM):
         return buffer[buffer.shape[0] - n:]
     return buffer[..., -n:]
 
 
-def oldest(buffer, n: int):
+def oldest(buffer: Expr, n: int) -> Expr:
+    """The oldest sample of a flat window of ``n``-vectors."""
     return buffer[:n] if isinstance(buffer, ca.SX | ca.MX | ca.DM) else buffer[..., :n]
 
 
-def as_samples(buffer, n: int) -> np.ndarray:
+def as_samples(buffer: Expr, n: int) -> np.ndarray:
     """numpy view ``(..., L, n)`` of a flat window (oldest first)."""
     buffer = np.asarray(buffer)
     return buffer.reshape(buffer.shape[:-1] + (-1, n))

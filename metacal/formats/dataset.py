@@ -42,19 +42,22 @@ class Dataset:
     config: dict
     path: str = ""
 
-    def __getitem__(self, key):
+    def __getitem__(self, key: str) -> np.ndarray:
         return self.arrays[key]
 
     @property
     def rollouts(self) -> int:
+        """Number of rollouts R (rows of the (R, T, ...) arrays)."""
         return int(self.arrays["length"].shape[0])
 
     @property
     def dt(self) -> float:
+        """Sample time of every rollout, s."""
         return float(self.arrays["dt"])
 
     @property
     def mass(self) -> float:
+        """Nominal vehicle mass, kg."""
         return float(self.arrays["mass"])
 
 

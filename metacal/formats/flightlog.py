@@ -159,15 +159,18 @@ class FlightLog:
     def __contains__(self, key: str) -> bool:
         return key in self.arrays
 
-    def get(self, key: str, default=None):
+    def get(self, key: str, default: np.ndarray | None = None) -> np.ndarray | None:
+        """The array of ``key`` (module docstring), or ``default`` when the log lacks it."""
         return self.arrays.get(key, default)
 
     @property
     def t(self) -> np.ndarray:
+        """(T,) sample times on the uniform grid, s."""
         return self.arrays["t"]
 
     @property
     def samples(self) -> int:
+        """Number of samples T."""
         return int(self.arrays["t"].shape[0])
 
     @property

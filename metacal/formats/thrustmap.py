@@ -105,11 +105,15 @@ class Calibration:
     fit: dict = field(default_factory=dict)
 
     def save(self, path: str | Path) -> None:
+        """Write the calibration file (TOML tables ``[thrust_map]`` and ``[fit]``)
+        atomically."""
         data = {"thrust_map": to_mapping(self.thrust_map), "fit": to_mapping(self.fit)}
         save_toml(path, data)
 
     @classmethod
     def load(cls, path: str | Path) -> Calibration:
+        """Read a calibration file written by :meth:`save`; unknown keys and a missing
+        ``[thrust_map]`` are one-line :class:`~metacal.MetacalError` s."""
         data = read_toml(path, "calibration file")
         if "thrust_map" not in data or set(data) - {"thrust_map", "fit"}:
             raise MetacalError(f"{path}: expected tables [thrust_map] and optionally [fit]")
@@ -124,7 +128,7 @@ class Calibration:
             raise MetacalError(msg if str(path) in msg else f"{path}: {msg}") from None
 
 
-def fit_thrust_map(logs, mass: float, model: str = "quadratic", use_voltage: bool = True,
+def fit_thrust_map(logs: list[FlightLog], mass: float, model: str = "quadratic", use_voltage: bool = True,
                    max_delay: float = 0.2, cutoff: float = 3.0) -> Calibration:
     """Fit a :class:`ThrustMap` and the command delay to flight logs with ``throttle``.
 
@@ -211,7 +215,7 @@ def fit_thrust_map(logs, mass: float, model: str = "quadratic", use_voltage: boo
     return Calibration(tm, fit)
 
 
-def apply_calibration(log, calibration: Calibration | None):
+def apply_calibration(log: FlightLog, calibration: Calibration | None) -> FlightLog:
     """Give a throttle-only :class:`~metacal.formats.flightlog.FlightLog` its ``thrust``
     (N, delay applied) from ``calibration``; a log with thrust is returned as it is. A
     throttle-only log without a calibration is a one-line error."""
@@ -225,6 +229,6 @@ def apply_calibration(log, calibration: Calibration | None):
     return log
 
 
-def load_calibration(path) -> Calibration | None:
+def load_calibration(path: str | Path | None) -> Calibration | None:
     """:meth:`Calibration.load`, or None for ``path`` None."""
     return None if path is None else Calibration.load(path)

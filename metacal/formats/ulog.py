@@ -65,14 +65,14 @@ def quat_ned_frd_to_enu_flu(q: np.ndarray) -> np.ndarray:
     return out * np.where(out[..., :1] < 0, -1.0, 1.0)
 
 
-def _topic(ulog, name: str):
+def _topic(ulog: object, name: str) -> dict | None:
     for d in ulog.data_list:
         if d.name == name and d.multi_id == 0:
             return d.data
     return None
 
 
-def _times(data, origin_us: int, relative: str | None = None) -> np.ndarray:
+def _times(data: dict, origin_us: int, relative: str | None = None) -> np.ndarray:
     """Seconds since ``origin_us`` (integer microseconds subtracted before the conversion to
     float: epoch time stamps would otherwise lose sub-microsecond steps)."""
     t = data["timestamp_sample"] if "timestamp_sample" in data else data["timestamp"]
@@ -83,12 +83,12 @@ def _times(data, origin_us: int, relative: str | None = None) -> np.ndarray:
     return t.astype(float) * 1e-6
 
 
-def _cols(data, fields) -> np.ndarray:
+def _cols(data: dict, fields: tuple[str, ...] | list[str]) -> np.ndarray:
     return np.stack([np.asarray(data[f], dtype=float) for f in fields], axis=1)
 
 
 def read_ulog(path: str | Path, mass: float, rate: float = 50.0, n_rotors: int = 4,
-              thrust_map=None, vehicle: dict | None = None,
+              thrust_map: ThrustMap | None = None, vehicle: dict | None = None,
               use_valid_flags: bool = True) -> dict:
     """Read a ULog into flight-log arrays (module docstring) on a uniform grid at ``rate``
     Hz; ``mass`` kg; ``thrust_map`` an optional

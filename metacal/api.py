@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -25,6 +26,12 @@ from metacal.symbolic.estimators import Estimator, build_estimator
 from metacal.symbolic.gains import Gains
 from metacal.symbolic.measurement import Measurement
 from metacal.symbolic.params import PRESETS, QuadParams, preset
+
+if TYPE_CHECKING:
+    from metacal.mpc.dfbc import DFBC
+    from metacal.mpc.mpc import BatchMPC
+    from metacal.sim.runner import RunConfig
+    from metacal.sim.scenarios import Scenario
 
 __all__ = ["ESTIMATORS", "SampleEstimator", "estimator", "simulate", "vehicle"]
 
@@ -174,7 +181,7 @@ def simulate(scenario: str = "lemniscate", estimator: str = "none", *,
                            seeds=np.array([seed]))
 
 
-def _controller(name: str, params: QuadParams, cfg: LoopConfig, sc: Scenario
+def _controller(name: str, params: QuadParams, cfg: RunConfig, sc: Scenario
                 ) -> DFBC | BatchMPC:
     from metacal.mpc.dfbc import DFBC
 

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
@@ -37,6 +38,13 @@ import numpy as np
 from metacal import MetacalError
 from metacal.io import atomic_dir
 from metacal.symbolic.codegen import generate_c
+
+if TYPE_CHECKING:
+    from metacal.symbolic.estimators import Estimator
+    from metacal.symbolic.params import QuadParams
+from collections.abc import Sequence
+
+import numpy.typing as npt
 
 # |entry| limits of the measurement y = [p (m), v (m/s), q (wxyz), omega (rad/s),
 # accel (m/s^2, body specific force)]: beyond them a sample is physically impossible.
@@ -160,7 +168,7 @@ def default_prefix(estimator_name: str) -> str:
     return "metacal_" + re.sub(r"[^A-Za-z0-9_]", "_", estimator_name) + "_"
 
 
-def _fmt(a) -> str:
+def _fmt(a: npt.ArrayLike) -> str:
     a = np.asarray(a, dtype=float).ravel()
     return ", ".join(repr(float(v)) for v in a) if a.size else "0"
 
@@ -172,15 +180,17 @@ def _renamed(fn: ca.Function, name: str) -> ca.Function:
 
 def _mark_unused(src: str) -> str:
     """Silence ``-Wunused-parameter`` in the CasADi-generated bodies by ``(void)`` casts."""
-    def body(m):
+    def body(m: re.Match) -> str:
         params = [p for p in re.findall(r"(\w+)\s*(?:,|$)", m.group(1)) if p != "void"]
         return m.group(0) + "".join(f" (void){p};" for p in params)
     return re.sub(r"^(?:static|CASADI_SYMBOL_EXPORT) [^\n(]*\(([^)]*)\)\s*\{", body, src,
                   flags=re.M)
 
 
-def generate(estimator, params, out: Path, example_accel=(0.5, -0.2, 9.81),
-             steps: int = 200, prefix: str | None = None, extra_functions=()) -> Path:
+def generate(estimator: Estimator, params: QuadParams, out: Path,
+             example_accel: Sequence[float] = (0.5, -0.2, 9.81),
+             steps: int = 200, prefix: str | None = None,
+             extra_functions: Sequence[ca.Function] = ()) -> Path:
     """Write the library for a built :class:`~metacal.symbolic.estimators.Estimator` into the
     directory ``out`` (module docstring); ``prefix`` of every exported symbol (default
     :func:`default_prefix`); ``extra_functions``: more CasADi Functions for the same library
@@ -203,7 +213,8 @@ def generate(estimator, params, out: Path, example_accel=(0.5, -0.2, 9.81),
     return Path(out)
 
 
-def _write(estimator, params, fns, out: Path, prefix: str, example_accel, steps) -> None:
+def _write(estimator: Estimator, params: QuadParams, fns: list[ca.Function], out: Path,
+           prefix: str, example_accel: Sequence[float], steps: int) -> None:
     spec = estimator.spec
     generate_c(fns, out, "metacal_gen", {"prefix": f"{prefix}cg_"})
     limits = []

@@ -14,6 +14,7 @@ from metacal import MetacalError
 from metacal.mpc.rti import MPC
 from metacal.mpc.settings import NU, NX, STATUS_FALLBACK, HorizonReference, MPCSettings
 from metacal.symbolic.params import QuadParams
+from metacal.symbolic.types import Controller, FlatReference, ReferenceTrajectory
 
 
 @dataclass
@@ -46,17 +47,20 @@ class BatchMPC:
     name = "mpc"
 
     def __init__(self, params: QuadParams, settings: MPCSettings | None = None, *,
-                 trajectory=None, fallback=None, batch: int = 1):
+                 trajectory: ReferenceTrajectory | None = None,
+                 fallback: Controller | None = None, batch: int = 1):
         settings = MPCSettings() if settings is None else settings
         self.params, self.settings, self.fallback = params, settings, fallback
         self.trajectory = trajectory
         self._instances: list[MPC] = []
         self.reset(batch)
 
-    def set_trajectory(self, trajectory) -> None:
+    def set_trajectory(self, trajectory: ReferenceTrajectory | None) -> None:
+        """Track ``trajectory`` from the next :meth:`outer` call on."""
         self.trajectory = trajectory
 
     def reset(self, batch: int) -> None:
+        """Start ``batch`` rollouts: cold-start every MPC instance (and the fallback)."""
         if isinstance(batch, bool) or not isinstance(batch, int | np.integer) or batch < 1:
             raise MetacalError(f"batch must be a positive integer, got {batch!r}")
         while len(self._instances) < batch:
@@ -72,7 +76,8 @@ class BatchMPC:
         if self.fallback is not None:
             self.fallback.reset(batch)
 
-    def horizon_reference(self, t, traj) -> list[HorizonReference]:
+    def horizon_reference(self, t: float | np.ndarray,
+                          traj: ReferenceTrajectory) -> list[HorizonReference]:
         """Evaluate ``traj`` at ``t + k dt`` for k = 0..N, one reference per rollout."""
         N, dt, B = self.settings.horizon, self.settings.dt, self.batch
         t = np.broadcast_to(np.asarray(t, dtype=float), (B,))
@@ -86,13 +91,13 @@ class BatchMPC:
         except (ValueError, MetacalError):
             flat = False
         if flat:
-            def stack(name, shape):
+            def stack(name: str, shape: tuple[int, ...]) -> np.ndarray:
                 arr = np.reshape(np.asarray(getattr(s, name), dtype=float), (N + 1, B) + shape)
                 return np.swapaxes(arr, 0, 1)
         else:   # trajectories that insist on batch-sized time arrays
             samples = [traj.evaluate(t + k * dt) for k in range(N + 1)]
 
-            def stack(name, shape):
+            def stack(name: str, shape: tuple[int, ...]) -> np.ndarray:
                 return np.stack([np.reshape(np.asarray(getattr(x, name), dtype=float),
                                             (B,) + shape) for x in samples], axis=1)
         p, v, a, j = (stack(n, (3,)) for n in ("p", "v", "a", "j"))
@@ -100,7 +105,13 @@ class BatchMPC:
         yaw_rate = stack("yaw_rate", ())
         return [HorizonReference(p[b], v[b], a[b], j[b], yaw[b], yaw_rate[b]) for b in range(B)]
 
-    def outer(self, t, x: np.ndarray, ref, d_hat: np.ndarray) -> MPCCommand:
+    def outer(self, t: float | np.ndarray, x: np.ndarray, ref: FlatReference | ReferenceTrajectory,
+              d_hat: np.ndarray) -> MPCCommand:
+        """One MPC step per rollout (the :class:`~metacal.symbolic.types.Controller` outer loop).
+
+        x (B, 13) measured state; ``ref`` the trajectory (or a sample of the stored one);
+        d_hat (B, 3) m/s^2 world, held over the horizon. Returns the rotor command
+        (:class:`MPCCommand`) with the fallback's command for rollouts whose MPC failed."""
         x = np.asarray(x, dtype=float)
         d_hat = np.asarray(d_hat, dtype=float)
         if x.shape != (self.batch, NX) or d_hat.shape != (self.batch, 3):
@@ -127,7 +138,9 @@ class BatchMPC:
             fb_cmd = self.fallback.outer(t, x, ref0, d_hat)
         return MPCCommand(u, self.status == STATUS_FALLBACK, fb_cmd)
 
-    def inner(self, x: np.ndarray, command: MPCCommand):
+    def inner(self, x: np.ndarray, command: MPCCommand) -> tuple[np.ndarray, np.ndarray]:
+        """Rotor thrusts u (B, 4) N of ``command`` (the fallback's where the MPC failed), clipped
+        to the thrust limits, and the (B,) flag of rotors at a limit."""
         u = command.u
         if self.fallback is not None:
             u_fb, _ = self.fallback.inner(x, command.fallback_command)

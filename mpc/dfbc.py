@@ -46,6 +46,7 @@ from metacal.symbolic import rotations as rot
 from metacal.symbolic.batch import BatchCache
 from metacal.symbolic.flatness import flat_attitude
 from metacal.symbolic.params import GRAVITY, QuadParams, vec3
+from metacal.symbolic.types import FlatReference
 
 
 @dataclass(frozen=True)
@@ -206,7 +207,7 @@ class DFBC:
         """(B,) outer plus inner steps whose inputs were rejected (last good command held)."""
         return self.rejected_outer + self.rejected_inner
 
-    def outer(self, t: float, x: np.ndarray, ref: TrajectorySample, d_hat: np.ndarray
+    def outer(self, t: float, x: np.ndarray, ref: FlatReference, d_hat: np.ndarray
               ) -> DFBCCommand:
         """x (B,13); ref a trajectory sample at t (fields p, v, a, j (B,3), yaw, yaw_rate (B,));
         d_hat (B,3) m/s^2 world (zeros for no feed-forward). A rejected step (non-finite

@@ -20,12 +20,17 @@ that is saved for both tools (``casadi.Function.save``) and rebuilt by the loade
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import casadi as ca
 
 from metacal import MetacalError
 from metacal.mpc.settings import NU, NX
 from metacal.symbolic import quadrotor as quad
 from metacal.symbolic.params import QuadParams
+
+if TYPE_CHECKING:
+    from metacal.symbolic.representation import Representation
 
 TARGETS = ("acados", "do-mpc")
 

@@ -41,9 +41,11 @@ from metacal.symbolic import quadrotor as quad
 from metacal.symbolic import rotations as rot
 from metacal.symbolic.flatness import flat_attitude
 from metacal.symbolic.params import QuadParams
+from metacal.symbolic.types import CasadiExpr
 
 
-def stage_residual(x, u, ref, d, params: QuadParams, terminal: bool) -> ca.SX:
+def stage_residual(x: CasadiExpr, u: CasadiExpr, ref: CasadiExpr, d: CasadiExpr, params: QuadParams,
+                   terminal: bool) -> ca.SX:
     """Residual r_k (17,) or, with ``terminal``, r_N (12,) on CasADi expressions.
 
     x (13,) state, u (4,) rotor thrusts N, ref (14,) ``[p, v, a, j, yaw, yaw_rate]`` (world,
@@ -124,7 +126,7 @@ class OCP:
         else:
             self.P_terminal = np.diag(settings.stage_weights[:12]) * settings.terminal_scale
 
-    def disturbance(self, x, dpar):
+    def disturbance(self, x: CasadiExpr, dpar: CasadiExpr) -> CasadiExpr:
         """d (3,) m/s^2 at state x from the disturbance parameter (CasADi expressions)."""
         return dpar if self.disturbance_model is None else self.disturbance_model(x, dpar)
 

@@ -184,7 +184,7 @@ class ConicQP:
         return QPSolution(ok, x, int(st.get("iter_count", -1)), str(st.get("return_status", "")))
 
 
-def make_qp(tr: Transcription, settings: MPCSettings) -> OsqpQP | CasadiQP:
+def make_qp(tr: Transcription, settings: MPCSettings) -> OsqpQP | ConicQP:
     """The QP backend named by ``settings.qp_solver`` for the transcription ``tr``."""
     name = settings.qp_solver
     if name == "osqp":

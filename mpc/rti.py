@@ -11,6 +11,7 @@ constraints; the thrust limits are hard.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import casadi as ca
 import numpy as np
@@ -39,7 +40,7 @@ def shift_matrices(N: int, s: float) -> tuple[np.ndarray, np.ndarray]:
     """Interpolation matrices ``(M_x (N+1, N+1), M_u (N, N))`` of a shift by ``s`` MPC steps:
     node ``k`` takes the value at ``k + s`` (linear between nodes, the last node held), i.e.
     ``X_shifted = M_x X`` for ``X`` (N+1, 13) and ``U_shifted = M_u U``."""
-    def matrix(n_nodes):
+    def matrix(n_nodes: int) -> np.ndarray:
         tk = np.arange(n_nodes) + s
         i0 = np.minimum(np.floor(tk).astype(int), n_nodes - 1)
         i1 = np.minimum(i0 + 1, n_nodes - 1)
@@ -67,7 +68,8 @@ class MPC:
 
     def __init__(self, params: QuadParams, settings: MPCSettings | None = None, *,
                  model: ca.Function | None = None, disturbance_model: ca.Function | None = None,
-                 fallback=None):
+                 fallback: Callable[[np.ndarray, HorizonReference, np.ndarray], np.ndarray]
+                 | None = None):
         if not isinstance(params, QuadParams):
             raise MetacalError("params must be a QuadParams")
         settings = MPCSettings() if settings is None else settings
@@ -147,7 +149,8 @@ class MPC:
         self.X = X
 
     # -- solve
-    def _check(self, x, ref, d_hat):
+    def _check(self, x: np.ndarray, ref: HorizonReference, d_hat: np.ndarray) -> tuple[np.ndarray,
+               np.ndarray]:
         x = np.asarray(x, dtype=float).reshape(-1)
         if x.shape != (NX,) or not np.all(np.isfinite(x)):
             raise MetacalError(f"state must be 13 finite numbers, got shape {x.shape}")
@@ -158,7 +161,7 @@ class MPC:
             raise MetacalError(f"d_hat must be {self.problem.n_dpar} finite numbers, got {d.shape}")
         return x, d
 
-    def iterate(self, x, ref: HorizonReference, d_hat) -> MPCResult:
+    def iterate(self, x: np.ndarray, ref: HorizonReference, d_hat: np.ndarray) -> MPCResult:
         """One RTI (Gauss-Newton SQP) step on the current linearization, without shifting.
 
         x (13,) measured state; ref over the N+1 nodes; d_hat (3,) m/s^2 world (or theta).
@@ -197,14 +200,15 @@ class MPC:
         self.last = MPCResult(u, status, sol.iterations, sol.status, time.perf_counter() - t0)
         return self.last
 
-    def _fallback(self, x, ref, d):
+    def _fallback(self, x: np.ndarray, ref: HorizonReference, d: np.ndarray) -> np.ndarray:
         if self.fallback is not None:
             u = np.asarray(self.fallback(x, ref, d), dtype=float).reshape(NU)
         else:
             u = quad.hover_input(self.params)
         return np.clip(u, self.params.thrust_min, self.params.thrust_max)
 
-    def step(self, x, ref: HorizonReference, d_hat, elapsed: float | None = None) -> MPCResult:
+    def step(self, x: np.ndarray, ref: HorizonReference, d_hat: np.ndarray,
+             elapsed: float | None = None) -> MPCResult:
         """One control step: shift the previous solution by ``elapsed`` s (default ``dt``;
         not on the first call), then one RTI step. Returns :class:`MPCResult`."""
         if self.last is not None:
@@ -215,7 +219,9 @@ class MPC:
         """Objective of the last QP data evaluation (at the linearization point)."""
         return self.qp.cost()
 
-    def solve_ipopt(self, x, ref: HorizonReference, d_hat, X0=None, U0=None):
+    def solve_ipopt(self, x: np.ndarray, ref: HorizonReference, d_hat: np.ndarray,
+                    X0: np.ndarray | None = None, U0: np.ndarray | None = None) -> tuple[np.ndarray,
+                    np.ndarray, dict]:
         """Full NLP solve by ipopt on the same problem (exact Hessian).
 
         Returns ``(U (N, 4) N, X (N+1, 13), stats dict with 'success', 'time', 'iter')``.

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,6 +18,7 @@ from metacal import MetacalError
 from metacal.config import from_mapping
 from metacal.symbolic import quadrotor as quad
 from metacal.symbolic.params import vec3
+from metacal.symbolic.types import FlatReference
 
 NX, NU = quad.NX, quad.NU
 NR_STAGE, NR_TERMINAL = 17, 12
@@ -164,6 +166,7 @@ class HorizonReference:
 
     @property
     def nodes(self) -> int:
+        """Number of nodes N + 1."""
         return self.p.shape[0]
 
     def stacked(self) -> np.ndarray:
@@ -172,15 +175,18 @@ class HorizonReference:
                           self.yaw_rate[:, None]])
 
     @classmethod
-    def hover(cls, nodes: int, position=(0.0, 0.0, 0.0), yaw: float = 0.0) -> HorizonReference:
+    def hover(cls, nodes: int, position: Sequence[float] | np.ndarray = (0.0, 0.0, 0.0),
+              yaw: float = 0.0) -> HorizonReference:
+        """A hover reference: ``nodes`` copies of ``position`` (m, world), heading ``yaw``
+        (rad)."""
         z = np.zeros((nodes, 3))
         return cls(np.tile(np.asarray(position, dtype=float), (nodes, 1)), z, z, z,
                    np.full(nodes, float(yaw)), np.zeros(nodes))
 
     @classmethod
-    def from_samples(cls, samples) -> HorizonReference:
+    def from_samples(cls, samples: Sequence[FlatReference]) -> HorizonReference:
         """From a sequence of N+1 objects with fields p, v, a, j (3,), yaw, yaw_rate."""
-        def get(k, shape):
+        def get(k: str, shape: int | tuple[int, ...]) -> np.ndarray:
             return np.array([np.reshape(np.asarray(getattr(s, k), dtype=float), shape)
                              for s in samples])
         return cls(get("p", 3), get("v", 3), get("a", 3), get("j", 3), get("yaw", ()),
@@ -201,5 +207,6 @@ class MPCResult:
 
     @property
     def status_name(self) -> str:
+        """``ok``, ``shifted`` or ``fallback``."""
         return STATUS_NAMES[self.status]
 

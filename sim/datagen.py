@@ -64,8 +64,10 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -87,6 +89,9 @@ from metacal.symbolic import dmeas
 from metacal.symbolic import quadrotor as quad
 from metacal.symbolic import rotations as rot
 from metacal.symbolic.params import QuadParams, preset
+
+if TYPE_CHECKING:
+    from metacal.sim.trajectories import Trajectory
 
 
 @dataclass(frozen=True)
@@ -146,10 +151,12 @@ class DatagenConfig:
             raise MetacalError("mass_error and inertia_error must be in [0, 1)")
 
     def to_dict(self) -> dict:
+        """The configuration as a plain mapping (saved beside the data set)."""
         return dataclasses.asdict(self)
 
     @classmethod
     def from_dict(cls, data: dict) -> DatagenConfig:
+        """Build from a mapping; unknown keys are rejected (:func:`metacal.config.from_mapping`)."""
         fields = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - fields)
         if unknown:
@@ -179,7 +186,8 @@ def preset_config(name: str, **overrides) -> DatagenConfig:
     return DatagenConfig(**values)
 
 
-def _perturbed_initial_states(rng, traj, cfg: DatagenConfig) -> np.ndarray:
+def _perturbed_initial_states(rng: np.random.Generator, traj: Trajectory,
+                              cfg: DatagenConfig) -> np.ndarray:
     x0 = initial_states(traj)
     B = x0.shape[0]
     x0[:, 0:3] += rng.uniform(-1, 1, (B, 3)) * cfg.pos_perturb
@@ -191,7 +199,8 @@ def _perturbed_initial_states(rng, traj, cfg: DatagenConfig) -> np.ndarray:
     return x0
 
 
-def _randomize(rng, params: QuadParams, cfg: DatagenConfig, horizon: float):
+def _randomize(rng: np.random.Generator, params: QuadParams, cfg: DatagenConfig, horizon: float
+               ) -> tuple[PlantMismatch, GridForce, dict]:
     """Per-rollout plant mismatch and external force (module docstring)."""
     B = cfg.rollouts
     mass = params.mass * (1 + rng.uniform(-cfg.mass_error, cfg.mass_error, B))
@@ -220,7 +229,8 @@ def _randomize(rng, params: QuadParams, cfg: DatagenConfig, horizon: float):
     return mismatch, force, extra
 
 
-def generate(cfg: DatagenConfig, progress=None) -> dict:
+def generate(cfg: DatagenConfig,
+             progress: Callable[[Iterable[int]], Iterable[int]] | None = None) -> dict:
     """Run the preset; returns the dataset dict (module docstring). Deterministic in
     ``cfg.seed``."""
     params = preset(cfg.vehicle)
@@ -277,7 +287,8 @@ def generate(cfg: DatagenConfig, progress=None) -> dict:
     }
 
 
-def run_datagen(cfg: DatagenConfig, out: str | Path, progress=None) -> dict:
+def run_datagen(cfg: DatagenConfig, out: str | Path,
+                progress: Callable[[Iterable[int]], Iterable[int]] | None = None) -> dict:
     """Generate and write; returns timing figures ``{rollouts, steps, seconds, ...}``."""
     t0 = time.perf_counter()
     data = generate(cfg, progress=progress)
@@ -326,7 +337,8 @@ def merge_shards(cfg: DatagenConfig, parts: list[dict]) -> dict:
     return out
 
 
-def run_sharded(cfg: DatagenConfig, out: str | Path, n_shards: int, mapper) -> dict:
+def run_sharded(cfg: DatagenConfig, out: str | Path, n_shards: int,
+                mapper: Callable[[Callable, list], list]) -> dict:
     """:func:`run_datagen` with the rollouts in ``n_shards`` seeded shards run by
     ``mapper(fn, shards) -> results`` (local processes or Ray, chosen by the caller)."""
     t0 = time.perf_counter()

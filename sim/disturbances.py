@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import numpy.typing as npt
 
 from metacal import MetacalError
 from metacal.symbolic.params import GRAVITY, QuadParams
@@ -39,6 +40,7 @@ class PlantMismatch:
 
     @property
     def batch(self) -> int:
+        """Number of rollouts B."""
         return self.mass.shape[0]
 
     @property
@@ -51,7 +53,7 @@ class PlantMismatch:
             raise MetacalError("motor_tau must be finite and >= 0")
         return tau
 
-    def with_motors(self, motor_tau) -> PlantMismatch:
+    def with_motors(self, motor_tau: float | npt.ArrayLike) -> PlantMismatch:
         """The same plant with rotor time constant(s) ``motor_tau`` (s, scalar or (B,))."""
         return dataclasses.replace(self, motor_tau=np.broadcast_to(
             np.asarray(motor_tau, dtype=float).reshape(-1), (self.batch,)).copy())
@@ -73,22 +75,29 @@ class PlantMismatch:
 
 
 class ForceSignal:
+    """An external force on the vehicle, a function of time: ``signal(t)`` (B, 3) N world
+    ENU at the centre of mass, one row per rollout of the batch."""
+
     batch: int = 1
 
     def __call__(self, t: float) -> np.ndarray:  # pragma: no cover - interface
+        """The external force at time ``t`` s: (B, 3) N, world ENU, at the centre of mass."""
         raise NotImplementedError
 
-    def sample(self, times) -> np.ndarray:
+    def sample(self, times: npt.ArrayLike) -> np.ndarray:
         """The signal at each of ``times`` (G,) s: (G, B, 3) N. Subclasses vectorize this."""
         return np.stack([np.broadcast_to(self(float(t)), (self.batch, 3)) for t in times])
 
 
 class ConstantForce(ForceSignal):
-    def __init__(self, force, batch: int = 1):
+    """A constant force (3,) or (B, 3) N world."""
+
+    def __init__(self, force: npt.ArrayLike, batch: int = 1):
         self.force = np.broadcast_to(np.asarray(force, dtype=float), (batch, 3)).copy()
         self.batch = batch
 
-    def __call__(self, t):
+    def __call__(self, t: float):
+        """The force at time ``t`` s: (B, 3) N world."""
         return self.force
 
 
@@ -98,18 +107,21 @@ class FourierForce(ForceSignal):
     const (B,3) N; amps (B,3,J) N; freqs (J,) Hz or (B,3,J); phases (B,3,J) rad.
     """
 
-    def __init__(self, const, amps, freqs, phases):
+    def __init__(self, const: npt.ArrayLike, amps: npt.ArrayLike, freqs: npt.ArrayLike,
+                 phases: npt.ArrayLike):
         self.const = np.asarray(const, dtype=float)
         self.amps = np.asarray(amps, dtype=float)
         self.freqs = np.broadcast_to(np.asarray(freqs, dtype=float), self.amps.shape)
         self.phases = np.asarray(phases, dtype=float)
         self.batch = self.const.shape[0]
 
-    def __call__(self, t):
+    def __call__(self, t: float):
+        """The force at time ``t`` s: (B, 3) N world."""
         return self.const + np.sum(
             self.amps * np.sin(2 * np.pi * self.freqs * t + self.phases), axis=-1)
 
-    def sample(self, times):
+    def sample(self, times: npt.ArrayLike) -> np.ndarray:
+        """The signal at each of ``times`` (G,) s: (G, B, 3) N world (vectorized)."""
         t = np.asarray(times, dtype=float)
         f = self.freqs.reshape(-1, self.freqs.shape[-1])
         if np.all(f == f[0]):
@@ -122,7 +134,8 @@ class FourierForce(ForceSignal):
             2 * np.pi * self.freqs * t[:, None, None, None] + self.phases), axis=-1)
 
     @staticmethod
-    def random(rng: np.random.Generator, batch: int, bounds, freqs) -> FourierForce:
+    def random(rng: np.random.Generator, batch: int, bounds: npt.ArrayLike,
+               freqs: npt.ArrayLike) -> FourierForce:
         """Amplitudes uniform in +-bounds; bounds = [B_const, B_1, ..., B_J] (N) for
         frequencies ``freqs`` (Hz) (REFERENCE.md section 5)."""
         bounds = np.asarray(bounds, dtype=float)
@@ -137,7 +150,7 @@ class RecordedForce(ForceSignal):
     """A force profile sampled every ``dt`` s, (T, 3) N world; linear interpolation, held
     after its end. The same profile for every rollout of the batch."""
 
-    def __init__(self, force, dt: float, batch: int = 1):
+    def __init__(self, force: npt.ArrayLike, dt: float, batch: int = 1):
         force = np.asarray(force, dtype=float)
         if force.ndim != 2 or 3 not in force.shape:
             raise MetacalError(f"force profile must be 3xT or Tx3, got shape {force.shape}")
@@ -152,14 +165,18 @@ class RecordedForce(ForceSignal):
 
     @property
     def duration(self) -> float:
+        """Length of the profile, s (the force is held after it)."""
         return float(self.times[-1])
 
-    def __call__(self, t):
+    def __call__(self, t: float):
+        """The force at time ``t`` s: (B, 3) N world."""
         f = np.array([np.interp(t, self.times, self.force[:, i]) for i in range(3)])
         return np.broadcast_to(f, (self.batch, 3))
 
     @staticmethod
     def load(path: str | Path, dt: float, batch: int = 1) -> RecordedForce:
+        """Read a profile (T, 3) N sampled every ``dt`` s from ``.npz`` (array ``force``) or
+        ``.csv`` (three columns); errors are one-line :class:`~metacal.MetacalError` s."""
         path = Path(path)
         if not path.is_file():
             raise MetacalError(f"force file not found: {path}")
@@ -181,19 +198,25 @@ class RecordedForce(ForceSignal):
 
 
 class SumForce(ForceSignal):
+    """The sum of several force signals (broadcast to the largest batch)."""
+
     def __init__(self, *signals: ForceSignal):
         self.signals = signals
         self.batch = max(s.batch for s in signals)
 
-    def __call__(self, t):
+    def __call__(self, t: float):
+        """The force at time ``t`` s: (B, 3) N world."""
         return sum(np.broadcast_to(s(t), (self.batch, 3)) for s in self.signals)
 
-    def sample(self, times):
+    def sample(self, times: npt.ArrayLike) -> np.ndarray:
+        """The signal at each of ``times`` (G,) s: (G, B, 3) N world (vectorized)."""
         return sum(np.broadcast_to(s.sample(times), (len(times), self.batch, 3))
                    for s in self.signals)
 
 
 class ZeroForce(ConstantForce):
+    """No external force."""
+
     def __init__(self, batch: int = 1):
         super().__init__(0.0, batch)
 
@@ -214,7 +237,8 @@ class PendulumForce(ForceSignal):
     phase (B,2) rad; damping (B,) ratio zeta >= 0.
     """
 
-    def __init__(self, mass, length, amp, phase, damping):
+    def __init__(self, mass: npt.ArrayLike, length: npt.ArrayLike, amp: npt.ArrayLike,
+                 phase: npt.ArrayLike, damping: npt.ArrayLike):
         self.mass = np.asarray(mass, dtype=float)
         self.length = np.asarray(length, dtype=float)
         self.amp = np.asarray(amp, dtype=float)
@@ -228,10 +252,12 @@ class PendulumForce(ForceSignal):
             raise MetacalError("pendulum: length must be > 0 and |amp| < 45 deg")
         self.omega = np.sqrt(GRAVITY / self.length)
 
-    def __call__(self, t):
+    def __call__(self, t: float):
+        """The force at time ``t`` s: (B, 3) N world."""
         return self.sample(np.array([float(t)]))[0]
 
-    def sample(self, times):
+    def sample(self, times: npt.ArrayLike) -> np.ndarray:
+        """The signal at each of ``times`` (G,) s: (G, B, 3) N world (vectorized)."""
         t = np.asarray(times, dtype=float)[:, None, None]          # (G, 1, 1)
         out = np.zeros((t.shape[0], self.batch, 3))
         on = self.mass > 0                                         # rollouts with a payload
@@ -255,7 +281,7 @@ class GridForce(ForceSignal):
     signal once (vectorized over time) so that a long batched run pays one interpolation
     per call instead of re-evaluating sums of sines."""
 
-    def __init__(self, grid, dt: float):
+    def __init__(self, grid: npt.ArrayLike, dt: float):
         self.grid = np.asarray(grid, dtype=float)
         if self.grid.ndim != 3 or self.grid.shape[2] != 3 or self.grid.shape[1] < 2:
             raise MetacalError(f"gust grid must be (B, G>=2, 3), got {self.grid.shape}")
@@ -263,14 +289,16 @@ class GridForce(ForceSignal):
             raise MetacalError(f"gust sample time must be positive, got {dt}")
         self.dt, self.batch = float(dt), self.grid.shape[0]
 
-    def __call__(self, t):
+    def __call__(self, t: float):
+        """The force at time ``t`` s: (B, 3) N world."""
         G = self.grid.shape[1]
         s = min(max(t / self.dt, 0.0), G - 1.0)
         i = min(int(s), G - 2)
         a = s - i
         return (1.0 - a) * self.grid[:, i] + a * self.grid[:, i + 1]
 
-    def sample(self, times):
+    def sample(self, times: npt.ArrayLike) -> np.ndarray:
+        """The signal at each of ``times`` (G,) s: (G, B, 3) N world (vectorized)."""
         G = self.grid.shape[1]
         s = np.clip(np.asarray(times, dtype=float) / self.dt, 0.0, G - 1.0)
         i = np.minimum(s.astype(int), G - 2)
@@ -289,7 +317,8 @@ class GustForce(GridForce):
     """Broadband gusts: low-pass filtered white noise tabulated per rollout (:meth:`random`)."""
 
     @staticmethod
-    def random(rng: np.random.Generator, batch: int, duration: float, std, cutoff,
+    def random(rng: np.random.Generator, batch: int, duration: float, std: float | npt.ArrayLike,
+               cutoff: float | npt.ArrayLike,
                dt: float = 0.01) -> GustForce:
         """Second-order low-pass filtered white noise per rollout and axis: two cascaded
         first-order (Ornstein-Uhlenbeck) stages ``g_{n+1} = a g_n + sqrt(1 - a^2) u_n``,
@@ -324,8 +353,10 @@ class GustForce(GridForce):
 
 
 def synthetic_push_profile(rng: np.random.Generator, duration: float = 42.0, dt: float = 0.02,
-                           n_pushes: int = 7, amplitude=(1.5, 2.8), push_duration=(0.3, 2.8),
-                           vertical_offset=(0.8, 1.7), max_rate: float = 14.0) -> np.ndarray:
+                           n_pushes: int = 7, amplitude: tuple[float, float] = (1.5, 2.8),
+                           push_duration: tuple[float, float] = (0.3, 2.8),
+                           vertical_offset: tuple[float, float] = (0.8, 1.7),
+                           max_rate: float = 14.0) -> np.ndarray:
     """A push-rod-like force profile (T, 3) N, world ENU, one sample per ``dt`` s, in the
     manner of the paper's recording (REFERENCE.md section 3; used by ``metacal bench push``).
 

@@ -23,6 +23,7 @@ stamps, thrust in newtons) is turned into a flight log in the schema of
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,6 +33,7 @@ from metacal import MetacalError
 from metacal.formats import flightlog as fl
 from metacal.formats.thrustmap import ThrustMap
 from metacal.symbolic.params import GRAVITY, QuadParams
+from metacal.symbolic.types import Seeds
 
 
 @dataclass(frozen=True)
@@ -141,8 +143,8 @@ WIND_CONDITIONS: dict[str, tuple[float, float, float]] = {
 }
 
 
-def simulate_condition(params: QuadParams, condition: str, seeds, duration: float = 20.0,
-                       sensing: str = "velocity", drag=(0.4, 0.4, 0.15),
+def simulate_condition(params: QuadParams, condition: str, seeds: Seeds, duration: float = 20.0,
+                       sensing: str = "velocity", drag: Sequence[float] = (0.4, 0.4, 0.15),
                        mass_ratio: float = 1.1) -> list[dict]:
     """Simulated flights of one wind condition (:data:`WIND_CONDITIONS`), one per seed:
     the lemniscate under DFBC without disturbance feed-forward, the true plant with body drag

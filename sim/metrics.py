@@ -17,15 +17,19 @@ PAPER_N_TRACKING = 3
 
 
 def rmse(e: np.ndarray) -> np.ndarray:
+    """Root-mean-square over time and axes of errors (..., T, 3): (...,), in the units of ``e``."""
     e = np.asarray(e, dtype=float)
     return np.sqrt(np.mean(e**2, axis=(-2, -1)))
 
 
 def rmse_axes(e: np.ndarray) -> np.ndarray:
+    """Root-mean-square over time per axis of errors (..., T, 3): (..., 3)."""
     return np.sqrt(np.mean(np.asarray(e, dtype=float) ** 2, axis=-2))
 
 
 def paper_metric(e: np.ndarray, n: int) -> np.ndarray:
+    """The paper's error metric: mean over time of ``||e||`` divided by ``sqrt(n)``, for errors
+    (..., T, 3): (...,) (``n`` = :data:`PAPER_N_ESTIMATION` or :data:`PAPER_N_TRACKING`)."""
     return np.mean(np.linalg.norm(np.asarray(e, dtype=float), axis=-1), axis=-1) / np.sqrt(n)
 
 

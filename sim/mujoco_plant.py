@@ -31,9 +31,11 @@ CasADi plant (:class:`metacal.sim.runner.PlantStepper`); the scenes of
 from __future__ import annotations
 
 import copy
+from collections.abc import Sequence
 
 import mujoco
 import numpy as np
+import numpy.typing as npt
 
 from metacal import MetacalError
 from metacal.sim.disturbances import PlantMismatch
@@ -45,7 +47,7 @@ _BAD = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
         mujoco.mjtWarning.mjWARN_BADQACC)
 
 
-def _fmt(values) -> str:
+def _fmt(values: npt.ArrayLike) -> str:
     return " ".join(repr(float(v)) for v in np.atleast_1d(values))
 
 
@@ -152,7 +154,8 @@ class MujocoPlant:
             self._applied.append(None)
         return self._pairs[:batch]
 
-    def set_parameters(self, b: int, mass: float, inertia, drag) -> None:
+    def set_parameters(self, b: int, mass: float, inertia: npt.ArrayLike,
+                       drag: Sequence[float]) -> None:
         """Write rollout b's true mass (kg), inertia diagonal and drag (1/s) into its model.
 
         MuJoCo precomputes constant fields from the body mass and inertia (the mass matrix of
@@ -167,7 +170,8 @@ class MujocoPlant:
             self._applied[b] = key
         m.actuator_biasprm[self.drag_ids, 2] = -mass * np.asarray(drag, dtype=float)
 
-    def load(self, pair, x, u, f_ext) -> None:
+    def load(self, pair: tuple[mujoco.MjModel, mujoco.MjData], x: np.ndarray, u: np.ndarray,
+             f_ext: np.ndarray) -> None:
         """Put state x (13,), rotor thrusts u (4,) N and external force f_ext (3,) N world
         into the MjData of ``pair``."""
         _, d = pair
@@ -180,7 +184,7 @@ class MujocoPlant:
         d.xfrc_applied[:] = 0.0
         d.xfrc_applied[self.body, 0:3] = f_ext
 
-    def __call__(self, x, u, f_ext, mm: PlantMismatch):
+    def __call__(self, x: np.ndarray, u: np.ndarray, f_ext: np.ndarray, mm: PlantMismatch):
         """-> x_next (B,13), d_true (B,3), accel_b (B,3) (see build_plant_step)."""
         x = np.asarray(x, dtype=float)
         B = x.shape[0]
@@ -209,7 +213,8 @@ class MujocoPlant:
         d_true, accel_b = self._truth(x, u, f_ext, mass, inertia, drag)
         return x_next, d_true, accel_b
 
-    def outputs(self, x, u, f_ext, mm: PlantMismatch):
+    def outputs(self, x: np.ndarray, u: np.ndarray, f_ext: np.ndarray,
+                mm: PlantMismatch) -> tuple[np.ndarray, np.ndarray]:
         """-> d_true (B,3), accel_b (B,3) at the current state, without stepping."""
         B = np.shape(x)[0]
         return self._truth(x, u, f_ext, np.broadcast_to(mm.mass, (B,)),

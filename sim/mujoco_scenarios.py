@@ -20,13 +20,20 @@ mass, inertia and (zero) linear drag; the estimator's model knows none of the ab
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from metacal import MetacalError
 from metacal.sim import trajectories as tr
 from metacal.sim.disturbances import PlantMismatch, ZeroForce, synthetic_push_profile
 from metacal.sim.scenarios import Scenario, initial_states
+from metacal.sim.scene_config import SceneConfig
 from metacal.symbolic.params import QuadParams
+
+if TYPE_CHECKING:
+    from metacal.sim.mujoco_scene import ScenePlant
 
 SCENE_SCENARIOS = ("payload", "wind", "push")
 DT_INNER = 0.005

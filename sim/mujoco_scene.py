@@ -37,6 +37,7 @@ step of the same rollout (models with ``timestep = 0``: a forward evaluation, no
 from __future__ import annotations
 
 import copy
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -55,6 +56,7 @@ from metacal.sim.scene_config import SceneConfig
 from metacal.symbolic import quadrotor as quad
 from metacal.symbolic import rotations as rot
 from metacal.symbolic.params import QuadParams
+from metacal.symbolic.types import Seeds
 
 
 def build_scene_mjcf(params: QuadParams, dt_physics: float, scene: SceneConfig, *,
@@ -138,15 +140,19 @@ class ScenePlant:
         self.recorded: list[np.ndarray] = []
 
     def close(self) -> None:
+        """Stop the rollout thread pool."""
         self._pool.close()
 
-    def start(self, x0: np.ndarray, mismatch: PlantMismatch, seeds, n_inner: int):
+    def start(self, x0: np.ndarray, mismatch: PlantMismatch, seeds: Seeds,
+              n_inner: int) -> _SceneStepper:
         """Stepper for B = x0.shape[0] rollouts from vehicle states x0 (B,13) (payload hanging
         at rest below), true parameters ``mismatch``, turbulence ``seeds`` (B,), for
         ``n_inner`` inner periods."""
         return _SceneStepper(self, x0, mismatch, seeds, n_inner)
 
-    def xml(self, motors: bool, tau, drag: bool) -> str:
+    def xml(self, motors: bool, tau: np.ndarray, drag: bool) -> str:
+        """The scene's MJCF with the rotor lag ``max(tau)`` s when ``motors``, with or without the
+        aerodynamic drag actuators."""
         return build_scene_mjcf(self.params, self.dt_physics, self.scene,
                                 motor_tau=float(np.max(tau)) if motors else 0.0, drag=drag)
 
@@ -157,7 +163,8 @@ class ScenePlant:
 
 
 class _SceneStepper:
-    def __init__(self, plant: ScenePlant, x0, mismatch: PlantMismatch, seeds, n_inner: int):
+    def __init__(self, plant: ScenePlant, x0: np.ndarray, mismatch: PlantMismatch, seeds: Seeds,
+                 n_inner: int):
         p = plant
         self.p, sc = p, p.scene
         x0 = np.asarray(x0, dtype=float)
@@ -298,7 +305,8 @@ class _SceneStepper:
             xfrc[:, self.payload, 0:3] += wind_mod.point_drag_force(vel - w, sc.payload.drag)
         return np.concatenate([ctrl, xfrc.reshape(B, -1)], axis=1)[:, None, :]
 
-    def _roll(self, models, control, nstep):
+    def _roll(self, models: list[mujoco.MjModel], control: np.ndarray, nstep: int
+              ) -> tuple[np.ndarray, np.ndarray]:
         """One native rollout call for the batch: control (B, 1, nc) held for nstep steps."""
         spec = int(mujoco.mjtState.mjSTATE_CTRL) | int(mujoco.mjtState.mjSTATE_XFRC_APPLIED)
         control = np.ascontiguousarray(np.broadcast_to(control, (self.B, nstep,
@@ -310,7 +318,7 @@ class _SceneStepper:
                              sensordata=sens)
         return state, sens
 
-    def outputs(self, u_prev: np.ndarray, f_ext: np.ndarray):
+    def outputs(self, u_prev: np.ndarray, f_ext: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """-> d_true (B,3) m/s^2 world in the nominal model's terms of the commanded thrust
         u_prev (B,4) N, accel_b (B,3) m/s^2 body: a zero-length step (forward evaluation)."""
         _, sens = self._roll(self.zero, self.control(u_prev, f_ext, self.t), 1)
@@ -341,7 +349,7 @@ class _SceneStepper:
         return self.x
 
 
-def render_strip(plant: ScenePlant, path, n_frames: int = 6, width: int = 320,
+def render_strip(plant: ScenePlant, path: str | Path, n_frames: int = 6, width: int = 320,
                  height: int = 240) -> None:
     """Offscreen render (set ``MUJOCO_GL=egl`` for headless machines) of ``n_frames`` evenly
     spaced states of the recorded rollout 0 (``plant.record = True`` during a run) from the

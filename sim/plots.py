@@ -12,9 +12,14 @@ Every method keeps one colour in every figure (:func:`method_color`).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 # fixed order, so a method has the same colour in every figure
 METHOD_ORDER = ("none", "hold", "mean-n", "do", "vanilla-nn", "l1", "meta-adapt",
@@ -31,14 +36,14 @@ def method_color(name: str) -> str:
     return colormaps["tab10"](METHOD_ORDER.index(name) % 10)
 
 
-def new_figure(width: float, height: float):
+def new_figure(width: float, height: float) -> Figure:
     """A :class:`matplotlib.figure.Figure` of ``width x height`` inches (no pyplot)."""
     from matplotlib.figure import Figure
 
     return Figure(figsize=(width, height), layout="constrained")
 
 
-def save_figure(fig, path: str | Path, dpi: int = 110) -> list[Path]:
+def save_figure(fig: Figure, path: str | Path, dpi: int = 110) -> list[Path]:
     """Write ``fig`` to ``path`` with suffix ``.png`` and to the same name with ``.svg``,
     each atomically; returns both paths."""
     from metacal.io import atomic_path
@@ -52,7 +57,7 @@ def save_figure(fig, path: str | Path, dpi: int = 110) -> list[Path]:
     return out
 
 
-def common_scale(values: dict, quantile: float, exclude=()) -> float:
+def common_scale(values: dict, quantile: float, exclude: Sequence[str] = ()) -> float:
     """One scale for several methods' magnitudes: the largest ``quantile`` of ``|v|`` among
     the methods not in ``exclude`` whose quantile is within 10x the median method's, so that
     neither ``none`` nor a diverged run sets it. values: name -> array (any shape, same
@@ -68,7 +73,8 @@ def _rms(e: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.square(e))))
 
 
-def plot_tracking(t, p, p_ref, path: str | Path, title: str = "") -> None:
+def plot_tracking(t: np.ndarray, p: np.ndarray, p_ref: np.ndarray, path: str | Path,
+                  title: str = "") -> None:
     """3-D path coloured by tracking error, and the per-axis error over time.
     t (T,) s, p and p_ref (T,3) m."""
     import mpl_toolkits.mplot3d  # noqa: F401  (registers the 3-D projection)
@@ -94,8 +100,9 @@ def plot_tracking(t, p, p_ref, path: str | Path, title: str = "") -> None:
     save_figure(fig, path)
 
 
-def plot_estimates(t, series: dict, d_true, path: str | Path, title: str = "",
-                   force=None) -> None:
+def plot_estimates(t: np.ndarray, series: dict, d_true: np.ndarray | None, path: str | Path,
+                   title: str = "",
+                   force: np.ndarray | None = None) -> None:
     """Per-axis estimates against the truth. series: name -> (T,3) m/s^2; d_true (T,3); with
     ``force`` (T,3) N the applied external force in a panel on top. Legend beside the axes."""
     top = force is not None
@@ -119,7 +126,7 @@ def plot_estimates(t, series: dict, d_true, path: str | Path, title: str = "",
     save_figure(fig, path)
 
 
-def plot_error_traces(t, errors: dict, path: str | Path, title: str = "",
+def plot_error_traces(t: np.ndarray, errors: dict, path: str | Path, title: str = "",
                       ylabel: str = "d_hat - d_true (m/s²)", clip_quantile: float = 0.999
                       ) -> None:
     """Small multiples: one panel per method of its error over time, the three axes as thin
@@ -196,8 +203,8 @@ def plot_seed_rmse(panels: list, path: str | Path, title: str = "") -> None:
     save_figure(fig, path)
 
 
-def plot_trajectories_3d(p_ref, paths: dict, path: str | Path, title: str = "",
-                         scale_exclude=("none",)) -> None:
+def plot_trajectories_3d(p_ref: np.ndarray, paths: dict, path: str | Path, title: str = "",
+                         scale_exclude: Sequence[str] = ("none",)) -> None:
     """One 3-D panel per method: its path coloured by ``|p - p_ref|`` on one colour scale
     common to all panels. The scale is the largest 99th percentile of the error among the
     methods not in ``scale_exclude`` whose percentile is within 10x the median method's (so
@@ -228,7 +235,8 @@ def plot_trajectories_3d(p_ref, paths: dict, path: str | Path, title: str = "",
     save_figure(fig, path)
 
 
-def plot_controllers(t, p_ref, runs: dict, path: str | Path, title: str = "") -> None:
+def plot_controllers(t: np.ndarray, p_ref: np.ndarray, runs: dict, path: str | Path,
+                     title: str = "") -> None:
     """Controllers against each other on one reference: the top view (x, y) of every path and
     the tracking error norm over time. t (T,) s; p_ref (T,3) m; runs: name -> p (T,3) m."""
     if not runs:

@@ -21,15 +21,20 @@ over the step and the rotor state advances to ``T_cmd + (T - T_cmd) exp(-h / tau
 estimator and the log see the *commanded* thrusts (what a flight controller knows); ``d_true``
 stays in the nominal model's terms of the commanded thrust, so the lag is part of it.
 
-Plant interface: ``plant(x, u, f_ext, mismatch) -> (x_next, d_true, accel_b)`` and
+The hand-offs are the protocols of :mod:`metacal.sim.interfaces` (shapes and units there).
+Plant interface (:class:`~metacal.sim.interfaces.Plant`):
+``plant(x, u, f_ext, mismatch) -> (x_next, d_true, accel_b)`` and
 ``plant.outputs(x, u, f_ext, mismatch) -> (d_true, accel_b)`` (:class:`PlantSim`, or the
 MuJoCo plant), driven through :class:`PlantStepper` (which adds the motor lag); or a plant
-with its own state (the MuJoCo scenes, :class:`metacal.sim.mujoco_scene.ScenePlant`) whose
+with its own state (:class:`~metacal.sim.interfaces.StatefulPlant`: the MuJoCo scenes,
+:class:`metacal.sim.mujoco_scene.ScenePlant`) whose
 ``start(x0, mismatch, seeds, n_inner)`` returns a stepper with the same ``x``,
 ``outputs(u_prev, f_ext)`` and ``step(u, f_ext, t)``.
-Controller interface: ``reset(batch)``, ``outer(t, x_meas (B,13), ref, d_hat (B,3)) -> command``,
+Controller interface (:class:`~metacal.symbolic.types.Controller`): ``reset(batch)``,
+``outer(t, x_meas (B,13), ref, d_hat (B,3)) -> command``,
 ``inner(x_true (B,13), command) -> (u (B,4) N, saturated (B,) bool)``.
-Estimator interface: ``reset(batch)``, ``step(meas, u_prev (B,4) N) -> d_hat (B,3)``.
+Estimator interface (:class:`~metacal.sim.interfaces.DisturbanceEstimator`): ``reset(batch)``,
+``step(meas, u_prev (B,4) N) -> d_hat (B,3)``.
 Besides the flight-log arrays the log keeps ``thrust_acc`` (the representation signal
 ``(T_{k-1}/m) R(q_k) e3`` from the measured attitude, m/s^2 world).
 
@@ -39,21 +44,37 @@ rollout in the flight-log format of DESIGN.md section 5.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from metacal import MetacalError
 from metacal.sim.disturbances import ForceSignal, PlantMismatch, ZeroForce
+from metacal.sim.interfaces import (
+    Controller,
+    DisturbanceEstimator,
+    Plant,
+    ReferenceTrajectory,
+    StatefulPlant,
+)
 from metacal.sim.sensors import Sensors
 from metacal.symbolic import dmeas
 from metacal.symbolic import quadrotor as quad
 from metacal.symbolic.batch import BatchCache
 from metacal.symbolic.params import QuadParams
+from metacal.symbolic.types import Seeds
+
+if TYPE_CHECKING:
+    from metacal.symbolic.measurement import Measurement
 
 
 @dataclass(frozen=True)
 class RunConfig:
+    """Timing of a closed-loop run (module docstring): control period ``dt`` s, inner-loop
+    and plant steps per period, ``duration`` s, and whether ``d_hat`` is fed forward."""
+
     dt: float = 0.02              # control and estimator period, s
     inner_substeps: int = 4       # inner-loop and plant steps per control period
     duration: float = 7.5         # s
@@ -67,10 +88,12 @@ class RunConfig:
 
     @property
     def n_steps(self) -> int:
+        """Control periods in the run, ``round(duration / dt)``."""
         return int(round(self.duration / self.dt))
 
     @property
     def dt_inner(self) -> float:
+        """Inner-loop and plant step, ``dt / inner_substeps`` s."""
         return self.dt / self.inner_substeps
 
 
@@ -80,7 +103,7 @@ class MotorLag:
     tau (B,) s (0: no lag). State: the actual rotor thrusts (B, 4) N.
     """
 
-    def __init__(self, tau, h: float, u0: np.ndarray):
+    def __init__(self, tau: float | np.ndarray, h: float, u0: np.ndarray):
         tau = np.asarray(tau, dtype=float).reshape(-1, 1)
         self.active = bool(np.any(tau > 0))
         with np.errstate(divide="ignore"):
@@ -107,9 +130,11 @@ class NoEstimator:
     name = "none"
 
     def reset(self, batch: int) -> None:
+        """Start ``batch`` rollouts (nothing to reset)."""
         self.batch = batch
 
-    def step(self, meas, u_prev) -> np.ndarray:
+    def step(self, meas: Measurement, u_prev: np.ndarray) -> np.ndarray:
+        """Zeros (B, 3) m/s^2."""
         return np.zeros((meas.batch, 3))
 
 
@@ -123,11 +148,12 @@ class RunLog:
     mass: float = 0.0             # nominal mass, kg
     meta: dict = field(default_factory=dict)
 
-    def __getitem__(self, key):
+    def __getitem__(self, key: str) -> np.ndarray:
         return self.arrays[key]
 
     @property
     def batch(self) -> int:
+        """Number of rollouts B."""
         return self.arrays["p"].shape[0]
 
     def flight_log(self, b: int = 0) -> dict:
@@ -148,11 +174,13 @@ class PlantSim:
         self._step = BatchCache(self.step_fn)
         self._outputs = BatchCache(quad.build_plant_output(params))
 
-    def __call__(self, x, u, f_ext, mm: PlantMismatch):
+    def __call__(self, x: np.ndarray, u: np.ndarray, f_ext: np.ndarray, mm: PlantMismatch
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """-> x_next (B,13), d_true (B,3), accel_b (B,3) (see build_plant_step)."""
         return self._step(x, u, f_ext, mm.mass, mm.inertia, mm.drag)
 
-    def outputs(self, x, u, f_ext, mm: PlantMismatch):
+    def outputs(self, x: np.ndarray, u: np.ndarray, f_ext: np.ndarray, mm: PlantMismatch
+                ) -> tuple[np.ndarray, np.ndarray]:
         """-> d_true (B,3), accel_b (B,3) at the current state, without stepping."""
         return self._outputs(x, u, f_ext, mm.mass, mm.inertia, mm.drag)
 
@@ -160,14 +188,14 @@ class PlantSim:
 class PlantStepper:
     """A stateless plant (``PlantSim`` or ``MujocoPlant``) with its state and motor lag."""
 
-    def __init__(self, plant, params: QuadParams, x0: np.ndarray, mismatch: PlantMismatch,
+    def __init__(self, plant: Plant, params: QuadParams, x0: np.ndarray, mismatch: PlantMismatch,
                  dt_inner: float):
         self.plant, self.mismatch, self.x = plant, mismatch, x0
         self.motors = MotorLag(mismatch.tau, dt_inner,
                                np.tile(quad.hover_input(params), (x0.shape[0], 1)))
         self.mixer_T, self.mass = quad.mixer_matrix(params)[0], params.mass
 
-    def outputs(self, u_prev: np.ndarray, f_ext: np.ndarray):
+    def outputs(self, u_prev: np.ndarray, f_ext: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """-> d_true (B,3) (in terms of the commanded thrust u_prev), accel_b (B,3)."""
         lag = self.motors
         d_true, acc_b = self.plant.outputs(self.x, lag.thrust if lag.active else u_prev,
@@ -178,20 +206,26 @@ class PlantStepper:
         return d_true, acc_b
 
     def step(self, u: np.ndarray, f_ext: np.ndarray, t: float) -> np.ndarray:
+        """One inner step of the plant under the commanded thrusts u (B, 4) N (through the
+        motor lag) and f_ext (B, 3) N; returns the new true states (B, 13)."""
         self.x, _, _ = self.plant(self.x, self.motors.step(u), f_ext, self.mismatch)
         return self.x
 
 
-def run_closed_loop(params: QuadParams, trajectory, controller, estimator=None, *,
+def run_closed_loop(params: QuadParams, trajectory: ReferenceTrajectory, controller: Controller,
+                    estimator: DisturbanceEstimator | None = None, *,
                     x0: np.ndarray, config: RunConfig = RunConfig(),
                     mismatch: PlantMismatch | None = None, force: ForceSignal | None = None,
-                    sensors: Sensors | None = None, seeds=None, plant: PlantSim | None = None,
-                    progress=None) -> RunLog:
+                    sensors: Sensors | None = None, seeds: Seeds | None = None,
+                    plant: Plant | StatefulPlant | None = None,
+                    progress: Callable[[Iterable[int]], Iterable[int]] | None = None) -> RunLog:
     """Run B rollouts (B = x0.shape[0]) in closed loop; see the module docstring.
 
     params: nominal vehicle (controller and estimator model); mismatch: true plant
     parameters per rollout (default nominal); force: external force signal (default zero);
-    seeds (B,) per-rollout sensor-noise seeds (default 0..B-1).
+    seeds (B,) per-rollout sensor-noise seeds (default 0..B-1); plant: the true plant
+    (default :class:`PlantSim`, the CasADi model); progress: wraps the step range (e.g. a
+    progress bar).
     """
     x = np.array(x0, dtype=float)
     if x.ndim == 1:

@@ -24,6 +24,9 @@ PAPER_FORCE = (1.0, 1.0, 0.0)
 
 @dataclass(frozen=True)
 class Scenario:
+    """A named closed-loop scenario for B rollouts: reference trajectory, true-plant
+    parameters, external force (N, world), initial states x0 (B, 13) and duration (s)."""
+
     name: str
     trajectory: tr.Trajectory
     mismatch: PlantMismatch
@@ -41,6 +44,8 @@ def initial_states(trajectory: tr.Trajectory, t0: float = 0.0) -> np.ndarray:
 
 def build_scenario(name: str, params: QuadParams, mismatch: str = "paper", batch: int = 1
                    ) -> Scenario:
+    """The named scenario of :data:`SCENARIOS` (reference, true-plant mismatch of
+    :data:`MISMATCHES`, external force, initial states on the reference) for ``batch`` rollouts."""
     if name not in SCENARIOS:
         raise MetacalError(f"unknown scenario {name!r}; choose from {', '.join(SCENARIOS)}")
     if mismatch not in MISMATCHES:

@@ -38,10 +38,15 @@ from metacal.symbolic import quadrotor as quad
 from metacal.symbolic import rotations as rot
 from metacal.symbolic import window
 from metacal.symbolic.measurement import TRACKS, Measurement
+from metacal.symbolic.types import Seeds
 
 
 @dataclass(frozen=True)
 class SensorConfig:
+    """Sensor noise model (module docstring): the sensing ``track`` and the standard
+    deviations of position (m), velocity (m/s), attitude (rad), gyro (rad/s) noise and gyro
+    bias (rad/s)."""
+
     track: str = "imu"
     pos_noise: float = 0.005
     vel_noise: float = 0.03
@@ -80,11 +85,14 @@ _N_RAW = 3 + 3 + 4 + 3 + 3  # p, v, q, omega, accel
 
 
 class Sensors:
+    """The sensors of a batch of rollouts: turn true states and specific forces into
+    :class:`~metacal.symbolic.measurement.Measurement` s with seeded noise per rollout."""
+
     def __init__(self, config: SensorConfig = SensorConfig()):
         self.config = config.effective()
         self.reset([0], 1)
 
-    def reset(self, seeds, n_steps: int, dt: float = 0.02) -> None:
+    def reset(self, seeds: Seeds, n_steps: int, dt: float = 0.02) -> None:
         """Draw every bias and noise sample up front, one generator per rollout, so rollout
         ``b`` of a batch sees exactly what a single run with seed ``seeds[b]`` sees.
         ``dt`` (s) is the sample time (for the bias random walk and the vibration)."""

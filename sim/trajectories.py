@@ -20,12 +20,17 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from metacal import MetacalError
 
 
 @dataclass(frozen=True)
 class TrajectorySample:
+    """A reference sample for B rollouts, world ENU: p (B, 3) m, v (B, 3) m/s, a (B, 3)
+    m/s^2, j (B, 3) m/s^3, s (B, 3) m/s^4 (snap), yaw (B,) rad, yaw_rate (B,) rad/s (a
+    :class:`~metacal.symbolic.types.FlatReference`)."""
+
     p: np.ndarray
     v: np.ndarray
     a: np.ndarray
@@ -34,18 +39,25 @@ class TrajectorySample:
     yaw: np.ndarray
     yaw_rate: np.ndarray
 
-    def take(self, idx) -> TrajectorySample:
+    def take(self, idx: int | slice | np.ndarray) -> TrajectorySample:
+        """The sample of the rollouts ``idx`` (index into the batch axis)."""
         return TrajectorySample(*(getattr(self, f)[idx] for f in self.__dataclass_fields__))
 
 
 class Trajectory:
+    """Base of the reference trajectories (a
+    :class:`~metacal.symbolic.types.ReferenceTrajectory`): ``evaluate(t)`` gives the
+    :class:`TrajectorySample` of ``batch`` rollouts at ``t`` s; ``duration`` s."""
+
     batch: int = 1
     duration: float = math.inf
 
-    def evaluate(self, t) -> TrajectorySample:  # pragma: no cover - interface
+    def evaluate(self, t: float | np.ndarray) -> TrajectorySample:  # pragma: no cover - interface
+        """The reference at time ``t`` s (a scalar, or (B,) one per rollout)."""
         raise NotImplementedError
 
-    def _times(self, t) -> np.ndarray:
+    def _times(self, t: float | np.ndarray) -> np.ndarray:
+        """The reference at time ``t`` s (a scalar or (B,))."""
         t = np.asarray(t, dtype=float)
         return np.broadcast_to(t, (self.batch,)).astype(float) if t.ndim == 0 else t
 
@@ -53,7 +65,8 @@ class Trajectory:
 class SinusoidTrajectory(Trajectory):
     """``p_i(t) = offset_i + amp_i sin(omega_i t + phase_i)``; arrays broadcast to (B, 3)."""
 
-    def __init__(self, offset, amp, omega, phase, batch: int = 1, duration: float = math.inf,
+    def __init__(self, offset: npt.ArrayLike, amp: npt.ArrayLike, omega: npt.ArrayLike,
+                 phase: npt.ArrayLike, batch: int = 1, duration: float = math.inf,
                  yaw: float = 0.0):
         self.batch = batch
         self.duration = duration
@@ -63,7 +76,8 @@ class SinusoidTrajectory(Trajectory):
             for a in (offset, amp, omega, phase))
         self.yaw0 = float(yaw)
 
-    def evaluate(self, t) -> TrajectorySample:
+    def evaluate(self, t: float | np.ndarray) -> TrajectorySample:
+        """The reference at time ``t`` s (a scalar, or (B,) one per rollout)."""
         t = self._times(t)[:, None]
         arg = self.omega * t + self.phase
         derivs = [self.offset + self.amp * np.sin(arg)]
@@ -73,7 +87,8 @@ class SinusoidTrajectory(Trajectory):
         return TrajectorySample(*derivs, yaw=zeros + self.yaw0, yaw_rate=zeros)
 
 
-def hover(position=(0.0, 0.0, 1.5), batch: int = 1) -> SinusoidTrajectory:
+def hover(position: npt.ArrayLike = (0.0, 0.0, 1.5), batch: int = 1) -> SinusoidTrajectory:
+    """Hold ``position`` (3,) m world (yaw 0) for ``batch`` rollouts."""
     return SinusoidTrajectory(position, 0.0, 0.0, 0.0, batch=batch)
 
 
@@ -116,7 +131,7 @@ class WaypointTrajectory(Trajectory):
     never evaluated because the last knot time is where the trajectory ends).
     """
 
-    def __init__(self, waypoints, knot_times, yaw: float = 0.0):
+    def __init__(self, waypoints: npt.ArrayLike, knot_times: npt.ArrayLike, yaw: float = 0.0):
         wp = np.asarray(waypoints, dtype=float)
         tk = np.asarray(knot_times, dtype=float)
         if wp.ndim != 3 or wp.shape[-1] != 3 or tk.shape != wp.shape[:2] or wp.shape[1] < 2:
@@ -148,7 +163,8 @@ class WaypointTrajectory(Trajectory):
         self.seg_dur = np.where(dur > 0, dur, 1.0)
         self.yaw0 = float(yaw)
 
-    def evaluate(self, t) -> TrajectorySample:
+    def evaluate(self, t: float | np.ndarray) -> TrajectorySample:
+        """The reference at time ``t`` s (a scalar, or (B,) one per rollout)."""
         t = self._times(t)
         B = self.batch
         tc = np.clip(t, 0.0, self.end_times)
@@ -172,8 +188,11 @@ class WaypointTrajectory(Trajectory):
 
 
 def random_waypoint_trajectories(rng: np.random.Generator, batch: int,
-                                 n_waypoints=(2, 4), duration=(4.0, 10.0),
-                                 box=((-3, 3), (-3, 3), (-2, 2))) -> WaypointTrajectory:
+                                 n_waypoints: tuple[int, int] = (2, 4),
+                                 duration: tuple[float, float] = (4.0, 10.0),
+                                 box: tuple[tuple[float, float], ...] = ((-3, 3), (-3, 3),
+                                                                         (-2, 2))
+                                 ) -> WaypointTrajectory:
     """REFERENCE.md section 5: 2-4 waypoints uniform in ``box`` (m), total 4-10 s, from and to
     rest. The first waypoint is the start; times are split proportional to distance."""
     lo, hi = n_waypoints

@@ -37,6 +37,7 @@ import numpy as np
 
 from metacal import MetacalError
 from metacal.symbolic import rotations as rot
+from metacal.symbolic.types import Seeds
 
 
 @dataclass(frozen=True)
@@ -88,7 +89,7 @@ class DrydenTurbulence:
                 and self.airspeed > 0):
             raise MetacalError("turbulence needs sigma0, intensity >= 0, length, airspeed > 0")
 
-    def unit_noise(self, seeds, n_steps: int, dt: float) -> np.ndarray:
+    def unit_noise(self, seeds: Seeds, n_steps: int, dt: float) -> np.ndarray:
         """(T, B, 3) unit-variance Dryden noise, one generator per rollout seed."""
         a = np.exp(-self.airspeed * dt / self.length)
         e = np.stack([np.random.default_rng([int(seed), 0x77696E64]).normal(size=(n_steps, 3))

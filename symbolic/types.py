@@ -40,3 +40,44 @@ class FlatReference(Protocol):
     j: np.ndarray
     yaw: np.ndarray
     yaw_rate: np.ndarray
+
+
+@runtime_checkable
+class ReferenceTrajectory(Protocol):
+    """A reference trajectory for B rollouts (e.g. :class:`metacal.sim.trajectories.Trajectory`).
+
+    ``evaluate(t)`` at a time ``t`` (s; a scalar, or (B,) one per rollout) returns its
+    :class:`FlatReference` (arrays (B, 3) and (B,)); ``batch`` is B; ``duration`` s.
+    """
+
+    batch: int
+    duration: float
+
+    def evaluate(self, t: float | np.ndarray) -> FlatReference:
+        """The reference at time ``t`` s."""
+        ...
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """A batched tracking controller as the closed-loop runner drives it (DFBC, BatchMPC).
+
+    Per control period the runner calls ``outer`` once on the *measured* state, then
+    ``inner`` ``inner_substeps`` times on the *true* state; the command is opaque to it.
+    """
+
+    def reset(self, batch: int) -> None:
+        """Start ``batch`` rollouts from the controller's initial state."""
+        ...
+
+    def outer(self, t: float, x: np.ndarray, ref: FlatReference, d_hat: np.ndarray) -> object:
+        """Outer loop at time ``t`` s: measured state x (B, 13) ``[p, v, q wxyz, omega]``
+        (world ENU, body FLU, SI), the reference at ``t`` and the disturbance estimate
+        ``d_hat`` (B, 3) m/s^2 world (zeros without feed-forward). Returns the command
+        passed to :meth:`inner`."""
+        ...
+
+    def inner(self, x: np.ndarray, command: object) -> tuple[np.ndarray, np.ndarray]:
+        """Inner loop on the true state x (B, 13): rotor thrusts u (B, 4) N and a (B,) bool
+        flag of rotors at a thrust limit."""
+        ...

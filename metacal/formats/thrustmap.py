@@ -30,6 +30,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -37,6 +38,9 @@ from metacal import MetacalError
 from metacal.config import from_mapping, to_mapping
 from metacal.io import read_toml, save_toml
 from metacal.symbolic.params import GRAVITY
+
+if TYPE_CHECKING:
+    from metacal.formats.flightlog import FlightLog
 
 MODELS = ("hover", "quadratic")
 
@@ -128,7 +132,8 @@ class Calibration:
             raise MetacalError(msg if str(path) in msg else f"{path}: {msg}") from None
 
 
-def fit_thrust_map(logs: list[FlightLog], mass: float, model: str = "quadratic", use_voltage: bool = True,
+def fit_thrust_map(logs: list[FlightLog], mass: float, model: str = "quadratic",
+                   use_voltage: bool = True,
                    max_delay: float = 0.2, cutoff: float = 3.0) -> Calibration:
     """Fit a :class:`ThrustMap` and the command delay to flight logs with ``throttle``.
 

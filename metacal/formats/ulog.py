@@ -34,12 +34,16 @@ converted to ``thrust`` in newtons.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from metacal import MetacalError
 from metacal.formats import flightlog as fl
 from metacal.symbolic import rotations as rot
+
+if TYPE_CHECKING:
+    from metacal.formats.thrustmap import ThrustMap
 
 M_NED_ENU = np.array([[0.0, 1, 0], [1, 0, 0], [0, 0, -1]])
 B_FRD_FLU = np.diag([1.0, -1.0, -1.0])

@@ -23,16 +23,16 @@ $(STAMP): pyproject.toml setup.py
 demo: setup
 	$(VENV)/bin/metacal demo --out results/demo
 
-# The shipped models (metacal/models/default: velocity + thrust-acceleration window, constant feature; metacal/models/imu: v, q, accel window;
-# metacal/models/drag: vanilla-nn drag model), trained from freshly generated data (~3 min, 2 cores).
+# The shipped models (metacal/models/default: velocity + thrust-acceleration window, constant
+# feature, used by every meta-* estimator on both tracks; metacal/models/drag: the vanilla-nn
+# drag model), trained from freshly generated data (~3 min, 2 cores).
 MODEL_DATA ?= results/model-data
 model: setup
 	$(VENV)/bin/metacal datagen --preset meta-learn --seed 0 --out $(MODEL_DATA)/train.npz
 	$(VENV)/bin/metacal datagen --preset meta-learn --rollouts 100 --seed 1 --out $(MODEL_DATA)/val.npz
 	$(VENV)/bin/metacal train --data $(MODEL_DATA)/train.npz --val $(MODEL_DATA)/val.npz --signals v,thrust_acc --k 8 --constant-feature --support 25 --epochs 30 --no-progress --out metacal/models/default
-	$(VENV)/bin/metacal train --data $(MODEL_DATA)/train.npz --val $(MODEL_DATA)/val.npz --signals v,q,accel --k 6 --hidden 64 --epochs 30 --no-progress --out metacal/models/imu
 	$(VENV)/bin/metacal train --data $(MODEL_DATA)/train.npz --drag --no-progress --out metacal/models/drag
-	rm -f metacal/models/default/checkpoint.pt metacal/models/imu/checkpoint.pt
+	rm -f metacal/models/default/checkpoint.pt
 
 test: setup
 	$(PY) -m pytest -q

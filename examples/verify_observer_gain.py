@@ -21,18 +21,13 @@
 import argparse
 import os
 import sys
-from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
 
 from metacal.symbolic import stability as st
+from metacal.symbolic.error_recursion import simulate_observer_error
 from metacal.symbolic.gains import DEFAULT_GAINS, Gains, ObserverGains
-
-# the error recursion of the law in numpy (the test oracle of tests/oracles.py)
-_ROOT = Path(__file__).resolve().parents[1] if "__file__" in globals() else Path.cwd().parent
-sys.path.insert(0, str(_ROOT / "tests"))
-from oracles import simulate_observer_error  # noqa: E402
 
 
 # %%

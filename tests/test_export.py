@@ -79,7 +79,7 @@ def test_cli_acados_loader_builds_the_model_fields(tmp_path, monkeypatch):
 
 
 def test_cli_do_mpc_model_evaluates_to_our_dynamics(tmp_path):
-    pytest.importorskip("do_mpc")           # optional dependency of the export
+    import do_mpc  # noqa: F401  (a dev dependency; users of the export install it)
     assert cli_main(["export", "do-mpc", "--out", str(tmp_path), "--vehicle", "paper"]) == 0
     m = _load(tmp_path / "do_mpc_model.py").model()
     rhs = ca.Function("rhs", [m.x.cat, m.u.cat, m.tvp.cat], [m._rhs.cat])

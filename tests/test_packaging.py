@@ -105,7 +105,9 @@ def test_wheel_holds_every_package_and_the_models(wheel):
         assert dotted.replace(".", "/") + "/__init__.py" in names, dotted
     models = sorted((ROOT / "metacal" / "models").rglob("*"))
     data = [m.relative_to(ROOT).as_posix() for m in models if m.is_file()]
-    assert len(data) >= 9 and not set(data) - names
+    assert set(data) == {f"metacal/models/{m}/{f}" for m in ("default", "drag")
+                         for f in ("meta.json", "weights.npz")}
+    assert not set(data) - names
     meta = next(n for n in names if n.endswith(".dist-info/METADATA"))
     requires = [line for line in zipfile.ZipFile(wheel).read(meta).decode().splitlines()
                 if line.startswith("Requires-Dist:")]

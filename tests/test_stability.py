@@ -6,13 +6,13 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from oracles import simulate_adaptive_error, simulate_observer_error
 
 from metacal import MetacalError
 from metacal.cli import main as cli_main
 from metacal.mpc.dfbc import DFBCGains
 from metacal.symbolic import network_bounds as nbm
 from metacal.symbolic import stability as st
+from metacal.symbolic.error_recursion import simulate_adaptive_error, simulate_observer_error
 from metacal.symbolic.gains import DEFAULT_GAINS, AdaptiveGains, Gains, ObserverGains
 
 H = 0.02
@@ -352,7 +352,7 @@ def test_cli_bad_input_is_one_line_exit_2(capsys, tmp_path, argv, match):
 
 
 def test_cli_model_bounds_from_artifact(capsys, tmp_path):
-    rp = pytest.importorskip("metacal.symbolic.representation")
+    from metacal.symbolic import representation as rp
     code, _, err = _cli(capsys, "--model", str(tmp_path / "missing"))
     assert code == 2 and "not found" in err
     rng = np.random.default_rng(5)
@@ -396,8 +396,8 @@ def test_shipped_gains_file_equals_defaults():
 @pytest.mark.parametrize("name", ["verify_observer_gain", "verify_adaptive_law",
                                   "verify_sample_time"])
 def test_notebook_executes(name, monkeypatch):
-    jupytext = pytest.importorskip("jupytext")
-    nbclient = pytest.importorskip("nbclient")
+    import jupytext
+    import nbclient
     monkeypatch.setenv("METACAL_SMOKE", "1")
     monkeypatch.setenv("MPLBACKEND", "module://matplotlib_inline.backend_inline")
     nb = jupytext.read(EXAMPLES / f"{name}.py")
@@ -423,7 +423,7 @@ def test_example_main_smoke(name, tmp_path, monkeypatch):
 
 def test_casadi_do_estimator_error_stays_inside_the_certificate():
     """The architect's CasADi DO (imu track, update with the current sample) vs the bound."""
-    est_mod = pytest.importorskip("metacal.symbolic.estimators")
+    from metacal.symbolic import estimators as est_mod
     from metacal.symbolic.measurement import Measurement
     from metacal.symbolic.params import preset
 

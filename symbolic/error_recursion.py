@@ -1,8 +1,11 @@
-"""Test oracles: numpy twins of the estimator error recursions the certificates bound.
+"""The error recursions the gain certificates bound, in numpy (for checking certificates).
 
-They run the laws of :mod:`metacal.symbolic.stability`'s docstring directly on the errors, so a
-certificate can be checked against a simulated trajectory independently of the CasADi
-estimators. They are not estimators.
+They run the laws of :mod:`metacal.symbolic.stability`'s docstring directly on the estimation
+errors, so a certificate (:func:`~metacal.symbolic.stability.certify_observer`,
+:func:`~metacal.symbolic.stability.certify_adaptive`) can be checked against a simulated
+error trajectory independently of the CasADi estimators (the gain-verification notebooks in
+``examples/`` and the tests do). They are not estimators. Accelerations in m/s^2 (world),
+sample time in s.
 """
 
 from __future__ import annotations
@@ -38,7 +41,7 @@ def simulate_observer_error(K: np.ndarray, d: np.ndarray, noise: np.ndarray | No
 def simulate_adaptive_error(gains: Gains, phi: np.ndarray, d: np.ndarray, theta_star: np.ndarray,
                             noise: np.ndarray | None = None, h: float | None = None,
                             ) -> tuple[np.ndarray, np.ndarray]:
-    """FC observer + concurrent learning (``gamma_track = 0``), as in the module docstring.
+    """FC observer + concurrent learning, as in :mod:`metacal.symbolic.stability`.
 
     ``phi``: (T, k) features; ``d``: (T, 3) true disturbance, m/s^2; ``theta_star``: (T, 3k);
     ``noise``: (T, 3). Buffer: the last ``n_c`` samples up to and including k. Starts from

@@ -9,7 +9,7 @@ TORCH_PIN ?= torch==2.13.0
 export MPLBACKEND ?= Agg
 export MUJOCO_GL ?= egl
 
-.PHONY: setup demo test test-fast lint docs wheel-check clean model
+.PHONY: setup demo test test-fast lint docs wheel-check clean model notebooks
 
 setup: $(STAMP)
 
@@ -33,6 +33,11 @@ model: setup
 	$(VENV)/bin/metacal train --data $(MODEL_DATA)/train.npz --val $(MODEL_DATA)/val.npz --signals v,thrust_acc --k 8 --constant-feature --support 25 --epochs 30 --no-progress --out metacal/models/default
 	$(VENV)/bin/metacal train --data $(MODEL_DATA)/train.npz --drag --no-progress --out metacal/models/drag
 	rm -f metacal/models/default/checkpoint.pt
+
+# The gain-verification notebooks: examples/verify_*.ipynb (plain Jupyter, no outputs) are
+# generated from their jupytext sources examples/verify_*.py (paired; the tests check the sync).
+notebooks: setup
+	$(VENV)/bin/jupytext --sync examples/verify_*.py
 
 test: setup
 	$(PY) -m pytest -q

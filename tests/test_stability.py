@@ -393,14 +393,35 @@ def test_shipped_gains_file_equals_defaults():
     assert Gains.load_toml(EXAMPLES / "gains_default.toml") == DEFAULT_GAINS
 
 
-@pytest.mark.parametrize("name", ["verify_observer_gain", "verify_adaptive_law",
-                                  "verify_sample_time"])
-def test_notebook_executes(name, monkeypatch):
+NOTEBOOKS = ["verify_observer_gain", "verify_adaptive_law", "verify_sample_time"]
+
+
+def _cells(nb) -> list[tuple[str, str]]:
+    return [(c.cell_type, c.source.strip()) for c in nb.cells]
+
+
+@pytest.mark.parametrize("name", NOTEBOOKS)
+def test_notebook_in_sync_with_its_source(name):
+    """The shipped .ipynb (plain Jupyter) has the cells of its jupytext source
+    (regenerate with ``make notebooks``)."""
     import jupytext
+    import nbformat
+
+    ipynb = nbformat.read(EXAMPLES / f"{name}.ipynb", as_version=4)
+    assert _cells(ipynb) == _cells(jupytext.read(EXAMPLES / f"{name}.py"))
+    assert len(ipynb.cells) >= 3
+    assert not [c for c in ipynb.cells if c.cell_type == "code" and c.get("outputs")]
+
+
+@pytest.mark.parametrize("name", NOTEBOOKS)
+def test_notebook_executes(name, monkeypatch):
+    """The shipped .ipynb runs top to bottom in a Jupyter kernel and draws its figure."""
     import nbclient
+    import nbformat
+
     monkeypatch.setenv("METACAL_SMOKE", "1")
     monkeypatch.setenv("MPLBACKEND", "module://matplotlib_inline.backend_inline")
-    nb = jupytext.read(EXAMPLES / f"{name}.py")
+    nb = nbformat.read(EXAMPLES / f"{name}.ipynb", as_version=4)
     nbclient.NotebookClient(nb, timeout=120, kernel_name="python3",
                             resources={"metadata": {"path": str(EXAMPLES)}}).execute()
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
@@ -408,8 +429,7 @@ def test_notebook_executes(name, monkeypatch):
     assert any(o.get("output_type") == "display_data" for o in outputs)  # a plot was drawn
 
 
-@pytest.mark.parametrize("name", ["verify_observer_gain", "verify_adaptive_law",
-                                  "verify_sample_time"])
+@pytest.mark.parametrize("name", NOTEBOOKS)
 def test_example_main_smoke(name, tmp_path, monkeypatch):
     import importlib.util
 

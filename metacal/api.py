@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -25,6 +26,12 @@ from metacal.symbolic.estimators import Estimator, build_estimator
 from metacal.symbolic.gains import Gains
 from metacal.symbolic.measurement import Measurement
 from metacal.symbolic.params import PRESETS, QuadParams, preset
+
+if TYPE_CHECKING:
+    from metacal.mpc.dfbc import DFBC
+    from metacal.mpc.mpc import BatchMPC
+    from metacal.sim.runner import RunConfig
+    from metacal.sim.scenarios import Scenario
 
 __all__ = ["ESTIMATORS", "SampleEstimator", "estimator", "simulate", "vehicle"]
 
@@ -123,7 +130,7 @@ class SampleEstimator:
         return np.asarray(self.batched.step(meas, u[None]), dtype=float)[0]
 
 
-def _vector(name: str, value, n: int) -> np.ndarray:
+def _vector(name: str, value: object, n: int) -> np.ndarray:
     arr = np.asarray(value, dtype=float).reshape(-1)
     if arr.shape != (n,):
         raise MetacalError(f"{name} must have {n} entries, got {arr.size}")
@@ -174,7 +181,8 @@ def simulate(scenario: str = "lemniscate", estimator: str = "none", *,
                            seeds=np.array([seed]))
 
 
-def _controller(name: str, params: QuadParams, cfg, sc):
+def _controller(name: str, params: QuadParams, cfg: RunConfig, sc: Scenario
+                ) -> DFBC | BatchMPC:
     from metacal.mpc.dfbc import DFBC
 
     if name == "dfbc":

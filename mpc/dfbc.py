@@ -46,6 +46,7 @@ from metacal.symbolic import rotations as rot
 from metacal.symbolic.batch import BatchCache
 from metacal.symbolic.flatness import flat_attitude
 from metacal.symbolic.params import GRAVITY, QuadParams, vec3
+from metacal.symbolic.types import FlatReference
 
 
 @dataclass(frozen=True)
@@ -206,7 +207,8 @@ class DFBC:
         """(B,) outer plus inner steps whose inputs were rejected (last good command held)."""
         return self.rejected_outer + self.rejected_inner
 
-    def outer(self, t, x: np.ndarray, ref, d_hat: np.ndarray) -> DFBCCommand:
+    def outer(self, t: float, x: np.ndarray, ref: FlatReference, d_hat: np.ndarray
+              ) -> DFBCCommand:
         """x (B,13); ref a trajectory sample at t (fields p, v, a, j (B,3), yaw, yaw_rate (B,));
         d_hat (B,3) m/s^2 world (zeros for no feed-forward). A rejected step (non-finite
         input) repeats the last good command and is counted in ``rejected_outer``."""
@@ -219,7 +221,7 @@ class DFBC:
         self.last = DFBCCommand(T[:, 0], R.reshape(B, 3, 3).transpose(0, 2, 1), w)
         return self.last
 
-    def inner(self, x: np.ndarray, cmd: DFBCCommand):
+    def inner(self, x: np.ndarray, cmd: DFBCCommand) -> tuple[np.ndarray, np.ndarray]:
         """-> (u (B,4) N, saturated (B,) bool); advances the controller state. A rejected step
         repeats the last rotor command and is counted in ``rejected_inner``."""
         B = x.shape[0]

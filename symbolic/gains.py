@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from metacal import MetacalError
-from metacal.io import read_toml, save_text
+from metacal.io import read_toml, save_toml
 
 DISCRETIZATIONS = ("euler", "exact")
 DEFAULT_PERIOD = 0.02
@@ -52,7 +52,7 @@ the compiled step grows superlinearly (n_c = 50 takes ~70 s to compile once; 100
 finish in minutes)."""
 
 
-def _number(name: str, value, *, integer: bool = False) -> float:
+def _number(name: str, value: object, *, integer: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise MetacalError(f"{name} must be a number, got {value!r}")
     if integer:
@@ -64,7 +64,7 @@ def _number(name: str, value, *, integer: bool = False) -> float:
     return float(value)
 
 
-def _finite(name: str, value) -> float:
+def _finite(name: str, value: object) -> float:
     v = _number(name, value)
     if not math.isfinite(v):
         raise MetacalError(f"{name} must be finite, got {v}")
@@ -87,7 +87,7 @@ def expm(a: np.ndarray) -> np.ndarray:
     return out
 
 
-def _gain_matrix(value) -> np.ndarray:
+def _gain_matrix(value: object) -> np.ndarray:
     """Observer gain from a scalar, a length-3 diagonal or a 3x3 nested list; (3, 3), 1/s."""
     if isinstance(value, bool):
         raise MetacalError(f"observer.L must be numbers, got {value!r}")
@@ -135,6 +135,7 @@ class ObserverGains:
 
     @property
     def is_diagonal(self) -> bool:
+        """True when ``L`` is diagonal (saved as a list of 3 entries)."""
         return bool(np.all(self.L == np.diag(np.diag(self.L))))
 
     def discrete_gain(self, dt: float) -> np.ndarray:
@@ -146,7 +147,7 @@ class ObserverGains:
             return dt * np.array(self.L)
         return np.eye(3) - expm(-dt * np.array(self.L))
 
-    def __eq__(self, other):
+    def __eq__(self, other: object) -> bool:
         return (isinstance(other, ObserverGains) and self.discretization == other.discretization
                 and np.array_equal(self.L, other.L))
 
@@ -157,6 +158,7 @@ class ObserverGains:
         return f"ObserverGains(L={self.to_dict()['L']!r}, discretization={self.discretization!r})"
 
     def to_dict(self) -> dict:
+        """This section as a plain mapping (the keys of its TOML table)."""
         L = [float(v) for v in np.diag(self.L)] if self.is_diagonal else self.L.tolist()
         return {"L": L, "discretization": self.discretization}
 
@@ -207,6 +209,7 @@ class AdaptiveGains:
         return self.P * np.eye(n_theta)
 
     def to_dict(self) -> dict:
+        """This section as a plain mapping (the keys of its TOML table)."""
         d = dataclasses.asdict(self)
         if isinstance(self.P, tuple):
             d["P"] = list(self.P)
@@ -230,6 +233,7 @@ class L1Gains:
         object.__setattr__(self, "cutoff", cutoff)
 
     def to_dict(self) -> dict:
+        """This section as a plain mapping (the keys of its TOML table)."""
         return dataclasses.asdict(self)
 
 
@@ -257,6 +261,7 @@ class LSGains:
         object.__setattr__(self, "cov_bound", cb)
 
     def to_dict(self) -> dict:
+        """This section as a plain mapping (the keys of its TOML table)."""
         return dataclasses.asdict(self)
 
 
@@ -282,10 +287,11 @@ class Gains:
             if not isinstance(getattr(self, name), cls):
                 raise MetacalError(f"{name} must be a table [{name}] (an {cls.__name__})")
 
-    def replace(self, **changes) -> Gains:
+    def replace(self, **changes: object) -> Gains:
+        """A copy with sections (or ``dt``) replaced (:func:`dataclasses.replace`)."""
         return dataclasses.replace(self, **changes)
 
-    def with_values(self, **values) -> Gains:
+    def with_values(self, **values: float) -> Gains:
         """These gains with named gains replaced (the names of the tuning grids): ``L``
         (observer, one scalar for the diagonal, 1/s), ``P``, ``n_c``, ``leakage``,
         ``theta_max`` (adaptive), ``a_s``, ``cutoff`` (l1), ``lam``, ``forgetting``,
@@ -305,6 +311,7 @@ class Gains:
                                for name, kw in sections.items() if kw})
 
     def to_dict(self) -> dict:
+        """This section as a plain mapping (the keys of its TOML table)."""
         d: dict = {"dt": self.dt}
         for name in _SECTIONS:
             d[name] = getattr(self, name).to_dict()
@@ -329,12 +336,12 @@ class Gains:
         return from_mapping(cls, data, "gains")
 
     def save_toml(self, path: str | Path) -> None:
-        import tomli_w
-
-        save_text(path, tomli_w.dumps(self.to_dict()))   # atomic
+        """Write the gains file (module docstring) atomically (:func:`metacal.io.save_toml`)."""
+        save_toml(path, self.to_dict())
 
     @classmethod
     def load_toml(cls, path: str | Path) -> Gains:
+        """Read a gains file; every error is one line naming the file."""
         path = Path(path)
         data = read_toml(path, "gains file")
         try:
@@ -347,77 +354,7 @@ DEFAULT_GAINS = Gains()
 """The shipped defaults (the schema values in the module docstring)."""
 
 
-def _same_period(a: float, b: float) -> bool:
-    return math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
-
-
-def check_period(gains: Gains, period: float, where: str = "the loop") -> None:
-    """Refuse ``gains`` whose ``dt`` differs from the loop period ``period`` (s).
-
-    The loop period is the one owner of the sample time: the discrete gains (``K = h L``,
-    the low-pass and predictor constants) are derived at ``gains.dt``, so running them in a
-    loop of another period is silently wrong. Raises :class:`MetacalError` naming both values.
-    """
-    period = _finite("loop period", period)
-    if not _same_period(gains.dt, period):
-        raise MetacalError(f"gains dt = {gains.dt:g} s differs from {where} period "
-                           f"{period:g} s: set dt = {period:g} in the gains file, or re-derive "
-                           f"the gains at that period on purpose")
-
-
-@dataclass(frozen=True)
-class Rederived:
-    """Gains re-derived at another sample time (:func:`rederive_at_period`).
-
-    ``gains``: the same continuous gains with ``dt = period``; ``certificate``: the
-    observer's discrete-time certificate at the new period
-    (:func:`metacal.symbolic.stability.certify_observer`); ``message``: one line saying so.
-    """
-
-    gains: Gains
-    certificate: object
-    message: str
-
-    @property
-    def changed(self) -> bool:
-        """True when the period differed from the file's ``dt``."""
-        return "re-derived" in self.message
-
-
-def rederive_at_period(gains: Gains, period: float, *, gamma_dot_bar: float = 1.0,
-                       where: str = "the loop", method: str | None = None,
-                       k: int | None = None) -> Rederived:
-    """Re-derive the discrete gains of ``gains`` at ``period`` (s) on purpose (e.g. a log
-    recorded at another rate) and re-run the observer's sample-time certificate there.
-
-    The continuous gains (``L`` 1/s, ``P``, ``a_s`` 1/s, ``cutoff`` rad/s, ...) are kept; only
-    the sample time changes. Raises :class:`MetacalError` when the observer is not a
-    certified contraction at the new period (``gamma_dot_bar`` m/s^3, the disturbance-rate
-    bound of the certificate, only scales its ultimate bound) or, with ``method`` (and the
-    basis size ``k`` for the concurrent-learning laws), when any sample-time certificate of
-    that estimator (:func:`metacal.symbolic.registry.sample_time_certified`) fails there.
-    The returned ``message`` states what was done, for the command to print.
-    """
-    from metacal.symbolic import stability as st  # stability imports this module
-
-    period = _finite("loop period", period)
-    if not period > 0:
-        raise MetacalError(f"loop period must be positive, got {period}")
-    new = gains.replace(dt=period)
-    cert = st.certify_observer(new.observer, period, gamma_dot_bar=gamma_dot_bar)
-    why = None if cert.certified else cert.limiting
-    if why is None and method is not None:
-        from metacal.symbolic import registry
-
-        ok, reason = registry.sample_time_certified(method, new, k)
-        why = None if ok else reason
-    if why is not None:
-        raise MetacalError(f"gains re-derived from dt = {gains.dt:g} s to {where} period "
-                           f"{period:g} s are not certified there: {why}")
-    if _same_period(gains.dt, period):
-        msg = f"gains dt = {period:g} s matches {where} period"
-    else:
-        msg = (f"gains re-derived from dt = {gains.dt:g} s to {where} period {period:g} s; "
-               f"observer sample-time certificate re-run: certified "
-               f"(contraction {cert.contraction:.4g} per step)")
-    return Rederived(new, cert, msg)
+# the sample-time checks live in metacal.symbolic.period; importable from here too
+from metacal.symbolic.period import Rederived as Rederived  # noqa: E402
+from metacal.symbolic.period import check_period as check_period  # noqa: E402
+from metacal.symbolic.period import rederive_at_period as rederive_at_period  # noqa: E402

@@ -165,10 +165,12 @@ class RecordedForce(ForceSignal):
             raise MetacalError(f"force file not found: {path}")
         try:
             if path.suffix == ".npz":
-                with np.load(path) as data:
-                    if "force" not in data:
-                        raise MetacalError(f"{path}: no array 'force'")
-                    force = data["force"]
+                from metacal.io import read_npz
+
+                data = read_npz(path, "force profile")
+                if "force" not in data:
+                    raise MetacalError(f"{path}: no array 'force'")
+                force = data["force"]
             elif path.suffix == ".csv":
                 force = np.loadtxt(path, delimiter=",", ndmin=2)
             else:

@@ -51,6 +51,14 @@ from metacal.symbolic import quadrotor as quad
 from metacal.symbolic.batch import BatchCache
 from metacal.symbolic.params import QuadParams
 
+LOG_FLOATS_PER_SAMPLE = 64   # the (B, T) log arrays (~50 floats) + the sensors' sequences
+
+
+def log_bytes(batch: int, n_steps: int) -> float:
+    """Memory (bytes) :func:`run_closed_loop` allocates for ``batch`` rollouts of
+    ``n_steps`` control steps (float64 log and sensor arrays)."""
+    return 8.0 * LOG_FLOATS_PER_SAMPLE * float(batch) * float(n_steps)
+
 
 @dataclass(frozen=True)
 class RunConfig:
@@ -210,6 +218,9 @@ def run_closed_loop(params: QuadParams, trajectory, controller, estimator=None, 
         raise MetacalError("mismatch and seeds must match the batch size")
     plant = plant or PlantSim(params, config.dt_inner)
     T, n_sub, dt_in = config.n_steps, config.inner_substeps, config.dt_inner
+    from metacal.io import check_allocation
+
+    check_allocation(log_bytes(B, T), f"the simulation log (B = {B}, T = {T})")
     sensors.reset(seeds, T, config.dt)
     controller.reset(B)
     estimator.reset(B)

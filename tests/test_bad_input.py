@@ -3,9 +3,8 @@ fragment. A handled case prints exactly one line on stderr (``metacal <cmd>: err
 exits with the expected code and never shows a traceback. Security cases (crafted checkpoints,
 tampered model directories) are in the same table.
 
-Cases whose fix lives in a module outside this suite's scope are marked
-``xfail(strict=True)`` with the reason: they fail today and start passing (and must then be
-unmarked) once fixed.
+A case found unhandled may be marked ``xfail(strict=True)`` with the reason until it is fixed
+(it must be unmarked as soon as it passes); today every case is handled.
 """
 
 from __future__ import annotations
@@ -206,6 +205,26 @@ def files(tmp_path_factory):
         edit(d)
         f[f"model_{name}"] = str(d)
     f["missing"] = str(root / "does-not-exist")
+    # a CSV flight record, its column map and broken variants
+    names = {"p": ["x", "y", "z"], "v": ["vx", "vy", "vz"], "q": ["qw", "qx", "qy", "qz"],
+             "omega": ["wx", "wy", "wz"]}
+    header = ["time", *sum(names.values(), []), "thrust"]
+    rows = np.column_stack([log["t"], log["p"], log["v"], log["q"], log["omega"],
+                            log["thrust"]])
+    (root / "rec.csv").write_text(",".join(header) + "\n" + "\n".join(
+        ",".join(f"{x:.9g}" for x in r) for r in rows) + "\n")
+    f["csv"] = str(root / "rec.csv")
+    cols = "\n".join(f"{k} = {v!r}".replace("'", '"') for k, v in names.items())
+    for name, body in {"good": f'[columns]\nt = "time"\n{cols}\nthrust = "thrust"\n',
+                       "short": f'[columns]\nt = "time"\n{cols}\n',
+                       "count": f'[columns]\nt = "time"\n{cols}\nthrust = "thrust"\n'
+                                'accel = ["ax", "ay"]\n',
+                       "absent": f'[columns]\nt = "time"\n{cols}\nthrust = "T_total"\n',
+                       "unit": f'[columns]\nt = "time"\n{cols}\nthrust = "thrust"\n'
+                               '[units]\nt = "minutes"\n',
+                       "toml": "[columns\n"}.items():
+        (root / f"cols_{name}.toml").write_text(body)
+        f[f"cols_{name}"] = str(root / f"cols_{name}.toml")
     return f
 
 
@@ -265,36 +284,26 @@ def _cases() -> list[Case]:
           Case("demo-out-file", ["demo", "--quick", "--out", "{afile}"], 2, "not a directory"),
           Case("bench-table1-out-file", ["bench", "table1", "--methods", "do", "--seeds", "1",
                                          "--gains-source", "paper", "--duration", "0.2", "--out",
-                                         "{afile}"], 2, "not a directory",
-               xfail="metacal/bench/common.py save_gains: mkdir under a file raises "
-                     "NotADirectoryError (let metacal.io.save_text create the directory)")]
+                                         "{afile}"], 2, "not a directory")]
     # ---------------------------------------------------------------- bad files
     c += [Case("estimate-empty-npz", [*EST, "{empty_npz}", "--out", _out("e")], 2,
-               "not a readable", xfail="metacal/cli/estimate.py load_flight_log: EOFError "
-                                       "not caught (use metacal.io.read_npz)"),
+               "not a readable"),
           Case("estimate-truncated-npz", [*EST, "{trunc_npz}", "--out", _out("e")], 2,
-               "not a readable", xfail="metacal/cli/estimate.py load_flight_log: BadZipFile "
-                                       "not caught (use metacal.io.read_npz)"),
+               "not a readable"),
           Case("estimate-npz-without-arrays", [*EST, "{noarrays_npz}", "--out", _out("e")], 2,
                "missing"),
           Case("estimate-log-mass-empty", [*EST, "{log_mass_empty}", "--out", _out("e")], 2,
-               "mass", xfail="flight-log schema (metacal/cli/estimate.py): np.ravel(mass)[0] "
-                             "IndexError"),
-          Case("estimate-log-v-all-nan", [*EST, "{log_nan_v}", "--out", _out("e")], 2, "'v'",
-               xfail="flight-log schema: a 100 % NaN track is accepted"),
-          Case("estimate-log-q-all-nan", [*EST, "{log_nan_q}", "--out", _out("e")], 2, "'q'",
-               xfail="flight-log schema: a 100 % NaN track is accepted"),
+               "mass"),
+          Case("estimate-log-v-all-nan", [*EST, "{log_nan_v}", "--out", _out("e")], 2, "'v'"),
+          Case("estimate-log-q-all-nan", [*EST, "{log_nan_q}", "--out", _out("e")], 2, "'q'"),
           Case("estimate-log-thrust-all-nan", [*EST, "{log_nan_thrust}", "--out", _out("e")], 2,
-               "thrust", xfail="flight-log schema: a 100 % NaN track is accepted"),
-          Case("estimate-log-complex", [*EST, "{log_complex}", "--out", _out("e")], 2, "complex",
-               xfail="flight-log schema: complex arrays cast to float (imaginary part dropped)"),
+               "thrust"),
+          Case("estimate-log-complex", [*EST, "{log_complex}", "--out", _out("e")], 2, "complex"),
           Case("bench-push-force-empty-npz", ["bench", "push", "--force", "{empty_npz}", "--out",
-                                              _out("p")], 2, "force profile",
-               xfail="sim/disturbances.py RecordedForce.load: EOFError not caught"),
+                                              _out("p")], 2, "force profile"),
           Case("bench-push-force-truncated-npz", ["bench", "push", "--force", "{trunc_npz}",
                                                   "--out", _out("p")], 2,
-               "force profile",
-               xfail="sim/disturbances.py RecordedForce.load: BadZipFile not caught")]
+               "force profile")]
     # ---------------------------------------------------------------- bad vehicles, gains
     for name, frag in (("mass_empty", "mass"), ("inertia_abc", "inertia"),
                        ("inertia_ragged", "inertia"), ("drag_nan", "drag"),
@@ -314,15 +323,13 @@ def _cases() -> list[Case]:
     c += [Case("verify-kp-nan", ["verify", "--kp", "nan", "nan", "nan"], 2, "--kp"),
           Case("verify-kv-inf", ["verify", "--kv", "inf", "1", "1"], 2, "--kv"),
           Case("simulate-duration-1e9", [*SIM[:-2], "--duration", "1e9", "--out", _out("s")], 2,
-               "memory", xfail="sim/runner.py: no check_allocation before the (B, T) log "
-                               "arrays (MemoryError)"),
+               "memory"),
           Case("simulate-duration-1e-9", [*SIM[:-2], "--duration", "1e-9", "--out", _out("s")],
-               2, "duration", xfail="sim/runner.py RunConfig: n_steps = 0 accepted, NaN "
-                                    "metrics"),
+               2, "duration"),
           Case("datagen-rollouts-1e9", ["datagen", "--preset", "meta-learn", "--rollouts",
                                         "1000000000", "--out", "{tmp}/big.npz"], 2, "memory"),
           Case("bench-sim-batch-0", ["bench", "sim", "--batch", "0", "--out", _out("b")], 2,
-               "--batch", xfail="metacal/bench/sim.py: --batch accepts 0"),
+               "--batch"),
           Case("bench-estimators-repeat-0", ["bench", "estimators", "--repeat", "0", "--out",
                                              _out("b")], 2, "--repeat"),
           Case("bench-datagen-rollouts-0", ["bench", "datagen", "--rollouts", "0", "--out",
@@ -332,8 +339,90 @@ def _cases() -> list[Case]:
           Case("bench-table1-missing-model", ["bench", "table1", "--model", "{missing}",
                                               "--methods", "do", "--seeds", "1",
                                               "--gains-source", "paper", "--duration", "0.2",
-                                              "--out", _out("t1")], 2, "not found",
-               xfail="metacal/bench/table1.py: an unloadable --model is reported, exit 0")]
+                                              "--out", _out("t1")], 2, "not found")]
+    # ---------------------------------------------------------------- real-log commands
+    tune = ["tune", "--estimators", "do", "--grid", "coarse", "--logs"]
+    c += [Case("tune-log-missing", [*tune, "{missing}", "--out", _out("tu")], 2, "not found"),
+          Case("tune-log-truncated", [*tune, "{trunc_npz}", "--out", _out("tu")], 2,
+               "not a readable"),
+          Case("tune-log-v-all-nan", [*tune, "{log_nan_v}", "--out", _out("tu")], 2, "'v'"),
+          Case("tune-out-file", [*tune, "{log}", "--out", "{afile}"], 2, "not a directory"),
+          Case("tune-estimator-unknown", ["tune", "--estimators", "kalman", "--logs", "{log}",
+                                          "--out", _out("tu")], 2, "unknown estimator"),
+          Case("tune-vehicle-inertia-abc", [*tune, "{log}", "--vehicle", "{veh_inertia_abc}",
+                                            "--out", _out("tu")], 2, "inertia"),
+          Case("tune-model-tampered", [*tune, "{log}", "--estimators", "meta-adapt-fc",
+                                       "--model", "{model_meta-sha}", "--out", _out("tu")], 2,
+               "does not match"),
+          Case("log-missing", ["log", "info", "{missing}"], 2, "not found"),
+          Case("log-empty-npz", ["log", "info", "{empty_npz}"], 2, "not a readable"),
+          Case("log-q-all-nan", ["log", "info", "{log_nan_q}"], 2, "'q'"),
+          Case("log-complex", ["log", "info", "{log_complex}"], 2, "complex"),
+          Case("log-rate-negative", ["log", "info", "{log}", "--rate", "-5"], 2, "--rate"),
+          Case("log-rate-nan", ["log", "info", "{log}", "--rate", "nan"], 2, "--rate"),
+          Case("calibrate-log-missing", ["calibrate", "--logs", "{missing}", "--vehicle",
+                                         "paper", "--out", "{tmp}/cal.toml"], 2, "not found"),
+          Case("calibrate-log-empty", ["calibrate", "--logs", "{empty_npz}", "--vehicle",
+                                       "paper", "--out", "{tmp}/cal.toml"], 2, "not a readable"),
+          Case("calibrate-vehicle-mass-empty", ["calibrate", "--logs", "{log}", "--vehicle",
+                                                "{veh_mass_empty}", "--out", "{tmp}/cal.toml"],
+               2, "mass"),
+          Case("calibrate-out-below-file", ["calibrate", "--logs", "{log}", "--vehicle", "paper",
+                                            "--out", "{afile}/cal.toml"], 2, "not a directory"),
+          Case("calibrate-out-preset", ["calibrate", "--logs", "{log}", "--vehicle", "paper"],
+               2, "--out"),
+          Case("calibrate-log-without-throttle", ["calibrate", "--logs", "{log}", "--vehicle",
+                                                  "paper", "--out", "{tmp}/cal.toml"], 2,
+               "no 'throttle'"),
+          Case("calibrate-max-delay-nan", ["calibrate", "--logs", "{log}", "--vehicle", "paper",
+                                           "--max-delay", "nan", "--out", "{tmp}/cal.toml"], 2,
+               "--max-delay"),
+          Case("export-out-file", ["export", "acados", "--out", "{afile}"], 2, "not a directory"),
+          Case("export-vehicle-drag-nan", ["export", "acados", "--vehicle", "{veh_drag_nan}",
+                                           "--out", _out("x")], 2, "drag"),
+          Case("export-model-missing", ["export", "do-mpc", "--model", "{missing}", "--out",
+                                        _out("x")], 2, "not found"),
+          Case("export-model-tampered", ["export", "acados", "--model",
+                                         "{model_weights-flip-byte}", "--out", _out("x")], 2,
+               "does not match"),
+          Case("import-ulog-not-a-ulog", ["import", "ulog", "{afile}", "--vehicle", "paper",
+                                          "--out", "{tmp}/imp.npz"], 2, "ULog"),
+          Case("import-ulog-missing", ["import", "ulog", "{missing}", "--vehicle", "paper",
+                                       "--out", "{tmp}/imp.npz"], 2, "not found"),
+          Case("import-ulog-no-vehicle", ["import", "ulog", "{afile}", "--out",
+                                          "{tmp}/imp.npz"], 2, "--vehicle"),
+          Case("import-out-directory", ["import", "csv", "{csv}", "--columns", "{cols_good}",
+                                        "--vehicle", "paper", "--out", "{adir_npz}"], 2,
+               "directory"),
+          Case("import-out-below-file", ["import", "csv", "{csv}", "--columns", "{cols_good}",
+                                         "--vehicle", "paper", "--out", "{afile}/l.npz"], 2,
+               "not a directory"),
+          Case("import-csv-no-columns", ["import", "csv", "{csv}", "--vehicle", "paper",
+                                         "--out", "{tmp}/imp.npz"], 2, "--columns"),
+          Case("import-csv-columns-missing", ["import", "csv", "{csv}", "--columns", "{missing}",
+                                              "--vehicle", "paper", "--out", "{tmp}/imp.npz"],
+               2, "not found"),
+          Case("import-csv-columns-invalid-toml", ["import", "csv", "{csv}", "--columns",
+                                                   "{cols_toml}", "--vehicle", "paper", "--out",
+                                                   "{tmp}/imp.npz"], 2, "not valid TOML"),
+          Case("import-csv-columns-no-thrust", ["import", "csv", "{csv}", "--columns",
+                                                "{cols_short}", "--vehicle", "paper", "--out",
+                                                "{tmp}/imp.npz"], 2, "lacks thrust"),
+          Case("import-csv-columns-wrong-count", ["import", "csv", "{csv}", "--columns",
+                                                  "{cols_count}", "--vehicle", "paper", "--out",
+                                                  "{tmp}/imp.npz"], 2, "columns.accel"),
+          Case("import-csv-columns-absent", ["import", "csv", "{csv}", "--columns",
+                                             "{cols_absent}", "--vehicle", "paper", "--out",
+                                             "{tmp}/imp.npz"], 2, "T_total"),
+          Case("import-csv-columns-bad-unit", ["import", "csv", "{csv}", "--columns",
+                                               "{cols_unit}", "--vehicle", "paper", "--out",
+                                               "{tmp}/imp.npz"], 2, "units.t"),
+          Case("import-csv-not-a-csv", ["import", "csv", "{empty_npz}", "--columns",
+                                        "{cols_good}", "--vehicle", "paper", "--out",
+                                        "{tmp}/imp.npz"], 2, "header row"),
+          Case("import-csv-vehicle-bad", ["import", "csv", "{csv}", "--columns", "{cols_good}",
+                                          "--vehicle", "{veh_inertia_ragged}", "--out",
+                                          "{tmp}/imp.npz"], 2, "inertia")]
     return c
 
 

@@ -134,8 +134,7 @@ def method_setup(method: str, models: Models, track: str, runner, *, source: str
 
 def save_gains(out: Path, method: str, gains: Gains) -> str:
     path = out / "gains" / f"{method}.toml"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    gains.save_toml(path)
+    gains.save_toml(path)   # atomic; creates the directory (one-line error under a file)
     return str(path.relative_to(out))
 
 
@@ -148,6 +147,9 @@ def cli_setup(args) -> tuple:
     params = load_vehicle(args.vehicle)
     methods = parse_methods(args.methods)
     models = Models.load(params, args.model, args.drag_model)
+    for given, kind in ((args.model, "representation"), (args.drag_model, "drag")):
+        if given is not None and kind in models.errors:   # asked for by name: must load
+            raise MetacalError(models.errors[kind])
     models.require(methods)
     return params, models, methods
 

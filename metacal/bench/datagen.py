@@ -14,9 +14,9 @@ from pathlib import Path
 
 def add_arguments(p) -> None:
     p.add_argument("--preset", default="meta-learn", choices=("meta-learn", "shifted"))
-    from metacal.cli.datagen import _positive_int
+    from metacal.cli.common import positive_int
 
-    p.add_argument("--rollouts", type=_positive_int, default=None,
+    p.add_argument("--rollouts", type=positive_int, default=None,
                    help="rollouts (>= 1; default: the preset's)")
     p.add_argument("--cold", action="store_true",
                    help="compile into a fresh, empty cache (measures C compilation too)")

@@ -39,9 +39,9 @@ from metacal.symbolic.params import preset
 
 
 def add_arguments(p) -> None:
-    from metacal.cli.datagen import _positive_int
+    from metacal.cli.common import positive_int
 
-    p.add_argument("--repeat", type=_positive_int, default=2000,
+    p.add_argument("--repeat", type=positive_int, default=2000,
                    help="timed calls per estimator (>= 1)")
     p.add_argument("--out", type=Path, default=Path("results/bench_estimators"))
 

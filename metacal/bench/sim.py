@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from metacal.cli.common import nonneg_int, positive_float
+from metacal.cli.common import nonneg_int, positive_float, positive_int
 from metacal.io import save_json
 from metacal.mpc.dfbc import DFBC
 from metacal.sim import metrics, scenarios
@@ -37,7 +37,7 @@ from metacal.symbolic.params import preset
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--batch", type=nonneg_int, default=500)
+    p.add_argument("--batch", type=positive_int, default=500)
     p.add_argument("--duration", type=positive_float, default=None,
                    help="s (default 7.5 for casadi, 2 for mujoco)")
     p.add_argument("--plant", default="casadi", choices=("casadi", "mujoco"))

@@ -39,6 +39,9 @@ def run(args) -> int:
         out = Path(str(args.vehicle)[:-5] + ".calibration.toml")
     if out.suffix != ".toml" or out.is_dir():
         raise MetacalError(f"--out must be a .toml file: {out}")
+    from metacal.io import check_output_dir
+
+    check_output_dir(out.parent)
     logs = [load_flight_log(p, check=not args.no_checks) for p in args.logs]
     rates = {round(1 / log.dt, 6) for log in logs}
     if len(rates) > 1:

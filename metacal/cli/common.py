@@ -17,6 +17,7 @@ PLANTS = ("casadi", "mujoco")
 
 
 def positive_float(text: str) -> float:
+    """A finite positive number (argparse type)."""
     try:
         val = float(text)
     except ValueError:
@@ -27,12 +28,21 @@ def positive_float(text: str) -> float:
 
 
 def nonneg_int(text: str) -> int:
+    """An integer >= 0 (argparse type)."""
     try:
         val = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
     if val < 0:
         raise argparse.ArgumentTypeError(f"must be >= 0, got {val}")
+    return val
+
+
+def positive_int(text: str) -> int:
+    """A count of at least 1 (argparse type)."""
+    val = nonneg_int(text)
+    if val < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {val}")
     return val
 
 

@@ -9,18 +9,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from metacal.cli.common import nonneg_int
+from metacal.cli.common import nonneg_int, positive_int
 from metacal.sim.sensors import TRACKS
-
-
-def _positive_int(text: str) -> int:
-    val = nonneg_int(text)
-    if val < 1:
-        import argparse
-
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {val}")
-    return val
-
 
 BYTES_PER_SAMPLE = 1200   # runner log + dataset arrays + batch buffers, float64, per (B, T) sample
 
@@ -35,15 +25,15 @@ def add_arguments(p) -> None:
     from metacal.sim.datagen import PRESETS
 
     p.add_argument("--preset", required=True, choices=tuple(PRESETS))
-    p.add_argument("--rollouts", type=_positive_int, default=None,
+    p.add_argument("--rollouts", type=positive_int, default=None,
                    help="number of rollouts (default: the preset's, 500 / 200)")
     p.add_argument("--seed", type=nonneg_int, default=0)
     p.add_argument("--sensing", default=None, choices=TRACKS, help="sensing track (default imu)")
-    p.add_argument("--shards", type=_positive_int, default=1,
+    p.add_argument("--shards", type=positive_int, default=1,
                    help="split the rollouts into this many seeded shards (default 1)")
     p.add_argument("--backend", default="local", choices=("local", "ray"),
                    help="where the shards run (results depend only on --shards)")
-    p.add_argument("--workers", type=_positive_int, default=1, help="processes / Ray CPUs")
+    p.add_argument("--workers", type=positive_int, default=1, help="processes / Ray CPUs")
     p.add_argument("--address", default=None, help="Ray cluster address (--backend ray)")
     p.add_argument("--plant", default=None, choices=("casadi", "mujoco"),
                    help="true plant (default: the preset's; payload and wind are MuJoCo)")

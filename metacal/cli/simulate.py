@@ -18,10 +18,10 @@ from metacal.cli.common import (
     nonneg_int,
     positive_float,
 )
-from metacal.io import save_json, save_npz
+from metacal.io import check_allocation, save_json, save_npz
 from metacal.sim import metrics, scenarios
 from metacal.sim.mujoco_scenarios import SCENE_SCENARIOS, build_scene_scenario
-from metacal.sim.runner import RunConfig, run_closed_loop
+from metacal.sim.runner import RunConfig, log_bytes, run_closed_loop
 from metacal.sim.sensors import TRACKS, SensorConfig, Sensors
 from metacal.symbolic.estimators import build_estimator
 from metacal.symbolic.params import PRESETS
@@ -52,21 +52,15 @@ def add_arguments(p) -> None:
                         "throttle, motor lag; metacal.sim.logexport)")
 
 
-LOG_BYTES_PER_STEP = 8 * 60     # float64 entries the runner logs per control step (about)
-MAX_LOG_BYTES = 2e9
-
-
 def check_duration(cfg: RunConfig) -> None:
     """Refuse runs shorter than two loop periods (no metric is defined) or whose log would
-    not fit in memory (:data:`MAX_LOG_BYTES`)."""
+    not fit in memory (:func:`metacal.sim.runner.log_bytes` against
+    :func:`metacal.io.check_allocation`)."""
     if cfg.n_steps < 2:
         raise MetacalError(f"--duration {cfg.duration:g} s is shorter than two loop periods "
                            f"({2 * cfg.dt:g} s)")
-    need = cfg.n_steps * LOG_BYTES_PER_STEP
-    if need > MAX_LOG_BYTES:
-        raise MetacalError(f"--duration {cfg.duration:g} s needs about {need / 1e9:.3g} GB of "
-                           f"log; at most {MAX_LOG_BYTES / 1e9:g} GB "
-                           f"({MAX_LOG_BYTES / LOG_BYTES_PER_STEP * cfg.dt:.0f} s)")
+    check_allocation(log_bytes(1, cfg.n_steps), f"--duration {cfg.duration:g} s: the "
+                     f"simulation log")
 
 
 def run(args) -> int:

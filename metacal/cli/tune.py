@@ -89,10 +89,9 @@ def tune_on_logs(method: str, logs, refs, params, track: str, model, grid: str =
 def run(args) -> int:
     from metacal.bench.tuning import GRIDS
     from metacal.cli.estimate import scored_logs
-    from metacal.io import atomic_path, save_json
+    from metacal.io import atomic_path, check_output_dir, save_json
 
-    if args.out.exists() and not args.out.is_dir():
-        raise MetacalError(f"--out must be a directory: {args.out}")
+    check_output_dir(args.out)
     methods = method_names(args.estimators, GRIDS)
     logs, params, track, ref_name, ref_arrays = scored_logs(args)
     out = {"reference": ref_name, "track": track, "dt": logs[0].dt,

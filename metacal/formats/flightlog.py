@@ -307,6 +307,12 @@ def _validate(log: dict, where: str) -> int:
                                    f"expected {_shape(key, T)}")
     if t.dtype.kind not in "fiu" or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
         raise MetacalError(f"{where}: 't' must be finite and strictly increasing (s)")
+    for key in MEASURED:
+        if not np.isfinite(log[key]).any():
+            raise MetacalError(f"{where}: '{key}' has no finite sample")
+    given = [k for k in THRUST_KEYS if k in log]
+    if not any(np.isfinite(log[k]).any() for k in given):
+        raise MetacalError(f"{where}: no finite thrust sample in {', '.join(given)}")
     if "valid" in log and log["valid"].shape != (T,):
         raise MetacalError(f"{where}: 'valid' has shape {log['valid'].shape}, expected {(T,)}")
     mass = np.ravel(log["mass"])

@@ -19,20 +19,24 @@ from metacal.cli.bench import SUBCOMMANDS
 LEAVES = [(c,) for c in COMMANDS if c != "bench"] + [("bench", t) for t in SUBCOMMANDS]
 COMMON = {"help", "verbose", "quiet", "config"}
 
-# Breaches of the conventions in subcommand modules of other owners, listed so that the test
-# guards against new ones; delete an entry once its module is fixed.
-KNOWN_VIOLATIONS = {
-    "--sensing choices in codegen", "--sensing choices in estimate",
-    "--sensing choices in evaluate", "--sensing choices in train",
-    "--seeds in bench push", "--seeds in bench table1", "--seeds in bench scenarios",
-    "--out default of bench sim", "--out default of bench estimators",
-    "--drag-model missing in simulate", "--drag-model missing in estimate",
-    "--drag-model missing in codegen",
-    "--model type in verify", "--gains type in verify", "--dt type in bench push",
-    "--rollouts type in bench datagen", "--rollouts type in datagen",
-    "--preset choices in bench datagen", "--preset choices in datagen",
-    "--repeat type in bench mpc",
-}
+# Breaches of the conventions listed so that the test guards against new ones; delete an
+# entry once its module is fixed.
+KNOWN_VIOLATIONS: set[str] = set()
+
+# Commands that run the simulator: their --sensing offers every track (``ideal`` included);
+# every other command reads recorded logs or builds code for a real vehicle: imu | velocity.
+SIMULATING = {"simulate", "datagen", "demo"} | {f"bench {t}" for t in SUBCOMMANDS}
+# Outputs that are one file or a trained model (never a default under results/): required or
+# derived from another flag.
+OUT_NOT_DEFAULTED = {"datagen", "train", "import", "calibrate"}
+# One type per concept: one run's seed vs a number of Monte-Carlo seeds, counts, durations.
+FLAG_TYPES = {"--seed": "nonneg_int", "--seeds": "positive_int", "--tuning-seeds": "positive_int",
+              "--batch": "positive_int", "--repeat": "positive_int", "--rollouts": "positive_int",
+              "--duration": "positive_float", "--dt": "positive_float", "--rate": "positive_float",
+              **{f: "Path" for f in ("--out", "--model", "--drag-model", "--gains", "--data",
+                                     "--logs", "--calibration", "--force")}}
+# Spellings of one concept that must not appear (the one to use in brackets).
+RENAMED = {"--repeats": "--repeat", "--n-seeds": "--seeds", "--output": "--out"}
 
 
 def _leaf(argv) -> argparse.ArgumentParser:
@@ -57,10 +61,15 @@ def _type_name(action) -> str:
 
 
 def convention_violations() -> dict[str, str]:
-    """Every breach (key -> details) of: one meaning per flag name (the type and choices most
-    subcommands give it); one spelling per concept (``--seed``, not also ``--seeds``); output
-    under ``results/<command>``; ``--drag-model`` wherever ``--model`` selects a learned
-    estimator."""
+    """Every breach (key -> details) of: one type per concept (:data:`FLAG_TYPES`; other flags:
+    the type and choices most subcommands give them); ``--sensing`` choices by whether the
+    command simulates (:data:`SIMULATING`); ``--model`` always an artifact directory (never
+    a choice); one spelling per concept (:data:`RENAMED`); output under
+    ``results/<command>[/<target>]`` unless the output is a single file or a model; and
+    ``--drag-model`` wherever ``--model`` selects a learned estimator."""
+    from metacal.cli.common import LOG_TRACKS
+    from metacal.symbolic.measurement import TRACKS
+
     uses = defaultdict(list)
     out = {}
     for argv in LEAVES:
@@ -69,25 +78,41 @@ def convention_violations() -> dict[str, str]:
         opts = {a.option_strings[-1]: a for a in _options(parser)}
         for flag, action in opts.items():
             uses[flag].append((name, action))
+            if flag in FLAG_TYPES and _type_name(action) != FLAG_TYPES[flag]:
+                out[f"{flag} type in {name}"] = f"{_type_name(action)}, not {FLAG_TYPES[flag]}"
+            if flag in RENAMED:
+                out[f"{flag} in {name}"] = f"spelled {RENAMED[flag]} elsewhere"
         out_flag = opts.get("--out")
-        if out_flag is not None and out_flag.default is not None:
+        if out_flag is not None:
             want = Path("results", *argv)
-            if Path(out_flag.default) != want:
+            if name in OUT_NOT_DEFAULTED:
+                if out_flag.default is not None:
+                    out[f"--out default of {name}"] = f"{out_flag.default}: a file or model"
+            elif out_flag.default is None or Path(out_flag.default) != want:
                 out[f"--out default of {name}"] = f"{out_flag.default}, not {want}"
-        if "--model" in opts and "--drag-model" not in opts and \
-                ({"--estimator", "--methods"} & set(opts)):
+        sensing = opts.get("--sensing")
+        if sensing is not None:
+            want = TRACKS if name in SIMULATING else LOG_TRACKS
+            if tuple(sorted(sensing.choices)) != tuple(sorted(want)):
+                out[f"--sensing choices in {name}"] = f"{sensing.choices}, not {want}"
+        model = opts.get("--model")
+        if model is not None and model.choices:
+            out[f"--model choices in {name}"] = "--model is an artifact directory"
+        if model is not None and "--drag-model" not in opts and \
+                ({"--estimator", "--estimators", "--methods"} & set(opts)):
             out[f"--drag-model missing in {name}"] = "has --model but no --drag-model"
     for flag, where in uses.items():
-        for aspect, key in (("type", _type_name),
-                            ("choices", lambda a: tuple(sorted(map(str, a.choices or ()))))):
+        aspects = [("choices", lambda a: tuple(sorted(map(str, a.choices or ()))))]
+        if flag not in FLAG_TYPES:
+            aspects.append(("type", _type_name))
+        for aspect, key in aspects:
+            if flag == "--sensing" and aspect == "choices":
+                continue
             variants = Counter(key(action) for _, action in where)
             common = variants.most_common(1)[0][0]
             for name, action in where:
                 if key(action) != common:
                     out[f"{flag} {aspect} in {name}"] = f"{key(action)} (most: {common})"
-    if "--seed" in uses:
-        for name, _ in uses.get("--seeds", []):
-            out[f"--seeds in {name}"] = "a seed concept also spelled --seed"
     return out
 
 
@@ -95,6 +120,52 @@ def test_one_flag_name_per_concept():
     found = convention_violations()
     new = {k: v for k, v in found.items() if k not in KNOWN_VIOLATIONS}
     assert not new, new
+
+
+def test_the_rules_catch_a_breach(monkeypatch):
+    """The checker is not vacuous: a count typed as a plain int, a seed count spelled
+    ``--repeats`` and ``ideal`` offered where a log is read are each reported."""
+    import metacal.cli.estimate as estimate
+
+    real = estimate.add_arguments
+
+    def broken(p):
+        real(p)
+        p.add_argument("--repeats", type=int, default=1)
+        p.add_argument("--seeds", type=int, default=1)
+        next(a for a in p._actions if a.dest == "sensing").choices = ("imu", "velocity", "ideal")
+
+    monkeypatch.setattr(estimate, "add_arguments", broken)
+    found = convention_violations()
+    assert {"--repeats in estimate", "--seeds type in estimate",
+            "--sensing choices in estimate"} <= set(found), found
+
+
+@pytest.mark.parametrize("argv", LEAVES, ids=" ".join)
+def test_estimator_and_scenario_names_in_help(argv):
+    """A flag that takes estimator or scenario names lists them (from the registry) in its
+    help, not only in an error."""
+    from metacal.sim import scenarios
+    from metacal.sim.mujoco_scenarios import SCENE_SCENARIOS
+    from metacal.symbolic import registry
+
+    parser = _leaf(argv)
+    fmt = HelpFormatter(prog="metacal")
+    for action in _options(parser):
+        flag = action.option_strings[-1]
+        text = fmt._expand_help(action) + " " + " ".join(map(str, action.choices or ()))
+        if flag in ("--estimator", "--estimators"):
+            names = registry.NAMES
+        elif flag == "--methods":
+            names = registry.BENCHMARK_METHODS
+        elif flag == "--scenario":
+            names = scenarios.SCENARIOS + SCENE_SCENARIOS
+        elif flag == "--scenarios":
+            names = SCENE_SCENARIOS
+        else:
+            continue
+        missing = [n for n in names if n not in text]
+        assert not missing, (argv, flag, missing)
 
 
 def test_config_file_sets_defaults_and_refuses_unknown_keys(tmp_path):

@@ -13,7 +13,10 @@ from pathlib import Path
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--preset", default="meta-learn", choices=("meta-learn", "shifted"))
+    from metacal.sim.datagen import PRESETS
+
+    p.add_argument("--preset", default="meta-learn", choices=tuple(PRESETS),
+                   help="datagen preset (default: meta-learn; payload and wind need MuJoCo)")
     from metacal.cli.common import positive_int
 
     p.add_argument("--rollouts", type=positive_int, default=None,

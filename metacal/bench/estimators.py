@@ -43,7 +43,7 @@ def add_arguments(p) -> None:
 
     p.add_argument("--repeat", type=positive_int, default=2000,
                    help="timed calls per estimator (>= 1)")
-    p.add_argument("--out", type=Path, default=Path("results/bench_estimators"))
+    p.add_argument("--out", type=Path, default=Path("results/bench/estimators"))
 
 
 def _median_us(fn, repeat: int) -> float:

@@ -37,11 +37,13 @@ from metacal.symbolic.params import preset
 
 
 def add_arguments(p) -> None:
+    from metacal.cli.common import positive_int
+
     p.add_argument("--out", type=Path, default=Path("results/bench/mpc"))
     p.add_argument("--no-ipopt", action="store_true", help="skip the ipopt closed loop")
     p.add_argument("--solvers", help=f"comma-separated subset of {','.join(QP_SOLVERS)} "
                                      "[every available one]")
-    p.add_argument("--repeat", type=int, default=1, help="closed loops per solver [1]")
+    p.add_argument("--repeat", type=positive_int, default=1, help="closed loops per solver [1]")
     p.add_argument("--c-step", action="store_true",
                    help="also time the generated C MPC step (metacal.mpc.codegen) in the loop "
                         "-> c_step.json")

@@ -12,7 +12,7 @@ native batched rollouts (one ``mujoco.rollout`` call per inner period for the wh
 ``--threads`` threads) beside the CasADi batch plant on the same work (same reference,
 controller, estimator, batch and duration, without the scene's extra physics, which the
 CasADi plant does not have). Reports physics steps per second (rollouts times RK4 steps over
-wall time) for each, ``--repeats`` times (the best and all). The machine may be shared:
+wall time) for each, ``--repeat`` times (the best and all). The machine may be shared:
 the load average is recorded.
 
 Writes ``DIR/results.json``.
@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from metacal.cli.common import nonneg_int, positive_float, positive_int
+from metacal.cli.common import estimator_names, nonneg_int, positive_float, positive_int
 from metacal.io import save_json
 from metacal.mpc.dfbc import DFBC
 from metacal.sim import metrics, scenarios
@@ -41,10 +41,11 @@ def add_arguments(p) -> None:
     p.add_argument("--duration", type=positive_float, default=None,
                    help="s (default 7.5 for casadi, 2 for mujoco)")
     p.add_argument("--plant", default="casadi", choices=("casadi", "mujoco"))
-    p.add_argument("--estimator", default="do", help="estimator in the loop (mujoco)")
+    p.add_argument("--estimator", default="do",
+                   help=f"estimator in the loop (mujoco): one of {estimator_names()}")
     p.add_argument("--threads", type=nonneg_int, default=2, help="MuJoCo rollout threads")
-    p.add_argument("--repeats", type=nonneg_int, default=3)
-    p.add_argument("--out", type=Path, default=Path("results/bench_sim"))
+    p.add_argument("--repeat", type=positive_int, default=3, help="timed runs (default 3)")
+    p.add_argument("--out", type=Path, default=Path("results/bench/sim"))
 
 
 def run(args) -> int:
@@ -118,7 +119,7 @@ def _run_mujoco(args) -> int:
         res = {}
         for label, pl in (("mujoco", plant), ("casadi", casadi)):
             walls = [_timed(params, sc, pl, cfg, est, seeds)
-                     for _ in range(max(1, args.repeats))]
+                     for _ in range(args.repeat)]
             rates = [steps / w for w in walls]
             res[label] = {"physics_steps": steps, "seconds": walls,
                           "physics_steps_per_s": rates, "best_physics_steps_per_s": max(rates),

@@ -17,7 +17,9 @@ from metacal import MetacalError
 def add_arguments(p) -> None:
     p.add_argument("--logs", type=Path, nargs="+", required=True, help="flight logs .npz")
     p.add_argument("--vehicle", required=True, help="preset or vehicle TOML (mass)")
-    p.add_argument("--model", choices=("hover", "quadratic"), default="quadratic")
+    p.add_argument("--thrust-map", choices=("hover", "quadratic"), default="quadratic",
+                   help="thrust-map model: hover throttle only, or quadratic in throttle "
+                        "(default: quadratic)")
     p.add_argument("--no-voltage", action="store_true", help="no battery compensation")
     p.add_argument("--max-delay", type=float, default=0.2, help="delay search range, s")
     p.add_argument("--out", type=Path, default=None, help="calibration TOML to write")
@@ -46,7 +48,7 @@ def run(args) -> int:
     rates = {round(1 / log.dt, 6) for log in logs}
     if len(rates) > 1:
         raise MetacalError(f"logs have different rates {sorted(rates)} Hz: resample them first")
-    cal = fit_thrust_map(logs, params.mass, args.model, not args.no_voltage, args.max_delay)
+    cal = fit_thrust_map(logs, params.mass, args.thrust_map, not args.no_voltage, args.max_delay)
     cal.save(out)
     tm, fit = cal.thrust_map, cal.fit
     coef = (f"c1 = {tm.coefficients[0]:.4g} N, c2 = {tm.coefficients[1]:.4g} N, "
@@ -57,5 +59,5 @@ def run(args) -> int:
           f"{fit['samples']} samples, target {fit['target']}) -> {out}")
     if tm.model == "quadratic" and fit["throttle_span"] < 0.15:
         print(f"  note: the throttle spans only {fit['throttle_span']:.3f}: the curvature is "
-              "poorly determined; consider --model hover or a log with climbs and descents")
+              "poorly determined; consider --thrust-map hover or a log with climbs and descents")
     return 0

@@ -6,12 +6,13 @@ from pathlib import Path
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--estimator", default="meta-adapt-fc")
-    p.add_argument("--model", type=Path, default=None, help="representation artifact dir")
-    p.add_argument("--drag-model", type=Path, default=None,
-                   help="drag-model artifact dir for vanilla-nn")
+    from metacal.cli.common import LOG_TRACKS, add_model_flags, estimator_names
+
+    p.add_argument("--estimator", default="meta-adapt-fc", help=f"one of {estimator_names()}")
+    add_model_flags(p)
     p.add_argument("--gains", type=Path, default=None, help="estimator gains TOML")
-    p.add_argument("--sensing", choices=("imu", "velocity"), default="imu")
+    p.add_argument("--sensing", choices=LOG_TRACKS, default="imu",
+                   help="measurement track of the vehicle (default: imu)")
     p.add_argument("--vehicle", default="paper")
     p.add_argument("--prefix", default=None,
                    help="prefix of every exported C symbol (default metacal_<estimator>_), so "

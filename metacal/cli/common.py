@@ -14,6 +14,27 @@ from metacal.symbolic.params import PRESETS, QuadParams, preset
 
 CONTROLLERS = ("dfbc", "mpc")
 PLANTS = ("casadi", "mujoco")
+# ``--sensing``: a command that simulates offers every track of metacal.symbolic.measurement
+# (``ideal`` = the true disturbance-free measurement); one that reads a recorded log (or builds
+# code for a real vehicle) offers the tracks a real vehicle has
+LOG_TRACKS = ("imu", "velocity")
+
+
+def estimator_names(benchmark: bool = False) -> str:
+    """The estimator names of the registry (:mod:`metacal.symbolic.registry`), for a help text
+    (``benchmark``: only the benchmark methods)."""
+    from metacal.symbolic import registry
+
+    return ", ".join(registry.BENCHMARK_METHODS if benchmark else registry.NAMES)
+
+
+def add_model_flags(p: argparse.ArgumentParser) -> None:
+    """``--model`` and ``--drag-model``: the learned artifacts the estimators load."""
+    p.add_argument("--model", type=Path, default=None,
+                   help="representation artifact dir of the meta-* estimators "
+                        "(default: the shipped model)")
+    p.add_argument("--drag-model", type=Path, default=None,
+                   help="drag-model artifact dir of vanilla-nn (default: the shipped model)")
 
 
 def positive_float(text: str) -> float:

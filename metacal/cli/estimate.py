@@ -20,7 +20,14 @@ from pathlib import Path
 import numpy as np
 
 from metacal import MetacalError
-from metacal.cli.common import load_gains, load_vehicle
+from metacal.cli.common import (
+    LOG_TRACKS,
+    add_model_flags,
+    estimator_names,
+    load_gains,
+    load_vehicle,
+    positive_float,
+)
 from metacal.formats.flightlog import REFERENCES, FlightLog, load_flight_log, scoring_reference
 from metacal.formats.thrustmap import apply_calibration, load_calibration
 from metacal.io import save_json, save_npz
@@ -31,11 +38,12 @@ from metacal.symbolic.measurement import Measurement
 
 def add_arguments(p) -> None:
     p.add_argument("--log", type=Path, required=True, help="flight log .npz")
-    p.add_argument("--estimator", required=True)
-    p.add_argument("--model", type=Path, default=None, help="representation artifact dir")
+    p.add_argument("--estimator", required=True, help=f"one of {estimator_names()}")
+    add_model_flags(p)
     p.add_argument("--gains", type=Path, default=None, help="estimator gains TOML")
     p.add_argument("--vehicle", default="paper", help="preset or vehicle TOML (mass from log)")
-    p.add_argument("--sensing", choices=("imu", "velocity"), default=None)
+    p.add_argument("--sensing", choices=LOG_TRACKS, default=None,
+                   help="measurement track (default: imu when the log has accel, else velocity)")
     p.add_argument("--reference", choices=REFERENCES, default="auto",
                    help="score against d_true (simulation) or d_ref (zero-phase low-pass of "
                         "the measured disturbance); auto: d_true when the log has it")
@@ -115,7 +123,8 @@ def add_log_arguments(p) -> None:
     """The flags every command that reads flight logs shares."""
     p.add_argument("--calibration", type=Path, default=None,
                    help="thrust-map file (metacal calibrate) for logs with throttle only")
-    p.add_argument("--rate", type=float, default=None, help="resampling rate of the logs, Hz")
+    p.add_argument("--rate", type=positive_float, default=None,
+                   help="resampling rate of the logs, Hz")
     p.add_argument("--no-checks", action="store_true",
                    help="skip the unit and quaternion-order plausibility checks")
 
@@ -159,7 +168,7 @@ def run(args) -> int:
                                 basis_size(args.estimator, args.model))
     if note:
         print(note)
-    est = build_estimator(args.estimator, params, track, gains, args.model)
+    est = build_estimator(args.estimator, params, track, gains, args.model, args.drag_model)
     d_hat = run_estimator_on_log(est, log, params)
     result = {"estimator": args.estimator, "track": track, "samples": int(len(d_hat)),
               "missing_samples": int(est.missing[0]), "invalid_log_samples":

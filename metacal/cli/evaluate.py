@@ -28,22 +28,24 @@ from pathlib import Path
 import numpy as np
 
 from metacal import MetacalError
-from metacal.cli.common import nonneg_int
+from metacal.cli.common import LOG_TRACKS, add_model_flags, estimator_names, nonneg_int
 
 
 def add_arguments(p) -> None:
     from metacal.cli.estimate import add_log_arguments
 
-    p.add_argument("--model", type=Path, default=None, help="representation artifact directory")
+    add_model_flags(p)
     p.add_argument("--data", type=Path, default=None, help="dataset .npz (offline mode)")
     p.add_argument("--support", type=nonneg_int, default=None, help="N (default: the model's)")
     p.add_argument("--horizon", type=nonneg_int, default=None, help="H (default: the model's)")
     p.add_argument("--logs", type=Path, nargs="+", default=None, help="flight logs .npz")
     p.add_argument("--gains-dir", type=Path, default=None,
                    help="directory of `metacal tune` (its gains/<method>.toml)")
-    p.add_argument("--estimators", default="all", help="'all' or comma-separated names")
+    p.add_argument("--estimators", default="all",
+                   help=f"'all' or comma-separated names of {estimator_names()} (default: all)")
     p.add_argument("--vehicle", default="paper", help="preset or vehicle TOML (mass from logs)")
-    p.add_argument("--sensing", choices=("imu", "velocity"), default=None)
+    p.add_argument("--sensing", choices=LOG_TRACKS, default=None,
+                   help="measurement track (default: imu when every log has accel)")
     p.add_argument("--reference", choices=("auto", "d_true", "d_ref"), default="auto")
     p.add_argument("--out", type=Path, default=Path("results/evaluate"))
     add_log_arguments(p)
@@ -87,7 +89,7 @@ def _evaluate_logs(args) -> int:
                                     f"{path}: " if path else "")
         gains_used[m] = (str(path) if gains is not None and path is not None and path.is_file()
                          else "defaults") + (f" ({note})" if note else "")
-        est = build_estimator(m, params, track, gains, args.model)
+        est = build_estimator(m, params, track, gains, args.model, args.drag_model)
         r = []
         for i, (log, ref) in enumerate(zip(logs, ref_arrays)):
             d_hat = run_estimator_on_log(est, log, params)

@@ -20,9 +20,11 @@ from metacal.mpc import export
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("target", choices=export.TARGETS)
-    p.add_argument("--out", type=Path, required=True, help="output directory")
+    p.add_argument("--out", type=Path, default=Path("results/export"), help="output directory")
     p.add_argument("--vehicle", default="paper", help="preset or vehicle TOML [paper]")
-    p.add_argument("--model", type=Path, help="representation artifact: export d = Phi(z) theta")
+    p.add_argument("--model", type=Path, default=None,
+                   help="representation artifact: export d = Phi(z) theta (default: none, the "
+                        "parameter is d)")
 
 
 def run(args) -> int:

@@ -9,6 +9,8 @@ from metacal import MetacalError
 
 
 def add_arguments(p) -> None:
+    from metacal.cli.common import positive_float
+
     p.add_argument("kind", choices=("ulog", "csv"), help="input format")
     p.add_argument("file", type=Path, help="the .ulg or .csv file")
     p.add_argument("--out", type=Path, required=True, help="flight log .npz to write")
@@ -17,7 +19,7 @@ def add_arguments(p) -> None:
     p.add_argument("--calibration", type=Path, default=None,
                    help="thrust-map file of `metacal calibrate`: also store thrust in N")
     p.add_argument("--columns", type=Path, default=None, help="csv: column map TOML")
-    p.add_argument("--rate", type=float, default=50.0, help="ulog: output rate, Hz")
+    p.add_argument("--rate", type=positive_float, default=50.0, help="ulog: output rate, Hz")
     p.add_argument("--rotors", type=int, default=4, help="ulog: motors of actuator_motors")
     p.add_argument("--keep-flagged", action="store_true",
                    help="ulog: keep position/velocity samples PX4 flags invalid")

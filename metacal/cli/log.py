@@ -7,12 +7,14 @@ import json
 from pathlib import Path
 
 from metacal import MetacalError
+from metacal.cli.common import positive_float
 
 
 def add_arguments(p) -> None:
     p.add_argument("action", choices=("info",), help="what to do with the log")
     p.add_argument("file", type=Path, help="flight log .npz")
-    p.add_argument("--rate", type=float, default=None, help="resampling rate, Hz")
+    p.add_argument("--rate", type=positive_float, default=None,
+                   help="resampling rate, Hz (default: the log's own)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
 
 

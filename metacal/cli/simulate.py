@@ -12,7 +12,9 @@ from metacal import MetacalError
 from metacal.cli.common import (
     CONTROLLERS,
     PLANTS,
+    add_model_flags,
     build_controller,
+    estimator_names,
     load_gains,
     load_vehicle,
     nonneg_int,
@@ -34,18 +36,17 @@ def add_arguments(p) -> None:
     p.add_argument("--controller", default="dfbc", choices=CONTROLLERS)
     p.add_argument("--plant", default="casadi", choices=PLANTS,
                    help="true plant: the CasADi batch plant (default) or MuJoCo")
-    p.add_argument("--estimator", default="none", help="disturbance estimator (default none)")
-    p.add_argument("--model", type=Path, default=None,
-                   help="representation artifact dir (default: the shipped model)")
-    p.add_argument("--drag-model", type=Path, default=None,
-                   help="drag-model artifact dir for vanilla-nn (default: the shipped model)")
+    p.add_argument("--estimator", default="none",
+                   help=f"disturbance estimator, one of {estimator_names()} (default: none)")
+    add_model_flags(p)
     p.add_argument("--gains", type=Path, default=None, help="estimator gains TOML")
     p.add_argument("--feedforward", action="store_true", help="feed d_hat to the controller")
     p.add_argument("--sensing", default="imu", choices=TRACKS)
     p.add_argument("--vehicle", default="paper",
                    help=f"preset ({', '.join(PRESETS)}) or a vehicle TOML file")
     p.add_argument("--seed", type=nonneg_int, default=0)
-    p.add_argument("--duration", type=positive_float, default=None, help="s")
+    p.add_argument("--duration", type=positive_float, default=None,
+                   help="s (default: the scenario's)")
     p.add_argument("--out", type=Path, default=Path("results/simulate"))
     p.add_argument("--export-log", type=Path, default=None,
                    help="also write a realistic flight log (jitter, dropouts, latency, "

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from metacal.cli.common import nonneg_int, positive_float
+from metacal.cli.common import LOG_TRACKS, nonneg_int, positive_float
 
 
 def _ints(text: str) -> tuple:
@@ -27,7 +27,7 @@ def add_arguments(p) -> None:
     p.add_argument("--val-logs", type=Path, nargs="+", default=None,
                    help="validation flight logs (default: every fifth of --logs)")
     p.add_argument("--vehicle", default=None, help="vehicle preset or TOML (logs: mass check)")
-    p.add_argument("--sensing", choices=("imu", "velocity"), default=None,
+    p.add_argument("--sensing", choices=LOG_TRACKS, default=None,
                    help="logs: support-label track (default imu when every log has accel)")
     p.add_argument("--labels", choices=("auto", "d_true", "d_ref"), default="auto",
                    help="logs: query labels (auto: d_true when every log has it)")

@@ -20,18 +20,19 @@ from metacal import MetacalError
 
 
 def add_arguments(p) -> None:
+    from metacal.cli.common import LOG_TRACKS, add_model_flags, estimator_names
     from metacal.cli.estimate import add_log_arguments
 
     p.add_argument("--logs", type=Path, nargs="+", required=True, help="flight logs .npz")
     p.add_argument("--estimators", default="all",
-                   help="'all' or comma-separated names (default all)")
-    p.add_argument("--model", type=Path, default=None, help="representation artifact dir")
+                   help=f"'all' or comma-separated names of {estimator_names()} (default: all)")
+    add_model_flags(p)
     p.add_argument("--vehicle", default="paper", help="preset or vehicle TOML (mass from logs)")
-    p.add_argument("--sensing", choices=("imu", "velocity"), default=None,
+    p.add_argument("--sensing", choices=LOG_TRACKS, default=None,
                    help="default imu when every log has accel")
     p.add_argument("--reference", choices=("auto", "d_true", "d_ref"), default="auto")
     p.add_argument("--grid", choices=("full", "coarse"), default="full")
-    p.add_argument("--out", type=Path, required=True, help="output directory")
+    p.add_argument("--out", type=Path, default=Path("results/tune"), help="output directory")
     add_log_arguments(p)
 
 
@@ -59,7 +60,8 @@ def scored(d_hat: np.ndarray, ref: np.ndarray) -> float:
     return float(np.sqrt(np.mean(e ** 2)))
 
 
-def tune_on_logs(method: str, logs, refs, params, track: str, model, grid: str = "full"):
+def tune_on_logs(method: str, logs, refs, params, track: str, model, grid: str = "full",
+                 drag_model=None):
     """:func:`metacal.bench.tuning.tune` with each log as one tuning seed (module docstring)."""
     from metacal.bench import tuning
     from metacal.cli.estimate import basis_size, run_estimator_on_log
@@ -69,7 +71,7 @@ def tune_on_logs(method: str, logs, refs, params, track: str, model, grid: str =
     base = DEFAULT_GAINS.replace(dt=logs[0].dt)
 
     def make(m, gains):
-        return build_estimator(m, params, track, gains, model)
+        return build_estimator(m, params, track, gains, model, drag_model)
 
     def run_batch(est, gains_list, seed_list):
         score = np.zeros(len(gains_list))
@@ -99,7 +101,8 @@ def run(args) -> int:
            "score": "mean over logs of the estimation RMSE (m/s^2) against the reference",
            "methods": {}}
     for m in methods:
-        res = tune_on_logs(m, logs, ref_arrays, params, track, args.model, args.grid)
+        res = tune_on_logs(m, logs, ref_arrays, params, track, args.model, args.grid,
+                           args.drag_model)
         with atomic_path(args.out / "gains" / f"{m}.toml") as tmp:
             res.best.save_toml(tmp)
         out["methods"][m] = res.to_dict()

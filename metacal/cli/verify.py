@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from metacal import MetacalError
+from metacal.cli.common import positive_float
 from metacal.mpc.dfbc import DFBCGains
 from metacal.symbolic import stability as st
 from metacal.symbolic.gains import DEFAULT_GAINS, Gains
@@ -22,9 +23,12 @@ from metacal.symbolic.network_bounds import NetworkBounds, network_bounds
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--gains", metavar="FILE", help="gains TOML (default: built-in defaults)")
-    parser.add_argument("--model", metavar="DIR", help="trained artifact: phi bounds from weights")
-    parser.add_argument("--dt", type=float, help="sample time, s (overrides the gains file)")
+    parser.add_argument("--gains", type=Path, metavar="FILE",
+                        help="gains TOML (default: built-in defaults)")
+    parser.add_argument("--model", type=Path, metavar="DIR",
+                        help="trained artifact: phi bounds from weights")
+    parser.add_argument("--dt", type=positive_float,
+                        help="sample time, s (overrides the gains file)")
     parser.add_argument("--json", action="store_true", help="print the certificate as JSON")
     a = parser.add_argument_group("assumptions (SI)")
     a.add_argument("--gamma-dot", type=float, default=5.0, metavar="X",

@@ -219,3 +219,26 @@ def test_closed_stdout_ends_quietly():
     proc.stdout.close()
     err = proc.stderr.read().decode()
     assert proc.wait() == 141 and err == "", err
+
+
+def test_saved_config_repeats_the_run(tmp_path):
+    """``simulate`` saves its resolved settings beside the results; ``--config`` of that file
+    (only ``--out`` changed) reproduces the same metrics."""
+    import json
+
+    first, again = tmp_path / "a", tmp_path / "b"
+    assert main(["simulate", "--scenario", "circle", "--duration", "0.6", "--estimator", "do",
+                 "--feedforward", "--sensing", "velocity", "--seed", "3", "--out",
+                 str(first)]) == 0
+    saved = first / "config.toml"
+    text = saved.read_text()
+    assert 'scenario = "circle"' in text and "seed = 3" in text and 'sensing = "velocity"' in text
+    assert main(["simulate", "--config", str(saved), "--out", str(again)]) == 0
+
+    def metrics(d):
+        m = json.loads((d / "metrics.json").read_text())
+        m.pop("wall_time_s")
+        return m
+
+    assert metrics(first) == metrics(again)
+    assert metrics(first)["config"]["seed"] == 3

@@ -11,6 +11,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from metacal.cli.common import saves_config
+
 
 def add_arguments(p) -> None:
     from metacal.sim.datagen import PRESETS
@@ -26,6 +28,7 @@ def add_arguments(p) -> None:
     p.add_argument("--out", type=Path, default=Path("results/bench/datagen"))
 
 
+@saves_config()
 def run(args) -> int:
     from metacal.cli.datagen import estimated_bytes
     from metacal.io import check_allocation, check_output_dir, save_json

@@ -30,6 +30,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from metacal.cli.common import saves_config
 from metacal.io import save_json
 from metacal.symbolic.estimators import Estimator
 from metacal.symbolic.gains import DEFAULT_GAINS
@@ -169,6 +170,7 @@ def _fmt_recovery(r: dict) -> str:
     return f"{t} / {r['peak_error']:.3g}"
 
 
+@saves_config()
 def run(args) -> int:
     from metacal.io import check_output_dir
 

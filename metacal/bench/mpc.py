@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from metacal import MetacalError
+from metacal.cli.common import saves_config
 from metacal.io import save_json
 from metacal.mpc.batch import BatchMPC, MPCCommand
 from metacal.mpc.settings import QP_SOLVERS, STATUS_OK, MPCSettings
@@ -160,6 +161,7 @@ def c_step_timing(params, sc, cfg, steps: int | None = None) -> dict:
                 np.square(errs)))), "work_doubles": int(lib.sz_w()), "steps": n}
 
 
+@saves_config()
 def run(args) -> int:
     names = available_solvers()
     if args.solvers:

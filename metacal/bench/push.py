@@ -33,6 +33,7 @@ import numpy as np
 
 from metacal import MetacalError
 from metacal.bench import common
+from metacal.cli.common import saves_config
 from metacal.io import save_json, save_text
 from metacal.sim import metrics
 from metacal.sim import trajectories as tr
@@ -184,6 +185,7 @@ def run_push(params, *, force_file=None, force_dt=0.02, seeds=10, tuning_seeds=2
     return res
 
 
+@saves_config()
 def run(args) -> int:
     from metacal.bench import report
 

@@ -28,6 +28,7 @@ import numpy as np
 
 from metacal import MetacalError
 from metacal.bench import common
+from metacal.cli.common import saves_config
 from metacal.io import save_json, save_text
 from metacal.sim.runner import RunConfig, run_closed_loop
 from metacal.sim.sensors import TRACKS, SensorConfig, Sensors
@@ -143,6 +144,7 @@ def paired_differences(methods: dict) -> dict:
     return out
 
 
+@saves_config()
 def run(args) -> int:
     from metacal.bench import report
     from metacal.bench.table1 import run_table1

@@ -26,7 +26,13 @@ from pathlib import Path
 
 import numpy as np
 
-from metacal.cli.common import estimator_names, nonneg_int, positive_float, positive_int
+from metacal.cli.common import (
+    estimator_names,
+    nonneg_int,
+    positive_float,
+    positive_int,
+    saves_config,
+)
 from metacal.io import save_json
 from metacal.mpc.dfbc import DFBC
 from metacal.sim import metrics, scenarios
@@ -48,6 +54,7 @@ def add_arguments(p) -> None:
     p.add_argument("--out", type=Path, default=Path("results/bench/sim"))
 
 
+@saves_config()
 def run(args) -> int:
     if args.plant == "mujoco":
         return _run_mujoco(args)

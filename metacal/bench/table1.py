@@ -39,6 +39,7 @@ import numpy as np
 
 from metacal import MetacalError
 from metacal.bench import common
+from metacal.cli.common import saves_config
 from metacal.io import save_json, save_text
 from metacal.sim import metrics, scenarios
 from metacal.sim.runner import RunConfig, run_closed_loop
@@ -221,6 +222,7 @@ def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFA
     return res
 
 
+@saves_config()
 def run(args) -> int:
     from metacal.bench import report
 

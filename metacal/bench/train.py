@@ -18,7 +18,7 @@ import json
 import time
 from pathlib import Path
 
-from metacal.cli.common import nonneg_int
+from metacal.cli.common import nonneg_int, saves_config
 
 HISTORIES = (0, 1, 3, 5)
 SUPPORTS = (5, 10, 20)
@@ -63,6 +63,7 @@ def _ints(text: str) -> tuple:
     return vals
 
 
+@saves_config()
 def run(args) -> int:
     import torch
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from metacal.cli.common import saves_config
+
 
 def add_arguments(p) -> None:
     from metacal.cli.common import LOG_TRACKS, add_model_flags, estimator_names
@@ -22,6 +24,7 @@ def add_arguments(p) -> None:
                    help="mpc: add the RTI-NMPC step (metacal.mpc.codegen) beside the DFBC")
 
 
+@saves_config()
 def run(args) -> int:
     from metacal.cli.common import load_gains, load_vehicle
     from metacal.clib import generate

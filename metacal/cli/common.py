@@ -4,6 +4,8 @@ controller): one place, so that a flag means the same thing in every command."""
 from __future__ import annotations
 
 import argparse
+import functools
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -100,3 +102,30 @@ def build_controller(name: str, params: QuadParams, cfg: RunConfig, trajectory=N
 
         return BatchMPC(params, trajectory=trajectory, fallback=DFBC(params, cfg.dt_inner))
     raise MetacalError(f"unknown controller {name!r}")
+
+
+def _out_dir(args) -> tuple[Path, str]:
+    return Path(args.out), "config.toml"
+
+
+def saves_config(where: Callable[[argparse.Namespace], tuple[Path, str]] = _out_dir):
+    """Decorate a command's ``run(args)``: after a successful run (exit code 0) the resolved
+    settings are written with :func:`metacal.cli.save_config` to ``where(args)`` (default
+    ``--out``/config.toml), so that ``metacal CMD --config that-file`` repeats the run."""
+    def decorate(run):
+        @functools.wraps(run)
+        def wrapper(args: argparse.Namespace) -> int:
+            code = run(args)
+            if not code:
+                from metacal.cli import save_config
+
+                save_config(args, *where(args))
+            return code
+        return wrapper
+    return decorate
+
+
+def beside_file(args: argparse.Namespace) -> tuple[Path, str]:
+    """``where`` of :func:`saves_config` for a single-file ``--out``: ``OUT.config.toml``."""
+    out = Path(args.out)
+    return out.parent, f"{out.stem}.config.toml"

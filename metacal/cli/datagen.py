@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from metacal.cli.common import nonneg_int, positive_int
+from metacal.cli.common import beside_file, nonneg_int, positive_int, saves_config
 from metacal.sim.sensors import TRACKS
 
 BYTES_PER_SAMPLE = 1200   # runner log + dataset arrays + batch buffers, float64, per (B, T) sample
@@ -40,6 +40,7 @@ def add_arguments(p) -> None:
     p.add_argument("--out", type=Path, required=True, help="dataset .npz to write")
 
 
+@saves_config(beside_file)
 def run(args) -> int:
     from metacal import MetacalError
     from metacal.io import check_allocation, check_output_dir

@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 from metacal.bench.provenance import provenance
+from metacal.cli.common import saves_config
 from metacal.io import save_json, save_text
 
 FULL = {"table1": {"seeds": 10, "tuning_seeds": 2, "duration": 22.5, "grid": "full"},
@@ -162,6 +163,7 @@ def compare_controllers(params, models, out: Path, seeds: int, duration: float,
             + "\n\n![MPC against DFBC](controllers.png)\n")
 
 
+@saves_config()
 def run(args) -> int:
     from metacal.bench import report
     from metacal.io import check_output_dir

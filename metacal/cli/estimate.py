@@ -27,6 +27,7 @@ from metacal.cli.common import (
     load_gains,
     load_vehicle,
     positive_float,
+    saves_config,
 )
 from metacal.formats.flightlog import REFERENCES, FlightLog, load_flight_log, scoring_reference
 from metacal.formats.thrustmap import apply_calibration, load_calibration
@@ -156,6 +157,7 @@ def log_datasets(args) -> tuple[Path, Path]:
                               Path(str(args.out) + ".data"), track, args.labels, args.chunk)
 
 
+@saves_config()
 def run(args) -> int:
     log = load_logs([args.log], args.calibration, args.rate, not args.no_checks)[0]
     params = load_vehicle(args.vehicle)

@@ -28,7 +28,13 @@ from pathlib import Path
 import numpy as np
 
 from metacal import MetacalError
-from metacal.cli.common import LOG_TRACKS, add_model_flags, estimator_names, nonneg_int
+from metacal.cli.common import (
+    LOG_TRACKS,
+    add_model_flags,
+    estimator_names,
+    nonneg_int,
+    saves_config,
+)
 
 
 def add_arguments(p) -> None:
@@ -137,6 +143,7 @@ def _fmt(res: dict) -> str:
             f"{res['mean_n_mse']:.4f}")
 
 
+@saves_config()
 def run(args) -> int:
     if args.logs is not None:
         if args.data is not None:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from metacal.cli.common import load_vehicle
+from metacal.cli.common import load_vehicle, saves_config
 from metacal.io import atomic_path, save_json, save_text
 from metacal.mpc import export
 
@@ -27,6 +27,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "parameter is d)")
 
 
+@saves_config()
 def run(args) -> int:
     params = load_vehicle(args.vehicle)
     rep = None

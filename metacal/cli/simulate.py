@@ -19,6 +19,7 @@ from metacal.cli.common import (
     load_vehicle,
     nonneg_int,
     positive_float,
+    saves_config,
 )
 from metacal.io import check_allocation, save_json, save_npz
 from metacal.sim import metrics, scenarios
@@ -64,6 +65,7 @@ def check_duration(cfg: RunConfig) -> None:
                      f"simulation log")
 
 
+@saves_config()
 def run(args) -> int:
     params = load_vehicle(args.vehicle)
     if args.scenario in SCENE_SCENARIOS:  # MuJoCo scenes (payload, wind, push)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from metacal.cli.common import LOG_TRACKS, nonneg_int, positive_float
+from metacal.cli.common import LOG_TRACKS, nonneg_int, positive_float, saves_config
 
 
 def _ints(text: str) -> tuple:
@@ -61,6 +61,7 @@ def add_arguments(p) -> None:
     add_log_arguments(p)
 
 
+@saves_config()
 def run(args) -> int:
     from metacal.io import check_output_dir
 

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from metacal import MetacalError
+from metacal.cli.common import saves_config
 
 
 def add_arguments(p) -> None:
@@ -88,6 +89,7 @@ def tune_on_logs(method: str, logs, refs, params, track: str, model, grid: str =
                        basis_size(method, model))
 
 
+@saves_config()
 def run(args) -> int:
     from metacal.bench.tuning import GRIDS
     from metacal.cli.estimate import scored_logs

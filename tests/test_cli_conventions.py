@@ -10,6 +10,7 @@ import sys
 from collections import Counter, defaultdict
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from metacal import MetacalError
@@ -242,3 +243,30 @@ def test_saved_config_repeats_the_run(tmp_path):
 
     assert metrics(first) == metrics(again)
     assert metrics(first)["config"]["seed"] == 3
+
+
+@pytest.mark.parametrize("argv", [
+    ["bench", "table1", "--methods", "do", "--seeds", "1", "--tuning-seeds", "1",
+     "--gains-source", "paper", "--duration", "0.2"],
+    ["bench", "sim", "--batch", "1", "--duration", "0.1", "--repeat", "1"]], ids=lambda a: a[1])
+def test_results_carry_provenance_and_relative_paths(argv, tmp_path):
+    """Every benchmark's results.json records the package version and dependency versions,
+    and names artifacts relative to its own directory (never an absolute path)."""
+    import json
+
+    import metacal
+    from metacal.symbolic import representation as rp
+
+    out = tmp_path / "res"
+    assert main(["-q", *argv, "--out", str(out)]) == 0
+    res = json.loads((out / "results.json").read_text())
+    prov = res["provenance"]
+    assert prov["metacal_version"] == metacal.__version__
+    assert prov["dependencies"]["numpy"] == np.__version__
+    assert (out / "config.toml").is_file()
+    if "config" in res and "models" in res["config"]:
+        models = res["config"]["models"]
+        for key, real in (("model_dir", rp.default_model_dir()),
+                          ("drag_dir", rp.default_drag_dir())):
+            assert not Path(models[key]).is_absolute(), models[key]
+            assert (out / models[key]).resolve() == Path(real).resolve()

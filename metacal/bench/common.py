@@ -89,9 +89,14 @@ class Models:
                          if need == registry.REPRESENTATION else None,
                          drag_model=self.drag_model if need == registry.DRAG_MODEL else None)
 
-    def describe(self) -> dict:
+    def describe(self, out: str | Path) -> dict:
+        """The models of a result, for its ``results.json`` in directory ``out``: artifact
+        paths relative to ``out``, what loaded, why not."""
+        from metacal.bench.report import relative_path
+
         rep = self.representation
-        return {"model_dir": self.model_dir, "drag_dir": self.drag_dir,
+        return {"model_dir": relative_path(self.model_dir, out),
+                "drag_dir": relative_path(self.drag_dir, out),
                 "representation": None if rep is None else
                 {"k": rep.k, "history": rep.history, "signals": list(rep.signals)},
                 "drag_model": self.drag_model is not None, "errors": self.errors}
@@ -147,10 +152,10 @@ def cli_setup(args) -> tuple:
     params = load_vehicle(args.vehicle)
     methods = parse_methods(args.methods)
     models = Models.load(params, args.model, args.drag_model)
+    models.require(methods)
     for given, kind in ((args.model, "representation"), (args.drag_model, "drag")):
         if given is not None and kind in models.errors:   # asked for by name: must load
             raise MetacalError(models.errors[kind])
-    models.require(methods)
     return params, models, methods
 
 

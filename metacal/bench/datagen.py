@@ -11,6 +11,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from metacal.bench.provenance import save_results
 from metacal.cli.common import saves_config
 
 
@@ -31,7 +32,7 @@ def add_arguments(p) -> None:
 @saves_config()
 def run(args) -> int:
     from metacal.cli.datagen import estimated_bytes
-    from metacal.io import check_allocation, check_output_dir, save_json
+    from metacal.io import check_allocation, check_output_dir
     from metacal.sim.datagen import generate, preset_config
 
     check_output_dir(args.out)
@@ -54,7 +55,7 @@ def run(args) -> int:
            "simulated_steps": sim_steps, "seconds": times[1], "seconds_first": times[0],
            "cold_compile": bool(args.cold), "target_seconds": 5.0,
            "rollout_steps_per_second": sim_steps / times[1], "config": cfg.to_dict()}
-    save_json(args.out / "results.json", res)
+    save_results(args.out / "results.json", res)
     print(f"datagen {cfg.preset}: {cfg.rollouts} rollouts, {steps} valid steps "
           f"({sim_steps} simulated): {times[1]:.2f} s warm, {times[0]:.2f} s first "
           f"({'cold compile' if args.cold else 'cached native code'}) -> {args.out}")

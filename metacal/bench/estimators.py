@@ -30,8 +30,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from metacal.bench.provenance import save_results
 from metacal.cli.common import saves_config
-from metacal.io import save_json
 from metacal.symbolic.estimators import Estimator
 from metacal.symbolic.gains import DEFAULT_GAINS
 from metacal.symbolic.measurement import Measurement
@@ -215,7 +215,7 @@ def run(args) -> int:
             r = recovery[track][name] = recovery_metrics(est, params, log)
             cells = "  ".join(f"{ev} {_fmt_recovery(r[ev])}" for ev in EVENTS)
             print(f"  {name:15s} clean RMSE {r['clean_rmse']:.3f}  {cells}")
-    save_json(args.out / "results.json", {
+    save_results(args.out / "results.json", {
         "methods": rows, "representation": rep_name, "repeat": args.repeat,
         "recovery": {"events": {"nan_burst": f"{BURST} samples of NaN velocity",
                                 "spike": "one sample of 1e6 N collective thrust",

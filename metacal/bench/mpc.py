@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from metacal import MetacalError
+from metacal.bench.provenance import save_results
 from metacal.cli.common import saves_config
 from metacal.io import save_json
 from metacal.mpc.batch import BatchMPC, MPCCommand
@@ -220,7 +221,7 @@ def run(args) -> int:
         "mpc": base.to_dict(), "vehicle": params.to_dict(),
         "machine": platform.machine(), "python": platform.python_version(),
     }
-    save_json(args.out / "results.json", result)
+    save_results(args.out / "results.json", result)
     if args.c_step:
         cs = c_step_timing(params, sc, cfg)
         save_json(args.out / "c_step.json", cs)

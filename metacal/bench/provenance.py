@@ -74,3 +74,11 @@ def provenance(path: str | Path | None = None) -> dict:
     return {"metacal_version": __version__, "git_commit": commit, "git_dirty": dirty,
             "python": platform.python_version(), "platform": platform.platform(),
             "dependencies": dependency_versions()}
+
+
+def save_results(path: str | Path, results: dict) -> None:
+    """Write a benchmark's ``results.json`` (atomically) with its ``"provenance"`` record
+    (:func:`provenance`) added."""
+    from metacal.io import save_json
+
+    save_json(path, {**results, "provenance": provenance()})

@@ -33,6 +33,7 @@ import numpy as np
 
 from metacal import MetacalError
 from metacal.bench import common
+from metacal.bench.provenance import save_results
 from metacal.cli.common import saves_config
 from metacal.io import save_json, save_text
 from metacal.sim import metrics
@@ -169,9 +170,9 @@ def run_push(params, *, force_file=None, force_dt=0.02, seeds=10, tuning_seeds=2
               "metrics": {"rmse": "sqrt(mean over axes and time of e^2), per seed",
                           "std": "sample std over seeds (ddof=1)",
                           "lag": "argmin over shifts of the RMSE of d_hat(t) - d_true(t - lag)"},
-              "models": models.describe(), "vehicle": params.to_dict()}
+              "models": models.describe(out), "vehicle": params.to_dict()}
     res = {"methods": results, "config": config, "wall_time_s": time.perf_counter() - t_start}
-    save_json(out / "results.json", res)
+    save_results(out / "results.json", res)
     save_json(out / "tuning.json", tuning_record)
     if figures and shown:
         f0 = runner.force([0], recorded is None)

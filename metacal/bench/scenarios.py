@@ -28,8 +28,9 @@ import numpy as np
 
 from metacal import MetacalError
 from metacal.bench import common
+from metacal.bench.provenance import save_results
 from metacal.cli.common import saves_config
-from metacal.io import save_json, save_text
+from metacal.io import save_text
 from metacal.sim.runner import RunConfig, run_closed_loop
 from metacal.sim.sensors import TRACKS, SensorConfig, Sensors
 
@@ -185,7 +186,7 @@ def run(args) -> int:
             except Exception as exc:  # no OpenGL here: the numbers stand without the picture
                 res["render"] = f"not rendered: {type(exc).__name__}: {exc}".splitlines()[0]
                 print(f"note: {res['render']}")
-        save_json(out / "results.json", res)
+        save_results(out / "results.json", res)
         print()
         print(table)
         pr = res["paired"]

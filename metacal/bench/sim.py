@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from metacal.bench.provenance import save_results
 from metacal.cli.common import (
     estimator_names,
     nonneg_int,
@@ -33,7 +34,6 @@ from metacal.cli.common import (
     positive_int,
     saves_config,
 )
-from metacal.io import save_json
 from metacal.mpc.dfbc import DFBC
 from metacal.sim import metrics, scenarios
 from metacal.sim.runner import PlantSim, RunConfig, run_closed_loop
@@ -90,7 +90,7 @@ def run(args) -> int:
         print(f"lemniscate, mismatch {mismatch:5s}: tracking RMSE {r['tracking_rmse']:.4f} m "
               f"(after 0.5 s {r['tracking_rmse_after_0.5s']:.4f}, paper metric "
               f"{r['tracking_rmse_paper']:.4f})")
-    save_json(args.out / "results.json", out)
+    save_results(args.out / "results.json", out)
     return 0
 
 
@@ -139,5 +139,5 @@ def _run_mujoco(args) -> int:
     out["config"]["load_average_end"] = os.getloadavg()
     print(f"load average {out['config']['load_average_start'][0]:.2f} -> "
           f"{out['config']['load_average_end'][0]:.2f} on {os.cpu_count()} cores")
-    save_json(args.out / "results.json", out)
+    save_results(args.out / "results.json", out)
     return 0

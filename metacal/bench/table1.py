@@ -39,6 +39,7 @@ import numpy as np
 
 from metacal import MetacalError
 from metacal.bench import common
+from metacal.bench.provenance import save_results
 from metacal.cli.common import saves_config
 from metacal.io import save_json, save_text
 from metacal.sim import metrics, scenarios
@@ -206,14 +207,14 @@ def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFA
               "metrics": {"rmse": "sqrt(mean over axes and time of e^2), per seed",
                           "std": "sample std over seeds (ddof=1)",
                           "paper": "mean_t ||e_t|| / sqrt(n), n=12 est, n=3 trk, mean over seeds"},
-              "models": models.describe(), "vehicle": params.to_dict(), **(scenario or {})}
+              "models": models.describe(out), "vehicle": params.to_dict(), **(scenario or {})}
     fit = None
     if models.representation is not None and "none" in series:
         fit = common.representation_fit(models.representation, fit_log)
     res = {"methods": results, "goal": report.goal_check(results), "config": config,
            "representation_fit": fit,
            "wall_time_s": time.perf_counter() - t_start}
-    save_json(out / "results.json", res)
+    save_results(out / "results.json", res)
     save_json(out / "tuning.json", tuning_record)
     if figures and series:
         report.table1_figures(series, out, title=f"{sensing} sensing, {controller}")

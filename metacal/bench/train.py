@@ -18,6 +18,7 @@ import json
 import time
 from pathlib import Path
 
+from metacal.bench.provenance import save_results
 from metacal.cli.common import nonneg_int, saves_config
 
 HISTORIES = (0, 1, 3, 5)
@@ -68,7 +69,6 @@ def run(args) -> int:
     import torch
 
     from metacal.formats.dataset import load_dataset
-    from metacal.io import save_json
     from metacal.symbolic import representation as rep
     from metacal.training.evaluate import evaluate
     from metacal.training.train import TrainConfig, train
@@ -112,7 +112,7 @@ def run(args) -> int:
                          "encoder": TrainConfig().to_dict(),
                          "note": "epochs bounded for run time; query labels true, support "
                                  "labels measured (IMU track), H = 0"}}
-    save_json(out / "results.json", result)
+    save_results(out / "results.json", result)
     _figure(rows, histories, supports, out / "fig2.png")
     print(f"bench train: {len(rows) // 2} models in {seconds:.0f} s -> {out}")
     return 0

@@ -21,9 +21,9 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from metacal.bench.provenance import provenance
+from metacal.bench.provenance import save_results
 from metacal.cli.common import saves_config
-from metacal.io import save_json, save_text
+from metacal.io import save_text
 
 FULL = {"table1": {"seeds": 10, "tuning_seeds": 2, "duration": 22.5, "grid": "full"},
         "push": {"seeds": 10, "tuning_seeds": 2, "duration": 42.0, "grid": "full"},
@@ -73,9 +73,8 @@ def run_demo(out: Path, quick: bool = False, model_dir=None, drag_dir=None, log=
                "paired_differences": {k: report.paired_summary(v) for k, v in
                                       (("table1", t1), ("push", pu)) if v},
                "models": {"representation": report.relative_path(models.model_dir, out),
-                          "drag": report.relative_path(models.drag_dir, out)},
-               "provenance": provenance()}
-    save_json(out / "results.json", summary)
+                          "drag": report.relative_path(models.drag_dir, out)}}
+    save_results(out / "results.json", summary)
     return {"table1": t1, "push": pu, "reproduction": rep, "wall_time_s": wall}
 
 

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from metacal import MetacalError
+from metacal.bench.provenance import save_results
 from metacal.cli.common import (
     LOG_TRACKS,
     add_model_flags,
@@ -75,7 +76,7 @@ def _evaluate_logs(args) -> int:
     from metacal.cli.common import load_gains
     from metacal.cli.estimate import basis_size, gains_at_rate, run_estimator_on_log, scored_logs
     from metacal.cli.tune import method_names, scored
-    from metacal.io import save_json, save_text
+    from metacal.io import save_text
     from metacal.symbolic.estimators import build_estimator
 
     if args.out.exists() and not args.out.is_dir():
@@ -113,7 +114,7 @@ def _evaluate_logs(args) -> int:
                          "gains_dir": str(args.gains_dir) if args.gains_dir else None,
                          "dt": logs[0].dt, "vehicle": params.to_dict(),
                          "calibration": str(args.calibration) if args.calibration else None}
-    save_json(args.out / "results.json", results)
+    save_results(args.out / "results.json", results)
     ref = results["reference"]
     lines = [f"Estimation RMSE (m/s^2) against {ref}, {track} track, {len(logs)} log(s)", "",
              "| method | mean RMSE | vs tuned do (mean [95 % CI]) |", "|---|---|---|"]
@@ -150,7 +151,6 @@ def run(args) -> int:
             raise MetacalError("give either --logs or --data, not both")
         return _evaluate_logs(args)
     from metacal.formats.dataset import load_dataset
-    from metacal.io import save_json
     from metacal.symbolic.representation import load_representation
     from metacal.training.evaluate import evaluate
 
@@ -167,7 +167,7 @@ def run(args) -> int:
     res["config"] = {"model": str(args.model), "data": str(args.data),
                      "data_preset": data.config.get("preset"), "data_seed": data.config.get("seed"),
                      "signals": list(model.signals), "k": model.k}
-    save_json(args.out / "results.json", res)
+    save_results(args.out / "results.json", res)
     print(f"evaluate {args.model} on {args.data} (N={res['support']}, H={res['horizon']}, "
           f"{res['segments']} segments): {_fmt(res)} -> {args.out}")
     return 0

@@ -270,3 +270,18 @@ def test_results_carry_provenance_and_relative_paths(argv, tmp_path):
                           ("drag_dir", rp.default_drag_dir())):
             assert not Path(models[key]).is_absolute(), models[key]
             assert (out / models[key]).resolve() == Path(real).resolve()
+
+
+def test_progress_on_stderr_results_on_stdout(tmp_path, capsys):
+    """A benchmark's progress lines go to stderr through the ``metacal`` logger (``-q``
+    silences them); its table goes to stdout either way."""
+    argv = ["bench", "table1", "--methods", "none,do", "--seeds", "1", "--gains-source",
+            "paper", "--duration", "0.2", "--out", str(tmp_path / "t1")]
+    outs = {}
+    for quiet in ([], ["-q"]):
+        assert main([*quiet, *argv]) == 0
+        outs[bool(quiet)] = capsys.readouterr()
+    loud, quiet = outs[False], outs[True]
+    assert "table1:" in loud.err and "table1:" not in loud.out
+    assert "| do" in loud.out and "| do" in quiet.out
+    assert quiet.err == ""

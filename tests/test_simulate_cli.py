@@ -6,7 +6,7 @@ from metacal.cli import main as cli_main
 
 
 @pytest.mark.parametrize("duration, fragment", [("1e-9", "shorter than two loop periods"),
-                                                ("1e9", "GB of log")])
+                                                ("1e9", "of memory")])
 def test_simulate_refuses_impossible_durations(duration, fragment, tmp_path, capsys):
     out = tmp_path / "out"
     assert cli_main(["simulate", "--scenario", "hover", "--duration", duration,

@@ -311,7 +311,10 @@ def test_synthesis_maximises_rate_under_the_noise_limit(tmp_path):
 
 
 def _cli(capsys, *argv):
-    code = cli_main(["verify", *argv])
+    try:
+        code = cli_main(["verify", *argv])
+    except SystemExit as exc:      # argparse: a flag value its type refuses
+        code = exc.code
     out = capsys.readouterr()
     return code, out.out, out.err
 

@@ -15,6 +15,7 @@ import numpy as np
 
 from metacal import MetacalError
 from metacal.bench import tuning
+from metacal.cli.common import progress
 from metacal.symbolic import registry
 from metacal.symbolic.estimators import Estimator
 from metacal.symbolic.gains import DEFAULT_GAINS, Gains
@@ -103,9 +104,10 @@ class Models:
 
 
 def select_gains(method: str, models: Models, track: str, run_batch, *, source: str,
-                 scenario: str, seeds, grid: str, log=print) -> tuple[Gains, dict]:
+                 scenario: str, seeds, grid: str, log=None) -> tuple[Gains, dict]:
     """Tuned (module :mod:`metacal.bench.tuning`) or paper gains for ``method``; returns the
     gains and a record for results.json."""
+    log = log or progress
     if source not in GAINS_SOURCES:
         raise MetacalError(f"unknown gains source {source!r}; choose from {GAINS_SOURCES}")
     if source == "paper":
@@ -125,10 +127,11 @@ def select_gains(method: str, models: Models, track: str, run_batch, *, source: 
 
 
 def method_setup(method: str, models: Models, track: str, runner, *, source: str,
-                 scenario: str, seeds, grid: str, log=print) -> tuple | None:
+                 scenario: str, seeds, grid: str, log=None) -> tuple | None:
     """The start of one method's benchmark: ``None`` when it cannot run (logged; the caller
     records :data:`UNAVAILABLE` with ``models.missing(method)``), else
     ``(gains, record, estimator)`` with the tuned or paper gains (:func:`select_gains`)."""
+    log = log or progress
     if models.missing(method):
         log(f"  {method:14s} {UNAVAILABLE}")
         return None
@@ -148,7 +151,9 @@ def cli_setup(args) -> tuple:
     (``--model``, ``--drag-model``) and the methods (``--methods``), every method able to run
     (:meth:`Models.require`)."""
     from metacal.cli.common import load_vehicle
+    from metacal.io import check_output_dir
 
+    check_output_dir(args.out)
     params = load_vehicle(args.vehicle)
     methods = parse_methods(args.methods)
     models = Models.load(params, args.model, args.drag_model)

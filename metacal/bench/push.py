@@ -107,7 +107,10 @@ class _Runner:
 
 def run_push(params, *, force_file=None, force_dt=0.02, seeds=10, tuning_seeds=2,
              duration=DEFAULT_DURATION, sensing="imu", gains_source=None, grid="full",
-             methods=common.METHODS, models=None, out: Path, log=print, figures=True) -> dict:
+             methods=common.METHODS, models=None, out: Path, log=None, figures=True) -> dict:
+    """Run the push-rod benchmark (module docstring), write every output into ``out``; returns
+    the results dict. ``log``: where progress lines go (default: the ``metacal`` logger)."""
+    log = log or common.progress
     if seeds < 1:
         raise MetacalError("--seeds must be >= 1")
     gains_source = gains_source or ("paper" if sensing == "ideal" else "tuned")

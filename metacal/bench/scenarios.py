@@ -21,6 +21,7 @@ the lemniscate, and writes into ``DIR/<scenario>/``:
 
 from __future__ import annotations
 
+import logging
 import os
 from pathlib import Path
 
@@ -185,7 +186,7 @@ def run(args) -> int:
                 res["render"] = "flight.png"
             except Exception as exc:  # no OpenGL here: the numbers stand without the picture
                 res["render"] = f"not rendered: {type(exc).__name__}: {exc}".splitlines()[0]
-                print(f"note: {res['render']}")
+                logging.getLogger("metacal").warning(f"note: {res['render']}")
         save_results(out / "results.json", res)
         print()
         print(table)

@@ -135,11 +135,13 @@ EMPTY = {"estimation_rmse": {"mean": None, "std": None},
 
 def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFAULT_DURATION,
                controller="dfbc", gains_source=None, grid="full", methods=common.METHODS,
-               models=None, out: Path, log=print, figures=True, runner=None,
+               models=None, out: Path, log=None, figures=True, runner=None,
                scenario: dict | None = None) -> dict:
     """Run the benchmark (module docstring), write every output into ``out``; returns the
     results dict (the content of results.json). ``runner`` (same call as ``_Runner``) and
-    ``scenario`` (config entries) replace the lemniscate (``metacal bench scenarios``)."""
+    ``scenario`` (config entries) replace the lemniscate (``metacal bench scenarios``).
+    ``log``: where progress lines go (default: the ``metacal`` logger, stderr)."""
+    log = log or common.progress
     if seeds < 1:
         raise MetacalError("--seeds must be >= 1")
     gains_source = gains_source or ("paper" if sensing == "ideal" else "tuned")

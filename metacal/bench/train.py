@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 from metacal.bench.provenance import save_results
-from metacal.cli.common import nonneg_int, saves_config
+from metacal.cli.common import nonneg_int, progress, saves_config
 
 HISTORIES = (0, 1, 3, 5)
 SUPPORTS = (5, 10, 20)
@@ -81,7 +81,7 @@ def run(args) -> int:
     for name, (preset, seed, n) in SETS.items():
         n = args.train_rollouts if name == "train" else n
         paths[name] = out / "data" / f"{name}.npz"
-        _ensure(paths[name], preset, seed, n, print)
+        _ensure(paths[name], preset, seed, n, progress)
     tests = {s: load_dataset(paths[s]) for s in ("meta-learn", "shifted")}
     rows = []
     for M in histories:

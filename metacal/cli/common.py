@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import logging
 from collections.abc import Callable
 from pathlib import Path
 
@@ -13,6 +14,8 @@ import numpy as np
 from metacal import MetacalError
 from metacal.sim.runner import RunConfig
 from metacal.symbolic.params import PRESETS, QuadParams, preset
+
+_logger = logging.getLogger("metacal")
 
 CONTROLLERS = ("dfbc", "mpc")
 PLANTS = ("casadi", "mujoco")
@@ -129,3 +132,15 @@ def beside_file(args: argparse.Namespace) -> tuple[Path, str]:
     """``where`` of :func:`saves_config` for a single-file ``--out``: ``OUT.config.toml``."""
     out = Path(args.out)
     return out.parent, f"{out.stem}.config.toml"
+
+
+def progress(message: str) -> None:
+    """A progress or log line: the ``metacal`` logger (stderr; ``-q`` silences it). Results go
+    to stdout with ``print``."""
+    _logger.info(message)
+
+
+def show_progress(args: argparse.Namespace | None = None) -> bool:
+    """Whether progress bars (tqdm, on stderr) are shown: the ``metacal`` logger is at INFO
+    (no ``-q``) and the command's ``--no-progress`` (if any) is not given."""
+    return _logger.isEnabledFor(logging.INFO) and not getattr(args, "no_progress", False)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from metacal.cli.common import beside_file, nonneg_int, positive_int, saves_config
+from metacal.cli.common import beside_file, nonneg_int, positive_int, saves_config, show_progress
 from metacal.sim.sensors import TRACKS
 
 BYTES_PER_SAMPLE = 1200   # runner log + dataset arrays + batch buffers, float64, per (B, T) sample
@@ -64,7 +64,8 @@ def run(args) -> int:
             fn, shards, backend=args.backend, workers=args.workers, address=args.address))
     else:
         stats = run_datagen(cfg, args.out, progress=lambda it: tqdm(
-            it, desc=f"datagen {cfg.preset}", unit="step", leave=False))
+            it, desc=f"datagen {cfg.preset}", unit="step", leave=False,
+            disable=not show_progress(args)))
     print(f"datagen {cfg.preset}: {stats['rollouts']} rollouts, {stats['steps']} valid steps "
           f"in {stats['seconds']:.2f} s (+{stats['write_seconds']:.2f} s write) -> {args.out}")
     return 0

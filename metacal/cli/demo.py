@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 from metacal.bench.provenance import save_results
-from metacal.cli.common import saves_config
+from metacal.cli.common import progress, saves_config
 from metacal.io import save_text
 
 FULL = {"table1": {"seeds": 10, "tuning_seeds": 2, "duration": 22.5, "grid": "full"},
@@ -42,12 +42,13 @@ def add_arguments(p) -> None:
     p.add_argument("--drag-model", type=Path, default=None)
 
 
-def run_demo(out: Path, quick: bool = False, model_dir=None, drag_dir=None, log=print) -> dict:
+def run_demo(out: Path, quick: bool = False, model_dir=None, drag_dir=None, log=None) -> dict:
     from metacal.bench import common, report
     from metacal.bench.push import run_push
     from metacal.bench.table1 import run_table1
     from metacal.symbolic.params import preset
 
+    log = log or progress
     out = Path(out)
     t0 = time.perf_counter()
     params = preset("paper")
@@ -104,12 +105,13 @@ def demo_figures(out: Path, push: dict, models) -> str:
 
 
 def compare_controllers(params, models, out: Path, seeds: int, duration: float,
-                        log=print) -> str:
+                        log=None) -> str:
     """The RTI-MPC against the DFBC on the Table I scenario (lemniscate, paper mismatch, IMU
     sensing), both fed the same estimator's ``d_hat`` (:data:`CONTROLLER_ESTIMATOR`, with the
     gains tuned by ``table1`` in ``out/table1/gains``) on the same seeds. Writes
     ``controllers.png`` (seed 0) and returns the markdown section with the per-seed tracking
     RMSE and the paired difference MPC - DFBC."""
+    log = log or progress
     import numpy as np
 
     from metacal import MetacalError

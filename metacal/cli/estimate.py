@@ -27,6 +27,7 @@ from metacal.cli.common import (
     load_gains,
     load_vehicle,
     positive_float,
+    progress,
     saves_config,
 )
 from metacal.formats.flightlog import REFERENCES, FlightLog, load_flight_log, scoring_reference
@@ -169,7 +170,7 @@ def run(args) -> int:
     gains, note = gains_at_rate(load_gains(args.gains), log.dt, args.estimator,
                                 basis_size(args.estimator, args.model))
     if note:
-        print(note)
+        progress(note)
     est = build_estimator(args.estimator, params, track, gains, args.model, args.drag_model)
     d_hat = run_estimator_on_log(est, log, params)
     result = {"estimator": args.estimator, "track": track, "samples": int(len(d_hat)),

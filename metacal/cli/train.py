@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from metacal.cli.common import LOG_TRACKS, nonneg_int, positive_float, saves_config
+from metacal.cli.common import LOG_TRACKS, nonneg_int, positive_float, saves_config, show_progress
 
 
 def _ints(text: str) -> tuple:
@@ -54,7 +54,8 @@ def add_arguments(p) -> None:
                    help="continue from OUT/checkpoint.pt (refused when there is none)")
     p.add_argument("--drag", action="store_true",
                    help="train the state->disturbance drag model (vanilla-nn) instead")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress bar on stderr (also off with -q)")
     p.add_argument("--out", type=Path, required=True, help="artifact directory")
     from metacal.cli.estimate import add_log_arguments
 
@@ -83,7 +84,7 @@ def run(args) -> int:
            if v is not None}
     if args.drag:
         res = train_drag(DragConfig(seed=args.seed, **opt), args.data, args.out,
-                         progress=not args.no_progress)
+                         progress=show_progress(args))
         m = res["meta"]["metrics"]
         print(f"drag model: val MSE {m['val_mse']:.4f} (zero predictor {m['zero_mse']:.4f}) "
               f"in {res['seconds']:.1f} s -> {args.out}")
@@ -93,7 +94,7 @@ def run(args) -> int:
                       stride=args.stride, k=args.k, constant_feature=args.constant_feature,
                       loss=args.loss, seed=args.seed, **opt)
     res = train(cfg, args.data, args.val, args.out, resume=args.resume,
-                progress=not args.no_progress)
+                progress=show_progress(args))
     m, t = res["meta"]["metrics"]["val"], res["meta"]["training"]
     print(f"train M={cfg.history} N={cfg.support} H={cfg.horizon}: best epoch "
           f"{t['best_epoch']}/{t['epochs_run']} in {res['seconds']:.1f} s; validation query MSE "

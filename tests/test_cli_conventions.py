@@ -249,16 +249,21 @@ def test_saved_config_repeats_the_run(tmp_path):
     ["bench", "table1", "--methods", "do", "--seeds", "1", "--tuning-seeds", "1",
      "--gains-source", "paper", "--duration", "0.2"],
     ["bench", "sim", "--batch", "1", "--duration", "0.1", "--repeat", "1"]], ids=lambda a: a[1])
-def test_results_carry_provenance_and_relative_paths(argv, tmp_path):
+def test_results_carry_provenance_and_relative_paths(argv, tmp_path, capsys):
     """Every benchmark's results.json records the package version and dependency versions,
-    and names artifacts relative to its own directory (never an absolute path)."""
+    and names artifacts relative to its own directory (never an absolute path). Progress
+    lines go to stderr (the ``metacal`` logger), the results to stdout."""
     import json
 
     import metacal
     from metacal.symbolic import representation as rp
 
     out = tmp_path / "res"
-    assert main(["-q", *argv, "--out", str(out)]) == 0
+    assert main([*argv, "--out", str(out)]) == 0
+    printed = capsys.readouterr()
+    if argv[1] == "table1":
+        assert "table1:" in printed.err and "table1:" not in printed.out
+        assert "| do" in printed.out
     res = json.loads((out / "results.json").read_text())
     prov = res["provenance"]
     assert prov["metacal_version"] == metacal.__version__
@@ -272,16 +277,11 @@ def test_results_carry_provenance_and_relative_paths(argv, tmp_path):
             assert (out / models[key]).resolve() == Path(real).resolve()
 
 
-def test_progress_on_stderr_results_on_stdout(tmp_path, capsys):
-    """A benchmark's progress lines go to stderr through the ``metacal`` logger (``-q``
-    silences them); its table goes to stdout either way."""
-    argv = ["bench", "table1", "--methods", "none,do", "--seeds", "1", "--gains-source",
-            "paper", "--duration", "0.2", "--out", str(tmp_path / "t1")]
-    outs = {}
-    for quiet in ([], ["-q"]):
-        assert main([*quiet, *argv]) == 0
-        outs[bool(quiet)] = capsys.readouterr()
-    loud, quiet = outs[False], outs[True]
-    assert "table1:" in loud.err and "table1:" not in loud.out
-    assert "| do" in loud.out and "| do" in quiet.out
-    assert quiet.err == ""
+
+def test_quiet_run_writes_nothing_on_stderr(tmp_path, capsys):
+    """``-q`` silences the progress lines of a benchmark (its table still goes to stdout);
+    without it they are on stderr (test_results_carry_provenance_and_relative_paths)."""
+    assert main(["-q", "bench", "table1", "--methods", "do", "--seeds", "1", "--gains-source",
+                 "paper", "--duration", "0.2", "--out", str(tmp_path / "t1")]) == 0
+    res = capsys.readouterr()
+    assert "| do" in res.out and res.err == ""

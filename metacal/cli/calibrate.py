@@ -22,7 +22,9 @@ def add_arguments(p) -> None:
                         "(default: quadratic)")
     p.add_argument("--no-voltage", action="store_true", help="no battery compensation")
     p.add_argument("--max-delay", type=float, default=0.2, help="delay search range, s")
-    p.add_argument("--out", type=Path, default=None, help="calibration TOML to write")
+    p.add_argument("--out", type=Path, default=None,
+                   help="calibration TOML to write (default: V.calibration.toml beside "
+                        "the vehicle file V.toml)")
     p.add_argument("--no-checks", action="store_true", help="skip plausibility checks")
 
 

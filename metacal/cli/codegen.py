@@ -12,7 +12,8 @@ def add_arguments(p) -> None:
 
     p.add_argument("--estimator", default="meta-adapt-fc", help=f"one of {estimator_names()}")
     add_model_flags(p)
-    p.add_argument("--gains", type=Path, default=None, help="estimator gains TOML")
+    p.add_argument("--gains", type=Path, default=None,
+                   help="estimator gains TOML (default: the built-in defaults)")
     p.add_argument("--sensing", choices=LOG_TRACKS, default="imu",
                    help="measurement track of the vehicle (default: imu)")
     p.add_argument("--vehicle", default="paper")

@@ -39,7 +39,8 @@ def add_arguments(p) -> None:
     p.add_argument("--out", type=Path, default=Path("results/demo"))
     p.add_argument("--quick", action="store_true", help="fewer seeds, shorter runs (< 1 min)")
     p.add_argument("--model", type=Path, default=None, help="representation (default: shipped)")
-    p.add_argument("--drag-model", type=Path, default=None)
+    p.add_argument("--drag-model", type=Path, default=None,
+                   help="drag model of vanilla-nn (default: shipped)")
 
 
 def run_demo(out: Path, quick: bool = False, model_dir=None, drag_dir=None, log=None) -> dict:

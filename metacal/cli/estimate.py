@@ -42,7 +42,8 @@ def add_arguments(p) -> None:
     p.add_argument("--log", type=Path, required=True, help="flight log .npz")
     p.add_argument("--estimator", required=True, help=f"one of {estimator_names()}")
     add_model_flags(p)
-    p.add_argument("--gains", type=Path, default=None, help="estimator gains TOML")
+    p.add_argument("--gains", type=Path, default=None,
+                   help="estimator gains TOML (default: the built-in defaults)")
     p.add_argument("--vehicle", default="paper", help="preset or vehicle TOML (mass from log)")
     p.add_argument("--sensing", choices=LOG_TRACKS, default=None,
                    help="measurement track (default: imu when the log has accel, else velocity)")
@@ -124,9 +125,11 @@ def load_logs(paths, calibration=None, rate: float | None = None, check: bool = 
 def add_log_arguments(p) -> None:
     """The flags every command that reads flight logs shares."""
     p.add_argument("--calibration", type=Path, default=None,
-                   help="thrust-map file (metacal calibrate) for logs with throttle only")
+                   help="thrust-map file (metacal calibrate) for logs with throttle only "
+                        "(default: none)")
     p.add_argument("--rate", type=positive_float, default=None,
-                   help="resampling rate of the logs, Hz")
+                   help="resampling rate of the logs, Hz (default: a uniform log as it is, "
+                        "else its median rate)")
     p.add_argument("--no-checks", action="store_true",
                    help="skip the unit and quaternion-order plausibility checks")
 

@@ -42,10 +42,13 @@ def add_arguments(p) -> None:
     from metacal.cli.estimate import add_log_arguments
 
     add_model_flags(p)
-    p.add_argument("--data", type=Path, default=None, help="dataset .npz (offline mode)")
+    p.add_argument("--data", type=Path, default=None,
+                   help="dataset .npz (offline mode; one of --data or --logs)")
     p.add_argument("--support", type=nonneg_int, default=None, help="N (default: the model's)")
-    p.add_argument("--horizon", type=nonneg_int, default=None, help="H (default: the model's)")
-    p.add_argument("--logs", type=Path, nargs="+", default=None, help="flight logs .npz")
+    p.add_argument("--horizon", type=nonneg_int, default=None,
+                   help="H (default: the model's)")
+    p.add_argument("--logs", type=Path, nargs="+", default=None,
+                   help="flight logs .npz (one of --data or --logs)")
     p.add_argument("--gains-dir", type=Path, default=None,
                    help="directory of `metacal tune` (its gains/<method>.toml)")
     p.add_argument("--estimators", default="all",

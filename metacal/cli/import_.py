@@ -15,10 +15,13 @@ def add_arguments(p) -> None:
     p.add_argument("file", type=Path, help="the .ulg or .csv file")
     p.add_argument("--out", type=Path, required=True, help="flight log .npz to write")
     p.add_argument("--vehicle", default=None,
-                   help="preset or vehicle TOML (mass; embedded in the log)")
+                   help="preset or vehicle TOML (mass; embedded in the log; default: none, "
+                        "csv: the column map's mass)")
     p.add_argument("--calibration", type=Path, default=None,
-                   help="thrust-map file of `metacal calibrate`: also store thrust in N")
-    p.add_argument("--columns", type=Path, default=None, help="csv: column map TOML")
+                   help="thrust-map file of `metacal calibrate`: also store thrust in N "
+                        "(default: none)")
+    p.add_argument("--columns", type=Path, default=None,
+                   help="csv: column map TOML (required for csv)")
     p.add_argument("--rate", type=positive_float, default=50.0, help="ulog: output rate, Hz")
     p.add_argument("--rotors", type=int, default=4, help="ulog: motors of actuator_motors")
     p.add_argument("--keep-flagged", action="store_true",

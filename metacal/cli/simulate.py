@@ -40,7 +40,8 @@ def add_arguments(p) -> None:
     p.add_argument("--estimator", default="none",
                    help=f"disturbance estimator, one of {estimator_names()} (default: none)")
     add_model_flags(p)
-    p.add_argument("--gains", type=Path, default=None, help="estimator gains TOML")
+    p.add_argument("--gains", type=Path, default=None,
+                   help="estimator gains TOML (default: the built-in defaults)")
     p.add_argument("--feedforward", action="store_true", help="feed d_hat to the controller")
     p.add_argument("--sensing", default="imu", choices=TRACKS)
     p.add_argument("--vehicle", default="paper",
@@ -51,7 +52,7 @@ def add_arguments(p) -> None:
     p.add_argument("--out", type=Path, default=Path("results/simulate"))
     p.add_argument("--export-log", type=Path, default=None,
                    help="also write a realistic flight log (jitter, dropouts, latency, "
-                        "throttle, motor lag; metacal.sim.logexport)")
+                        "throttle, motor lag; metacal.sim.logexport; default: none)")
 
 
 def check_duration(cfg: RunConfig) -> None:

@@ -21,12 +21,14 @@ def _ints(text: str) -> tuple:
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--data", type=Path, default=None, help="training dataset .npz")
+    p.add_argument("--data", type=Path, default=None,
+                   help="training dataset .npz (one of --data or --logs)")
     p.add_argument("--logs", type=Path, nargs="+", default=None,
                    help="train on flight logs instead of --data (tasks: chunks of flights)")
     p.add_argument("--val-logs", type=Path, nargs="+", default=None,
                    help="validation flight logs (default: every fifth of --logs)")
-    p.add_argument("--vehicle", default=None, help="vehicle preset or TOML (logs: mass check)")
+    p.add_argument("--vehicle", default=None,
+                   help="vehicle preset or TOML (logs: mass check; default: none)")
     p.add_argument("--sensing", choices=LOG_TRACKS, default=None,
                    help="logs: support-label track (default imu when every log has accel)")
     p.add_argument("--labels", choices=("auto", "d_true", "d_ref"), default="auto",
@@ -37,18 +39,21 @@ def add_arguments(p) -> None:
     p.add_argument("--history", type=nonneg_int, default=3, help="window M (default 3)")
     p.add_argument("--support", type=nonneg_int, default=10, help="support N (default 10)")
     p.add_argument("--horizon", type=nonneg_int, default=0, help="query horizon H (default 0)")
-    p.add_argument("--epochs", type=nonneg_int, default=None)
+    p.add_argument("--epochs", type=nonneg_int, default=None,
+                   help="training epochs (default: the training configuration's)")
     p.add_argument("--seed", type=nonneg_int, default=0)
     p.add_argument("--signals", default="v",
                    help="comma-separated input signals: p, v, q, omega, accel, thrust_acc "
                         "(default v)")
-    p.add_argument("--hidden", type=_ints, default=None, help="hidden sizes, e.g. 32,32")
+    p.add_argument("--hidden", type=_ints, default=None,
+                   help="hidden sizes, e.g. 32,32 (default: the training configuration's)")
     p.add_argument("--k", type=nonneg_int, default=3,
                    help="basis size, including the constant feature if any (default 3)")
     p.add_argument("--constant-feature", action="store_true",
                    help="append a constant 1 to the learned features")
     p.add_argument("--loss", default="l1", choices=("l1", "mse"))
-    p.add_argument("--lr", type=positive_float, default=None)
+    p.add_argument("--lr", type=positive_float, default=None,
+                   help="learning rate (default: the training configuration's)")
     p.add_argument("--stride", type=nonneg_int, default=2, help="segment stride (default 2)")
     p.add_argument("--resume", action="store_true",
                    help="continue from OUT/checkpoint.pt (refused when there is none)")

@@ -26,9 +26,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gains", type=Path, metavar="FILE",
                         help="gains TOML (default: built-in defaults)")
     parser.add_argument("--model", type=Path, metavar="DIR",
-                        help="trained artifact: phi bounds from weights")
+                        help="trained artifact: phi bounds from weights (default: the "
+                             "--phi-bar/--phi-rate assumptions)")
     parser.add_argument("--dt", type=positive_float,
-                        help="sample time, s (overrides the gains file)")
+                        help="sample time, s (default: the gains file's)")
     parser.add_argument("--json", action="store_true", help="print the certificate as JSON")
     a = parser.add_argument_group("assumptions (SI)")
     a.add_argument("--gamma-dot", type=float, default=5.0, metavar="X",

@@ -15,6 +15,7 @@ import numpy as np
 
 from metacal import MetacalError
 from metacal.bench import tuning
+from metacal.cli.common import progress
 from metacal.symbolic import registry
 from metacal.symbolic.estimators import Estimator
 from metacal.symbolic.gains import DEFAULT_GAINS, Gains
@@ -89,18 +90,24 @@ class Models:
                          if need == registry.REPRESENTATION else None,
                          drag_model=self.drag_model if need == registry.DRAG_MODEL else None)
 
-    def describe(self) -> dict:
+    def describe(self, out: str | Path) -> dict:
+        """The models of a result, for its ``results.json`` in directory ``out``: artifact
+        paths relative to ``out``, what loaded, why not."""
+        from metacal.bench.report import relative_path
+
         rep = self.representation
-        return {"model_dir": self.model_dir, "drag_dir": self.drag_dir,
+        return {"model_dir": relative_path(self.model_dir, out),
+                "drag_dir": relative_path(self.drag_dir, out),
                 "representation": None if rep is None else
                 {"k": rep.k, "history": rep.history, "signals": list(rep.signals)},
                 "drag_model": self.drag_model is not None, "errors": self.errors}
 
 
 def select_gains(method: str, models: Models, track: str, run_batch, *, source: str,
-                 scenario: str, seeds, grid: str, log=print) -> tuple[Gains, dict]:
+                 scenario: str, seeds, grid: str, log=None) -> tuple[Gains, dict]:
     """Tuned (module :mod:`metacal.bench.tuning`) or paper gains for ``method``; returns the
     gains and a record for results.json."""
+    log = log or progress
     if source not in GAINS_SOURCES:
         raise MetacalError(f"unknown gains source {source!r}; choose from {GAINS_SOURCES}")
     if source == "paper":
@@ -120,10 +127,11 @@ def select_gains(method: str, models: Models, track: str, run_batch, *, source: 
 
 
 def method_setup(method: str, models: Models, track: str, runner, *, source: str,
-                 scenario: str, seeds, grid: str, log=print) -> tuple | None:
+                 scenario: str, seeds, grid: str, log=None) -> tuple | None:
     """The start of one method's benchmark: ``None`` when it cannot run (logged; the caller
     records :data:`UNAVAILABLE` with ``models.missing(method)``), else
     ``(gains, record, estimator)`` with the tuned or paper gains (:func:`select_gains`)."""
+    log = log or progress
     if models.missing(method):
         log(f"  {method:14s} {UNAVAILABLE}")
         return None
@@ -134,8 +142,7 @@ def method_setup(method: str, models: Models, track: str, runner, *, source: str
 
 def save_gains(out: Path, method: str, gains: Gains) -> str:
     path = out / "gains" / f"{method}.toml"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    gains.save_toml(path)
+    gains.save_toml(path)   # atomic; creates the directory (one-line error under a file)
     return str(path.relative_to(out))
 
 
@@ -144,11 +151,16 @@ def cli_setup(args) -> tuple:
     (``--model``, ``--drag-model``) and the methods (``--methods``), every method able to run
     (:meth:`Models.require`)."""
     from metacal.cli.common import load_vehicle
+    from metacal.io import check_output_dir
 
+    check_output_dir(args.out)
     params = load_vehicle(args.vehicle)
     methods = parse_methods(args.methods)
     models = Models.load(params, args.model, args.drag_model)
     models.require(methods)
+    for given, kind in ((args.model, "representation"), (args.drag_model, "drag")):
+        if given is not None and kind in models.errors:   # asked for by name: must load
+            raise MetacalError(models.errors[kind])
     return params, models, methods
 
 

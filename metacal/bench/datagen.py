@@ -11,21 +11,28 @@ import tempfile
 import time
 from pathlib import Path
 
+from metacal.bench.provenance import save_results
+from metacal.cli.common import saves_config
+
 
 def add_arguments(p) -> None:
-    p.add_argument("--preset", default="meta-learn", choices=("meta-learn", "shifted"))
-    from metacal.cli.datagen import _positive_int
+    from metacal.sim.datagen import PRESETS
 
-    p.add_argument("--rollouts", type=_positive_int, default=None,
+    p.add_argument("--preset", default="meta-learn", choices=tuple(PRESETS),
+                   help="datagen preset (default: meta-learn; payload and wind need MuJoCo)")
+    from metacal.cli.common import positive_int
+
+    p.add_argument("--rollouts", type=positive_int, default=None,
                    help="rollouts (>= 1; default: the preset's)")
     p.add_argument("--cold", action="store_true",
                    help="compile into a fresh, empty cache (measures C compilation too)")
     p.add_argument("--out", type=Path, default=Path("results/bench/datagen"))
 
 
+@saves_config()
 def run(args) -> int:
     from metacal.cli.datagen import estimated_bytes
-    from metacal.io import check_allocation, check_output_dir, save_json
+    from metacal.io import check_allocation, check_output_dir
     from metacal.sim.datagen import generate, preset_config
 
     check_output_dir(args.out)
@@ -48,7 +55,7 @@ def run(args) -> int:
            "simulated_steps": sim_steps, "seconds": times[1], "seconds_first": times[0],
            "cold_compile": bool(args.cold), "target_seconds": 5.0,
            "rollout_steps_per_second": sim_steps / times[1], "config": cfg.to_dict()}
-    save_json(args.out / "results.json", res)
+    save_results(args.out / "results.json", res)
     print(f"datagen {cfg.preset}: {cfg.rollouts} rollouts, {steps} valid steps "
           f"({sim_steps} simulated): {times[1]:.2f} s warm, {times[0]:.2f} s first "
           f"({'cold compile' if args.cold else 'cached native code'}) -> {args.out}")

@@ -30,7 +30,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from metacal.io import save_json
+from metacal.bench.provenance import save_results
+from metacal.cli.common import saves_config
 from metacal.symbolic.estimators import Estimator
 from metacal.symbolic.gains import DEFAULT_GAINS
 from metacal.symbolic.measurement import Measurement
@@ -39,11 +40,11 @@ from metacal.symbolic.params import preset
 
 
 def add_arguments(p) -> None:
-    from metacal.cli.datagen import _positive_int
+    from metacal.cli.common import positive_int
 
-    p.add_argument("--repeat", type=_positive_int, default=2000,
+    p.add_argument("--repeat", type=positive_int, default=2000,
                    help="timed calls per estimator (>= 1)")
-    p.add_argument("--out", type=Path, default=Path("results/bench_estimators"))
+    p.add_argument("--out", type=Path, default=Path("results/bench/estimators"))
 
 
 def _median_us(fn, repeat: int) -> float:
@@ -169,6 +170,7 @@ def _fmt_recovery(r: dict) -> str:
     return f"{t} / {r['peak_error']:.3g}"
 
 
+@saves_config()
 def run(args) -> int:
     from metacal.io import check_output_dir
 
@@ -213,7 +215,7 @@ def run(args) -> int:
             r = recovery[track][name] = recovery_metrics(est, params, log)
             cells = "  ".join(f"{ev} {_fmt_recovery(r[ev])}" for ev in EVENTS)
             print(f"  {name:15s} clean RMSE {r['clean_rmse']:.3f}  {cells}")
-    save_json(args.out / "results.json", {
+    save_results(args.out / "results.json", {
         "methods": rows, "representation": rep_name, "repeat": args.repeat,
         "recovery": {"events": {"nan_burst": f"{BURST} samples of NaN velocity",
                                 "spike": "one sample of 1e6 N collective thrust",

@@ -27,6 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from metacal import MetacalError
+from metacal.bench.provenance import save_results
+from metacal.cli.common import saves_config
 from metacal.io import save_json
 from metacal.mpc.batch import BatchMPC, MPCCommand
 from metacal.mpc.settings import QP_SOLVERS, STATUS_OK, MPCSettings
@@ -37,11 +39,13 @@ from metacal.symbolic.params import preset
 
 
 def add_arguments(p) -> None:
+    from metacal.cli.common import positive_int
+
     p.add_argument("--out", type=Path, default=Path("results/bench/mpc"))
     p.add_argument("--no-ipopt", action="store_true", help="skip the ipopt closed loop")
     p.add_argument("--solvers", help=f"comma-separated subset of {','.join(QP_SOLVERS)} "
                                      "[every available one]")
-    p.add_argument("--repeat", type=int, default=1, help="closed loops per solver [1]")
+    p.add_argument("--repeat", type=positive_int, default=1, help="closed loops per solver [1]")
     p.add_argument("--c-step", action="store_true",
                    help="also time the generated C MPC step (metacal.mpc.codegen) in the loop "
                         "-> c_step.json")
@@ -158,6 +162,7 @@ def c_step_timing(params, sc, cfg, steps: int | None = None) -> dict:
                 np.square(errs)))), "work_doubles": int(lib.sz_w()), "steps": n}
 
 
+@saves_config()
 def run(args) -> int:
     names = available_solvers()
     if args.solvers:
@@ -216,7 +221,7 @@ def run(args) -> int:
         "mpc": base.to_dict(), "vehicle": params.to_dict(),
         "machine": platform.machine(), "python": platform.python_version(),
     }
-    save_json(args.out / "results.json", result)
+    save_results(args.out / "results.json", result)
     if args.c_step:
         cs = c_step_timing(params, sc, cfg)
         save_json(args.out / "c_step.json", cs)

@@ -33,6 +33,8 @@ import numpy as np
 
 from metacal import MetacalError
 from metacal.bench import common
+from metacal.bench.provenance import save_results
+from metacal.cli.common import saves_config
 from metacal.io import save_json, save_text
 from metacal.sim import metrics
 from metacal.sim import trajectories as tr
@@ -48,22 +50,26 @@ PROFILE_SEED_OFFSET = 7919   # profile draws use their own stream, not the noise
 
 
 def add_arguments(p) -> None:
-    from metacal.cli.common import nonneg_int, positive_float
+    from metacal.cli.common import add_model_flags, estimator_names, positive_float, positive_int
 
     p.add_argument("--force", type=Path, default=None,
-                   help="recorded force profile (.npz 'force' or .csv; N, world ENU)")
+                   help="recorded force profile (.npz 'force' or .csv; N, world ENU; "
+                        "default: synthetic profiles, one per seed)")
     p.add_argument("--dt", type=positive_float, default=0.02,
                    help="sample time of the force profile, s (default 0.02)")
-    p.add_argument("--seeds", type=nonneg_int, default=10, help="evaluation seeds 0..K-1")
-    p.add_argument("--tuning-seeds", type=nonneg_int, default=2)
+    p.add_argument("--seeds", type=positive_int, default=10,
+                   help="number of evaluation seeds: seeds 0..K-1 (default 10)")
+    p.add_argument("--tuning-seeds", type=positive_int, default=2)
     p.add_argument("--duration", type=positive_float, default=DEFAULT_DURATION, help="s")
     p.add_argument("--sensing", default="imu", choices=TRACKS)
-    p.add_argument("--gains-source", default=None, choices=common.GAINS_SOURCES)
+    p.add_argument("--gains-source", default=None, choices=common.GAINS_SOURCES,
+                   help="tuned (default; imu/velocity) or paper (default for ideal)")
     p.add_argument("--grid", default="full", choices=("full", "coarse"))
-    p.add_argument("--methods", default=None, help="comma-separated subset (default: all)")
-    p.add_argument("--model", type=Path, default=None)
-    p.add_argument("--drag-model", type=Path, default=None)
-    p.add_argument("--vehicle", default="paper")
+    p.add_argument("--methods", default=None,
+                   help=f"comma-separated subset of {estimator_names(benchmark=True)} "
+                        "(default: all)")
+    add_model_flags(p)
+    p.add_argument("--vehicle", default="paper", help="preset or vehicle TOML (default: paper)")
     p.add_argument("--out", type=Path, default=Path("results/bench/push"))
 
 
@@ -103,7 +109,10 @@ class _Runner:
 
 def run_push(params, *, force_file=None, force_dt=0.02, seeds=10, tuning_seeds=2,
              duration=DEFAULT_DURATION, sensing="imu", gains_source=None, grid="full",
-             methods=common.METHODS, models=None, out: Path, log=print, figures=True) -> dict:
+             methods=common.METHODS, models=None, out: Path, log=None, figures=True) -> dict:
+    """Run the push-rod benchmark (module docstring), write every output into ``out``; returns
+    the results dict. ``log``: where progress lines go (default: the ``metacal`` logger)."""
+    log = log or common.progress
     if seeds < 1:
         raise MetacalError("--seeds must be >= 1")
     gains_source = gains_source or ("paper" if sensing == "ideal" else "tuned")
@@ -166,9 +175,9 @@ def run_push(params, *, force_file=None, force_dt=0.02, seeds=10, tuning_seeds=2
               "metrics": {"rmse": "sqrt(mean over axes and time of e^2), per seed",
                           "std": "sample std over seeds (ddof=1)",
                           "lag": "argmin over shifts of the RMSE of d_hat(t) - d_true(t - lag)"},
-              "models": models.describe(), "vehicle": params.to_dict()}
+              "models": models.describe(out), "vehicle": params.to_dict()}
     res = {"methods": results, "config": config, "wall_time_s": time.perf_counter() - t_start}
-    save_json(out / "results.json", res)
+    save_results(out / "results.json", res)
     save_json(out / "tuning.json", tuning_record)
     if figures and shown:
         f0 = runner.force([0], recorded is None)
@@ -182,6 +191,7 @@ def run_push(params, *, force_file=None, force_dt=0.02, seeds=10, tuning_seeds=2
     return res
 
 
+@saves_config()
 def run(args) -> int:
     from metacal.bench import report
 

@@ -21,6 +21,7 @@ the lemniscate, and writes into ``DIR/<scenario>/``:
 
 from __future__ import annotations
 
+import logging
 import os
 from pathlib import Path
 
@@ -28,27 +29,38 @@ import numpy as np
 
 from metacal import MetacalError
 from metacal.bench import common
-from metacal.io import save_json, save_text
+from metacal.bench.provenance import save_results
+from metacal.cli.common import saves_config
+from metacal.io import save_text
 from metacal.sim.runner import RunConfig, run_closed_loop
 from metacal.sim.sensors import TRACKS, SensorConfig, Sensors
 
 
 def add_arguments(p) -> None:
-    from metacal.cli.common import CONTROLLERS, nonneg_int, positive_float
+    from metacal.cli.common import (
+        CONTROLLERS,
+        add_model_flags,
+        estimator_names,
+        nonneg_int,
+        positive_float,
+        positive_int,
+    )
 
     p.add_argument("--scenarios", default="payload,wind",
                    help="comma-separated subset of payload, wind, push")
     p.add_argument("--controller", default="dfbc", choices=CONTROLLERS)
     p.add_argument("--sensing", default="imu", choices=TRACKS)
-    p.add_argument("--seeds", type=nonneg_int, default=10, help="evaluation seeds 0..K-1")
-    p.add_argument("--tuning-seeds", type=nonneg_int, default=2)
+    p.add_argument("--seeds", type=positive_int, default=10,
+                   help="number of evaluation seeds: seeds 0..K-1 (default 10)")
+    p.add_argument("--tuning-seeds", type=positive_int, default=2)
     p.add_argument("--duration", type=positive_float, default=None,
                    help="s (default: the scenario's, 10 s; push 20 s)")
     p.add_argument("--grid", default="full", choices=("full", "coarse"))
-    p.add_argument("--methods", default=None, help="comma-separated subset (default: all)")
-    p.add_argument("--model", type=Path, default=None, help="representation artifact dir")
-    p.add_argument("--drag-model", type=Path, default=None, help="drag-model artifact dir")
-    p.add_argument("--vehicle", default="paper")
+    p.add_argument("--methods", default=None,
+                   help=f"comma-separated subset of {estimator_names(benchmark=True)} "
+                        "(default: all)")
+    add_model_flags(p)
+    p.add_argument("--vehicle", default="paper", help="preset or vehicle TOML (default: paper)")
     p.add_argument("--threads", type=nonneg_int, default=2, help="MuJoCo rollout threads")
     p.add_argument("--no-render", action="store_true", help="skip the MuJoCo image strip")
     p.add_argument("--out", type=Path, default=Path("results/bench/scenarios"))
@@ -134,6 +146,7 @@ def paired_differences(methods: dict) -> dict:
     return out
 
 
+@saves_config()
 def run(args) -> int:
     from metacal.bench import report
     from metacal.bench.table1 import run_table1
@@ -173,8 +186,8 @@ def run(args) -> int:
                 res["render"] = "flight.png"
             except Exception as exc:  # no OpenGL here: the numbers stand without the picture
                 res["render"] = f"not rendered: {type(exc).__name__}: {exc}".splitlines()[0]
-                print(f"note: {res['render']}")
-        save_json(out / "results.json", res)
+                logging.getLogger("metacal").warning(f"note: {res['render']}")
+        save_results(out / "results.json", res)
         print()
         print(table)
         pr = res["paired"]

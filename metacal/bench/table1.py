@@ -39,6 +39,8 @@ import numpy as np
 
 from metacal import MetacalError
 from metacal.bench import common
+from metacal.bench.provenance import save_results
+from metacal.cli.common import saves_config
 from metacal.io import save_json, save_text
 from metacal.sim import metrics, scenarios
 from metacal.sim.runner import RunConfig, run_closed_loop
@@ -48,21 +50,29 @@ DEFAULT_DURATION = 22.5
 
 
 def add_arguments(p) -> None:
-    from metacal.cli.common import CONTROLLERS, nonneg_int, positive_float
+    from metacal.cli.common import (
+        CONTROLLERS,
+        add_model_flags,
+        estimator_names,
+        positive_float,
+        positive_int,
+    )
 
     p.add_argument("--sensing", default="imu", choices=TRACKS)
-    p.add_argument("--seeds", type=nonneg_int, default=10, help="evaluation seeds 0..K-1")
-    p.add_argument("--tuning-seeds", type=nonneg_int, default=2,
+    p.add_argument("--seeds", type=positive_int, default=10,
+                   help="number of evaluation seeds: seeds 0..K-1 (default 10)")
+    p.add_argument("--tuning-seeds", type=positive_int, default=2,
                    help=f"tuning seeds (from {common.TUNING_SEED0}; default 2)")
     p.add_argument("--duration", type=positive_float, default=DEFAULT_DURATION, help="s")
     p.add_argument("--controller", default="dfbc", choices=CONTROLLERS)
     p.add_argument("--gains-source", default=None, choices=common.GAINS_SOURCES,
                    help="tuned (default; imu/velocity) or paper (default for ideal)")
     p.add_argument("--grid", default="full", choices=("full", "coarse"))
-    p.add_argument("--methods", default=None, help="comma-separated subset (default: all)")
-    p.add_argument("--model", type=Path, default=None, help="representation artifact dir")
-    p.add_argument("--drag-model", type=Path, default=None, help="drag-model artifact dir")
-    p.add_argument("--vehicle", default="paper")
+    p.add_argument("--methods", default=None,
+                   help=f"comma-separated subset of {estimator_names(benchmark=True)} "
+                        "(default: all)")
+    add_model_flags(p)
+    p.add_argument("--vehicle", default="paper", help="preset or vehicle TOML (default: paper)")
     p.add_argument("--out", type=Path, default=Path("results/bench/table1"))
 
 
@@ -125,11 +135,13 @@ EMPTY = {"estimation_rmse": {"mean": None, "std": None},
 
 def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFAULT_DURATION,
                controller="dfbc", gains_source=None, grid="full", methods=common.METHODS,
-               models=None, out: Path, log=print, figures=True, runner=None,
+               models=None, out: Path, log=None, figures=True, runner=None,
                scenario: dict | None = None) -> dict:
     """Run the benchmark (module docstring), write every output into ``out``; returns the
     results dict (the content of results.json). ``runner`` (same call as ``_Runner``) and
-    ``scenario`` (config entries) replace the lemniscate (``metacal bench scenarios``)."""
+    ``scenario`` (config entries) replace the lemniscate (``metacal bench scenarios``).
+    ``log``: where progress lines go (default: the ``metacal`` logger, stderr)."""
+    log = log or common.progress
     if seeds < 1:
         raise MetacalError("--seeds must be >= 1")
     gains_source = gains_source or ("paper" if sensing == "ideal" else "tuned")
@@ -197,14 +209,14 @@ def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFA
               "metrics": {"rmse": "sqrt(mean over axes and time of e^2), per seed",
                           "std": "sample std over seeds (ddof=1)",
                           "paper": "mean_t ||e_t|| / sqrt(n), n=12 est, n=3 trk, mean over seeds"},
-              "models": models.describe(), "vehicle": params.to_dict(), **(scenario or {})}
+              "models": models.describe(out), "vehicle": params.to_dict(), **(scenario or {})}
     fit = None
     if models.representation is not None and "none" in series:
         fit = common.representation_fit(models.representation, fit_log)
     res = {"methods": results, "goal": report.goal_check(results), "config": config,
            "representation_fit": fit,
            "wall_time_s": time.perf_counter() - t_start}
-    save_json(out / "results.json", res)
+    save_results(out / "results.json", res)
     save_json(out / "tuning.json", tuning_record)
     if figures and series:
         report.table1_figures(series, out, title=f"{sensing} sensing, {controller}")
@@ -213,6 +225,7 @@ def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFA
     return res
 
 
+@saves_config()
 def run(args) -> int:
     from metacal.bench import report
 

@@ -18,7 +18,8 @@ import json
 import time
 from pathlib import Path
 
-from metacal.cli.common import nonneg_int
+from metacal.bench.provenance import save_results
+from metacal.cli.common import nonneg_int, progress, saves_config
 
 HISTORIES = (0, 1, 3, 5)
 SUPPORTS = (5, 10, 20)
@@ -63,9 +64,9 @@ def _ints(text: str) -> tuple:
     return vals
 
 
+@saves_config()
 def run(args) -> int:
     from metacal.formats.dataset import load_dataset
-    from metacal.io import save_json
     from metacal.symbolic import representation as rep
     from metacal.training.evaluate import evaluate
     from metacal.training.runtime import set_threads
@@ -79,7 +80,7 @@ def run(args) -> int:
     for name, (preset, seed, n) in SETS.items():
         n = args.train_rollouts if name == "train" else n
         paths[name] = out / "data" / f"{name}.npz"
-        _ensure(paths[name], preset, seed, n, print)
+        _ensure(paths[name], preset, seed, n, progress)
     tests = {s: load_dataset(paths[s]) for s in ("meta-learn", "shifted")}
     rows = []
     for M in histories:
@@ -110,7 +111,7 @@ def run(args) -> int:
                          "encoder": TrainConfig().to_dict(),
                          "note": "epochs bounded for run time; query labels true, support "
                                  "labels measured (IMU track), H = 0"}}
-    save_json(out / "results.json", result)
+    save_results(out / "results.json", result)
     _figure(rows, histories, supports, out / "fig2.png")
     print(f"bench train: {len(rows) // 2} models in {seconds:.0f} s -> {out}")
     return 0

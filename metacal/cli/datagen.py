@@ -9,18 +9,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from metacal.cli.common import nonneg_int
+from metacal.cli.common import beside_file, nonneg_int, positive_int, saves_config, show_progress
 from metacal.sim.sensors import TRACKS
-
-
-def _positive_int(text: str) -> int:
-    val = nonneg_int(text)
-    if val < 1:
-        import argparse
-
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {val}")
-    return val
-
 
 BYTES_PER_SAMPLE = 1200   # runner log + dataset arrays + batch buffers, float64, per (B, T) sample
 
@@ -35,21 +25,22 @@ def add_arguments(p) -> None:
     from metacal.sim.datagen import PRESETS
 
     p.add_argument("--preset", required=True, choices=tuple(PRESETS))
-    p.add_argument("--rollouts", type=_positive_int, default=None,
+    p.add_argument("--rollouts", type=positive_int, default=None,
                    help="number of rollouts (default: the preset's, 500 / 200)")
     p.add_argument("--seed", type=nonneg_int, default=0)
     p.add_argument("--sensing", default=None, choices=TRACKS, help="sensing track (default imu)")
-    p.add_argument("--shards", type=_positive_int, default=1,
+    p.add_argument("--shards", type=positive_int, default=1,
                    help="split the rollouts into this many seeded shards (default 1)")
     p.add_argument("--backend", default="local", choices=("local", "ray"),
                    help="where the shards run (results depend only on --shards)")
-    p.add_argument("--workers", type=_positive_int, default=1, help="processes / Ray CPUs")
+    p.add_argument("--workers", type=positive_int, default=1, help="processes / Ray CPUs")
     p.add_argument("--address", default=None, help="Ray cluster address (--backend ray)")
     p.add_argument("--plant", default=None, choices=("casadi", "mujoco"),
                    help="true plant (default: the preset's; payload and wind are MuJoCo)")
     p.add_argument("--out", type=Path, required=True, help="dataset .npz to write")
 
 
+@saves_config(beside_file)
 def run(args) -> int:
     from metacal import MetacalError
     from metacal.io import check_allocation, check_output_dir
@@ -73,7 +64,8 @@ def run(args) -> int:
             fn, shards, backend=args.backend, workers=args.workers, address=args.address))
     else:
         stats = run_datagen(cfg, args.out, progress=lambda it: tqdm(
-            it, desc=f"datagen {cfg.preset}", unit="step", leave=False))
+            it, desc=f"datagen {cfg.preset}", unit="step", leave=False,
+            disable=not show_progress(args)))
     print(f"datagen {cfg.preset}: {stats['rollouts']} rollouts, {stats['steps']} valid steps "
           f"in {stats['seconds']:.2f} s (+{stats['write_seconds']:.2f} s write) -> {args.out}")
     return 0

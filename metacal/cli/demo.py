@@ -21,8 +21,9 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from metacal.bench.provenance import provenance
-from metacal.io import save_json, save_text
+from metacal.bench.provenance import save_results
+from metacal.cli.common import progress, saves_config
+from metacal.io import save_text
 
 FULL = {"table1": {"seeds": 10, "tuning_seeds": 2, "duration": 22.5, "grid": "full"},
         "push": {"seeds": 10, "tuning_seeds": 2, "duration": 42.0, "grid": "full"},
@@ -38,15 +39,17 @@ def add_arguments(p) -> None:
     p.add_argument("--out", type=Path, default=Path("results/demo"))
     p.add_argument("--quick", action="store_true", help="fewer seeds, shorter runs (< 1 min)")
     p.add_argument("--model", type=Path, default=None, help="representation (default: shipped)")
-    p.add_argument("--drag-model", type=Path, default=None)
+    p.add_argument("--drag-model", type=Path, default=None,
+                   help="drag model of vanilla-nn (default: shipped)")
 
 
-def run_demo(out: Path, quick: bool = False, model_dir=None, drag_dir=None, log=print) -> dict:
+def run_demo(out: Path, quick: bool = False, model_dir=None, drag_dir=None, log=None) -> dict:
     from metacal.bench import common, report
     from metacal.bench.push import run_push
     from metacal.bench.table1 import run_table1
     from metacal.symbolic.params import preset
 
+    log = log or progress
     out = Path(out)
     t0 = time.perf_counter()
     params = preset("paper")
@@ -72,9 +75,8 @@ def run_demo(out: Path, quick: bool = False, model_dir=None, drag_dir=None, log=
                "paired_differences": {k: report.paired_summary(v) for k, v in
                                       (("table1", t1), ("push", pu)) if v},
                "models": {"representation": report.relative_path(models.model_dir, out),
-                          "drag": report.relative_path(models.drag_dir, out)},
-               "provenance": provenance()}
-    save_json(out / "results.json", summary)
+                          "drag": report.relative_path(models.drag_dir, out)}}
+    save_results(out / "results.json", summary)
     return {"table1": t1, "push": pu, "reproduction": rep, "wall_time_s": wall}
 
 
@@ -104,12 +106,13 @@ def demo_figures(out: Path, push: dict, models) -> str:
 
 
 def compare_controllers(params, models, out: Path, seeds: int, duration: float,
-                        log=print) -> str:
+                        log=None) -> str:
     """The RTI-MPC against the DFBC on the Table I scenario (lemniscate, paper mismatch, IMU
     sensing), both fed the same estimator's ``d_hat`` (:data:`CONTROLLER_ESTIMATOR`, with the
     gains tuned by ``table1`` in ``out/table1/gains``) on the same seeds. Writes
     ``controllers.png`` (seed 0) and returns the markdown section with the per-seed tracking
     RMSE and the paired difference MPC - DFBC."""
+    log = log or progress
     import numpy as np
 
     from metacal import MetacalError
@@ -162,6 +165,7 @@ def compare_controllers(params, models, out: Path, seeds: int, duration: float,
             + "\n\n![MPC against DFBC](controllers.png)\n")
 
 
+@saves_config()
 def run(args) -> int:
     from metacal.bench import report
     from metacal.io import check_output_dir

@@ -28,22 +28,34 @@ from pathlib import Path
 import numpy as np
 
 from metacal import MetacalError
-from metacal.cli.common import nonneg_int
+from metacal.bench.provenance import save_results
+from metacal.cli.common import (
+    LOG_TRACKS,
+    add_model_flags,
+    estimator_names,
+    nonneg_int,
+    saves_config,
+)
 
 
 def add_arguments(p) -> None:
     from metacal.cli.estimate import add_log_arguments
 
-    p.add_argument("--model", type=Path, default=None, help="representation artifact directory")
-    p.add_argument("--data", type=Path, default=None, help="dataset .npz (offline mode)")
+    add_model_flags(p)
+    p.add_argument("--data", type=Path, default=None,
+                   help="dataset .npz (offline mode; one of --data or --logs)")
     p.add_argument("--support", type=nonneg_int, default=None, help="N (default: the model's)")
-    p.add_argument("--horizon", type=nonneg_int, default=None, help="H (default: the model's)")
-    p.add_argument("--logs", type=Path, nargs="+", default=None, help="flight logs .npz")
+    p.add_argument("--horizon", type=nonneg_int, default=None,
+                   help="H (default: the model's)")
+    p.add_argument("--logs", type=Path, nargs="+", default=None,
+                   help="flight logs .npz (one of --data or --logs)")
     p.add_argument("--gains-dir", type=Path, default=None,
                    help="directory of `metacal tune` (its gains/<method>.toml)")
-    p.add_argument("--estimators", default="all", help="'all' or comma-separated names")
+    p.add_argument("--estimators", default="all",
+                   help=f"'all' or comma-separated names of {estimator_names()} (default: all)")
     p.add_argument("--vehicle", default="paper", help="preset or vehicle TOML (mass from logs)")
-    p.add_argument("--sensing", choices=("imu", "velocity"), default=None)
+    p.add_argument("--sensing", choices=LOG_TRACKS, default=None,
+                   help="measurement track (default: imu when every log has accel)")
     p.add_argument("--reference", choices=("auto", "d_true", "d_ref"), default="auto")
     p.add_argument("--out", type=Path, default=Path("results/evaluate"))
     add_log_arguments(p)
@@ -67,7 +79,7 @@ def _evaluate_logs(args) -> int:
     from metacal.cli.common import load_gains
     from metacal.cli.estimate import basis_size, gains_at_rate, run_estimator_on_log, scored_logs
     from metacal.cli.tune import method_names, scored
-    from metacal.io import save_json, save_text
+    from metacal.io import save_text
     from metacal.symbolic.estimators import build_estimator
 
     if args.out.exists() and not args.out.is_dir():
@@ -87,7 +99,7 @@ def _evaluate_logs(args) -> int:
                                     f"{path}: " if path else "")
         gains_used[m] = (str(path) if gains is not None and path is not None and path.is_file()
                          else "defaults") + (f" ({note})" if note else "")
-        est = build_estimator(m, params, track, gains, args.model)
+        est = build_estimator(m, params, track, gains, args.model, args.drag_model)
         r = []
         for i, (log, ref) in enumerate(zip(logs, ref_arrays)):
             d_hat = run_estimator_on_log(est, log, params)
@@ -105,7 +117,7 @@ def _evaluate_logs(args) -> int:
                          "gains_dir": str(args.gains_dir) if args.gains_dir else None,
                          "dt": logs[0].dt, "vehicle": params.to_dict(),
                          "calibration": str(args.calibration) if args.calibration else None}
-    save_json(args.out / "results.json", results)
+    save_results(args.out / "results.json", results)
     ref = results["reference"]
     lines = [f"Estimation RMSE (m/s^2) against {ref}, {track} track, {len(logs)} log(s)", "",
              "| method | mean RMSE | vs tuned do (mean [95 % CI]) |", "|---|---|---|"]
@@ -135,13 +147,13 @@ def _fmt(res: dict) -> str:
             f"{res['mean_n_mse']:.4f}")
 
 
+@saves_config()
 def run(args) -> int:
     if args.logs is not None:
         if args.data is not None:
             raise MetacalError("give either --logs or --data, not both")
         return _evaluate_logs(args)
     from metacal.formats.dataset import load_dataset
-    from metacal.io import save_json
     from metacal.symbolic.representation import load_representation
     from metacal.training.evaluate import evaluate
 
@@ -158,7 +170,7 @@ def run(args) -> int:
     res["config"] = {"model": str(args.model), "data": str(args.data),
                      "data_preset": data.config.get("preset"), "data_seed": data.config.get("seed"),
                      "signals": list(model.signals), "k": model.k}
-    save_json(args.out / "results.json", res)
+    save_results(args.out / "results.json", res)
     print(f"evaluate {args.model} on {args.data} (N={res['support']}, H={res['horizon']}, "
           f"{res['segments']} segments): {_fmt(res)} -> {args.out}")
     return 0

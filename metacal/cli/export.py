@@ -13,18 +13,21 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from metacal.cli.common import load_vehicle
+from metacal.cli.common import load_vehicle, saves_config
 from metacal.io import atomic_path, save_json, save_text
 from metacal.mpc import export
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("target", choices=export.TARGETS)
-    p.add_argument("--out", type=Path, required=True, help="output directory")
+    p.add_argument("--out", type=Path, default=Path("results/export"), help="output directory")
     p.add_argument("--vehicle", default="paper", help="preset or vehicle TOML [paper]")
-    p.add_argument("--model", type=Path, help="representation artifact: export d = Phi(z) theta")
+    p.add_argument("--model", type=Path, default=None,
+                   help="representation artifact: export d = Phi(z) theta (default: none, the "
+                        "parameter is d)")
 
 
+@saves_config()
 def run(args) -> int:
     params = load_vehicle(args.vehicle)
     rep = None

@@ -9,15 +9,20 @@ from metacal import MetacalError
 
 
 def add_arguments(p) -> None:
+    from metacal.cli.common import positive_float
+
     p.add_argument("kind", choices=("ulog", "csv"), help="input format")
     p.add_argument("file", type=Path, help="the .ulg or .csv file")
     p.add_argument("--out", type=Path, required=True, help="flight log .npz to write")
     p.add_argument("--vehicle", default=None,
-                   help="preset or vehicle TOML (mass; embedded in the log)")
+                   help="preset or vehicle TOML (mass; embedded in the log; default: none, "
+                        "csv: the column map's mass)")
     p.add_argument("--calibration", type=Path, default=None,
-                   help="thrust-map file of `metacal calibrate`: also store thrust in N")
-    p.add_argument("--columns", type=Path, default=None, help="csv: column map TOML")
-    p.add_argument("--rate", type=float, default=50.0, help="ulog: output rate, Hz")
+                   help="thrust-map file of `metacal calibrate`: also store thrust in N "
+                        "(default: none)")
+    p.add_argument("--columns", type=Path, default=None,
+                   help="csv: column map TOML (required for csv)")
+    p.add_argument("--rate", type=positive_float, default=50.0, help="ulog: output rate, Hz")
     p.add_argument("--rotors", type=int, default=4, help="ulog: motors of actuator_motors")
     p.add_argument("--keep-flagged", action="store_true",
                    help="ulog: keep position/velocity samples PX4 flags invalid")

@@ -12,16 +12,19 @@ from metacal import MetacalError
 from metacal.cli.common import (
     CONTROLLERS,
     PLANTS,
+    add_model_flags,
     build_controller,
+    estimator_names,
     load_gains,
     load_vehicle,
     nonneg_int,
     positive_float,
+    saves_config,
 )
-from metacal.io import save_json, save_npz
+from metacal.io import check_allocation, save_json, save_npz
 from metacal.sim import metrics, scenarios
 from metacal.sim.mujoco_scenarios import SCENE_SCENARIOS, build_scene_scenario
-from metacal.sim.runner import RunConfig, run_closed_loop
+from metacal.sim.runner import RunConfig, log_bytes, run_closed_loop
 from metacal.sim.sensors import TRACKS, SensorConfig, Sensors
 from metacal.symbolic.estimators import build_estimator
 from metacal.symbolic.params import PRESETS
@@ -34,41 +37,36 @@ def add_arguments(p) -> None:
     p.add_argument("--controller", default="dfbc", choices=CONTROLLERS)
     p.add_argument("--plant", default="casadi", choices=PLANTS,
                    help="true plant: the CasADi batch plant (default) or MuJoCo")
-    p.add_argument("--estimator", default="none", help="disturbance estimator (default none)")
-    p.add_argument("--model", type=Path, default=None,
-                   help="representation artifact dir (default: the shipped model)")
-    p.add_argument("--drag-model", type=Path, default=None,
-                   help="drag-model artifact dir for vanilla-nn (default: the shipped model)")
-    p.add_argument("--gains", type=Path, default=None, help="estimator gains TOML")
+    p.add_argument("--estimator", default="none",
+                   help=f"disturbance estimator, one of {estimator_names()} (default: none)")
+    add_model_flags(p)
+    p.add_argument("--gains", type=Path, default=None,
+                   help="estimator gains TOML (default: the built-in defaults)")
     p.add_argument("--feedforward", action="store_true", help="feed d_hat to the controller")
     p.add_argument("--sensing", default="imu", choices=TRACKS)
     p.add_argument("--vehicle", default="paper",
                    help=f"preset ({', '.join(PRESETS)}) or a vehicle TOML file")
     p.add_argument("--seed", type=nonneg_int, default=0)
-    p.add_argument("--duration", type=positive_float, default=None, help="s")
+    p.add_argument("--duration", type=positive_float, default=None,
+                   help="s (default: the scenario's)")
     p.add_argument("--out", type=Path, default=Path("results/simulate"))
     p.add_argument("--export-log", type=Path, default=None,
                    help="also write a realistic flight log (jitter, dropouts, latency, "
-                        "throttle, motor lag; metacal.sim.logexport)")
-
-
-LOG_BYTES_PER_STEP = 8 * 60     # float64 entries the runner logs per control step (about)
-MAX_LOG_BYTES = 2e9
+                        "throttle, motor lag; metacal.sim.logexport; default: none)")
 
 
 def check_duration(cfg: RunConfig) -> None:
     """Refuse runs shorter than two loop periods (no metric is defined) or whose log would
-    not fit in memory (:data:`MAX_LOG_BYTES`)."""
+    not fit in memory (:func:`metacal.sim.runner.log_bytes` against
+    :func:`metacal.io.check_allocation`)."""
     if cfg.n_steps < 2:
         raise MetacalError(f"--duration {cfg.duration:g} s is shorter than two loop periods "
                            f"({2 * cfg.dt:g} s)")
-    need = cfg.n_steps * LOG_BYTES_PER_STEP
-    if need > MAX_LOG_BYTES:
-        raise MetacalError(f"--duration {cfg.duration:g} s needs about {need / 1e9:.3g} GB of "
-                           f"log; at most {MAX_LOG_BYTES / 1e9:g} GB "
-                           f"({MAX_LOG_BYTES / LOG_BYTES_PER_STEP * cfg.dt:.0f} s)")
+    check_allocation(log_bytes(1, cfg.n_steps), f"--duration {cfg.duration:g} s: the "
+                     f"simulation log")
 
 
+@saves_config()
 def run(args) -> int:
     params = load_vehicle(args.vehicle)
     if args.scenario in SCENE_SCENARIOS:  # MuJoCo scenes (payload, wind, push)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from metacal.cli.common import nonneg_int, positive_float
+from metacal.cli.common import LOG_TRACKS, nonneg_int, positive_float, saves_config, show_progress
 
 
 def _ints(text: str) -> tuple:
@@ -21,13 +21,15 @@ def _ints(text: str) -> tuple:
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--data", type=Path, default=None, help="training dataset .npz")
+    p.add_argument("--data", type=Path, default=None,
+                   help="training dataset .npz (one of --data or --logs)")
     p.add_argument("--logs", type=Path, nargs="+", default=None,
                    help="train on flight logs instead of --data (tasks: chunks of flights)")
     p.add_argument("--val-logs", type=Path, nargs="+", default=None,
                    help="validation flight logs (default: every fifth of --logs)")
-    p.add_argument("--vehicle", default=None, help="vehicle preset or TOML (logs: mass check)")
-    p.add_argument("--sensing", choices=("imu", "velocity"), default=None,
+    p.add_argument("--vehicle", default=None,
+                   help="vehicle preset or TOML (logs: mass check; default: none)")
+    p.add_argument("--sensing", choices=LOG_TRACKS, default=None,
                    help="logs: support-label track (default imu when every log has accel)")
     p.add_argument("--labels", choices=("auto", "d_true", "d_ref"), default="auto",
                    help="logs: query labels (auto: d_true when every log has it)")
@@ -37,30 +39,35 @@ def add_arguments(p) -> None:
     p.add_argument("--history", type=nonneg_int, default=3, help="window M (default 3)")
     p.add_argument("--support", type=nonneg_int, default=10, help="support N (default 10)")
     p.add_argument("--horizon", type=nonneg_int, default=0, help="query horizon H (default 0)")
-    p.add_argument("--epochs", type=nonneg_int, default=None)
+    p.add_argument("--epochs", type=nonneg_int, default=None,
+                   help="training epochs (default: the training configuration's)")
     p.add_argument("--seed", type=nonneg_int, default=0)
     p.add_argument("--signals", default="v",
                    help="comma-separated input signals: p, v, q, omega, accel, thrust_acc "
                         "(default v)")
-    p.add_argument("--hidden", type=_ints, default=None, help="hidden sizes, e.g. 32,32")
+    p.add_argument("--hidden", type=_ints, default=None,
+                   help="hidden sizes, e.g. 32,32 (default: the training configuration's)")
     p.add_argument("--k", type=nonneg_int, default=3,
                    help="basis size, including the constant feature if any (default 3)")
     p.add_argument("--constant-feature", action="store_true",
                    help="append a constant 1 to the learned features")
     p.add_argument("--loss", default="l1", choices=("l1", "mse"))
-    p.add_argument("--lr", type=positive_float, default=None)
+    p.add_argument("--lr", type=positive_float, default=None,
+                   help="learning rate (default: the training configuration's)")
     p.add_argument("--stride", type=nonneg_int, default=2, help="segment stride (default 2)")
     p.add_argument("--resume", action="store_true",
                    help="continue from OUT/checkpoint.pt (refused when there is none)")
     p.add_argument("--drag", action="store_true",
                    help="train the state->disturbance drag model (vanilla-nn) instead")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress bar on stderr (also off with -q)")
     p.add_argument("--out", type=Path, required=True, help="artifact directory")
     from metacal.cli.estimate import add_log_arguments
 
     add_log_arguments(p)
 
 
+@saves_config()
 def run(args) -> int:
     from metacal.io import check_output_dir
 
@@ -81,7 +88,7 @@ def run(args) -> int:
            if v is not None}
     if args.drag:
         res = train_drag(DragConfig(seed=args.seed, **opt), args.data, args.out,
-                         progress=not args.no_progress)
+                         progress=show_progress(args))
         m = res["meta"]["metrics"]
         print(f"drag model: val MSE {m['val_mse']:.4f} (zero predictor {m['zero_mse']:.4f}) "
               f"in {res['seconds']:.1f} s -> {args.out}")
@@ -91,7 +98,7 @@ def run(args) -> int:
                       stride=args.stride, k=args.k, constant_feature=args.constant_feature,
                       loss=args.loss, seed=args.seed, **opt)
     res = train(cfg, args.data, args.val, args.out, resume=args.resume,
-                progress=not args.no_progress)
+                progress=show_progress(args))
     m, t = res["meta"]["metrics"]["val"], res["meta"]["training"]
     print(f"train M={cfg.history} N={cfg.support} H={cfg.horizon}: best epoch "
           f"{t['best_epoch']}/{t['epochs_run']} in {res['seconds']:.1f} s; validation query MSE "

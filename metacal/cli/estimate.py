@@ -93,21 +93,21 @@ def basis_size(method: str, model_dir) -> int | None:
 
 def gains_at_rate(gains, dt: float, method: str, k: int | None, where: str = ""):
     """``gains`` (or the defaults) at the log's sample time ``dt``. Gains made for another
-    rate are re-derived at ``dt`` (the continuous-time gains kept) and the sample-time
-    certificate (:func:`metacal.bench.tuning.certified`) is re-run: an uncertified result is
-    a one-line error. Returns (gains, note or "")."""
-    from metacal.bench.tuning import certified
+    rate are re-derived at ``dt`` on purpose (the continuous-time gains kept) by
+    :func:`metacal.symbolic.period.rederive_at_period`, which re-runs every sample-time
+    certificate of ``method``: an uncertified result is a one-line error. Returns
+    (gains, note or "")."""
     from metacal.symbolic.gains import DEFAULT_GAINS
+    from metacal.symbolic.period import rederive_at_period
 
     base = gains or DEFAULT_GAINS
     if abs(base.dt - dt) <= 1e-9 * max(dt, 1.0):
         return base, ""
-    new = base.replace(dt=dt)
-    if not certified(method, new, k):
-        raise MetacalError(f"{where}gains made for dt = {base.dt:g} s are not certified at the "
-                           f"log's dt = {dt:g} s for {method}: re-tune with `metacal tune`")
-    return new, (f"gains re-derived from dt = {base.dt:g} s to {dt:g} s; sample-time "
-                 "certificate re-run: certified")
+    try:
+        r = rederive_at_period(base, dt, where="the log's", method=method, k=k)
+    except MetacalError as exc:
+        raise MetacalError(f"{where}{exc}: re-tune with `metacal tune`") from None
+    return r.gains, r.message
 
 
 def load_logs(paths, calibration=None, rate: float | None = None, check: bool = True

@@ -53,7 +53,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 # optional dependency (top-level module) -> the extra of pyproject.toml that installs it
 EXTRAS: dict[str, str] = {"torch": "train", "mujoco": "mujoco", "ray": "ray",
-                          "rosbags": "logs", "mkdocs": "docs"}
+                          "mkdocs": "docs"}
 
 # argparse dests that are not settings of a run (never read from or saved to a config)
 _NOT_SETTINGS = {"help", "version", "config", "verbose", "quiet", "command", "target", "_module"}

@@ -154,9 +154,7 @@ def test_simulate_is_the_cli_run(tmp_path):
 def test_docs_site_builds_with_the_api_reference(tmp_path):
     """`mkdocs build --strict` with the project's mkdocs.yml (as `make docs`): every page of
     the nav is built and the API page carries the docstrings of the API and the libraries.
-    A nav page not yet written is stood in for by a stub here (and named in a warning)."""
-    import warnings
-
+    Every page of the nav must exist."""
     import yaml
 
     cfg = yaml.safe_load((ROOT / "mkdocs.yml").read_text())
@@ -166,11 +164,7 @@ def test_docs_site_builds_with_the_api_reference(tmp_path):
         (docs / page.name).symlink_to(page)
     pages = [next(iter(entry.values())) for entry in cfg["nav"]]
     missing = [p for p in pages if not (docs / p).exists()]
-    for page in missing:
-        (docs / page).write_text(f"# {page[:-3]}\n")
-    if missing:
-        warnings.warn(f"docs pages not written yet: {', '.join(missing)}", stacklevel=1)
-    assert "api.md" not in missing
+    assert not missing, f"nav pages without a file: {missing}"
     handler = cfg["plugins"][1]["mkdocstrings"]["handlers"]["python"]
     handler["paths"] = [str(ROOT / p) for p in handler["paths"]]
     cfg.update(docs_dir=str(docs), site_dir=str(site),
@@ -188,3 +182,11 @@ def test_docs_site_builds_with_the_api_reference(tmp_path):
                    "metacal.io.atomic_path"):
         assert f'id="{anchor}"' in api, anchor
     assert "<code>d_hat</code> (3,), m/s^2, world" in api
+
+
+def test_cli_reference_is_current():
+    """docs/cli.md is generated from the real parsers (docs/gen_cli.py): a flag added, renamed
+    or re-documented without regenerating it fails here."""
+    out = subprocess.run([sys.executable, str(ROOT / "docs" / "gen_cli.py"), "--check"],
+                         capture_output=True, text=True)
+    assert out.returncode == 0, (out.stdout + out.stderr)[-2000:]

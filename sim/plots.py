@@ -287,3 +287,129 @@ def plot_learning_curve(history: list, path: str | Path, baselines: dict | None 
     ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
     fig.suptitle(title)
     save_figure(fig, path)
+
+
+def plot_theta(t: np.ndarray, thetas: dict, path: str | Path, title: str = "") -> None:
+    """Small multiples of the adaptive parameters over time: one row per method, one column
+    per axis block (``theta_x``, ``theta_y``, ``theta_z``, the k weights of that axis' basis),
+    one thin line per weight; each row has its own y scale.
+
+    t (T,) s; thetas: name -> (T, 3k) theta (m/s^2 per unit of the dimensionless features;
+    axis a in columns ``a k .. a k + k - 1``).
+    """
+    from matplotlib import colormaps
+
+    names = [n for n in thetas if thetas[n] is not None]
+    if not names:
+        return
+    t = np.asarray(t)
+    fig = new_figure(11, 0.6 + 1.9 * len(names))
+    axes = np.atleast_2d(fig.subplots(len(names), 3, sharex=True, squeeze=False))
+    for r, n in enumerate(names):
+        th = np.asarray(thetas[n], dtype=float)
+        k = th.shape[1] // 3
+        cmap = colormaps["viridis"]
+        lim = 1.05 * float(np.nanmax(np.abs(th))) or 1.0
+        for a in range(3):
+            ax = axes[r, a]
+            for j in range(k):
+                ax.plot(t, th[:, a * k + j], lw=0.8, color=cmap(j / max(k - 1, 1)))
+            ax.axhline(0.0, color="k", lw=0.5)
+            ax.set_ylim(-lim, lim)
+            ax.grid(alpha=0.3)
+            ax.set_title(f"{n}: θ_{'xyz'[a]} ({k} weights)", fontsize=9, loc="left",
+                         color=method_color(n), pad=2)
+            if a == 0:
+                ax.set_ylabel("θ (m/s²)")
+    for ax in axes[-1]:
+        ax.set_xlabel("t (s)")
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+
+    k = np.asarray(thetas[names[0]]).shape[1] // 3
+    sm = ScalarMappable(Normalize(1, max(k, 2)), colormaps["viridis"])
+    fig.colorbar(sm, ax=axes.ravel().tolist(), shrink=0.6, label="basis function index j")
+    fig.suptitle(title)
+    save_figure(fig, path)
+
+
+def _shade_certified(ax: object, x: np.ndarray, certified: np.ndarray, color: str = "#2ca02c",
+                     label: str | None = None) -> None:
+    """Shade the x ranges where ``certified`` holds (between neighbouring samples)."""
+    x, c = np.asarray(x), np.asarray(certified, dtype=bool)
+    edges = np.sqrt(x[:-1] * x[1:])                 # geometric midpoints (log axes)
+    lo = np.concatenate([[x[0]], edges])
+    hi = np.concatenate([edges, [x[-1]]])
+    first = True
+    for i in np.flatnonzero(c):
+        ax.axvspan(lo[i], hi[i], color=color, alpha=0.12, lw=0,
+                   label=label if first else None)
+        first = False
+
+
+def plot_certificate_region(region: dict, path: str | Path, title: str = "") -> None:
+    """The sample-time certificate region against the observer bandwidth L and the
+    concurrent-learning gain P, with the tuning grid and the tuned gains marked.
+
+    region: :func:`metacal.bench.report.certificate_region` (``observer``: L (n,) 1/s, rho (n,)
+    contraction per step, bound (n,) ultimate error bound per unit gamma_dot_bar (s),
+    certified (n,) bool, grid, tuned {method: L}; ``cl``: method -> P (n,), rho (n,),
+    certified (n,), n_c, grid, tuned P; ``dt`` s; ``k``). Left: the observer map ``I - K``
+    (contraction, bound); right: the Euler step of the concurrent-learning law at full
+    excitation; the certified range shaded.
+    """
+    obs, cl = region["observer"], region.get("cl") or {}
+    fig = new_figure(12, 6.2)
+    ax = fig.subplot_mosaic([["rho", "cl"], ["bound", "cl"]], sharex=False)
+    L, rho, cert = obs["L"], obs["rho"], obs["certified"]
+    for key in ("rho", "bound"):
+        _shade_certified(ax[key], L, cert, label="certified" if key == "rho" else None)
+    ax["rho"].plot(L, rho, "k", lw=1.2, label="contraction ρ of I − K")
+    ax["rho"].axhline(1.0, color="r", ls="--", lw=0.8, label="ρ = 1")
+    grid = np.asarray(obs["grid"], dtype=float)
+    ax["rho"].plot(grid, np.interp(np.log(grid), np.log(L), rho), "o", ms=5, mfc="white",
+                   mec="k", label="tuning grid")
+    bound = np.where(np.isfinite(obs["bound"]), obs["bound"], np.nan)
+    ax["bound"].plot(L, bound, "k", lw=1.2, label="ultimate bound / γ̇ bound")
+    ax["bound"].plot(grid, np.interp(np.log(grid), np.log(L), bound), "o", ms=5,
+                     mfc="white", mec="k")
+    for i, (m, v) in enumerate(obs["tuned"].items()):   # concentric rings: coinciding show
+        for key, y in (("rho", rho), ("bound", bound)):
+            ax[key].plot([v], [np.interp(np.log(v), np.log(L), y)], "o", ms=max(18 - 3.5 * i, 6),
+                         mfc="none", mec=method_color(m), mew=2.2,
+                         label=f"tuned {m} (L = {v:g})" if key == "rho" else None)
+    ax["rho"].set_ylabel("contraction per step ρ")
+    ax["rho"].set_title(f"observer map I − K (euler, dt = {region['dt']:g} s)", fontsize=10)
+    ax["bound"].set_ylabel("ultimate |e| per unit γ̇ bound (s)")
+    ax["bound"].set_yscale("log")
+    for key in ("rho", "bound"):
+        ax[key].set_xscale("log")
+        ax[key].set_xlabel("observer bandwidth L (1/s)")
+        ax[key].grid(alpha=0.3, which="both")
+    h1, l1 = ax["rho"].get_legend_handles_labels()
+    a = ax["cl"]
+    for m, c in cl.items():
+        col = method_color(m)
+        P, r, ok = c["P"], c["rho"], c["certified"]
+        a.plot(P, np.where(ok, r, np.nan), "-", lw=1.4, color=col,
+               label=f"{m} (n_c = {c['n_c']}): certified")
+        a.plot(P, np.where(ok, np.nan, r), ":", lw=1.4, color=col, label=f"{m}: not certified")
+        if ok.any() and not ok.all():
+            a.axvline(P[np.flatnonzero(ok)[-1]], color=col, lw=0.8, ls="--")
+        g = np.asarray(c["grid"], dtype=float)
+        a.plot(g, np.interp(np.log(g), np.log(P), r), "o", ms=5, mfc="white", mec=col)
+        a.plot([c["tuned"]], [np.interp(np.log(c["tuned"]), np.log(P), r)], "*", ms=12,
+               color=col, mec="k", mew=0.5, label=f"tuned {m} (P = {c['tuned']:g})")
+    a.axhline(1.0, color="r", ls="--", lw=0.8)
+    a.set_xscale("log")
+    a.set_ylim(0.0, 2.0)
+    a.set_xlabel("adaptation gain P")
+    a.set_ylabel("θ-error contraction per step |1 − dt (P n_c k + σ)|")
+    a.set_title(f"concurrent-learning step, full excitation, k = {region.get('k')}\n"
+                f"(o: tuning grid; dashed vertical: certified boundary; above 2 not shown)",
+                fontsize=10)
+    a.grid(alpha=0.3, which="both")
+    h2, l2 = a.get_legend_handles_labels()
+    fig.legend(h1 + h2, l1 + l2, loc="outside lower center", ncol=4, fontsize=8)
+    fig.suptitle(title)
+    save_figure(fig, path)

@@ -36,7 +36,9 @@ Controller interface (:class:`~metacal.symbolic.types.Controller`): ``reset(batc
 Estimator interface (:class:`~metacal.sim.interfaces.DisturbanceEstimator`): ``reset(batch)``,
 ``step(meas, u_prev (B,4) N) -> d_hat (B,3)``.
 Besides the flight-log arrays the log keeps ``thrust_acc`` (the representation signal
-``(T_{k-1}/m) R(q_k) e3`` from the measured attitude, m/s^2 world).
+``(T_{k-1}/m) R(q_k) e3`` from the measured attitude, m/s^2 world) and, when the estimator's
+state has a ``"theta"`` slice (the adaptive laws meta-adapt*, meta-ls-*), the adaptive
+parameters after each control step in :attr:`RunLog.theta` (outside the flight-log arrays).
 
 The result is a :class:`RunLog` of ``(B, T, ...)`` arrays; :meth:`RunLog.flight_log` gives one
 rollout in the flight-log format of docs/formats.md.
@@ -72,10 +74,19 @@ if TYPE_CHECKING:
 LOG_FLOATS_PER_SAMPLE = 64   # the (B, T) log arrays (~50 floats) + the sensors' sequences
 
 
-def log_bytes(batch: int, n_steps: int) -> float:
+def log_bytes(batch: int, n_steps: int, n_theta: int = 0) -> float:
     """Memory (bytes) :func:`run_closed_loop` allocates for ``batch`` rollouts of
-    ``n_steps`` control steps (float64 log and sensor arrays)."""
-    return 8.0 * LOG_FLOATS_PER_SAMPLE * float(batch) * float(n_steps)
+    ``n_steps`` control steps (float64 log and sensor arrays), with ``n_theta`` recorded
+    adaptive parameters per sample."""
+    return 8.0 * (LOG_FLOATS_PER_SAMPLE + n_theta) * float(batch) * float(n_steps)
+
+
+def theta_slice(estimator: object) -> slice | None:
+    """The ``"theta"`` slice of ``estimator.state`` (columns of the (B, n_state) state) when
+    the estimator has one (``spec.state_slices``), else None."""
+    slices = getattr(getattr(estimator, "spec", None), "state_slices", None) or {}
+    sl = slices.get("theta")
+    return sl if isinstance(sl, slice) and hasattr(estimator, "state") else None
 
 
 @dataclass(frozen=True)
@@ -155,6 +166,9 @@ class RunLog:
     arrays: dict = field(default_factory=dict)
     mass: float = 0.0             # nominal mass, kg
     meta: dict = field(default_factory=dict)
+    theta: np.ndarray | None = None
+    """(B, T, 3k) the estimator's ``theta`` after step k (m/s^2; axis a in columns
+    ``a k .. a k + k - 1``), None when the estimator has no ``theta`` state."""
 
     def __getitem__(self, key: str) -> np.ndarray:
         return self.arrays[key]
@@ -254,10 +268,13 @@ def run_closed_loop(params: QuadParams, trajectory: ReferenceTrajectory, control
     T, n_sub, dt_in = config.n_steps, config.inner_substeps, config.dt_inner
     from metacal.io import check_allocation
 
-    check_allocation(log_bytes(B, T), f"the simulation log (B = {B}, T = {T})")
+    th_sl = theta_slice(estimator)
+    n_theta = 0 if th_sl is None else len(range(*th_sl.indices(len(estimator.spec.x0))))
+    check_allocation(log_bytes(B, T, n_theta), f"the simulation log (B = {B}, T = {T})")
     sensors.reset(seeds, T, config.dt)
     controller.reset(B)
     estimator.reset(B)
+    theta = None if th_sl is None else np.zeros((B, T, n_theta))
 
     log = {k: np.zeros((B, T) + s) for k, s in (
         ("p", (3,)), ("v", (3,)), ("q", (4,)), ("omega", (3,)), ("accel", (3,)),
@@ -277,6 +294,8 @@ def run_closed_loop(params: QuadParams, trajectory: ReferenceTrajectory, control
         d_true, acc_b = stepper.outputs(u_prev, force(t))
         meas = sensors.measure(t, x, acc_b)
         d_hat = np.asarray(estimator.step(meas, u_prev), dtype=float)
+        if theta is not None:
+            theta[:, k] = estimator.state[:, th_sl]
         u_prev_k = u_prev
         ref = trajectory.evaluate(t)
         cmd = controller.outer(t, meas.state(), ref, d_hat if config.feedforward else zeros)
@@ -304,4 +323,5 @@ def run_closed_loop(params: QuadParams, trajectory: ReferenceTrajectory, control
     if sensors.config.track == "velocity":
         log["accel"] = None
     return RunLog(t=np.arange(T) * config.dt, arrays=log, mass=params.mass,
-                  meta={"dt": config.dt, "inner_substeps": n_sub, "track": sensors.config.track})
+                  meta={"dt": config.dt, "inner_substeps": n_sub, "track": sensors.config.track},
+                  theta=theta)

@@ -363,6 +363,26 @@ def reproduction_markdown(res: dict) -> str:
     return text + " ".join(notes) + "\n"
 
 
+THETA_METHODS = ("meta-adapt", "meta-adapt-fc", "meta-ls-fc", "meta-ls-window")
+CERTIFICATE_TEXT = (
+    "Certificate region at the loop's sample time: left, the observer map I − K over the "
+    "bandwidth L (contraction per step, and the ultimate error bound per unit bound on the "
+    "disturbance rate, metacal.symbolic.stability.certify_observer); right, the Euler step of "
+    "the concurrent-learning law over P at each method's tuned n_c and the representation's k "
+    "(contraction of the parameter error at full excitation). Shaded / solid: certified by "
+    "metacal.symbolic.registry.sample_time_certified; circles: the tuning grid; stars and "
+    "markers: the tuned gains (tuning.json).\n")
+
+
+def certificate_figure(tuning: dict, k: int | None, grid: str, path: Path,
+                       title: str = "") -> dict:
+    """Write the ``certificate_region`` figure (PNG and SVG) of :func:`certificate_region`
+    for the tuned gains in ``tuning`` (tuning.json content); returns the region."""
+    region = certificate_region(tuning, k, grid)
+    plots.plot_certificate_region(region, path, title)
+    return region
+
+
 def table1_report(res: dict, figures: bool = True, prefix: str = "") -> str:
     cfg = res["config"]
     parts = [f"## Table I ({cfg['sensing']} sensing)\n", table1_markdown(res)]
@@ -374,8 +394,18 @@ def table1_report(res: dict, figures: bool = True, prefix: str = "") -> str:
         parts.append(f"\n![per-seed RMSE]({prefix}seed_rmse.png)\n"
                      f"![estimation error traces]({prefix}error_traces.png)\n"
                      f"![3-D trajectories]({prefix}trajectory_3d.png)\n"
-                     f"![estimates]({prefix}estimates.png)\n\n"
-                     f"Every figure is also written as SVG (same name, `.svg`).\n")
+                     f"![estimates]({prefix}estimates.png)\n")
+        from metacal.bench.common import UNAVAILABLE
+
+        if any(n in THETA_METHODS and r.get("status") != UNAVAILABLE
+               for n, r in res["methods"].items()):
+            parts.append(f"θ(t) of the adaptive laws (estimation run, seed 0): one row per "
+                         f"method, one panel per axis; each line one weight of the basis.\n\n"
+                         f"![theta(t)]({prefix}theta.png)\n")
+        if cfg.get("gains_source") == "tuned":
+            parts.append(CERTIFICATE_TEXT + f"\n![certificate region]({prefix}"
+                         f"certificate_region.png)\n")
+        parts.append("Every figure is also written as SVG (same name, `.svg`).\n")
     parts.append(protocol_text(cfg))
     return "\n".join(parts)
 
@@ -418,6 +448,8 @@ def table1_figures(series: dict, out: Path, title: str = "") -> None:
       one panel per method;
     - ``trajectory_3d``: control runs (seed 0) of up to four methods, coloured by tracking
       error on one scale (not set by ``none``);
+    - ``theta``: the adaptive parameters theta(t) of the methods that have them (estimation
+      run, seed 0), one row per method, one panel per axis block;
     - ``estimates``: per-axis estimates of a few methods against the truth (seed 0).
     """
     out = Path(out)
@@ -441,6 +473,10 @@ def table1_figures(series: dict, out: Path, title: str = "") -> None:
         plots.plot_trajectories_3d(series[pick[0]]["p_ref"],
                                    {n: series[n]["p"] for n in pick},
                                    out / "trajectory_3d.png", f"control runs (seed 0) {title}")
+    thetas = {n: series[n].get("theta") for n in names if series[n].get("theta") is not None}
+    if thetas:
+        plots.plot_theta(series[next(iter(thetas))]["t"], thetas, out / "theta.png",
+                         f"adaptive parameters θ(t), estimation run, seed 0 {title}")
     show = [n for n in ("hold", "do", "l1", "meta-adapt-fc", "meta-ls-fc") if n in series]
     if show:
         ref = series[show[0]]
@@ -559,3 +595,69 @@ def paired_summary(res: dict) -> dict:
         if d:
             out[key] = d
     return {"baseline": PAIRED_BASELINE, "level": CONFIDENCE, **out}
+
+
+# ------------------------------------------------------------------- certificate region
+
+OBSERVER_METHODS = ("do", "vanilla-nn", "meta-adapt-fc", "meta-ls-fc")
+CL_METHODS = ("meta-adapt", "meta-adapt-fc")
+
+
+def certificate_region(tuning: dict, k: int | None, grid: str = "full",
+                       L_range: tuple[float, float] = (0.5, 200.0),
+                       P_range: tuple[float, float] = (3e-3, 100.0), n: int = 121,
+                       n_P: int = 31) -> dict:
+    """The sample-time certificates over the observer bandwidth L and the adaptation gain P,
+    for the figure ``certificate_region`` (:func:`metacal.sim.plots.plot_certificate_region`).
+
+    tuning: the content of a benchmark's ``tuning.json`` (method -> ``{"values": ...}``);
+    k: basis size of the representation (None: no concurrent-learning panel); grid: the
+    tuning grid level; ``n`` / ``n_P`` log-spaced samples of L / P (each P sample is one
+    cascade certificate, ~0.1 s). Every value comes from the certificate functions themselves:
+
+    - ``observer``: over ``L`` (1/s, a diagonal ``L I``) at the default discretization and
+      ``dt``, the contraction per step and the ultimate bound per unit ``gamma_dot_bar`` (s)
+      of :func:`metacal.symbolic.stability.certify_observer`, and ``certified`` from
+      :func:`metacal.symbolic.registry.sample_time_certified` (``do``); ``grid`` the L grid,
+      ``tuned`` method -> tuned L.
+    - ``cl``: per concurrent-learning method with a tuned ``n_c``, over ``P`` the parameter
+      error contraction at full excitation ``G = n_c k I`` (``rho_theta`` of
+      :func:`metacal.symbolic.adaptive_certificate.certify_adaptive`, the quantity the ``cl``
+      sample-time certificate bounds) and ``certified`` from ``sample_time_certified`` of
+      the method with its other tuned gains; ``grid`` the P grid, ``tuned`` the tuned P.
+    """
+    from metacal.bench import tuning as tun
+    from metacal.symbolic import registry
+    from metacal.symbolic import stability as st
+    from metacal.symbolic.gains import DEFAULT_GAINS
+
+    L = np.geomspace(*L_range, n)
+    obs = [st.certify_observer(DEFAULT_GAINS.with_values(L=float(v)).observer, DEFAULT_GAINS.dt,
+                               gamma_dot_bar=1.0) for v in L]
+    out = {"dt": DEFAULT_GAINS.dt, "k": k, "observer": {
+        "L": L, "rho": np.array([c.contraction for c in obs]),
+        "bound": np.array([c.bounds["e_ultimate_m_s2"] for c in obs]),
+        "certified": np.array([registry.sample_time_certified(
+            "do", DEFAULT_GAINS.with_values(L=float(v)), None)[0] for v in L]),
+        "grid": sorted({vals["L"] for vals, _ in tun.candidates("do", grid=grid)}),
+        "tuned": {m: float(tuning[m]["values"]["L"]) for m in OBSERVER_METHODS
+                  if "L" in ((tuning.get(m) or {}).get("values") or {})}}, "cl": {}}
+    if k is None:
+        return out
+    for m in CL_METHODS:
+        vals = (tuning.get(m) or {}).get("values") or {}
+        if "P" not in vals or "n_c" not in vals:
+            continue
+        p_grid = sorted({v["P"] for v, _ in tun.candidates(m, grid=grid)})
+        P = np.unique(np.concatenate([np.geomspace(*P_range, n_P), p_grid, [vals["P"]]]))
+        others = {key: v for key, v in vals.items() if key != "P"}
+        gains = [DEFAULT_GAINS.with_values(**others, P=float(p)) for p in P]
+        s_full = float(gains[0].adaptive.n_c * k)
+        ass = st.AdaptiveAssumptions(phi_bar=np.ones(k), phi_rate_bar=0.0, s_min=s_full,
+                                     gamma_bar=0.0, gamma_dot_bar=0.0, theta_dot_bar=0.0)
+        rho = [st.certify_adaptive(g, ass, joint_lmi=False).details["rho_theta"] for g in gains]
+        out["cl"][m] = {
+            "P": P, "rho": np.array(rho), "n_c": int(vals["n_c"]),
+            "certified": np.array([registry.sample_time_certified(m, g, k)[0] for g in gains]),
+            "grid": p_grid, "tuned": float(vals["P"])}
+    return out

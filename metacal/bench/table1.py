@@ -193,7 +193,8 @@ def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFA
             "p_ref": log_est["p_ref"][0],
             "trk_err": None if log_ctl is None else np.linalg.norm(
                 log_ctl["x_true"][..., 0:3] - log_ctl["p_ref"], axis=-1).ravel(),
-            "t": log_est.t}
+            "t": log_est.t,
+            "theta": None if log_est.theta is None else log_est.theta[0]}
         e, tr = row["estimation_rmse"]["mean"], row.get("tracking_rmse", {}).get("mean")
         log(f"  {method:14s} est {e:7.3f} m/s^2   trk "
             f"{'  diverged' if tr is None else f'{tr:7.4f} m'}   "
@@ -220,6 +221,11 @@ def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFA
     save_json(out / "tuning.json", tuning_record)
     if figures and series:
         report.table1_figures(series, out, title=f"{sensing} sensing, {controller}")
+        if gains_source == "tuned":
+            rep = models.representation
+            report.certificate_figure(tuning_record, None if rep is None else rep.k, grid,
+                                      out / "certificate_region.png",
+                                      "sample-time certificates and the tuned gains")
     save_text(out / "table.md", report.table1_markdown(res))
     save_text(out / "report.md", report.table1_report(res, figures=figures))
     return res

@@ -654,7 +654,8 @@ def certificate_region(tuning: dict, k: int | None, grid: str = "full",
         gains = [DEFAULT_GAINS.with_values(**others, P=float(p)) for p in P]
         s_full = float(gains[0].adaptive.n_c * k)
         ass = st.AdaptiveAssumptions(phi_bar=np.ones(k), phi_rate_bar=0.0, s_min=s_full,
-                                     gamma_bar=0.0, gamma_dot_bar=0.0, theta_dot_bar=0.0)
+                                     s_max=s_full, gamma_bar=0.0, gamma_dot_bar=0.0,
+                                     theta_dot_bar=0.0)
         rho = [st.certify_adaptive(g, ass, joint_lmi=False).details["rho_theta"] for g in gains]
         out["cl"][m] = {
             "P": P, "rho": np.array(rho), "n_c": int(vals["n_c"]),

@@ -388,17 +388,18 @@ def plot_certificate_region(region: dict, path: str | Path, title: str = "") -> 
         ax[key].grid(alpha=0.3, which="both")
     h1, l1 = ax["rho"].get_legend_handles_labels()
     a = ax["cl"]
-    for m, c in cl.items():
-        col = method_color(m)
+    for i, (m, c) in enumerate(cl.items()):   # later ones thinner: coinciding curves show
+        col, lw = method_color(m), max(3.5 - 2.0 * i, 1.0)
         P, r, ok = c["P"], c["rho"], c["certified"]
-        a.plot(P, np.where(ok, r, np.nan), "-", lw=1.4, color=col,
+        a.plot(P, np.where(ok, r, np.nan), "-", lw=lw, color=col,
                label=f"{m} (n_c = {c['n_c']}): certified")
-        a.plot(P, np.where(ok, np.nan, r), ":", lw=1.4, color=col, label=f"{m}: not certified")
+        a.plot(P, np.where(ok, np.nan, r), ":", lw=lw, color=col, label=f"{m}: not certified")
         if ok.any() and not ok.all():
             a.axvline(P[np.flatnonzero(ok)[-1]], color=col, lw=0.8, ls="--")
         g = np.asarray(c["grid"], dtype=float)
         a.plot(g, np.interp(np.log(g), np.log(P), r), "o", ms=5, mfc="white", mec=col)
-        a.plot([c["tuned"]], [np.interp(np.log(c["tuned"]), np.log(P), r)], "*", ms=12,
+        a.plot([c["tuned"]], [np.interp(np.log(c["tuned"]), np.log(P), r)], "*",
+               ms=max(20 - 7 * i, 8),
                color=col, mec="k", mew=0.5, label=f"tuned {m} (P = {c['tuned']:g})")
     a.axhline(1.0, color="r", ls="--", lw=0.8)
     a.set_xscale("log")

@@ -370,8 +370,8 @@ CERTIFICATE_TEXT = (
     "disturbance rate, metacal.symbolic.stability.certify_observer); right, the Euler step of "
     "the concurrent-learning law over P at each method's tuned n_c and the representation's k "
     "(contraction of the parameter error at full excitation). Shaded / solid: certified by "
-    "metacal.symbolic.registry.sample_time_certified; circles: the tuning grid; stars and "
-    "markers: the tuned gains (tuning.json).\n")
+    "metacal.symbolic.registry.sample_time_certified; small white circles: the tuning grid; "
+    "coloured rings (L) and stars (P): the tuned gains (tuning.json).\n")
 
 
 def certificate_figure(tuning: dict, k: int | None, grid: str, path: Path,
@@ -400,7 +400,10 @@ def table1_report(res: dict, figures: bool = True, prefix: str = "") -> str:
         if any(n in THETA_METHODS and r.get("status") != UNAVAILABLE
                for n, r in res["methods"].items()):
             parts.append(f"θ(t) of the adaptive laws (estimation run, seed 0): one row per "
-                         f"method, one panel per axis; each line one weight of the basis.\n\n"
+                         f"method, one panel per axis; each line one weight of the basis. "
+                         f"meta-adapt and meta-adapt-FC run the same law on d_meas (the "
+                         f"observer does not feed it), so with equal P and n_c their θ "
+                         f"coincide.\n\n"
                          f"![theta(t)]({prefix}theta.png)\n")
         if cfg.get("gains_source") == "tuned":
             parts.append(CERTIFICATE_TEXT + f"\n![certificate region]({prefix}"

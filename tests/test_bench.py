@@ -214,7 +214,7 @@ def test_table1_smoke_schema_and_files(tmp_path):
     g = Gains.load_toml(tmp_path / m["do"]["gains"]["file"])
     np.testing.assert_allclose(np.diag(g.observer.L), m["do"]["gains"]["values"]["L"])
     for f in ("table.md", "report.md", "tuning.json", "trajectory_3d.png", "seed_rmse.png",
-              "error_traces.svg", "estimates.png"):
+              "error_traces.svg", "estimates.png", "theta.png", "certificate_region.svg"):
         assert (tmp_path / f).is_file(), f
     assert "model not available" in (tmp_path / "table.md").read_text()
 

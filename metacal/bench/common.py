@@ -212,3 +212,24 @@ def representation_fit(rep, log, b: int = 0) -> dict:
             "reference_v_constant_residual_rmse": resid(np.hstack([fl["v"], ones])),
             "d_true_rms": float(np.sqrt(np.mean(d**2))),
             "note": "one least-squares theta per run on the true disturbance (oracle)"}
+
+
+def add_monte_carlo_flags(p, out: str, duration: float | None, duration_help: str = "s",
+                          tuning_help: str | None = None) -> None:
+    """The flags every Monte-Carlo estimator benchmark (``table1``, ``push``, ``scenarios``)
+    shares, with one meaning each: ``--seeds`` (count), ``--tuning-seeds``, ``--duration``,
+    ``--grid``, ``--methods``, the model flags, ``--vehicle`` and ``--out`` (default ``out``)."""
+    from metacal.cli.common import add_model_flags, estimator_names, positive_float, positive_int
+
+    p.add_argument("--seeds", type=positive_int, default=10,
+                   help="number of evaluation seeds: seeds 0..K-1 (default 10)")
+    p.add_argument("--tuning-seeds", type=positive_int, default=2,
+                   help=tuning_help or f"tuning seeds (from {TUNING_SEED0}; default 2)")
+    p.add_argument("--duration", type=positive_float, default=duration, help=duration_help)
+    p.add_argument("--grid", default="full", choices=("full", "coarse"))
+    p.add_argument("--methods", default=None,
+                   help=f"comma-separated subset of {estimator_names(benchmark=True)} "
+                        "(default: all)")
+    add_model_flags(p)
+    p.add_argument("--vehicle", default="paper", help="preset or vehicle TOML (default: paper)")
+    p.add_argument("--out", type=Path, default=Path(out))

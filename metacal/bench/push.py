@@ -50,27 +50,17 @@ PROFILE_SEED_OFFSET = 7919   # profile draws use their own stream, not the noise
 
 
 def add_arguments(p) -> None:
-    from metacal.cli.common import add_model_flags, estimator_names, positive_float, positive_int
+    from metacal.cli.common import positive_float
 
     p.add_argument("--force", type=Path, default=None,
                    help="recorded force profile (.npz 'force' or .csv; N, world ENU; "
                         "default: synthetic profiles, one per seed)")
     p.add_argument("--dt", type=positive_float, default=0.02,
                    help="sample time of the force profile, s (default 0.02)")
-    p.add_argument("--seeds", type=positive_int, default=10,
-                   help="number of evaluation seeds: seeds 0..K-1 (default 10)")
-    p.add_argument("--tuning-seeds", type=positive_int, default=2)
-    p.add_argument("--duration", type=positive_float, default=DEFAULT_DURATION, help="s")
     p.add_argument("--sensing", default="imu", choices=TRACKS)
     p.add_argument("--gains-source", default=None, choices=common.GAINS_SOURCES,
                    help="tuned (default; imu/velocity) or paper (default for ideal)")
-    p.add_argument("--grid", default="full", choices=("full", "coarse"))
-    p.add_argument("--methods", default=None,
-                   help=f"comma-separated subset of {estimator_names(benchmark=True)} "
-                        "(default: all)")
-    add_model_flags(p)
-    p.add_argument("--vehicle", default="paper", help="preset or vehicle TOML (default: paper)")
-    p.add_argument("--out", type=Path, default=Path("results/bench/push"))
+    common.add_monte_carlo_flags(p, "results/bench/push", DEFAULT_DURATION)
 
 
 def synthetic_forces(seeds, duration: float, dt: float = 0.02) -> np.ndarray:

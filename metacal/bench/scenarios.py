@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import logging
 import os
-from pathlib import Path
 
 import numpy as np
 
@@ -37,33 +36,16 @@ from metacal.sim.sensors import TRACKS, SensorConfig, Sensors
 
 
 def add_arguments(p) -> None:
-    from metacal.cli.common import (
-        CONTROLLERS,
-        add_model_flags,
-        estimator_names,
-        nonneg_int,
-        positive_float,
-        positive_int,
-    )
+    from metacal.cli.common import CONTROLLERS, nonneg_int
 
     p.add_argument("--scenarios", default="payload,wind",
                    help="comma-separated subset of payload, wind, push")
     p.add_argument("--controller", default="dfbc", choices=CONTROLLERS)
     p.add_argument("--sensing", default="imu", choices=TRACKS)
-    p.add_argument("--seeds", type=positive_int, default=10,
-                   help="number of evaluation seeds: seeds 0..K-1 (default 10)")
-    p.add_argument("--tuning-seeds", type=positive_int, default=2)
-    p.add_argument("--duration", type=positive_float, default=None,
-                   help="s (default: the scenario's, 10 s; push 20 s)")
-    p.add_argument("--grid", default="full", choices=("full", "coarse"))
-    p.add_argument("--methods", default=None,
-                   help=f"comma-separated subset of {estimator_names(benchmark=True)} "
-                        "(default: all)")
-    add_model_flags(p)
-    p.add_argument("--vehicle", default="paper", help="preset or vehicle TOML (default: paper)")
+    common.add_monte_carlo_flags(p, "results/bench/scenarios", None,
+                                 "s (default: the scenario's, 10 s; push 20 s)")
     p.add_argument("--threads", type=nonneg_int, default=2, help="MuJoCo rollout threads")
     p.add_argument("--no-render", action="store_true", help="skip the MuJoCo image strip")
-    p.add_argument("--out", type=Path, default=Path("results/bench/scenarios"))
 
 
 class SceneRunner:

@@ -50,30 +50,13 @@ DEFAULT_DURATION = 22.5
 
 
 def add_arguments(p) -> None:
-    from metacal.cli.common import (
-        CONTROLLERS,
-        add_model_flags,
-        estimator_names,
-        positive_float,
-        positive_int,
-    )
+    from metacal.cli.common import CONTROLLERS
 
     p.add_argument("--sensing", default="imu", choices=TRACKS)
-    p.add_argument("--seeds", type=positive_int, default=10,
-                   help="number of evaluation seeds: seeds 0..K-1 (default 10)")
-    p.add_argument("--tuning-seeds", type=positive_int, default=2,
-                   help=f"tuning seeds (from {common.TUNING_SEED0}; default 2)")
-    p.add_argument("--duration", type=positive_float, default=DEFAULT_DURATION, help="s")
     p.add_argument("--controller", default="dfbc", choices=CONTROLLERS)
     p.add_argument("--gains-source", default=None, choices=common.GAINS_SOURCES,
                    help="tuned (default; imu/velocity) or paper (default for ideal)")
-    p.add_argument("--grid", default="full", choices=("full", "coarse"))
-    p.add_argument("--methods", default=None,
-                   help=f"comma-separated subset of {estimator_names(benchmark=True)} "
-                        "(default: all)")
-    add_model_flags(p)
-    p.add_argument("--vehicle", default="paper", help="preset or vehicle TOML (default: paper)")
-    p.add_argument("--out", type=Path, default=Path("results/bench/table1"))
+    common.add_monte_carlo_flags(p, "results/bench/table1", DEFAULT_DURATION)
 
 
 class _Runner:

@@ -29,13 +29,14 @@ from metacal.symbolic.params import preset
 METHODS = "hold,mean-n,do,l1,meta-ls-fc,meta-adapt-fc"
 
 
-def make_logs(out: Path, flights: int, duration: float) -> dict[str, list[str]]:
-    params = preset("paper")
+def make_logs(out: Path, flights: int, duration: float, vehicle: str = "paper"
+              ) -> dict[str, list[str]]:
+    params = preset(vehicle)
     logs = {}
     for ci, cond in enumerate(WIND_CONDITIONS):
         seeds = [100 * ci + s for s in range(flights)]
         for seed, sim in zip(seeds, simulate_condition(params, cond, seeds, duration)):
-            path = out / "logs" / f"{cond}-{seed}.npz"
+            path = out / f"{cond}-{seed}.npz"
             if not path.is_file():
                 arrays, _ = export_log(sim, params, seed=seed, source=f"sim:{cond}")
                 save_flight_log(path, arrays)
@@ -58,23 +59,28 @@ def main() -> None:
     ap.add_argument("--support", default="10")
     ap.add_argument("--epochs", default="15")
     ap.add_argument("--labels", default="d_ref")
+    ap.add_argument("--horizon", default="0")
+    ap.add_argument("--vehicle", default="paper", help="preset of the simulated vehicle")
+    ap.add_argument("--logs-dir", type=Path, default=None,
+                    help="where the simulated logs are (re)used (default OUT/logs)")
     ap.add_argument("--constant-feature", action="store_true")
     ap.add_argument("--flights", type=int, default=3)
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--methods", default=METHODS)
     a = ap.parse_args()
-    logs = make_logs(a.out, a.flights, a.duration)
+    logs = make_logs(a.logs_dir or a.out / "logs", a.flights, a.duration, a.vehicle)
     summary = {}
     for held in logs:
         fold = a.out / f"holdout-{held}"
         train = [p for c, ps in logs.items() if c != held for p in ps]
         cal = fold / "cal.toml"
-        run(["calibrate", "--logs", *train, "--vehicle", "paper", "--out", str(cal)])
+        run(["calibrate", "--logs", *train, "--vehicle", a.vehicle, "--out", str(cal)])
         common = ["--calibration", str(cal), "--sensing", "velocity"]
         model = fold / "model"
         extra = ["--constant-feature"] if a.constant_feature else []
         run(["train", "--logs", *train, "--out", str(model), "--signals", a.signals, "--k", a.k,
              "--history", a.history, "--support", a.support, "--epochs", a.epochs,
+             "--horizon", a.horizon,
              "--labels", a.labels, "--no-progress", *extra, *common])
         run(["tune", "--logs", *train, "--estimators", a.methods, "--model", str(model),
              "--reference", "d_ref", "--out", str(fold / "tune"), *common])

@@ -122,6 +122,17 @@ class Builder:
         self.set_next(filt, filt_next)
         return filt_next
 
+    def raw_d_meas(self):
+        """The unfiltered disturbance measurement of this sample (m/s^2 world; the
+        ``d_meas`` representation signal): the accelerometer's on the ``imu``/``ideal`` track,
+        the last velocity difference on the ``velocity`` track (zero when there is no
+        previous sample) -- what :func:`metacal.formats.flightlog.disturbance_measurement`
+        computes offline."""
+        if self.track in ("imu", "ideal"):
+            return dmeas.from_imu(self.sig("q"), self.sig("accel"), self.thrust, self.params,
+                                  self.sig("v"))
+        return self.has_prev * self.velocity_difference()
+
     def innovation(self):
         """``r_k``: this estimator's disturbance measurement minus its last estimate (zero
         where no measurement exists yet), m/s^2 -- what the gate tests."""

@@ -112,11 +112,15 @@ def _phi_window(b: Builder, rep):
     for name in rep.signals:
         if name == "thrust_acc":
             parts.append(thrust_acceleration(b.sig("q"), b.thrust, b.params.mass))
+        elif name == "d_meas_prev":
+            prev = b.state("phi_dmeas_prev", 3, ca.DM.zeros(3), ca.DM.zeros(3))
+            b.set_next(prev, b.raw_d_meas())
+            parts.append(prev)
         elif name in Y:
             parts.append(b.sig(name))
         else:
             raise MetacalError(f"representation signal {name!r} is not measured; "
-                               f"available: {', '.join([*Y, 'thrust_acc'])}")
+                               f"available: {', '.join([*Y, 'thrust_acc', 'd_meas_prev'])}")
     s_k = ca.vertcat(*parts)
     L = rep.history + 1
     z = b.state("z", s_k.shape[0] * L, window.fill(s_k, L), window.fill(s_k, L))

@@ -21,7 +21,11 @@ Signals are named like the flight log (DESIGN.md section 5): ``p`` (3, m, world)
 (3, m/s, world), ``q`` (4, wxyz), ``omega`` (3, rad/s, body), ``accel`` (3, m/s^2, body
 specific force), ``thrust_acc`` (3, m/s^2, world: ``(T_{k-1}/m) R_k e3``, the nominal thrust
 acceleration of the input applied over the last interval, :func:`metacal.symbolic.dmeas.
-thrust_acceleration` -- it lets the representation express mass and thrust errors).
+thrust_acceleration` -- it lets the representation express mass and thrust errors),
+``d_meas_prev`` (3, m/s^2 world: the previous sample's raw disturbance measurement
+``d_meas_{k-1}`` of the sensing track, :meth:`metacal.symbolic.builder.Builder.raw_d_meas`;
+zero at the first sample and after a gap -- strictly past measurements, so a basis of them
+is a predictor of ``d_k`` and the online fit to ``d_meas_k`` is not a pass-through).
 
 With ``constant_feature`` (``meta.json`` architecture) the basis is ``[MLP(z); 1]``: the last
 feature is the constant 1, so the base learner can always represent a constant force.
@@ -59,7 +63,8 @@ from metacal.io import atomic_dir, save_json
 
 ARTIFACT_FORMAT = "metacal-model"
 ARTIFACT_VERSION = 1
-SIGNALS: dict[str, int] = {"p": 3, "v": 3, "q": 4, "omega": 3, "accel": 3, "thrust_acc": 3}
+SIGNALS: dict[str, int] = {"p": 3, "v": 3, "q": 4, "omega": 3, "accel": 3, "thrust_acc": 3,
+                           "d_meas_prev": 3}
 WINDOW_CONVENTION = "time-major, newest last: z_k = [s_{k-M}, ..., s_k] (metacal.symbolic.window)"
 THETA_ORDER = "axis-major: theta[0:k] -> d_x, theta[k:2k] -> d_y, theta[2k:3k] -> d_z"
 ACTIVATIONS = ("tanh", "linear")

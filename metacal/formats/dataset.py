@@ -59,9 +59,13 @@ class Dataset:
 
 
 def add_derived_signals(arrays: dict) -> dict:
-    """Signals computed from stored arrays: ``thrust_acc`` = ``(T_{k-1}/m) R(q_k) e3``."""
+    """Signals computed from stored arrays: ``thrust_acc`` = ``(T_{k-1}/m) R(q_k) e3``;
+    ``d_meas_prev`` (B, T, 3) = ``d_meas_{k-1}`` of the same rollout (sample 0 repeats
+    ``d_meas_0``: a rollout's first sample has no stored predecessor)."""
     arrays["thrust_acc"] = dmeas.thrust_acceleration(arrays["q"], arrays["thrust_prev"],
                                                      float(arrays["mass"]))
+    d = np.asarray(arrays["d_meas"], dtype=float)
+    arrays["d_meas_prev"] = np.concatenate([d[:, :1], d[:, :-1]], axis=1)
     return arrays
 
 

@@ -1,0 +1,73 @@
+"""The ``d_meas_prev`` representation signal: the online window (CasADi estimator state) holds
+exactly what the offline training path (:func:`metacal.formats.dataset.add_derived_signals`)
+computes from the flight-log disturbance measurement."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from metacal import MetacalError
+from metacal.formats.dataset import add_derived_signals
+from metacal.symbolic import dmeas
+from metacal.symbolic.estimators import Estimator
+from metacal.symbolic.gains import DEFAULT_GAINS
+from metacal.symbolic.measurement import Measurement
+from metacal.symbolic.params import preset
+from metacal.symbolic.representation import Representation, signal_dim
+
+
+def _rep(signals, history=2, k=2):
+    n_z = signal_dim(signals) * (history + 1)
+    z = ca.SX.sym("z", n_z)
+    phi = ca.Function("phi", [z], [ca.vertcat(ca.tanh(z[-1]), 1)])
+    return Representation(phi, history, tuple(signals), signal_dim(signals), k, {})
+
+
+def _flight(T=30, seed=0):
+    rng = np.random.default_rng(seed)
+    params = preset("paper")
+    t = np.arange(T) * DEFAULT_GAINS.dt
+    v = np.stack([np.sin(2 * t), np.cos(3 * t), 0.2 * t], axis=1) + 0.01 * rng.normal(size=(T, 3))
+    ang = 0.1 * np.sin(t)
+    q = np.stack([np.cos(ang / 2), np.sin(ang / 2), 0 * t, 0 * t], axis=1)
+    thrust = params.mass * 9.81 * (1 + 0.1 * rng.normal(size=T))
+    return params, v, q, thrust
+
+
+def test_online_window_matches_offline_d_meas_prev():
+    params, v, q, thrust = _flight()
+    T = v.shape[0]
+    dt = DEFAULT_GAINS.dt
+    # offline: the flight-log d_meas of the velocity track (row k uses thrust k-1), shifted
+    d_meas = np.full((T, 3), np.nan)
+    d_meas[1:] = dmeas.from_velocity(v[:-1], v[1:], q[:-1], thrust[:-1], params, dt)
+    arrays = add_derived_signals({"q": q[None], "thrust_prev": np.r_[thrust[:1], thrust[:-1]][None],
+                                  "mass": np.array(params.mass), "d_meas": d_meas[None]})
+    offline = arrays["d_meas_prev"][0]
+    np.testing.assert_array_equal(offline[2:], d_meas[1:-1])
+    est = Estimator("meta-ls-fc", params, DEFAULT_GAINS, "velocity",
+                    representation=_rep(("v", "d_meas_prev")))
+    z_slice = est.spec.state_slices["z"]
+    zero3 = np.zeros((1, 3))
+    for k in range(T):
+        meas = Measurement(k * dt, zero3, v[k:k + 1], q[k:k + 1], zero3)
+        u_prev = np.full((1, 4), thrust[k - 1] / 4 if k else thrust[0] / 4)
+        est.step(meas, u_prev)
+        z = np.asarray(est.state)[0, z_slice].reshape(3, 6)   # (M + 1, [v, d_meas_prev])
+        np.testing.assert_allclose(z[-1, :3], v[k], atol=1e-12)
+        if k == 0 or k == 1:
+            # no velocity difference before sample 1: zero (the offline row repeats sample 0)
+            np.testing.assert_array_equal(z[-1, 3:], 0.0)
+        else:
+            np.testing.assert_allclose(z[-1, 3:], offline[k], rtol=1e-9, atol=1e-9)
+            if k > 2:
+                np.testing.assert_allclose(z[-2, 3:], offline[k - 1], rtol=1e-9, atol=1e-9)
+
+
+def test_d_meas_prev_is_three_components_and_validated():
+    assert signal_dim(("v", "d_meas_prev")) == 6
+    rep = _rep(("d_meas_prev",), history=0)
+    with pytest.raises(MetacalError, match="must have 3 components"):
+        rep.sample({"d_meas_prev": np.zeros(4)})

@@ -8,7 +8,11 @@ For each held-out condition: ``metacal calibrate`` and ``metacal train --logs`` 
 held-out one, against ``d_ref`` (what a user without truth has) and ``d_true``.
 
     python examples/real_logs_loco.py OUT [--signals v] [--k 3] [--history 3] [--support 10]
-        [--epochs 15] [--labels d_ref] [--constant-feature]
+        [--epochs 200] [--horizon 0] [--labels d_ref] [--constant-feature]
+        [--vehicle paper|crazyflie] [--logs-dir DIR]
+
+The best configuration found (docs/science.md):
+``--signals v,thrust_acc --k 8 --constant-feature`` (early stopping ends the 200 epochs).
 
 Prints, per held-out condition and over all, each method's RMSE ratio to the tuned ``do``.
 """
@@ -57,7 +61,7 @@ def main() -> None:
     ap.add_argument("--k", default="3")
     ap.add_argument("--history", default="3")
     ap.add_argument("--support", default="10")
-    ap.add_argument("--epochs", default="15")
+    ap.add_argument("--epochs", default="200", help="upper bound; early stopping ends sooner")
     ap.add_argument("--labels", default="d_ref")
     ap.add_argument("--horizon", default="0")
     ap.add_argument("--vehicle", default="paper", help="preset of the simulated vehicle")
@@ -100,8 +104,8 @@ def main() -> None:
             cells = "".join(f"{folds[c][m][0]:8.4f} ({folds[c][m][1]:.3f})".rjust(18)
                             for c in folds)
             print(m.ljust(15) + cells + f"{np.mean([folds[c][m][1] for c in folds]):12.3f}")
-    (a.out / "summary.json").write_text(json.dumps({"args": vars(a) | {"out": str(a.out)},
-                                                    "summary": summary}, indent=2))
+    args = {k: str(v) for k, v in vars(a).items()}
+    (a.out / "summary.json").write_text(json.dumps({"args": args, "summary": summary}, indent=2))
 
 
 if __name__ == "__main__":

@@ -8,7 +8,7 @@ For each held-out condition: ``metacal calibrate`` and ``metacal train --logs`` 
 held-out one, against ``d_ref`` (what a user without truth has) and ``d_true``.
 
     python examples/real_logs_loco.py OUT [--signals v] [--k 3] [--history 3] [--support 10]
-        [--epochs 200] [--horizon 0] [--labels d_ref] [--constant-feature]
+        [--epochs 200] [--horizon 0] [--loss l1] [--labels d_ref] [--constant-feature]
         [--vehicle paper|crazyflie] [--logs-dir DIR]
 
 The best configuration found (docs/science.md):
@@ -64,6 +64,7 @@ def main() -> None:
     ap.add_argument("--epochs", default="200", help="upper bound; early stopping ends sooner")
     ap.add_argument("--labels", default="d_ref")
     ap.add_argument("--horizon", default="0")
+    ap.add_argument("--loss", default="l1", choices=("l1", "mse"))
     ap.add_argument("--vehicle", default="paper", help="preset of the simulated vehicle")
     ap.add_argument("--logs-dir", type=Path, default=None,
                     help="where the simulated logs are (re)used (default OUT/logs)")
@@ -84,7 +85,7 @@ def main() -> None:
         extra = ["--constant-feature"] if a.constant_feature else []
         run(["train", "--logs", *train, "--out", str(model), "--signals", a.signals, "--k", a.k,
              "--history", a.history, "--support", a.support, "--epochs", a.epochs,
-             "--horizon", a.horizon,
+             "--horizon", a.horizon, "--loss", a.loss,
              "--labels", a.labels, "--no-progress", *extra, *common])
         run(["tune", "--logs", *train, "--estimators", a.methods, "--model", str(model),
              "--reference", "d_ref", "--out", str(fold / "tune"), *common])

@@ -113,8 +113,7 @@ class Builder:
     def d_meas(self):
         """The disturbance measurement of this track (see module docstring)."""
         if self.track in ("imu", "ideal"):
-            return dmeas.from_imu(self.sig("q"), self.sig("accel"), self.thrust, self.params,
-                                  self.sig("v"))
+            return self.raw_d_meas()
         filt = self.state("dm_filt", 3, ca.DM.zeros(3))
         alpha = 1 - np.exp(-VELOCITY_DMEAS_CUTOFF * self.dt)
         # no velocity difference exists at the first sample or after a gap: the filter holds

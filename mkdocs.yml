@@ -16,6 +16,7 @@ nav:
   - Benchmark protocol: protocol.md
   - Certificates: certificates.md
   - Your own flights: real-data.md
+  - "Real-like data: findings": science.md
   - Simulation: simulation.md
   - MPC: mpc.md
   - Reliability: reliability.md

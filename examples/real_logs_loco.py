@@ -8,7 +8,11 @@ For each held-out condition: ``metacal calibrate`` and ``metacal train --logs`` 
 held-out one, against ``d_ref`` (what a user without truth has) and ``d_true``.
 
     python examples/real_logs_loco.py OUT [--signals v] [--k 3] [--history 3] [--support 10]
-        [--epochs 15] [--labels d_ref] [--constant-feature]
+        [--epochs 200] [--horizon 0] [--loss l1] [--labels d_ref] [--constant-feature]
+        [--vehicle paper|crazyflie] [--logs-dir DIR]
+
+The best configuration found (docs/science.md):
+``--signals v,thrust_acc --k 8 --constant-feature`` (early stopping ends the 200 epochs).
 
 Prints, per held-out condition and over all, each method's RMSE ratio to the tuned ``do``.
 """
@@ -29,13 +33,14 @@ from metacal.symbolic.params import preset
 METHODS = "hold,mean-n,do,l1,meta-ls-fc,meta-adapt-fc"
 
 
-def make_logs(out: Path, flights: int, duration: float) -> dict[str, list[str]]:
-    params = preset("paper")
+def make_logs(out: Path, flights: int, duration: float, vehicle: str = "paper"
+              ) -> dict[str, list[str]]:
+    params = preset(vehicle)
     logs = {}
     for ci, cond in enumerate(WIND_CONDITIONS):
         seeds = [100 * ci + s for s in range(flights)]
         for seed, sim in zip(seeds, simulate_condition(params, cond, seeds, duration)):
-            path = out / "logs" / f"{cond}-{seed}.npz"
+            path = out / f"{cond}-{seed}.npz"
             if not path.is_file():
                 arrays, _ = export_log(sim, params, seed=seed, source=f"sim:{cond}")
                 save_flight_log(path, arrays)
@@ -56,25 +61,31 @@ def main() -> None:
     ap.add_argument("--k", default="3")
     ap.add_argument("--history", default="3")
     ap.add_argument("--support", default="10")
-    ap.add_argument("--epochs", default="15")
+    ap.add_argument("--epochs", default="200", help="upper bound; early stopping ends sooner")
     ap.add_argument("--labels", default="d_ref")
+    ap.add_argument("--horizon", default="0")
+    ap.add_argument("--loss", default="l1", choices=("l1", "mse"))
+    ap.add_argument("--vehicle", default="paper", help="preset of the simulated vehicle")
+    ap.add_argument("--logs-dir", type=Path, default=None,
+                    help="where the simulated logs are (re)used (default OUT/logs)")
     ap.add_argument("--constant-feature", action="store_true")
     ap.add_argument("--flights", type=int, default=3)
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--methods", default=METHODS)
     a = ap.parse_args()
-    logs = make_logs(a.out, a.flights, a.duration)
+    logs = make_logs(a.logs_dir or a.out / "logs", a.flights, a.duration, a.vehicle)
     summary = {}
     for held in logs:
         fold = a.out / f"holdout-{held}"
         train = [p for c, ps in logs.items() if c != held for p in ps]
         cal = fold / "cal.toml"
-        run(["calibrate", "--logs", *train, "--vehicle", "paper", "--out", str(cal)])
+        run(["calibrate", "--logs", *train, "--vehicle", a.vehicle, "--out", str(cal)])
         common = ["--calibration", str(cal), "--sensing", "velocity"]
         model = fold / "model"
         extra = ["--constant-feature"] if a.constant_feature else []
         run(["train", "--logs", *train, "--out", str(model), "--signals", a.signals, "--k", a.k,
              "--history", a.history, "--support", a.support, "--epochs", a.epochs,
+             "--horizon", a.horizon, "--loss", a.loss,
              "--labels", a.labels, "--no-progress", *extra, *common])
         run(["tune", "--logs", *train, "--estimators", a.methods, "--model", str(model),
              "--reference", "d_ref", "--out", str(fold / "tune"), *common])
@@ -94,8 +105,8 @@ def main() -> None:
             cells = "".join(f"{folds[c][m][0]:8.4f} ({folds[c][m][1]:.3f})".rjust(18)
                             for c in folds)
             print(m.ljust(15) + cells + f"{np.mean([folds[c][m][1] for c in folds]):12.3f}")
-    (a.out / "summary.json").write_text(json.dumps({"args": vars(a) | {"out": str(a.out)},
-                                                    "summary": summary}, indent=2))
+    args = {k: str(v) for k, v in vars(a).items()}
+    (a.out / "summary.json").write_text(json.dumps({"args": args, "summary": summary}, indent=2))
 
 
 if __name__ == "__main__":

@@ -117,14 +117,24 @@ class Builder:
     def d_meas(self) -> CasadiExpr:
         """The disturbance measurement of this track (see module docstring)."""
         if self.track in ("imu", "ideal"):
-            return dmeas.from_imu(self.sig("q"), self.sig("accel"), self.thrust, self.params,
-                                  self.sig("v"))
+            return self.raw_d_meas()
         filt = self.state("dm_filt", 3, ca.DM.zeros(3))
         alpha = 1 - np.exp(-VELOCITY_DMEAS_CUTOFF * self.dt)
         # no velocity difference exists at the first sample or after a gap: the filter holds
         filt_next = filt + alpha * self.has_prev * (self.velocity_difference() - filt)
         self.set_next(filt, filt_next)
         return filt_next
+
+    def raw_d_meas(self) -> CasadiExpr:
+        """The unfiltered disturbance measurement of this sample (m/s^2 world; the
+        ``d_meas`` representation signal): the accelerometer's on the ``imu``/``ideal`` track,
+        the last velocity difference on the ``velocity`` track (zero when there is no
+        previous sample) -- what :func:`metacal.formats.flightlog.disturbance_measurement`
+        computes offline."""
+        if self.track in ("imu", "ideal"):
+            return dmeas.from_imu(self.sig("q"), self.sig("accel"), self.thrust, self.params,
+                                  self.sig("v"))
+        return self.has_prev * self.velocity_difference()
 
     def innovation(self) -> CasadiExpr:
         """``r_k``: this estimator's disturbance measurement minus its last estimate (zero

@@ -42,9 +42,10 @@ def add_arguments(p) -> None:
     p.add_argument("--epochs", type=nonneg_int, default=None,
                    help="training epochs (default: the training configuration's)")
     p.add_argument("--seed", type=nonneg_int, default=0)
+    from metacal.symbolic.representation import SIGNALS
+
     p.add_argument("--signals", default="v",
-                   help="comma-separated input signals: p, v, q, omega, accel, thrust_acc "
-                        "(default v)")
+                   help=f"comma-separated input signals: {', '.join(SIGNALS)} (default v)")
     p.add_argument("--hidden", type=_ints, default=None,
                    help="hidden sizes, e.g. 32,32 (default: the training configuration's)")
     p.add_argument("--k", type=nonneg_int, default=3,

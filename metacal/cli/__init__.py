@@ -220,9 +220,7 @@ def save_config(args: argparse.Namespace, out_dir: str | Path,
                 name: str = "config.toml") -> Path:
     """Write the resolved settings of a run (every flag's final value; unset ones omitted) to
     ``out_dir/name`` atomically, so that ``metacal CMD --config out_dir/name`` repeats it."""
-    import tomli_w
-
-    from metacal.io import save_text
+    from metacal.io import save_toml
 
     def plain(v):
         if isinstance(v, Path):
@@ -236,7 +234,7 @@ def save_config(args: argparse.Namespace, out_dir: str | Path,
     data = {k: plain(v) for k, v in sorted(vars(args).items())
             if k not in _NOT_SETTINGS and not k.startswith("_") and v is not None}
     path = Path(out_dir) / name
-    save_text(path, tomli_w.dumps(data))
+    save_toml(path, data)
     return path
 
 

@@ -132,11 +132,7 @@ def run(args) -> int:
                                     discretization=gains.observer.discretization)
         out = Path(args.synthesize)
         out = out if out.suffix == ".toml" else out.with_name(out.name + ".toml")
-        import tomli_w
-
-        from metacal.io import save_text
-
-        save_text(out, tomli_w.dumps(gains.to_dict()))
+        gains.save_toml(out)
     adaptive = None
     if not args.no_adaptive:
         adaptive = st.AdaptiveAssumptions(

@@ -9,14 +9,13 @@ config and seed). See ``docs/formats.md``.
 from __future__ import annotations
 
 import json
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from metacal import MetacalError
-from metacal.io import save_npz
+from metacal.io import read_npz, save_npz
 from metacal.symbolic import dmeas
 
 DATASET_FORMAT = "metacal-dataset"
@@ -75,14 +74,7 @@ def add_derived_signals(arrays: dict) -> dict:
 def load_dataset(path: str | Path) -> Dataset:
     """Load and validate a dataset; a one-line :class:`MetacalError` names what is wrong."""
     path = Path(path)
-    if not path.is_file():
-        raise MetacalError(f"dataset not found: {path}")
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            arrays = {k: f[k] for k in f.files}
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
-        raise MetacalError(f"{path}: not a readable .npz dataset ({type(exc).__name__})"
-                           ) from None
+    arrays = read_npz(path, "dataset")
     if str(arrays.get("format", "")) != DATASET_FORMAT:
         raise MetacalError(f"{path}: not a metacal dataset (no format '{DATASET_FORMAT}')")
     if int(arrays.get("version", -1)) != DATASET_VERSION:

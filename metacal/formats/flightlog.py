@@ -58,7 +58,6 @@ quaternion order with a one-line hint; the reader refuses an implausible log unl
 from __future__ import annotations
 
 import json
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -77,7 +76,7 @@ from metacal.formats.loglabels import plausibility
 from metacal.formats.loglabels import reference_disturbance as reference_disturbance
 from metacal.formats.loglabels import scoring_reference as scoring_reference
 from metacal.formats.resampling import GAP_FACTOR, median_step, nominal_rate, resample, uniform_grid
-from metacal.io import save_npz
+from metacal.io import read_npz, save_npz
 
 FLIGHTLOG_FORMAT = "metacal-flightlog"
 FLIGHTLOG_VERSION = 2
@@ -266,14 +265,7 @@ def _validate(log: dict, where: str) -> int:
 def read_arrays(path: str | Path) -> dict:
     """The raw arrays of a flight-log file (no resampling), validated; no pickled objects."""
     path = Path(path)
-    if not path.is_file():
-        raise MetacalError(f"flight log not found: {path}")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            log = {k: np.asarray(data[k]) for k in data.files}
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
-        raise MetacalError(f"{path}: not a readable .npz flight log ({type(exc).__name__})"
-                           ) from None
+    log = read_npz(path, "flight log")
     if "format" in log and str(log["format"]) != FLIGHTLOG_FORMAT:
         raise MetacalError(f"{path}: not a metacal flight log (format {log['format']})")
     version = int(log["version"]) if "format" in log and "version" in log else 1

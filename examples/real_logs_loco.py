@@ -9,6 +9,7 @@ held-out one, against ``d_ref`` (what a user without truth has) and ``d_true``.
 
     python examples/real_logs_loco.py OUT [--signals v] [--k 3] [--history 3] [--support 10]
         [--epochs 200] [--horizon 0] [--loss l1] [--labels d_ref] [--constant-feature]
+        [--per-axis] [--prior]
         [--vehicle paper|crazyflie] [--logs-dir DIR]
 
 The best configuration found (docs/science.md):
@@ -69,6 +70,9 @@ def main() -> None:
     ap.add_argument("--logs-dir", type=Path, default=None,
                     help="where the simulated logs are (re)used (default OUT/logs)")
     ap.add_argument("--constant-feature", action="store_true")
+    ap.add_argument("--per-axis", action="store_true", help="one encoder shared by the axes")
+    ap.add_argument("--prior", action="store_true", help="learn the prior theta0")
+    ap.add_argument("--lam", default=None, help="base-learner ridge lambda (train --lam)")
     ap.add_argument("--flights", type=int, default=3)
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--methods", default=METHODS)
@@ -82,7 +86,9 @@ def main() -> None:
         run(["calibrate", "--logs", *train, "--vehicle", a.vehicle, "--out", str(cal)])
         common = ["--calibration", str(cal), "--sensing", "velocity"]
         model = fold / "model"
-        extra = ["--constant-feature"] if a.constant_feature else []
+        extra = [flag for flag, on in (("--constant-feature", a.constant_feature),
+                                       ("--per-axis", a.per_axis), ("--prior", a.prior)) if on]
+        extra += ["--lam", a.lam] if a.lam else []
         run(["train", "--logs", *train, "--out", str(model), "--signals", a.signals, "--k", a.k,
              "--history", a.history, "--support", a.support, "--epochs", a.epochs,
              "--horizon", a.horizon, "--loss", a.loss,

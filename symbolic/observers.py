@@ -68,6 +68,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import casadi as ca
+import numpy as np
 
 from metacal import MetacalError
 from metacal.symbolic import registry, window
@@ -136,6 +137,12 @@ def _phi_window(b: Builder, rep: Representation) -> CasadiExpr:
     return rep.phi(z_k)
 
 
+def _prior(rep: Representation) -> np.ndarray:
+    """The representation's prior ``theta0`` (3k,), zeros when it has none."""
+    prior = getattr(rep, "prior", None)
+    return np.zeros(3 * rep.k) if prior is None else np.asarray(prior, dtype=float)
+
+
 def _project(theta: CasadiExpr, theta_max: CasadiExpr) -> CasadiExpr:
     """Scale ``theta`` onto the ball ``||theta|| <= theta_max``."""
     return theta * ca.fmin(1, theta_max / (ca.norm_2(theta) + 1e-12))
@@ -150,7 +157,8 @@ def _cl_theta(b: Builder, rep: Representation, phi: CasadiExpr, dm: CasadiExpr) 
     theta_max = b.param("theta_max")
     buf = b.state("cl_buffer", (k + 3) * n_c, ca.DM.zeros((k + 3) * n_c))
     count = b.state("cl_count", 1, ca.DM.zeros(1))
-    theta = b.state("theta", 3 * k, ca.DM.zeros(3 * k))
+    theta0 = ca.DM(_prior(rep))
+    theta = b.state("theta", 3 * k, theta0)
     buf_k = window.push(buf, ca.vertcat(phi, dm))
     count_k = ca.fmin(count + 1, n_c)
     samples = ca.reshape(buf_k, k + 3, n_c)           # columns: oldest .. newest
@@ -160,7 +168,7 @@ def _cl_theta(b: Builder, rep: Representation, phi: CasadiExpr, dm: CasadiExpr) 
     Theta = ca.reshape(theta, k, 3)
     resid = (D_s - ca.mtimes(Phi_s, Theta)) * ca.repmat(mask, 1, 3)
     grad = ca.reshape(ca.mtimes(Phi_s.T, resid), 3 * k, 1)
-    theta_new = _project(theta + b.dt * (P * grad - sigma * theta), theta_max)
+    theta_new = _project(theta + b.dt * (P * grad - sigma * (theta - theta0)), theta_max)
     b.set_next(buf, buf_k)
     b.set_next(count, count_k)
     b.set_next(theta, theta_new)
@@ -175,7 +183,7 @@ def _rls_theta(b: Builder, rep: Representation, phi: CasadiExpr, dm: CasadiExpr)
     forget = b.param("forgetting")
     p_max = b.param("p_max")
     theta_max = b.param("theta_max")
-    theta = b.state("theta", 3 * k, ca.DM.zeros(3 * k))
+    theta = b.state("theta", 3 * k, ca.DM(_prior(rep)))
     Pc = b.state("rls_cov", k * k, ca.DM.zeros(k * k))
     Pm = ca.reshape(Pc, k, k)
     Pm = ca.if_else(ca.trace(Pm) <= 0, ca.DM.eye(k) / lam, Pm)   # P_0 = I / lam at start
@@ -193,12 +201,17 @@ def _rls_theta(b: Builder, rep: Representation, phi: CasadiExpr, dm: CasadiExpr)
     return theta_new
 
 
-def ridge_window(Phi_s: CasadiExpr, D_s: CasadiExpr, lam: CasadiExpr | float) -> CasadiExpr:
-    """Batch ridge per axis over the buffer: argmin ||Phi_s Theta - D_s||^2 + lam ||Theta||^2
-    (CasADi). Phi_s (n, k), D_s (n, 3) -> Theta (k, 3). The numpy twin used offline is
-    :func:`metacal.training.dataset.ridge_theta` (same shared Gram matrix)."""
+def ridge_window(Phi_s: CasadiExpr, D_s: CasadiExpr, lam: CasadiExpr | float,
+                 theta0: np.ndarray | None = None) -> CasadiExpr:
+    """Batch ridge per axis over the buffer: argmin ||Phi_s Theta - D_s||^2 + lam ||Theta -
+    Theta0||^2 (CasADi; ``theta0`` (3k,) axis-major, default 0). Phi_s (n, k), D_s (n, 3) ->
+    Theta (k, 3). The numpy twin used offline is :func:`metacal.training.dataset.ridge_theta`
+    (same shared Gram matrix)."""
     k = Phi_s.shape[1]
-    return ca.solve(ca.mtimes(Phi_s.T, Phi_s) + lam * ca.DM.eye(k), ca.mtimes(Phi_s.T, D_s))
+    rhs = ca.mtimes(Phi_s.T, D_s)
+    if theta0 is not None:
+        rhs = rhs + lam * ca.DM(np.asarray(theta0, dtype=float).reshape(3, k).T)
+    return ca.solve(ca.mtimes(Phi_s.T, Phi_s) + lam * ca.DM.eye(k), rhs)
 
 
 def _window_ls_theta(b: Builder, rep: Representation, phi: CasadiExpr,
@@ -208,7 +221,7 @@ def _window_ls_theta(b: Builder, rep: Representation, phi: CasadiExpr,
     buf = b.state("ls_buffer", (k + 3) * n_c, ca.DM.zeros((k + 3) * n_c))
     buf_k = window.push(buf, ca.vertcat(phi, dm))
     samples = ca.reshape(buf_k, k + 3, n_c)
-    Theta = ridge_window(samples[:k, :].T, samples[k:, :].T, lam)
+    Theta = ridge_window(samples[:k, :].T, samples[k:, :].T, lam, _prior(rep))
     b.set_next(buf, buf_k)
     return ca.reshape(Theta, 3 * k, 1)
 

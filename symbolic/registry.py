@@ -148,7 +148,7 @@ REGISTRY: dict[str, EstimatorInfo] = {e.name: e for e in (
                   _paper({"lam": 0.01, "forgetting": 0.9, "L": 2.0},
                          {"lam": 0.01, "forgetting": 0.8, "L": 2.0}), ("observer",)),
     EstimatorInfo("meta-ls-window", "meta-LS-window", REPRESENTATION, ("lam", "K"),
-                  {"lam": (0.01, 0.1, 1.0), "n_c": (10, 30), "L": (2.0, 8.0, 32.0)},
+                  {"lam": (0.01, 0.1, 1.0, 10.0), "n_c": (10, 30), "L": (1.0, 2.0, 8.0, 32.0)},
                   _paper({"lam": 0.01, "n_c": 10, "L": 2.0}, {"lam": 0.01, "n_c": 5, "L": 2.0}),
                   ("observer",), benchmark=False),
 )}

@@ -30,6 +30,22 @@ is a predictor of ``d_k`` and the online fit to ``d_meas_k`` is not a pass-throu
 With ``constant_feature`` (``meta.json`` architecture) the basis is ``[MLP(z); 1]``: the last
 feature is the constant 1, so the base learner can always represent a constant force.
 
+Per-axis encoder (``per_axis`` in the architecture; only signals with one component per world
+axis: :data:`PER_AXIS_SIGNALS`). One MLP ``psi`` (weights shared by the axes) sees the window
+of one axis at a time, ``z^a = [s^a_{k-M}, ..., s^a_k]`` (the axis-``a`` components of every
+signal, normalized with the full window's ``x_mean``/``x_std``), and the basis is::
+
+    phi = [psi(z^x); psi(z^y); psi(z^z); (1)]    (k = 3 k_axis (+ 1))
+
+so one learned filter serves the three axes (three times the data per weight) while theta,
+still fitted per axis over all k features, can weight them per axis.
+
+Prior ``theta0`` (optional array of ``weights.npz``, (3k,) axis-major like theta; zero when
+absent): the base learner and the online laws regularize toward it instead of toward 0
+(ridge ``argmin ||Phi theta - d||^2 + lam ||theta - theta0||^2``; the adaptive laws start at
+it and their leakage pulls toward it). A learned prior makes the representation a useful
+predictor before any adaptation, which the adaptation then corrects.
+
 Learned drag model (the ``vanilla-nn`` baseline): ``drag_model(x (13,)) -> d (3,)``, an MLP with
 tanh hidden layers and a linear output, input normalization baked in, d in m/s^2 world.
 
@@ -70,6 +86,20 @@ SIGNALS: dict[str, int] = {"p": 3, "v": 3, "q": 4, "omega": 3, "accel": 3, "thru
 WINDOW_CONVENTION = "time-major, newest last: z_k = [s_{k-M}, ..., s_k] (metacal.symbolic.window)"
 THETA_ORDER = "axis-major: theta[0:k] -> d_x, theta[k:2k] -> d_y, theta[2k:3k] -> d_z"
 ACTIVATIONS = ("tanh", "linear")
+PER_AXIS_SIGNALS = ("p", "v", "thrust_acc", "d_meas_prev")
+"""Signals with one component per world axis (ENU), usable by the per-axis encoder."""
+
+
+def axis_indices(signals: Sequence[str], history: int) -> list[list[int]]:
+    """Indices into the flat window ``z`` of each axis' sub-window ``z^a`` (module docstring),
+    time-major newest last like ``z``: three lists of ``len(signals) (M + 1)`` indices."""
+    bad = [s for s in signals if s not in PER_AXIS_SIGNALS]
+    if bad or not signals:
+        raise MetacalError(f"the per-axis encoder takes only per-axis world signals "
+                           f"({', '.join(PER_AXIS_SIGNALS)}), got {list(signals)}")
+    n_s = signal_dim(signals)
+    return [[j * n_s + 3 * i + a for j in range(history + 1) for i in range(len(signals))]
+            for a in range(3)]
 
 
 def shipped_model_dir(name: str) -> Path:
@@ -115,8 +145,10 @@ def _mlp(h: ca.MX, weights: dict, hidden_act: str, output_act: str) -> ca.MX:
     return h
 
 
-def check_weights(weights: dict, n_in: int, n_out: int) -> list[int]:
-    """Validate an MLP weight dict; returns the layer sizes ``[n_in, h_1, ..., n_out]``."""
+def check_weights(weights: dict, n_in: int, n_out: int, n_norm: int | None = None
+                  ) -> list[int]:
+    """Validate an MLP weight dict; returns the layer sizes ``[n_in, h_1, ..., n_out]``.
+    ``n_norm``: length of ``x_mean``/``x_std`` when it differs from ``n_in`` (per-axis)."""
     L = n_layers(weights)
     if L < 1:
         raise MetacalError("weights contain no layers (W0, b0, ...)")
@@ -129,9 +161,10 @@ def check_weights(weights: dict, n_in: int, n_out: int) -> list[int]:
         sizes.append(W.shape[0])
     if sizes[-1] != n_out:
         raise MetacalError(f"network outputs {sizes[-1]} values, expected {n_out}")
+    n_norm = n_in if n_norm is None else n_norm
     for key in ("x_mean", "x_std"):
-        if np.asarray(weights.get(key, np.zeros(0))).shape != (n_in,):
-            raise MetacalError(f"{key} must have shape ({n_in},)")
+        if np.asarray(weights.get(key, np.zeros(0))).shape != (n_norm,):
+            raise MetacalError(f"{key} must have shape ({n_norm},)")
     if np.any(np.asarray(weights["x_std"]) <= 0):
         raise MetacalError("x_std must be positive")
     for key, arr in weights.items():
@@ -141,15 +174,22 @@ def check_weights(weights: dict, n_in: int, n_out: int) -> list[int]:
 
 
 def build_phi(weights: dict, *, activation: str = "tanh", output_activation: str = "tanh",
-              constant_feature: bool = False, name: str = "phi") -> ca.Function:
+              constant_feature: bool = False, axes: list[list[int]] | None = None,
+              name: str = "phi") -> ca.Function:
     """``phi(z (n_z,)) -> phi (k,)`` from the weights (module docstring); ``z`` raw, unnormalized.
-    With ``constant_feature`` the network's outputs are followed by a constant 1."""
+    With ``constant_feature`` the network's outputs are followed by a constant 1; with
+    ``axes`` (:func:`axis_indices`) the network is the per-axis encoder ``psi``."""
     n_z = np.asarray(weights["x_mean"]).shape[0]
     k = np.asarray(weights[f"W{n_layers(weights) - 1}"]).shape[0]
-    check_weights(weights, n_z, k)
     z = ca.MX.sym("z", n_z)
     h = (z - ca.DM(weights["x_mean"])) / ca.DM(weights["x_std"])
-    out = _mlp(h, weights, activation, output_activation)
+    if axes is None:
+        check_weights(weights, n_z, k)
+        out = _mlp(h, weights, activation, output_activation)
+    else:
+        check_weights(weights, len(axes[0]), k, n_norm=n_z)
+        out = ca.vertcat(*[_mlp(h[idx], weights, activation, output_activation)
+                           for idx in axes])
     if constant_feature:
         out = ca.vertcat(out, 1)
     return ca.Function(name, [z], [out], ["z"], ["phi"])
@@ -183,7 +223,8 @@ class Representation:
 
     phi: ``casadi.Function`` ``phi(z (n_z,)) -> phi (k,)`` on the raw window;
     history: M (the window holds M + 1 samples); signals: names of the per-sample signals in
-    order; signal_dim: entries per sample; k: basis size; ``n_theta = 3 k``.
+    order; signal_dim: entries per sample; k: basis size; ``n_theta = 3 k``; theta0: the prior
+    (3k,) axis-major (zeros when the artifact has none); per_axis: the per-axis encoder.
     """
 
     phi: ca.Function
@@ -192,6 +233,13 @@ class Representation:
     signal_dim: int
     k: int
     meta: dict = field(default_factory=dict, compare=False, repr=False)
+    theta0: np.ndarray | None = field(default=None, compare=False, repr=False)
+    per_axis: bool = False
+
+    @property
+    def prior(self) -> np.ndarray:
+        """The prior ``theta0`` (3k,), axis-major; zeros when the artifact has none."""
+        return np.zeros(3 * self.k) if self.theta0 is None else np.asarray(self.theta0, float)
 
     @property
     def n_theta(self) -> int:
@@ -340,7 +388,7 @@ def _read_artifact(path: str | Path, kind: str):
     try:
         with np.load(w_path, allow_pickle=False) as f:
             names = list(f.files)
-            unknown = [n for n in names if not (n in ("x_mean", "x_std")
+            unknown = [n for n in names if not (n in ("x_mean", "x_std", "theta0")
                                                 or (n[:1] in "Wb" and n[1:].isdigit()))]
             if unknown:
                 raise MetacalError(f"{w_path}: unexpected array(s) {unknown[:3]}")
@@ -375,15 +423,30 @@ def load_representation(path: str | Path) -> Representation:
         raise MetacalError(f"{path}/meta.json: signal_dim does not match signals {signals}")
     n_z = n_s * (history + 1)
     constant = bool(arch.get("constant_feature", False))
+    per_axis = arch.get("per_axis", False)
+    if not isinstance(per_axis, bool):
+        raise MetacalError(f"{where}: architecture per_axis must be true or false")
+    theta0 = weights.pop("theta0", None)
+    if theta0 is not None and (theta0.shape != (3 * k,) or not np.all(np.isfinite(theta0))):
+        raise MetacalError(f"{path}: theta0 must be {3 * k} finite numbers, got shape "
+                           f"{theta0.shape}")
+    axes = None
     try:
-        sizes = check_weights(weights, n_z, k - constant)
+        if per_axis:
+            axes = axis_indices(signals, history)
+            if (k - constant) % 3:
+                raise MetacalError(f"per-axis basis size k - constant = {k - constant} is not "
+                                   "a multiple of 3")
+            sizes = check_weights(weights, len(axes[0]), (k - constant) // 3, n_norm=n_z)
+        else:
+            sizes = check_weights(weights, n_z, k - constant)
     except MetacalError as exc:
         raise MetacalError(f"{path}: weights do not match meta.json ({exc})") from None
     if list(arch.get("layers", sizes)) != sizes:
         raise MetacalError(f"{path}: layer sizes {sizes} differ from meta.json {arch['layers']}")
     fn = build_phi(weights, activation=act, output_activation=out_act,
-                   constant_feature=constant)
-    return Representation(fn, history, signals, n_s, k, meta)
+                   constant_feature=constant, axes=axes)
+    return Representation(fn, history, signals, n_s, k, meta, theta0, per_axis)
 
 
 def load_drag_model(path: str | Path) -> ca.Function:

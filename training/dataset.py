@@ -105,12 +105,16 @@ def gather(Z, d_meas, d_true, starts, spec: SegmentSpec):
     return z, y_s, y_q
 
 
-def ridge_theta(phi_s: np.ndarray, y_s: np.ndarray, lam: float) -> np.ndarray:
+def ridge_theta(phi_s: np.ndarray, y_s: np.ndarray, lam: float,
+                theta0: np.ndarray | None = None) -> np.ndarray:
     """Batched base learner: phi_s (S, N, k), y_s (S, N, 3) -> Theta (S, k, 3), one shared
-    Gram matrix per segment (module docstring)."""
+    Gram matrix per segment (module docstring); ridge toward the prior ``theta0`` ((3k,)
+    axis-major, :mod:`metacal.symbolic.representation`) when given, else toward 0."""
     k = phi_s.shape[-1]
     G = np.einsum("snk,snj->skj", phi_s, phi_s) + lam * np.eye(k)
     rhs = np.einsum("snk,sni->ski", phi_s, y_s)
+    if theta0 is not None:
+        rhs = rhs + lam * np.asarray(theta0, dtype=float).reshape(3, k).T
     return np.linalg.solve(G, rhs)
 
 

@@ -18,12 +18,23 @@ from torch import nn
 class MLP(nn.Module):
     """sizes [n_in, h_1, ..., n_out]; tanh after hidden layers; ``output_activation`` tanh
     (encoder, as the paper) or linear (drag model); ``constant_feature`` appends a constant 1
-    to the output (the basis then has n_out + 1 features)."""
+    to the output (the basis then has n_out + 1 features); ``axes`` (three index lists into
+    the window, :func:`metacal.symbolic.representation.axis_indices`) makes it the per-axis
+    encoder (one network applied to each axis' sub-window, outputs stacked x, y, z: 3 n_out
+    features); ``prior`` adds a learned ``theta0`` (k, 3) the ridge base learner pulls
+    toward."""
 
     def __init__(self, sizes, x_mean, x_std, output_activation: str = "tanh",
-                 constant_feature: bool = False):
+                 constant_feature: bool = False, axes=None, prior: bool = False):
         super().__init__()
         self.constant_feature = constant_feature
+        self.axes = None if axes is None else torch.as_tensor(np.asarray(axes), dtype=torch.long)
+        n_feat = sizes[-1] * (3 if axes is not None else 1) + int(constant_feature)
+        self.theta0 = (nn.Parameter(torch.zeros(n_feat, 3, dtype=torch.float64)) if prior
+                       else None)
+        # with a prior, how strongly the base learner pulls toward it is learned too
+        self.log_lam = nn.Parameter(torch.zeros((), dtype=torch.float64)) if prior else None
+
         self.sizes = list(sizes)
         self.layers = nn.ModuleList(nn.Linear(a, b, dtype=torch.float64)
                                     for a, b in zip(sizes[:-1], sizes[1:]))
@@ -31,12 +42,20 @@ class MLP(nn.Module):
         self.register_buffer("x_std", torch.as_tensor(np.asarray(x_std), dtype=torch.float64))
         self.output_activation = output_activation
 
+    def base_lambda(self, lam: float) -> torch.Tensor | float:
+        """The ridge lambda of the base learner: ``lam`` times the learned factor (prior)."""
+        return lam if self.log_lam is None else lam * torch.exp(self.log_lam)
+
     def forward(self, z: torch.Tensor) -> torch.Tensor:
         h = (z - self.x_mean) / self.x_std
+        if self.axes is not None:
+            h = h[..., self.axes]                       # (..., 3, n_in): one row per axis
         for i, layer in enumerate(self.layers):
             h = layer(h)
             if i < len(self.layers) - 1 or self.output_activation == "tanh":
                 h = torch.tanh(h)
+        if self.axes is not None:
+            h = h.reshape(h.shape[:-2] + (-1,))          # [psi(z^x); psi(z^y); psi(z^z)]
         if self.constant_feature:
             h = torch.cat([h, torch.ones(h.shape[:-1] + (1,), dtype=h.dtype)], dim=-1)
         return h
@@ -49,6 +68,8 @@ class MLP(nn.Module):
             out[f"b{i}"] = layer.bias.detach().cpu().double().numpy().copy()
         out["x_mean"] = self.x_mean.cpu().numpy().copy()
         out["x_std"] = self.x_std.cpu().numpy().copy()
+        if self.theta0 is not None:                    # (k, 3) -> (3k,) axis-major
+            out["theta0"] = self.theta0.detach().cpu().double().numpy().T.reshape(-1).copy()
         return out
 
     def penalty(self, norm: str) -> torch.Tensor:
@@ -58,18 +79,23 @@ class MLP(nn.Module):
         return torch.stack(terms).sum()
 
 
-def ridge_theta(phi_s: torch.Tensor, y_s: torch.Tensor, lam: float) -> torch.Tensor:
-    """phi_s (S, N, k), y_s (S, N, 3) -> Theta (S, k, 3) = (G + lam I)^-1 phi_s^T y_s."""
+def ridge_theta(phi_s: torch.Tensor, y_s: torch.Tensor, lam: float,
+                theta0: torch.Tensor | None = None) -> torch.Tensor:
+    """phi_s (S, N, k), y_s (S, N, 3) -> Theta (S, k, 3) = (G + lam I)^-1 (phi_s^T y_s +
+    lam theta0): ridge toward the prior theta0 (k, 3), or toward 0 without one."""
     k = phi_s.shape[-1]
-    G = phi_s.transpose(1, 2) @ phi_s + lam * torch.eye(k, dtype=phi_s.dtype)
-    return torch.linalg.solve(G, phi_s.transpose(1, 2) @ y_s)
+    G = phi_s.transpose(1, 2) @ phi_s + lam * torch.eye(k, dtype=phi_s.dtype)   # lam: float or 0-d
+    rhs = phi_s.transpose(1, 2) @ y_s
+    if theta0 is not None:
+        rhs = rhs + lam * theta0
+    return torch.linalg.solve(G, rhs)
 
 
 def meta_predict(net: MLP, z: torch.Tensor, y_s: torch.Tensor, support: int, lam: float):
     """z (S, N+H, n_z) windows of support then future steps; y_s (S, N, 3) measured labels ->
     query predictions (S, H+1, 3) at steps kN, ..., kN+H."""
     phi = net(z)
-    Theta = ridge_theta(phi[:, :support], y_s, lam)
+    Theta = ridge_theta(phi[:, :support], y_s, net.base_lambda(lam), net.theta0)
     return phi[:, support - 1:] @ Theta
 
 

@@ -43,6 +43,8 @@ class TrainConfig:
     hidden: tuple = (32,)
     k: int = 3                   # basis size (including the constant feature, if any)
     constant_feature: bool = False
+    per_axis: bool = False       # one encoder shared by the axes (representation docstring)
+    prior: bool = False          # learn the prior theta0 the base learner pulls toward
     lam: float = 0.01            # ridge lambda of the base learner
     loss: str = "l1"
     penalty: float = 1e-5        # weight-penalty coefficient
@@ -65,6 +67,13 @@ class TrainConfig:
             raise MetacalError("need lam > 0, lr > 0, penalty >= 0, batch_size >= 1")
         if not 0 < self.val_fraction < 1:
             raise MetacalError("val_fraction must be in (0, 1)")
+        if self.per_axis:
+            rep.axis_indices(self.signals, self.history)
+            n = self.k - self.constant_feature
+            if n < 3 or n % 3:
+                raise MetacalError(f"the per-axis encoder needs k{' - 1' * self.constant_feature}"
+                                   f" to be a positive multiple of 3 (features per axis), "
+                                   f"got k = {self.k}")
 
     @property
     def spec(self) -> ds.SegmentSpec:
@@ -200,8 +209,15 @@ def train(cfg: TrainConfig, data_path, val_path=None, out=None, resume: bool = F
     va_seg = build_segments(val_data, cfg, val_roll, stride=max(cfg.stride, cfg.support))
     x_mean, x_std = normalization(tr_seg, data, cfg, train_roll)
     n_z = rep.signal_dim(cfg.signals) * (cfg.history + 1)
-    sizes = [n_z, *cfg.hidden, cfg.k - cfg.constant_feature]
-    net = MLP(sizes, x_mean, x_std, "tanh", constant_feature=cfg.constant_feature)
+    axes = rep.axis_indices(cfg.signals, cfg.history) if cfg.per_axis else None
+    n_out = cfg.k - cfg.constant_feature
+    sizes = ([len(axes[0]), *cfg.hidden, n_out // 3] if axes else [n_z, *cfg.hidden, n_out])
+
+    def make_net() -> MLP:
+        return MLP(sizes, x_mean, x_std, "tanh", constant_feature=cfg.constant_feature,
+                   axes=axes, prior=cfg.prior)
+
+    net = make_net()
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     state = {"epoch": 0, "best_val": np.inf, "best_epoch": 0, "bad": 0, "history": [],
              "best_state": None}
@@ -218,8 +234,7 @@ def train(cfg: TrainConfig, data_path, val_path=None, out=None, resume: bool = F
             rng.bit_generator.state = saved["numpy_rng"]
             torch.set_rng_state(saved["torch_rng"])
             if saved["state"]["best_state"] is not None:
-                MLP(sizes, x_mean, x_std, "tanh", constant_feature=cfg.constant_feature
-                    ).load_state_dict(saved["state"]["best_state"])
+                make_net().load_state_dict(saved["state"]["best_state"])
         except (RuntimeError, ValueError, KeyError, TypeError) as exc:
             raise MetacalError(f"{ckpt}: checkpoint does not fit this network "
                                f"({str(exc).splitlines()[0][:120]})") from None
@@ -271,17 +286,19 @@ def train(cfg: TrainConfig, data_path, val_path=None, out=None, resume: bool = F
     net.eval()
     val = evaluate_segments(_torch_predictor(net, cfg), va_seg, spec)
     weights = net.weights()
-    fn = rep.build_phi(weights, constant_feature=cfg.constant_feature)
+    fn = rep.build_phi(weights, constant_feature=cfg.constant_feature, axes=axes)
     check = _export_check(net, fn, va_seg, rng)
     meta = {
         "kind": "phi", "signals": list(cfg.signals), "signal_dim": rep.signal_dim(cfg.signals),
         "history": cfg.history, "k": cfg.k, "n_theta": 3 * cfg.k,
         "window": rep.WINDOW_CONVENTION, "theta_order": rep.THETA_ORDER,
         "architecture": {"layers": sizes, "activation": "tanh", "output_activation": "tanh",
-                         "constant_feature": cfg.constant_feature},
+                         "constant_feature": cfg.constant_feature, "per_axis": cfg.per_axis},
         "normalization": "phi sees (z - x_mean) / x_std (weights.npz), baked into phi",
-        "base_learner": {"type": "ridge", "lambda": cfg.lam, "support": cfg.support,
-                         "horizon": cfg.horizon},
+        "base_learner": {"type": "ridge", "lambda": float(torch.as_tensor(net.base_lambda(cfg.lam)).detach()),
+                         "support": cfg.support,
+                         "horizon": cfg.horizon,
+                         "toward": "theta0 (learned prior, weights.npz)" if cfg.prior else "0"},
         "training": {**cfg.to_dict(), "epochs_run": state["epoch"],
                      "best_epoch": state["best_epoch"], "seconds": seconds,
                      "history": state["history"]},

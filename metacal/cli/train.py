@@ -52,7 +52,17 @@ def add_arguments(p) -> None:
                    help="basis size, including the constant feature if any (default 3)")
     p.add_argument("--constant-feature", action="store_true",
                    help="append a constant 1 to the learned features")
+    p.add_argument("--per-axis", action="store_true",
+                   help="one encoder shared by the three axes, fed each axis' window "
+                        "(per-axis world signals only: p, v, thrust_acc, d_meas_prev; "
+                        "k - constant a multiple of 3)")
+    p.add_argument("--prior", action="store_true",
+                   help="learn a prior theta0 that the base learner and the online laws pull "
+                        "toward (instead of 0)")
     p.add_argument("--loss", default="l1", choices=("l1", "mse"))
+    p.add_argument("--lam", type=positive_float, default=None,
+                   help="ridge lambda of the base learner (default 0.01; with --prior the "
+                        "starting value of the learned one)")
     p.add_argument("--lr", type=positive_float, default=None,
                    help="learning rate (default: the training configuration's)")
     p.add_argument("--stride", type=nonneg_int, default=2, help="segment stride (default 2)")
@@ -88,6 +98,9 @@ def run(args) -> int:
     opt = {k: v for k, v in (("epochs", args.epochs), ("hidden", args.hidden), ("lr", args.lr))
            if v is not None}
     if args.drag:
+        if args.lam is not None or args.prior or args.per_axis:
+            raise MetacalError("--lam, --prior and --per-axis are options of the representation, "
+                               "not of the drag model (--drag)")
         res = train_drag(DragConfig(seed=args.seed, **opt), args.data, args.out,
                          progress=show_progress(args))
         m = res["meta"]["metrics"]
@@ -97,7 +110,8 @@ def run(args) -> int:
     cfg = TrainConfig(signals=tuple(s.strip() for s in args.signals.split(",") if s.strip()),
                       history=args.history, support=args.support, horizon=args.horizon,
                       stride=args.stride, k=args.k, constant_feature=args.constant_feature,
-                      loss=args.loss, seed=args.seed, **opt)
+                      per_axis=args.per_axis, prior=args.prior, loss=args.loss,
+                      **({"lam": args.lam} if args.lam is not None else {}), seed=args.seed, **opt)
     res = train(cfg, args.data, args.val, args.out, resume=args.resume,
                 progress=show_progress(args))
     m, t = res["meta"]["metrics"]["val"], res["meta"]["training"]

@@ -15,7 +15,7 @@ from metacal.symbolic import representation as rep
 from metacal.symbolic.estimators import Estimator
 from metacal.symbolic.gains import DEFAULT_GAINS, AdaptiveGains, LSGains
 from metacal.symbolic.measurement import Measurement
-from metacal.symbolic.observers import build_estimator_step, ridge_window
+from metacal.symbolic.observers import ridge_window
 from metacal.symbolic.params import QuadParams
 from metacal.training import dataset as ds
 from metacal.training.meta import MLP, ridge_theta

@@ -295,7 +295,8 @@ def train(cfg: TrainConfig, data_path, val_path=None, out=None, resume: bool = F
         "architecture": {"layers": sizes, "activation": "tanh", "output_activation": "tanh",
                          "constant_feature": cfg.constant_feature, "per_axis": cfg.per_axis},
         "normalization": "phi sees (z - x_mean) / x_std (weights.npz), baked into phi",
-        "base_learner": {"type": "ridge", "lambda": float(torch.as_tensor(net.base_lambda(cfg.lam)).detach()),
+        "base_learner": {"type": "ridge", "lambda": float(torch.as_tensor(
+                             net.base_lambda(cfg.lam)).detach()),
                          "support": cfg.support,
                          "horizon": cfg.horizon,
                          "toward": "theta0 (learned prior, weights.npz)" if cfg.prior else "0"},

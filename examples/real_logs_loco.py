@@ -31,7 +31,7 @@ from metacal.formats.flightlog import save_flight_log
 from metacal.sim.logexport import WIND_CONDITIONS, export_log, simulate_condition
 from metacal.symbolic.params import preset
 
-METHODS = "hold,mean-n,do,l1,meta-ls-fc,meta-adapt-fc"
+METHODS = "hold,mean-n,do,l1,meta-ls-fc,meta-adapt-fc,meta-ls-window"
 
 
 def make_logs(out: Path, flights: int, duration: float, vehicle: str = "paper"

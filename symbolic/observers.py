@@ -54,10 +54,11 @@ axis-major):
   included): ``theta_k = Proj(theta_{k-1} + h [P sum_i Phi_i^T (d_meas_i - Phi_i theta_{k-1})
   - sigma theta_{k-1}])``, ``Proj`` scaling onto ``||theta|| <= theta_max``.
 - ``meta-adapt-fc``: the same, then the FC observer with ``d_model_k = Phi_k theta_k``.
-- ``meta-ls-fc``: theta from recursive ridge least squares with forgetting ``lambda_f`` and a
-  bounded covariance (trace <= ``p_max``), one ``k x k`` covariance shared by the three axes
-  (``Phi`` is block-diagonal), started at ``P_0 = I / lam``, theta projected onto
-  ``||theta|| <= theta_max``; then the FC observer.
+- ``meta-ls-fc``: theta from exponentially weighted ridge least squares with forgetting
+  ``lambda_f`` toward the prior ``theta0`` (zero without one), in information form with a
+  regularization ``lam`` that does not fade (covariance bounded by ``I / lam`` and trace
+  <= ``p_max``), one ``k x k`` information matrix shared by the three axes (``Phi`` is
+  block-diagonal), theta projected onto ``||theta|| <= theta_max``; then the FC observer.
   ``meta-ls-window`` is the naive per-step ridge solve over the last ``n_c`` samples (the
   authors' variant, docs/paper.md 8.4), kept for comparison.
 - ``vanilla-nn``: the DO on top of a fixed learned model ``d_model = drag_model(x_meas)``.
@@ -176,28 +177,37 @@ def _cl_theta(b: Builder, rep: Representation, phi: CasadiExpr, dm: CasadiExpr) 
 
 
 def _rls_theta(b: Builder, rep: Representation, phi: CasadiExpr, dm: CasadiExpr) -> CasadiExpr:
-    """Recursive ridge least squares with forgetting, bounded covariance trace and theta
-    projected onto ``||theta|| <= theta_max`` (as the concurrent-learning law)."""
+    """Exponentially weighted ridge least squares toward the prior, in information form::
+
+        R_k = f R_{k-1} + phi_k phi_k^T + (1 - f) lam_e I,       R_0 = lam_e I
+        Theta_k = R_k^-1 (f R_{k-1} Theta_{k-1} + phi_k d_meas_k^T + (1 - f) lam_e Theta0)
+
+    i.e. ``argmin sum_i f^(k-i) ||d_meas_i - Phi_i theta||^2 + lam_e ||theta - theta0||^2`` with
+    a regularization that does not fade with the forgetting (``R_k >= lam_e I`` always, so
+    the covariance ``R^-1`` is bounded without excitation: no wind-up), ``lam_e = max(lam,
+    k / p_max)`` (the covariance trace bound is a floor on the regularization), one ``k x k``
+    information matrix shared by the three axes; theta projected onto ``||theta|| <=
+    theta_max`` (as the concurrent-learning law)."""
     k = rep.k
     lam = b.param("lam")
     forget = b.param("forgetting")
     p_max = b.param("p_max")
     theta_max = b.param("theta_max")
+    lam_e = ca.fmax(lam, k / p_max)
     theta = b.state("theta", 3 * k, ca.DM(_prior(rep)))
-    Pc = b.state("rls_cov", k * k, ca.DM.zeros(k * k))
-    Pm = ca.reshape(Pc, k, k)
-    Pm = ca.if_else(ca.trace(Pm) <= 0, ca.DM.eye(k) / lam, Pm)   # P_0 = I / lam at start
+    Rc = b.state("rls_info", k * k, ca.DM.zeros(k * k))
+    Rm = ca.reshape(Rc, k, k)
+    Rm = ca.if_else(ca.trace(Rm) <= 0, lam_e * ca.DM.eye(k), Rm)   # R_0 = lam_e I at start
     Theta = ca.reshape(theta, k, 3)
-    Pphi = ca.mtimes(Pm, phi)
-    gain = Pphi / (forget + ca.dot(phi, Pphi))
-    Theta_new = Theta + ca.mtimes(gain, (dm.T - ca.mtimes(phi.T, Theta)))
-    P_new = (Pm - ca.mtimes(gain, Pphi.T)) / forget
-    P_new = 0.5 * (P_new + P_new.T)
-    tr = ca.trace(P_new)
-    P_new = P_new * ca.fmin(1, p_max / tr)
+    Theta0 = ca.DM(_prior(rep).reshape(3, k).T)
+    R_new = forget * Rm + ca.mtimes(phi, phi.T) + (1 - forget) * lam_e * ca.DM.eye(k)
+    R_new = 0.5 * (R_new + R_new.T)
+    rhs = (forget * ca.mtimes(Rm, Theta) + ca.mtimes(phi, dm.T)
+           + (1 - forget) * lam_e * Theta0)
+    Theta_new = ca.solve(R_new, rhs)
     theta_new = _project(ca.reshape(Theta_new, 3 * k, 1), theta_max)
     b.set_next(theta, theta_new)
-    b.set_next(Pc, ca.reshape(P_new, k * k, 1))
+    b.set_next(Rc, ca.reshape(R_new, k * k, 1))
     return theta_new
 
 

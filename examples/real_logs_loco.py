@@ -7,13 +7,13 @@ For each held-out condition: ``metacal calibrate`` and ``metacal train --logs`` 
 ``metacal tune --logs`` on the other three conditions, ``metacal evaluate --logs`` on the
 held-out one, against ``d_ref`` (what a user without truth has) and ``d_true``.
 
-    python examples/real_logs_loco.py OUT [--signals v] [--k 3] [--history 3] [--support 10]
-        [--epochs 200] [--horizon 0] [--loss l1] [--labels d_ref] [--constant-feature]
-        [--per-axis] [--prior]
-        [--vehicle paper|crazyflie] [--logs-dir DIR]
+    python examples/real_logs_loco.py OUT [--signals S] [--k K] [--history M] [--support N]
+        [--epochs E] [--horizon H] [--lam L] [--[no-]constant-feature] [--[no-]per-axis]
+        [--[no-]prior] [--loss l1] [--labels d_ref] [--vehicle paper|crazyflie] [--logs-dir DIR]
 
-The best configuration found (docs/science.md):
-``--signals v,thrust_acc --k 8 --constant-feature`` (early stopping ends the 200 epochs).
+Architecture flags that are not given are left to ``metacal train --logs``, whose defaults are
+the recipe that held up here (docs/science.md): a per-axis encoder of ``v, thrust_acc,
+d_meas_prev`` over M = 10 with a learned prior, k = 10 with the constant feature.
 
 Prints, per held-out condition and over all, each method's RMSE ratio to the tuned ``do``.
 """
@@ -58,21 +58,17 @@ def run(cmd: list[str]) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("out", type=Path)
-    ap.add_argument("--signals", default="v")
-    ap.add_argument("--k", default="3")
-    ap.add_argument("--history", default="3")
-    ap.add_argument("--support", default="10")
-    ap.add_argument("--epochs", default="200", help="upper bound; early stopping ends sooner")
+    # architecture flags: not given -> `metacal train --logs` decides (its recipe)
+    for flag in ("--signals", "--k", "--history", "--support", "--epochs", "--horizon", "--lam"):
+        ap.add_argument(flag, default=None, help=f"train {flag} (default: train's)")
+    for flag in ("--constant-feature", "--per-axis", "--prior"):
+        ap.add_argument(flag, action=argparse.BooleanOptionalAction, default=None,
+                        help=f"train {flag} (default: train's)")
     ap.add_argument("--labels", default="d_ref")
-    ap.add_argument("--horizon", default="0")
     ap.add_argument("--loss", default="l1", choices=("l1", "mse"))
     ap.add_argument("--vehicle", default="paper", help="preset of the simulated vehicle")
     ap.add_argument("--logs-dir", type=Path, default=None,
                     help="where the simulated logs are (re)used (default OUT/logs)")
-    ap.add_argument("--constant-feature", action="store_true")
-    ap.add_argument("--per-axis", action="store_true", help="one encoder shared by the axes")
-    ap.add_argument("--prior", action="store_true", help="learn the prior theta0")
-    ap.add_argument("--lam", default=None, help="base-learner ridge lambda (train --lam)")
     ap.add_argument("--flights", type=int, default=3)
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--methods", default=METHODS)
@@ -86,12 +82,14 @@ def main() -> None:
         run(["calibrate", "--logs", *train, "--vehicle", a.vehicle, "--out", str(cal)])
         common = ["--calibration", str(cal), "--sensing", "velocity"]
         model = fold / "model"
-        extra = [flag for flag, on in (("--constant-feature", a.constant_feature),
-                                       ("--per-axis", a.per_axis), ("--prior", a.prior)) if on]
-        extra += ["--lam", a.lam] if a.lam else []
-        run(["train", "--logs", *train, "--out", str(model), "--signals", a.signals, "--k", a.k,
-             "--history", a.history, "--support", a.support, "--epochs", a.epochs,
-             "--horizon", a.horizon, "--loss", a.loss,
+        extra = []
+        for flag in ("signals", "k", "history", "support", "epochs", "horizon", "lam"):
+            if getattr(a, flag) is not None:
+                extra += [f"--{flag}", getattr(a, flag)]
+        for flag in ("constant_feature", "per_axis", "prior"):
+            if getattr(a, flag) is not None:
+                extra.append(("--" if getattr(a, flag) else "--no-") + flag.replace("_", "-"))
+        run(["train", "--logs", *train, "--out", str(model), "--loss", a.loss,
              "--labels", a.labels, "--no-progress", *extra, *common])
         run(["tune", "--logs", *train, "--estimators", a.methods, "--model", str(model),
              "--reference", "d_ref", "--out", str(fold / "tune"), *common])

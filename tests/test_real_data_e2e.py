@@ -35,12 +35,17 @@ def test_simulate_calibrate_train_tune_evaluate_loco(tmp_path):
     common = ["--calibration", str(cal), "--sensing", "velocity"]
     model = tmp_path / "model"
     assert main(["train", "--logs", *train, "--out", str(model), "--epochs", "2",
-                 "--support", "10", "--k", "3", "--labels", "d_ref", "--chunk", "100",
+                 "--support", "10", "--k", "4", "--history", "2", "--labels", "d_ref",
+                 "--chunk", "100",
                  "--no-progress", *common]) == 0
     assert (tmp_path / "model.data" / "val.npz").is_file()
     # the query labels are d_ref; validation holds out whole flights (every fifth log)
     meta = json.loads((model / "meta.json").read_text())
     assert meta["data"]["val_rollouts"] >= 1
+    # the --logs recipe: per-axis encoder of v, thrust_acc, d_meas_prev with a learned prior
+    assert meta["signals"] == ["v", "thrust_acc", "d_meas_prev"]
+    assert meta["architecture"]["per_axis"] and meta["architecture"]["constant_feature"]
+    assert np.load(model / "weights.npz")["theta0"].shape == (12,)
     estimators = "do,hold,mean-n,meta-ls-fc"
     assert main(["tune", "--logs", *train, "--estimators", estimators, "--model", str(model),
                  "--grid", "coarse", "--reference", "d_ref", "--out", str(tmp_path / "tune"),

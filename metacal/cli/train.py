@@ -4,6 +4,7 @@ model) from a dataset and write the artifact directory (docs/formats.md)."""
 from __future__ import annotations
 
 import argparse
+from argparse import BooleanOptionalAction
 from pathlib import Path
 
 from metacal.cli.common import LOG_TRACKS, nonneg_int, positive_float, saves_config, show_progress
@@ -18,6 +19,16 @@ def _ints(text: str) -> tuple:
     if not vals or min(vals) < 1:
         raise argparse.ArgumentTypeError(f"sizes must be >= 1, got {text!r}")
     return vals
+
+
+# The recipe `train --logs` defaults to (docs/science.md: what held up on realistic logs held
+# out by flight condition); each entry can be overridden by its flag. `--data` keeps the
+# paper's configuration (TrainConfig's defaults).
+LOG_RECIPE = {"signals": ("v", "thrust_acc", "d_meas_prev"), "history": 10, "k": 10,
+              "constant_feature": True, "per_axis": True, "prior": True, "lam": 1.0,
+              "epochs": 200}
+DATA_DEFAULTS = {"signals": ("v",), "history": 3, "k": 3, "constant_feature": False,
+                 "per_axis": False, "prior": False}
 
 
 def add_arguments(p) -> None:
@@ -36,33 +47,38 @@ def add_arguments(p) -> None:
     p.add_argument("--chunk", type=nonneg_int, default=250, help="logs: task length, samples")
     p.add_argument("--val", type=Path, default=None,
                    help="validation dataset .npz (default: 10 %% of the training rollouts)")
-    p.add_argument("--history", type=nonneg_int, default=3, help="window M (default 3)")
+    p.add_argument("--history", type=nonneg_int, default=None,
+                   help="window M (default 3; with --logs 10)")
     p.add_argument("--support", type=nonneg_int, default=10, help="support N (default 10)")
     p.add_argument("--horizon", type=nonneg_int, default=0, help="query horizon H (default 0)")
     p.add_argument("--epochs", type=nonneg_int, default=None,
-                   help="training epochs (default: the training configuration's)")
+                   help="training epochs (default: the training configuration's; with --logs "
+                        "200, early stopping ends sooner)")
     p.add_argument("--seed", type=nonneg_int, default=0)
     from metacal.symbolic.representation import SIGNALS
 
-    p.add_argument("--signals", default="v",
-                   help=f"comma-separated input signals: {', '.join(SIGNALS)} (default v)")
+    p.add_argument("--signals", default=None,
+                   help=f"comma-separated input signals: {', '.join(SIGNALS)} (default v; with "
+                        f"--logs {','.join(LOG_RECIPE['signals'])})")
     p.add_argument("--hidden", type=_ints, default=None,
                    help="hidden sizes, e.g. 32,32 (default: the training configuration's)")
-    p.add_argument("--k", type=nonneg_int, default=3,
-                   help="basis size, including the constant feature if any (default 3)")
-    p.add_argument("--constant-feature", action="store_true",
-                   help="append a constant 1 to the learned features")
-    p.add_argument("--per-axis", action="store_true",
+    p.add_argument("--k", type=nonneg_int, default=None,
+                   help="basis size, including the constant feature if any (default 3; with "
+                        "--logs 10)")
+    p.add_argument("--constant-feature", action=BooleanOptionalAction, default=None,
+                   help="append a constant 1 to the learned features (default off; with "
+                        "--logs on)")
+    p.add_argument("--per-axis", action=BooleanOptionalAction, default=None,
                    help="one encoder shared by the three axes, fed each axis' window "
                         "(per-axis world signals only: p, v, thrust_acc, d_meas_prev; "
-                        "k - constant a multiple of 3)")
-    p.add_argument("--prior", action="store_true",
+                        "k - constant a multiple of 3; default off; with --logs on)")
+    p.add_argument("--prior", action=BooleanOptionalAction, default=None,
                    help="learn a prior theta0 that the base learner and the online laws pull "
-                        "toward (instead of 0)")
+                        "toward, instead of 0 (default off; with --logs on)")
     p.add_argument("--loss", default="l1", choices=("l1", "mse"))
     p.add_argument("--lam", type=positive_float, default=None,
-                   help="ridge lambda of the base learner (default 0.01; with --prior the "
-                        "starting value of the learned one)")
+                   help="ridge lambda of the base learner (default 0.01; with --logs 1; with "
+                        "a prior the starting value of the learned one)")
     p.add_argument("--lr", type=positive_float, default=None,
                    help="learning rate (default: the training configuration's)")
     p.add_argument("--stride", type=nonneg_int, default=2, help="segment stride (default 2)")
@@ -107,11 +123,15 @@ def run(args) -> int:
         print(f"drag model: val MSE {m['val_mse']:.4f} (zero predictor {m['zero_mse']:.4f}) "
               f"in {res['seconds']:.1f} s -> {args.out}")
         return 0
-    cfg = TrainConfig(signals=tuple(s.strip() for s in args.signals.split(",") if s.strip()),
-                      history=args.history, support=args.support, horizon=args.horizon,
-                      stride=args.stride, k=args.k, constant_feature=args.constant_feature,
-                      per_axis=args.per_axis, prior=args.prior, loss=args.loss,
-                      **({"lam": args.lam} if args.lam is not None else {}), seed=args.seed, **opt)
+    recipe = LOG_RECIPE if args.logs is not None else DATA_DEFAULTS
+    arch = {key: recipe.get(key) if getattr(args, key) is None else getattr(args, key)
+            for key in ("signals", "history", "k", "constant_feature", "per_axis", "prior",
+                        "lam", "epochs")}
+    if args.signals is not None:
+        arch["signals"] = tuple(s.strip() for s in args.signals.split(",") if s.strip())
+    arch = {key: val for key, val in arch.items() if val is not None}
+    cfg = TrainConfig(support=args.support, horizon=args.horizon, stride=args.stride,
+                      loss=args.loss, seed=args.seed, **{**opt, **arch})
     res = train(cfg, args.data, args.val, args.out, resume=args.resume,
                 progress=show_progress(args))
     m, t = res["meta"]["metrics"]["val"], res["meta"]["training"]

@@ -74,9 +74,11 @@ def scene_config(name: str, params: QuadParams, seeds: Sequence[int] | np.ndarra
 def build_scene_scenario(name: str, params: QuadParams, plant: str = "mujoco",
                          seeds: Sequence[int] | np.ndarray = (0,),
                          dt_inner: float = DT_INNER, duration: float | None = None,
-                         nthread: int = 2) -> tuple[Scenario, ScenePlant]:
+                         nthread: int = 2, integrator: str = "RK4"
+                         ) -> tuple[Scenario, ScenePlant]:
     """-> (Scenario, ScenePlant) for ``name`` in :data:`SCENE_SCENARIOS` with one rollout per
-    seed (the seeds drive the initial swing, the turbulence and the push profile)."""
+    seed (the seeds drive the initial swing, the turbulence and the push profile);
+    ``integrator`` one of :data:`metacal.sim.mujoco_scene.INTEGRATORS`."""
     if name not in SCENE_SCENARIOS:
         raise MetacalError(f"unknown scene scenario {name!r}; choose from "
                            f"{', '.join(SCENE_SCENARIOS)}")
@@ -94,4 +96,4 @@ def build_scene_scenario(name: str, params: QuadParams, plant: str = "mujoco",
 
     mm = PlantMismatch.nominal(params, B, motors=params.motor_tau > 0)
     sc = Scenario(name, traj, mm, ZeroForce(B), initial_states(traj), duration)
-    return sc, ScenePlant(params, dt_inner, scene, nthread=nthread)
+    return sc, ScenePlant(params, dt_inner, scene, nthread=nthread, integrator=integrator)

@@ -27,11 +27,17 @@ Physics (all from the same :class:`~metacal.symbolic.params.QuadParams`, SI unit
   ``motor_tau`` (first-order lag, ``ctrl`` = commanded thrust, activation = actual thrust).
 
 Timing: the plant is called once per inner control period ``dt_inner`` for the whole batch
-(``mujoco.rollout`` on a persistent thread pool, ``nstep = n_physics`` RK4 steps of
-``dt_inner / n_physics``); rotor commands, the aerodynamic forces (computed from the state
-at the start of the period) and the external force are held over the period. The
-accelerometer (specific force at the centre of mass, body frame) at a sample is a zero-length
-step of the same rollout (models with ``timestep = 0``: a forward evaluation, no motion).
+(``mujoco.rollout`` on a persistent thread pool, ``nstep = n_physics`` steps of
+``dt_inner / n_physics`` of the plant's integrator, :data:`INTEGRATORS`, RK4 by default);
+rotor commands, the aerodynamic forces (computed from the state at the start of the period)
+and the external force are held over the period. The accelerometer (specific force at the
+centre of mass, body frame) at a sample is a zero-length step of the same rollout (models
+with ``timestep = 0`` and the Euler integrator: one forward evaluation, no motion).
+
+Speed: rollouts with the same true parameters share one ``MjModel`` (per-rollout models
+only when the mismatch differs between rollouts); the vehicle state and its rotation matrix
+are computed once per period and the rollout buffers are preallocated. ``metacal bench sim
+--plant mujoco`` measures the physics steps per second.
 """
 
 from __future__ import annotations
@@ -57,6 +63,10 @@ from metacal.symbolic import quadrotor as quad
 from metacal.symbolic import rotations as rot
 from metacal.symbolic.params import QuadParams
 from metacal.symbolic.types import Seeds
+
+INTEGRATORS = ("RK4", "implicitfast")
+"""Integrators of the scene's physics steps: ``RK4`` (default; 4th order, the same scheme as
+the CasADi plant) or ``implicitfast`` (first order, about 2.5x cheaper per step)."""
 
 
 def build_scene_mjcf(params: QuadParams, dt_physics: float, scene: SceneConfig, *,
@@ -126,9 +136,13 @@ class ScenePlant:
     """
 
     def __init__(self, params: QuadParams, dt_inner: float, scene: SceneConfig = SceneConfig(),
-                 n_physics: int = 1, nthread: int = 2):
+                 n_physics: int = 1, nthread: int = 2, integrator: str = "RK4"):
         if not dt_inner > 0 or int(n_physics) != n_physics or n_physics < 1:
             raise MetacalError("dt_inner must be positive and n_physics a positive integer")
+        if integrator not in INTEGRATORS:
+            raise MetacalError(f"unknown integrator {integrator!r}; choose from "
+                               f"{', '.join(INTEGRATORS)}")
+        self.integrator = integrator
         self.params, self.dt_inner, self.scene = params, float(dt_inner), scene
         self.n_physics = int(n_physics)
         self.dt_physics = self.dt_inner / self.n_physics
@@ -157,9 +171,18 @@ class ScenePlant:
                                 motor_tau=float(np.max(tau)) if motors else 0.0, drag=drag)
 
     def compile(self, motor_tau: float, drag: bool = True) -> mujoco.MjModel:
-        """The scene's MjModel (nominal parameters) with rotor lag ``motor_tau`` s."""
-        return mujoco.MjModel.from_xml_string(build_scene_mjcf(
+        """The scene's MjModel (nominal parameters) with rotor lag ``motor_tau`` s and the
+        plant's integrator (``implicitfast``: the rotor lag integrated exactly,
+        ``filterexact``)."""
+        m = mujoco.MjModel.from_xml_string(build_scene_mjcf(
             self.params, self.dt_physics, self.scene, motor_tau=motor_tau, drag=drag))
+        if self.integrator == "implicitfast":
+            m.opt.integrator = int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
+            if motor_tau > 0:
+                for i in range(quad.NU):
+                    a = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"thrust{i}")
+                    m.actuator_dyntype[a] = int(mujoco.mjtDyn.mjDYN_FILTEREXACT)
+        return m
 
 
 class _SceneStepper:
@@ -185,32 +208,48 @@ class _SceneStepper:
         self.push_id = (mujoco.mj_name2id(base, mujoco.mjtObj.mjOBJ_ACTUATOR, "push")
                         if sc.push is not None else -1)
         self.scratch = mujoco.MjData(base)
+        mass = np.broadcast_to(np.asarray(mismatch.mass, dtype=float).reshape(-1), (B,))
+        inertia = np.broadcast_to(np.asarray(mismatch.inertia, dtype=float), (B, 3))
+        drag = np.broadcast_to(np.asarray(mismatch.drag, dtype=float), (B, 3))
+        tau_b = np.broadcast_to(np.asarray(tau, dtype=float).reshape(-1), (B,))
+        # rollouts with the same true parameters share one model (one model in the cache
+        # instead of B: the common case of the scenarios, and faster)
+        rows = np.column_stack([mass, inertia, drag, tau_b])
+        shared = bool(np.all(rows == rows[0]))
+        n_models = 1 if shared else B
         # per-rollout models (stepping, and zero-length for the accelerometer), reused by
         # later runs of the same plant with the same batch size and model structure
-        key = (B, self.motors, has_drag, p.xml(self.motors, tau, has_drag))
+        key = (B, shared, self.motors, has_drag, p.xml(self.motors, tau, has_drag))
         if p._models.get("key") != key:
             models, zero = [], []
-            for _ in range(B):
+            for _ in range(n_models):
                 m = copy.deepcopy(base)
                 z = copy.deepcopy(base)
+                # a zero-length step is one forward evaluation (sensors included) with no
+                # motion: Euler, not the four stages of RK4
                 z.opt.timestep = 0.0
+                z.opt.integrator = int(mujoco.mjtIntegrator.mjINT_EULER)
                 # sensors (the accelerometer needs the costly post-constraint pass) only in
                 # the zero-length steps that read them
                 m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
                 models.append(m)
                 zero.append(z)
             p._models = {"key": key, "models": models, "zero": zero}
-        self.models, self.zero = p._models["models"], p._models["zero"]
-        mass = np.broadcast_to(np.asarray(mismatch.mass, dtype=float).reshape(-1), (B,))
-        for b in range(B):
-            for m in (self.models[b], self.zero[b]):
+        self.unique = p._models["models"] + p._models["zero"]   # each model once
+        for b in range(n_models):
+            for m in (p._models["models"][b], p._models["zero"][b]):
                 m.body_mass[self.body] = mass[b]
-                m.body_inertia[self.body] = mismatch.inertia[b]
+                m.body_inertia[self.body] = inertia[b]
                 if has_drag:
-                    m.actuator_biasprm[drag_ids, 2] = -mass[b] * np.asarray(mismatch.drag[b])
+                    m.actuator_biasprm[drag_ids, 2] = -mass[b] * drag[b]
                 if self.motors:
-                    m.actuator_dynprm[self.motor_ids, 0] = tau[b]
+                    m.actuator_dynprm[self.motor_ids, 0] = tau_b[b]
                 mujoco.mj_setConst(m, self.scratch)
+        if shared:
+            self.models = p._models["models"] * B
+            self.zero = p._models["zero"] * B
+        else:
+            self.models, self.zero = p._models["models"], p._models["zero"]
         self.datas = [mujoco.MjData(base) for _ in range(max(1, p.nthread))]
         full = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
         self.nstate = mujoco.mj_stateSize(base, full)
@@ -246,14 +285,35 @@ class _SceneStepper:
         if sc.wind is not None:
             self.noise = sc.wind.turbulence.unit_noise(seeds, n_inner + 1, p.dt_inner)
         self.mixer_T = quad.mixer_matrix(p.params)[0]
+        # preallocated buffers and the vehicle state (and its rotation) cached per state
+        self._control = np.zeros((B, self.nu + 6 * self.nbody))
+        self._out: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._spec = (int(mujoco.mjtState.mjSTATE_CTRL)
+                      | int(mujoco.mjtState.mjSTATE_XFRC_APPLIED))
+        self._x: np.ndarray | None = None
+        self._R: np.ndarray | None = None
 
     # -- state access ---------------------------------------------------------------------
     @property
     def x(self) -> np.ndarray:
-        """(B, 13) vehicle state [p_w, v_w, q_wxyz, omega_b]."""
-        S, qp, qv = self.state, self.o_qpos, self.o_qvel
-        return np.concatenate([S[:, qp:qp + 3], S[:, qv:qv + 3], S[:, qp + 3:qp + 7],
-                               S[:, qv + 3:qv + 6]], axis=1)
+        """(B, 13) vehicle state [p_w, v_w, q_wxyz, omega_b] (a copy, refreshed per step)."""
+        if self._x is None:
+            S, qp, qv = self.state, self.o_qpos, self.o_qvel
+            x = np.empty((self.B, quad.NX))
+            x[:, quad.STATE.p] = S[:, qp:qp + 3]
+            x[:, quad.STATE.v] = S[:, qv:qv + 3]
+            x[:, quad.STATE.q] = S[:, qp + 3:qp + 7]
+            x[:, quad.STATE.omega] = S[:, qv + 3:qv + 6]
+            self._x = x
+        return self._x.copy()
+
+    def _vehicle(self) -> tuple[np.ndarray, np.ndarray]:
+        """The vehicle state (B,13) (not a copy: read only) and R_wb (B,3,3) at it, once per
+        state."""
+        if self._R is None:
+            self.x  # noqa: B018 (fills self._x)
+            self._R = rot.rotation_matrix_from_quaternion_wxyz(self._x[:, quad.STATE.q])
+        return self._x, self._R
 
     def rotor_thrust(self, u_cmd: np.ndarray) -> np.ndarray:
         """(B,4) actual rotor thrusts N (the activations with motor dynamics)."""
@@ -263,69 +323,79 @@ class _SceneStepper:
 
     def payload_kinematics(self) -> tuple[np.ndarray, np.ndarray]:
         """Payload position (B,3) m and velocity (B,3) m/s world, by forward kinematics of
-        the ball-joint chain from the state."""
+        the ball-joint chain from the state (ball-joint rates in the child frame)."""
         pl = self.p.scene.payload
         S, qp, qv = self.state, self.o_qpos, self.o_qvel
-        q = S[:, qp + 3:qp + 7]
-        pos = S[:, qp:qp + 3] + rot.rotate(q, np.array([0.0, 0.0, -pl.attach]))
-        w = rot.rotate(q, S[:, qv + 3:qv + 6])
-        vel = S[:, qv:qv + 3] + np.cross(w, rot.rotate(q, np.array([0.0, 0.0, -pl.attach])))
+        x, R = self._vehicle()
+        arm = -pl.attach * R[:, :, 2]                  # R [0, 0, -attach]
+        w = np.einsum("bij,bj->bi", R, x[:, quad.STATE.omega])
+        pos = x[:, quad.STATE.p] + arm
+        vel = x[:, quad.STATE.v] + np.cross(w, arm)
         seg = pl.length / pl.n_links
+        q = x[:, quad.STATE.q]
         for j in range(pl.n_links):
-            qj = S[:, qp + 7 + 4 * j:qp + 11 + 4 * j]
-            q = rot.quat_multiply(q, qj)
-            w = w + rot.rotate(q, S[:, qv + 6 + 3 * j:qv + 9 + 3 * j])
-            r = rot.rotate(q, np.array([0.0, 0.0, -seg]))
+            q = rot.quat_multiply(q, S[:, qp + 7 + 4 * j:qp + 11 + 4 * j])
+            Rj = rot.rotation_matrix_from_quaternion_wxyz(q)
+            w = w + np.einsum("bij,bj->bi", Rj, S[:, qv + 6 + 3 * j:qv + 9 + 3 * j])
+            r = -seg * Rj[:, :, 2]                     # Rj [0, 0, -seg]
             pos, vel = pos + r, vel + np.cross(w, r)
         return pos, vel
 
     # -- forces ---------------------------------------------------------------------------
     def control(self, u_cmd: np.ndarray, f_ext: np.ndarray, t: float) -> np.ndarray:
-        """(B, 1, nu + 6 nbody): rotor commands, push command, xfrc_applied (N, world)."""
+        """(B, 1, nu + 6 nbody): rotor commands, push command, xfrc_applied (N, world).
+
+        Returns a buffer of the stepper, overwritten by the next call."""
         sc, B = self.p.scene, self.B
-        ctrl = np.zeros((B, self.nu))
-        ctrl[:, self.motor_ids] = u_cmd
+        out = self._control
+        out[:] = 0.0
+        out[:, self.motor_ids] = u_cmd
         if self.push_id >= 0:
-            ctrl[:, self.push_id] = np.clip(np.broadcast_to(sc.push.profile(t), (B,)), 0, None)
-        xfrc = np.zeros((B, self.nbody, 6))
+            out[:, self.push_id] = np.clip(np.broadcast_to(sc.push.profile(t), (B,)), 0, None)
+        xfrc = out[:, self.nu:].reshape(B, self.nbody, 6)    # a view
         xfrc[:, self.body, 0:3] = f_ext
-        x = self.x
         k = min(self.k, self.noise.shape[0] - 1) if self.noise is not None else 0
         n = self.noise[k] if self.noise is not None else None
         aero = sc.aero
         if sc.wind is not None or any(aero.shell) or aero.rotor_drag:
-            w = (sc.wind.velocity(x[:, quad.STATE.p], n) if sc.wind is not None
-                 else np.zeros((B, 3)))
+            x, R = self._vehicle()
+            v_rel = x[:, quad.STATE.v]
+            if sc.wind is not None:
+                v_rel = v_rel - sc.wind.velocity(x[:, quad.STATE.p], n)
             xfrc[:, self.body, 0:3] += wind_mod.body_aero_force(
-                x[:, quad.STATE.q], x[:, quad.STATE.v] - w, self.rotor_thrust(u_cmd),
-                self.p.params.hover_thrust, np.asarray(aero.shell), aero.rotor_drag)
+                x[:, quad.STATE.q], v_rel, self.rotor_thrust(u_cmd),
+                self.p.params.hover_thrust, np.asarray(aero.shell), aero.rotor_drag, R=R)
         if sc.payload is not None and sc.payload.drag > 0:
             pos, vel = self.payload_kinematics()
             w = sc.wind.velocity(pos, n) if sc.wind is not None else 0.0
             xfrc[:, self.payload, 0:3] += wind_mod.point_drag_force(vel - w, sc.payload.drag)
-        return np.concatenate([ctrl, xfrc.reshape(B, -1)], axis=1)[:, None, :]
+        return out[:, None, :]
 
     def _roll(self, models: list[mujoco.MjModel], control: np.ndarray, nstep: int
               ) -> tuple[np.ndarray, np.ndarray]:
-        """One native rollout call for the batch: control (B, 1, nc) held for nstep steps."""
-        spec = int(mujoco.mjtState.mjSTATE_CTRL) | int(mujoco.mjtState.mjSTATE_XFRC_APPLIED)
-        control = np.ascontiguousarray(np.broadcast_to(control, (self.B, nstep,
-                                                                 control.shape[-1])))
-        state = np.empty((self.B, nstep, self.nstate))
-        sens = np.empty((self.B, nstep, self.nsens))
-        self.p._pool.rollout(models, self.datas, np.ascontiguousarray(self.state), control,
-                             control_spec=spec, nstep=nstep, skip_checks=True, state=state,
-                             sensordata=sens)
+        """One native rollout call for the batch: control (B, 1, nc) held for nstep steps.
+        Returns buffers (B, nstep, nstate) and (B, nstep, nsens), overwritten by the next
+        call with the same nstep."""
+        if nstep not in self._out:
+            self._out[nstep] = (np.empty((self.B, nstep, self.nstate)),
+                                np.empty((self.B, nstep, self.nsens)))
+        state, sens = self._out[nstep]
+        if nstep > 1:
+            control = np.ascontiguousarray(np.broadcast_to(control, (self.B, nstep,
+                                                                     control.shape[-1])))
+        self.p._pool.rollout(models, self.datas, self.state, control,
+                             control_spec=self._spec, nstep=nstep, skip_checks=True,
+                             state=state, sensordata=sens)
         return state, sens
 
     def outputs(self, u_prev: np.ndarray, f_ext: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """-> d_true (B,3) m/s^2 world in the nominal model's terms of the commanded thrust
         u_prev (B,4) N, accel_b (B,3) m/s^2 body: a zero-length step (forward evaluation)."""
         _, sens = self._roll(self.zero, self.control(u_prev, f_ext, self.t), 1)
-        acc_b = sens[:, 0, 0:3]
-        x = self.x
+        acc_b = sens[:, 0, 0:3].copy()
+        x, R = self._vehicle()
         q, v = x[:, quad.STATE.q], x[:, quad.STATE.v]
-        d_true = rot.rotate(q, acc_b) + quad.GRAVITY_W - quad.nominal_acceleration(
+        d_true = np.einsum("bij,bj->bi", R, acc_b) + quad.GRAVITY_W - quad.nominal_acceleration(
             q, v, u_prev @ self.mixer_T, self.p.params)
         return d_true, acc_b
 
@@ -334,13 +404,14 @@ class _SceneStepper:
         f_ext (B,3) N world held; returns the vehicle state (B,13)."""
         sc = self.p.scene
         if not self.mass_changed and t >= sc.mass_change_time:
-            for m in self.models + self.zero:
+            for m in self.unique:
                 m.body_mass[self.body] += sc.mass_change
                 mujoco.mj_setConst(m, self.scratch)
             self.mass_changed = True
         ctrl = self.control(u_cmd, f_ext, t)
         states, _ = self._roll(self.models, ctrl, self.p.n_physics)
-        self.state = np.ascontiguousarray(states[:, -1])
+        self.state = states[:, -1].copy()   # the buffer is reused by the next call
+        self._x = self._R = None
         if self.p.record:
             self.p.recorded.append(self.state[0].copy())
         self.k += 1

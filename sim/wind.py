@@ -128,20 +128,24 @@ class WindField:
 
 
 def body_aero_force(q: np.ndarray, v_rel: np.ndarray, rotor_thrust: np.ndarray,
-                    hover_thrust: float, shell: np.ndarray, rotor_drag: float) -> np.ndarray:
+                    hover_thrust: float, shell: np.ndarray, rotor_drag: float, *,
+                    R: np.ndarray | None = None) -> np.ndarray:
     """Quadratic body drag plus rotor H-force on the vehicle (see module docstring).
 
     q (B,4) wxyz body->world; v_rel (B,3) m/s world airspeed of the body; rotor_thrust
-    (B,4) N; hover_thrust N per rotor; shell (3,) N/(m/s)^2 body axes; rotor_drag N s/m.
+    (B,4) N; hover_thrust N per rotor; shell (3,) N/(m/s)^2 body axes; rotor_drag N s/m;
+    R (B,3,3) ``R_wb(q)`` when the caller has it (else computed from q).
     Returns (B,3) N world.
     """
-    v_b = rot.rotate(rot.quat_conjugate(q), v_rel)
+    if R is None:
+        R = rot.rotation_matrix_from_quaternion_wxyz(q)
+    v_b = np.einsum("bji,bj->bi", R, v_rel)                 # R^T v_rel
     speed = np.linalg.norm(v_rel, axis=-1, keepdims=True)
     f_b = -np.asarray(shell, dtype=float) * speed * v_b
     if rotor_drag:
         omega = np.mean(np.sqrt(np.clip(rotor_thrust, 0.0, None) / hover_thrust), axis=-1)
         f_b[:, 0:2] -= rotor_drag * omega[:, None] * v_b[:, 0:2]
-    return rot.rotate(q, f_b)
+    return np.einsum("bij,bj->bi", R, f_b)
 
 
 def point_drag_force(v_rel: np.ndarray, coeff: float) -> np.ndarray:

@@ -6,6 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from metacal import MetacalError
 from metacal.mpc.dfbc import DFBC
 from metacal.sim import scenarios
 from metacal.sim.disturbances import PlantMismatch
@@ -218,3 +219,48 @@ def test_cli_bench_scenarios_schema(tmp_path):
         rows["do"]["estimation_rmse_seeds"])
     assert res["paired"]["hold"]["estimation_rmse"]["mean_difference"] == pytest.approx(
         float(np.mean(d)))
+
+
+def test_shared_model_and_per_rollout_models_agree():
+    """Rollouts with equal parameters share one model; giving one rollout another mass
+    (per-rollout models) leaves the others' runs unchanged, and a mass change mid-flight
+    is applied once to the shared model (closed form as above, for every rollout)."""
+    scene = SceneConfig(payload=PayloadConfig(), aero=AeroConfig(shell=(0.03, 0.03, 0.05)),
+                        mass_change=0.1, mass_change_time=0.01)
+    u = np.tile(quad.hover_input(P), (3, 1))
+    f = np.zeros((3, 3))
+    runs = []
+    for masses in ((P.mass,) * 3, (P.mass, P.mass, 1.2 * P.mass)):
+        mm = PlantMismatch.nominal(P, 3)
+        mm = PlantMismatch(mass=np.array(masses), inertia=mm.inertia, drag=mm.drag)
+        _, st = _stepper(scene, x0=np.tile(quad.hover_state((0, 0, 1.0)), (3, 1)),
+                         mismatch=mm, B=3)
+        assert (len(set(map(id, st.models))) == 1) == (masses[2] == P.mass)
+        xs = [st.step(u + 0.1 * k, f, k * DT) for k in range(20)]
+        runs.append((np.array(xs), st.outputs(u, f)[0]))
+    (xa, da), (xb, db) = runs
+    assert np.abs(xa[:, :2] - xb[:, :2]).max() < 1e-12
+    assert np.abs(xa[:, 2] - xb[:, 2]).max() > 1e-4
+    assert np.abs(da[:2] - db[:2]).max() < 1e-12
+    T = 4 * P.hover_thrust
+    _, st = _stepper(SceneConfig(mass_change=0.1, mass_change_time=0.01), B=2)
+    for k in range(4):
+        st.step(u[:2], f[:2], k * DT)
+    d1, _ = st.outputs(u[:2], f[:2])
+    assert d1[:, 2] == pytest.approx(np.full(2, T / (P.mass + 0.1) - T / P.mass), abs=1e-9)
+
+
+def test_implicitfast_integrator_keeps_the_motor_time_constant():
+    """implicitfast steps integrate the rotor lag exactly (filterexact): T(tau) = T_c (1 - 1/e)
+    (a first-order Euler filter would miss it by ~4 % at 5 ms / 40 ms); unknown names fail."""
+    tau, Tc = P.motor_tau, 3.0
+    mm = PlantMismatch.nominal(P, 1, motors=True)
+    plant = ScenePlant(P, DT, SceneConfig(), integrator="implicitfast")
+    st = plant.start(np.tile(quad.hover_state((0, 0, 1.0)), (1, 1)), mm, np.arange(1), 100)
+    st.state[:, st.o_act:st.o_act + 4] = 0.0
+    for k in range(int(round(tau / DT))):
+        st.step(np.full((1, 4), Tc), np.zeros((1, 3)), k * DT)
+    assert st.rotor_thrust(None) == pytest.approx(np.full((1, 4), Tc * (1 - np.exp(-1.0))),
+                                                  rel=1e-9)
+    with pytest.raises(MetacalError, match="unknown integrator"):
+        ScenePlant(P, DT, SceneConfig(), integrator="rk45")

@@ -11,9 +11,12 @@ rollouts, the DFBC and the ``--estimator`` (default ``do``) in the loop at their
 native batched rollouts (one ``mujoco.rollout`` call per inner period for the whole batch,
 ``--threads`` threads) beside the CasADi batch plant on the same work (same reference,
 controller, estimator, batch and duration, without the scene's extra physics, which the
-CasADi plant does not have). Reports physics steps per second (rollouts times RK4 steps over
-wall time) for each, ``--repeat`` times (the best and all). The machine may be shared:
-the load average is recorded.
+CasADi plant does not have), with the scene's physics integrated by RK4 (``mujoco``, the
+default) and by ``implicitfast`` (``mujoco_implicitfast``, first order; the largest position
+difference from the RK4 run on the same seeds is reported beside it). Reports physics steps
+per second (rollouts times physics steps over wall time) and the mean tracking RMSE for each,
+``--repeat`` times (the best and all). The machine may be shared: the 1-minute load average
+is recorded after every run.
 
 Writes ``DIR/results.json``.
 """
@@ -94,13 +97,14 @@ def run(args) -> int:
     return 0
 
 
-def _timed(params, sc, plant, cfg, estimator, seeds) -> float:
+def _timed(params, sc, plant, cfg, estimator, seeds):
+    """-> (wall s, RunLog) of one closed-loop run."""
     ctrl = DFBC(params, cfg.dt_inner)
     t0 = time.perf_counter()
-    run_closed_loop(params, sc.trajectory, ctrl, estimator, x0=sc.x0, config=cfg,
-                    mismatch=sc.mismatch, force=sc.force, plant=plant, seeds=seeds,
-                    sensors=Sensors(SensorConfig(track="imu")))
-    return time.perf_counter() - t0
+    log = run_closed_loop(params, sc.trajectory, ctrl, estimator, x0=sc.x0, config=cfg,
+                          mismatch=sc.mismatch, force=sc.force, plant=plant, seeds=seeds,
+                          sensors=Sensors(SensorConfig(track="imu")))
+    return time.perf_counter() - t0, log
 
 
 def _run_mujoco(args) -> int:
@@ -117,24 +121,42 @@ def _run_mujoco(args) -> int:
                       "cpu_count": os.cpu_count(), "load_average_start": os.getloadavg()}}
     steps = B * cfg.n_steps * cfg.inner_substeps
     for name in ("payload", "wind"):
-        sc, plant = build_scene_scenario(name, params, seeds=seeds, dt_inner=cfg.dt_inner,
-                                         duration=cfg.duration, nthread=args.threads)
-        casadi = PlantSim(params, cfg.dt_inner)
+        plants = {}
+        for label, integrator in (("mujoco", "RK4"), ("mujoco_implicitfast", "implicitfast")):
+            sc, plants[label] = build_scene_scenario(
+                name, params, seeds=seeds, dt_inner=cfg.dt_inner, duration=cfg.duration,
+                nthread=args.threads, integrator=integrator)
+        plants["casadi"] = PlantSim(params, cfg.dt_inner)
         warm = RunConfig(duration=0.1)
-        _timed(params, sc, plant, warm, est, seeds)
-        _timed(params, sc, casadi, warm, est, seeds)
-        res = {}
-        for label, pl in (("mujoco", plant), ("casadi", casadi)):
-            walls = [_timed(params, sc, pl, cfg, est, seeds)
-                     for _ in range(args.repeat)]
+        for pl in plants.values():
+            _timed(params, sc, pl, warm, est, seeds)
+        res, logs = {}, {}
+        for label, pl in plants.items():
+            walls, loads = [], []
+            for _ in range(args.repeat):
+                wall, logs[label] = _timed(params, sc, pl, cfg, est, seeds)
+                walls.append(wall)
+                loads.append(os.getloadavg()[0])
             rates = [steps / w for w in walls]
+            e = logs[label]["x_true"][:, :, 0:3] - logs[label]["p_ref"]
             res[label] = {"physics_steps": steps, "seconds": walls,
                           "physics_steps_per_s": rates, "best_physics_steps_per_s": max(rates),
-                          "rollout_steps_per_s_best": B * cfg.n_steps / min(walls)}
-            print(f"{name:8s} {label:7s}: {steps} physics steps (B = {B}) -> "
+                          "rollout_steps_per_s_best": B * cfg.n_steps / min(walls),
+                          "load_average_1min": loads,
+                          "tracking_rmse": float(np.mean(metrics.rmse(e)))}
+            print(f"{name:8s} {label:19s}: {steps} physics steps (B = {B}) -> "
                   + ", ".join(f"{r:,.0f}" for r in rates) + " physics steps/s "
-                  f"(best {max(rates):,.0f})")
-        plant.close()
+                  f"(best {max(rates):,.0f}; load {', '.join(f'{x:.2f}' for x in loads)})")
+        # what the first-order integrator costs in accuracy against RK4 (same seeds)
+        dev = np.abs(logs["mujoco_implicitfast"]["x_true"][:, :, 0:3]
+                     - logs["mujoco"]["x_true"][:, :, 0:3])
+        res["implicitfast_vs_rk4_max_position_m"] = float(np.max(dev))
+        print(f"{name:8s} implicitfast vs RK4: max position difference {np.max(dev):.2e} m; "
+              f"tracking RMSE {res['mujoco']['tracking_rmse']:.4f} (RK4) vs "
+              f"{res['mujoco_implicitfast']['tracking_rmse']:.4f} m")
+        for pl in plants.values():
+            if hasattr(pl, "close"):
+                pl.close()
         out[name] = res
     out["config"]["load_average_end"] = os.getloadavg()
     print(f"load average {out['config']['load_average_start'][0]:.2f} -> "

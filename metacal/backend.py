@@ -10,33 +10,104 @@ where or in which order they run: ``--backend ray`` gives results identical to
 - ``ray``: ``ray.init(address=ADDR)`` (``None``: start a local Ray with ``workers`` CPUs;
   ``"auto"`` or ``"ray://host:10001"``: join a running cluster), one remote task per shard.
   Ray is imported only here (``pip install metacal[ray]``).
+
+A command that maps many times (a benchmark: one map per tuning batch and per evaluation
+run) opens one :func:`session` around its work, so the process pool or the Ray connection
+(and the workers' caches, e.g. compiled Functions) lives for the whole command instead of
+one map. :func:`add_backend_flags` declares the flags ``--backend``, ``--workers`` and
+``--address`` of every command that can scale out.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import argparse
+import contextlib
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 from metacal import MetacalError
 
 BACKENDS = ("local", "ray")
+_SESSION: dict = {}   # the open session: backend, workers, address, pool (local)
 
 
-def map_shards(fn: Callable[[Any], Any], shards: Sequence, *, backend: str = "local",
-               workers: int = 1, address: str | None = None) -> list:
-    """``[fn(s) for s in shards]`` on the chosen backend (module docstring). ``fn`` must be a
-    module-level function and the shards picklable."""
+def add_backend_flags(p: argparse.ArgumentParser, what: str = "the shards") -> None:
+    """``--backend local|ray``, ``--workers N`` (processes / Ray CPUs) and ``--address ADDR``
+    (a Ray cluster) on the argparse parser ``p``."""
+    from metacal.cli.common import positive_int
+
+    p.add_argument("--backend", default="local", choices=BACKENDS,
+                   help=f"where {what} run (the results do not depend on it)")
+    p.add_argument("--workers", type=positive_int, default=1,
+                   help="processes (local) or CPUs of a local Ray (default 1)")
+    p.add_argument("--address", default=None,
+                   help="Ray cluster address, e.g. auto or ray://HOST:10001 (--backend ray)")
+
+
+def check(backend: str, workers: int, address: str | None) -> None:
+    """Refuse (one line) an unknown backend, a non-positive worker count, or an address
+    without ``ray``."""
     if backend not in BACKENDS:
         raise MetacalError(f"unknown backend {backend!r}; choose from {', '.join(BACKENDS)}")
     if int(workers) != workers or workers < 1:
         raise MetacalError(f"workers must be a positive integer, got {workers}")
+    if address is not None and backend != "ray":
+        raise MetacalError("--address needs --backend ray")
+
+
+def distributed(backend: str, workers: int) -> bool:
+    """Whether work would leave this process (``ray``, or local with several workers)."""
+    return backend == "ray" or workers > 1
+
+
+@contextlib.contextmanager
+def session(backend: str = "local", workers: int = 1, address: str | None = None
+            ) -> Iterator[None]:
+    """Keep the backend open for every :func:`map_shards` inside the ``with`` block (module
+    docstring): one local process pool, or one Ray connection (started here, shut down at
+    the end; a Ray already initialized by the caller is left running)."""
+    check(backend, workers, address)
+    if _SESSION:
+        raise MetacalError("a backend session is already open")
+    started = False
+    _SESSION.update(backend=backend, workers=workers, address=address, pool=None)
+    try:
+        if backend == "ray":
+            started = _ray_start(workers, address)
+        elif workers > 1:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            _SESSION["pool"] = ProcessPoolExecutor(max_workers=workers,
+                                                   mp_context=mp.get_context("spawn"))
+        yield
+    finally:
+        pool = _SESSION.get("pool")
+        _SESSION.clear()
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
+        if started:
+            import ray
+
+            ray.shutdown()
+
+
+def map_shards(fn: Callable[[Any], Any], shards: Sequence, *, backend: str = "local",
+               workers: int = 1, address: str | None = None) -> list:
+    """``[fn(s) for s in shards]`` on the chosen backend (module docstring), or on the open
+    :func:`session` when the arguments name the same backend. ``fn`` must be a module-level
+    function and the shards picklable."""
+    check(backend, workers, address)
     shards = list(shards)
+    open_ = _SESSION if (_SESSION and _SESSION["backend"] == backend
+                         and _SESSION["workers"] == workers
+                         and _SESSION["address"] == address) else None
     if backend == "ray":
         return _ray_map(fn, shards, workers, address)
-    if address is not None:
-        raise MetacalError("--address needs --backend ray")
     if workers == 1 or len(shards) <= 1:
         return [fn(s) for s in shards]
+    if open_ is not None and open_["pool"] is not None:
+        return list(open_["pool"].map(fn, shards))
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
@@ -45,21 +116,28 @@ def map_shards(fn: Callable[[Any], Any], shards: Sequence, *, backend: str = "lo
         return list(pool.map(fn, shards))
 
 
-def _ray_map(fn: Callable, shards: list, workers: int, address: str | None) -> list:
+def _ray_start(workers: int, address: str | None) -> bool:
+    """Initialize Ray unless it is; returns whether this call started it."""
     try:
         import ray
     except ImportError:
         raise MetacalError("--backend ray needs Ray: pip install 'metacal[ray]'") from None
-    started = False
-    if not ray.is_initialized():
-        try:
-            if address is None:
-                ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
-            else:
-                ray.init(address=address, log_to_driver=False)
-        except (ConnectionError, RuntimeError, ValueError) as exc:
-            raise MetacalError(f"cannot start or reach Ray ({exc})".splitlines()[0]) from None
-        started = True
+    if ray.is_initialized():
+        return False
+    try:
+        if address is None:
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(address=address, log_to_driver=False)
+    except (ConnectionError, RuntimeError, ValueError) as exc:
+        raise MetacalError(f"cannot start or reach Ray ({exc})".splitlines()[0]) from None
+    return True
+
+
+def _ray_map(fn: Callable, shards: list, workers: int, address: str | None) -> list:
+    started = _ray_start(workers, address)
+    import ray
+
     try:
         remote = ray.remote(num_cpus=1)(fn)
         return ray.get([remote.remote(s) for s in shards])

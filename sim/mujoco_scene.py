@@ -53,6 +53,7 @@ from metacal import MetacalError
 from metacal.sim import wind as wind_mod
 from metacal.sim.disturbances import PlantMismatch
 from metacal.sim.mujoco_plant import _fmt, build_mjcf
+from metacal.sim.runner import collective
 
 # the scene's configuration (no mujoco needed to build one); importable from here too
 from metacal.sim.scene_config import AeroConfig as AeroConfig
@@ -396,7 +397,7 @@ class _SceneStepper:
         x, R = self._vehicle()
         q, v = x[:, quad.STATE.q], x[:, quad.STATE.v]
         d_true = np.einsum("bij,bj->bi", R, acc_b) + quad.GRAVITY_W - quad.nominal_acceleration(
-            q, v, u_prev @ self.mixer_T, self.p.params)
+            q, v, collective(u_prev, self.mixer_T), self.p.params)
         return d_true, acc_b
 
     def step(self, u_cmd: np.ndarray, f_ext: np.ndarray, t: float) -> np.ndarray:

@@ -116,6 +116,14 @@ class RunConfig:
         return self.dt / self.inner_substeps
 
 
+def collective(u: np.ndarray, thrust_row: np.ndarray) -> np.ndarray:
+    """Collective thrust (B,) N of the rotor thrusts u (B, 4) N with the mixer's thrust row
+    (4,): a row-wise sum, so each rollout's value does not depend on the batch it runs in
+    (a (B, 4) @ (4,) product is computed differently for B = 1 and B > 1, which would break
+    the bit-for-bit equality of sharded runs)."""
+    return np.sum(np.asarray(u, dtype=float) * thrust_row, axis=-1)
+
+
 class MotorLag:
     """First-order rotor lag, exact per step of ``h`` s with the command held; batched.
 
@@ -224,7 +232,7 @@ class PlantStepper:
                                            f_ext, self.mismatch)
         if lag.active:  # in terms of the commanded thrust (see module docstring)
             d_true = d_true + dmeas.thrust_acceleration(
-                self.x[:, quad.STATE.q], (lag.thrust - u_prev) @ self.mixer_T, self.mass)
+                self.x[:, quad.STATE.q], collective(lag.thrust - u_prev, self.mixer_T), self.mass)
         return d_true, acc_b
 
     def step(self, u: np.ndarray, f_ext: np.ndarray, t: float) -> np.ndarray:
@@ -314,9 +322,9 @@ def run_closed_loop(params: QuadParams, trajectory: ReferenceTrajectory, control
         log["x_true"][:, k], log["d_true"][:, k], log["d_hat"][:, k] = x_k, d_true, d_hat
         log["p_ref"][:, k], log["v_ref"][:, k] = ref.p, ref.v
         log["rotor_thrust"][:, k] = u_prev
-        log["thrust"][:, k] = u_prev @ mixer_T
+        log["thrust"][:, k] = collective(u_prev, mixer_T)
         log["saturated"][:, k] = sat_any
-        log["thrust_acc"][:, k] = dmeas.thrust_acceleration(meas.q, u_prev_k @ mixer_T,
+        log["thrust_acc"][:, k] = dmeas.thrust_acceleration(meas.q, collective(u_prev_k, mixer_T),
                                                             params.mass)
         if not np.all(np.isfinite(x)):
             raise MetacalError(f"simulation diverged at t = {t:.2f} s (non-finite state)")

@@ -65,7 +65,7 @@ class Fan:
         d = np.asarray(self.direction, dtype=float)
         d = d / np.linalg.norm(d)
         rel = p - np.asarray(self.position, dtype=float)
-        s = rel @ d
+        s = np.sum(rel * d, axis=-1)   # row-wise: the same for any batch size
         r2 = np.sum(rel**2, axis=-1) - s**2
         ahead = s > 0
         s_pos = np.where(ahead, s, 1.0)

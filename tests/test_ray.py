@@ -1,14 +1,21 @@
-"""Scale-out (metacal/backend.py): sharded data generation gives identical datasets on one
+"""Scale-out (metacal/backend.py, metacal/bench/distributed.py): sharded data generation
+and sharded benchmark batches (tuning and evaluation runs) give identical results on one
 process, local processes and a local Ray (``ray.init(num_cpus=2)``)."""
 
 from __future__ import annotations
+
+from argparse import Namespace
 
 import numpy as np
 import pytest
 
 from metacal import MetacalError
-from metacal.backend import map_shards
+from metacal.backend import map_shards, session
+from metacal.bench import common, distributed
+from metacal.bench.table1 import _Runner, run_table1
 from metacal.sim import datagen
+from metacal.symbolic.gains import DEFAULT_GAINS
+from metacal.symbolic.params import preset
 
 CFG = datagen.preset_config("meta-learn", rollouts=4, seed=5, duration=(0.6, 1.0))
 
@@ -45,17 +52,78 @@ def test_local_processes_equal_serial(serial):
     assert _same(par, serial)
 
 
+@pytest.fixture(scope="module")
+def ray_up():
+    """One local Ray (2 CPUs) for the module's Ray tests."""
+    pytest.importorskip("ray")  # the optional [ray] extra
+    with session("ray", 2):
+        yield Namespace(backend="ray", workers=2, address=None)
+
+
 @pytest.mark.slow
-def test_ray_equals_local(serial):
-    ray = pytest.importorskip("ray")  # the optional [ray] extra
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-    try:
-        shards = datagen.shard_configs(CFG, 2)
-        out = datagen.merge_shards(CFG, map_shards(datagen.generate, shards, backend="ray",
-                                                   workers=2))
-    finally:
-        ray.shutdown()
+def test_ray_equals_local(serial, ray_up):
+    shards = datagen.shard_configs(CFG, 2)
+    out = datagen.merge_shards(CFG, map_shards(datagen.generate, shards, backend="ray",
+                                               workers=2))
     assert _same(out, serial)
+
+
+P = preset("paper")
+
+
+def _logs_equal(a, b) -> bool:
+    """Every log array bit for bit (the sensors' NaNs included)."""
+    return set(a.arrays) == set(b.arrays) and all(
+        np.array_equal(a[k], b[k], equal_nan=True) for k in a.arrays)
+
+
+def test_batch_split_by_seed_is_the_batch_in_one_piece():
+    """Rollouts grouped by seed, cut into shards, run apart and put back in order: bit for
+    bit the batch run in one piece (the seeds out of order and repeated, two gain sets)."""
+    runner = _Runner(P, "imu", 0.3, "dfbc")
+    models = common.Models.load(P)
+    g = [DEFAULT_GAINS, DEFAULT_GAINS.with_values(L=8.0)]
+    gains, seeds = [g[0], g[1], g[1], g[0]], [3, 1, 3, 2]
+    index = distributed.split_by_seed(seeds, 2)
+    assert [i.tolist() for i in index] == [[0, 1, 2], [3]]   # seeds 3, 1 | 2
+    assert sorted(np.concatenate(index).tolist()) == [0, 1, 2, 3]
+    est = models.make_estimator("do", g[0], "imu")
+    whole = runner(est, gains, seeds, feedforward=True)
+    shards = [distributed.Shard(runner.recipe, "do", P, "imu", models.model_dir,
+                                models.drag_dir, [gains[i] for i in idx],
+                                [seeds[i] for i in idx], {"feedforward": True})
+              for idx in index]
+    merged = distributed.merge_logs([distributed.run_shard(s) for s in shards], index, 4)
+    assert _logs_equal(merged, whole)
+    assert not np.array_equal(whole["d_hat"][0], whole["d_hat"][3])   # seeds differ
+
+
+def _methods(res: dict) -> dict:
+    return {m: {k: v for k, v in row.items() if k != "gains"}
+            for m, row in res["methods"].items()}
+
+
+@pytest.mark.slow
+def test_bench_table1_and_scene_batches_on_ray_equal_local(tmp_path, ray_up):
+    """``bench table1`` (tuning sweep + evaluation seeds) sharded on Ray gives the results of
+    the local run exactly; so does a batch of the MuJoCo scene ``wind``."""
+    from metacal.bench.scenarios import SceneRunner
+
+    kw = dict(sensing="imu", seeds=3, tuning_seeds=2, duration=0.6, grid="coarse",
+              methods=("hold", "do"), figures=False)
+    models = common.Models.load(P)
+    local = run_table1(P, out=tmp_path / "local", models=models, **kw)
+    on_ray = run_table1(P, out=tmp_path / "ray", models=models,
+                        shard=distributed.sharding(ray_up, models), **kw)
+    assert _methods(on_ray) == _methods(local)
+    assert on_ray["methods"]["do"]["gains"]["values"] == local["methods"]["do"]["gains"]["values"]
+    scene = SceneRunner("wind", P, "imu", 0.4, "dfbc")
+    est = models.make_estimator("do", DEFAULT_GAINS, "imu")
+    a = scene(est, [DEFAULT_GAINS] * 3, [0, 1, 2], feedforward=True)
+    sharded = distributed.ShardedRunner(scene, models, "imu", workers=2)
+    b = sharded(est, [DEFAULT_GAINS] * 3, [0, 1, 2], feedforward=True)
+    assert sharded.shards_run == 2 and _logs_equal(a, b)
+    scene.plant.close()
 
 
 def test_backend_bad_input_one_line():

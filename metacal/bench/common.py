@@ -218,7 +218,10 @@ def add_monte_carlo_flags(p, out: str, duration: float | None, duration_help: st
                           tuning_help: str | None = None) -> None:
     """The flags every Monte-Carlo estimator benchmark (``table1``, ``push``, ``scenarios``)
     shares, with one meaning each: ``--seeds`` (count), ``--tuning-seeds``, ``--duration``,
-    ``--grid``, ``--methods``, the model flags, ``--vehicle`` and ``--out`` (default ``out``)."""
+    ``--grid``, ``--methods``, the model flags, ``--vehicle``, ``--out`` (default ``out``) and
+    the backend flags (:func:`metacal.backend.add_backend_flags`: the tuning and evaluation
+    batches sharded by seed, :mod:`metacal.bench.distributed`)."""
+    from metacal.backend import add_backend_flags
     from metacal.cli.common import add_model_flags, estimator_names, positive_float, positive_int
 
     p.add_argument("--seeds", type=positive_int, default=10,
@@ -233,3 +236,4 @@ def add_monte_carlo_flags(p, out: str, duration: float | None, duration_help: st
     add_model_flags(p)
     p.add_argument("--vehicle", default="paper", help="preset or vehicle TOML (default: paper)")
     p.add_argument("--out", type=Path, default=Path(out))
+    add_backend_flags(p, "the tuning and evaluation batches")

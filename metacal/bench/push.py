@@ -76,6 +76,8 @@ class _Runner:
 
         self.params, self.track, self.duration = params, track, duration
         self.recorded, self.force_dt = recorded, force_dt
+        self.recipe = ("push", dict(params=params, track=track, duration=duration,
+                                    recorded=recorded, force_dt=force_dt))   # for a worker
         self.cfg = RunConfig(duration=duration, feedforward=False)
         self.ctrl = DFBC(params, self.cfg.dt_inner)
 
@@ -99,9 +101,11 @@ class _Runner:
 
 def run_push(params, *, force_file=None, force_dt=0.02, seeds=10, tuning_seeds=2,
              duration=DEFAULT_DURATION, sensing="imu", gains_source=None, grid="full",
-             methods=common.METHODS, models=None, out: Path, log=None, figures=True) -> dict:
+             methods=common.METHODS, models=None, out: Path, log=None, figures=True,
+             shard=None) -> dict:
     """Run the push-rod benchmark (module docstring), write every output into ``out``; returns
-    the results dict. ``log``: where progress lines go (default: the ``metacal`` logger)."""
+    the results dict. ``log``: where progress lines go (default: the ``metacal`` logger);
+    ``shard(runner)``: the batches sharded by seed on a backend (as in ``run_table1``)."""
     log = log or common.progress
     if seeds < 1:
         raise MetacalError("--seeds must be >= 1")
@@ -112,7 +116,8 @@ def run_push(params, *, force_file=None, force_dt=0.02, seeds=10, tuning_seeds=2
     models = models or common.Models.load(params)
     out = Path(out)
     t_start = time.perf_counter()
-    runner = _Runner(params, sensing, duration, recorded, force_dt)
+    local = _Runner(params, sensing, duration, recorded, force_dt)
+    runner = shard(local) if shard is not None else local
     eval_seeds = list(range(seeds))
     tune_seeds = list(range(common.TUNING_SEED0, common.TUNING_SEED0 + tuning_seeds))
     dt = runner.cfg.dt
@@ -170,7 +175,7 @@ def run_push(params, *, force_file=None, force_dt=0.02, seeds=10, tuning_seeds=2
     save_results(out / "results.json", res)
     save_json(out / "tuning.json", tuning_record)
     if figures and shown:
-        f0 = runner.force([0], recorded is None)
+        f0 = local.force([0], recorded is None)
         force0 = np.stack([f0(t)[0] for t in t0_log])
         pick = {n: d for n, d in shown.items() if n in ("hold", "do", "l1", "meta-adapt-fc",
                                                           "meta-ls-fc")}
@@ -184,10 +189,13 @@ def run_push(params, *, force_file=None, force_dt=0.02, seeds=10, tuning_seeds=2
 @saves_config()
 def run(args) -> int:
     from metacal.bench import report
+    from metacal.bench.distributed import session, sharding
 
     params, models, methods = common.cli_setup(args)
-    res = run_push(params, force_file=args.force, force_dt=args.dt, seeds=args.seeds,
-                   tuning_seeds=args.tuning_seeds, duration=args.duration, sensing=args.sensing,
-                   gains_source=args.gains_source, grid=args.grid, methods=methods,
-                   models=models, out=args.out)
+    with session(args):
+        res = run_push(params, force_file=args.force, force_dt=args.dt, seeds=args.seeds,
+                       tuning_seeds=args.tuning_seeds, duration=args.duration,
+                       sensing=args.sensing, gains_source=args.gains_source, grid=args.grid,
+                       methods=methods, models=models, out=args.out,
+                       shard=sharding(args, models))
     return common.cli_finish(report.push_markdown(res), args.out, res)

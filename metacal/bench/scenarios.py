@@ -57,6 +57,9 @@ class SceneRunner:
         from metacal.sim.mujoco_scenarios import build_scene_scenario
 
         self.name, self.params, self.track, self.controller = name, params, track, controller
+        self.recipe = ("scenario", dict(name=name, params=params, track=track,
+                                        duration=duration, controller=controller,
+                                        nthread=nthread))   # rebuilds it in a worker
         sc, self.plant = build_scene_scenario(name, params, seeds=[0], duration=duration,
                                               nthread=nthread)
         self.duration = sc.duration
@@ -130,8 +133,6 @@ def paired_differences(methods: dict) -> dict:
 
 @saves_config()
 def run(args) -> int:
-    from metacal.bench import report
-    from metacal.bench.table1 import run_table1
     from metacal.cli.common import load_vehicle
     from metacal.sim.mujoco_scenarios import SCENE_SCENARIOS
 
@@ -142,43 +143,56 @@ def run(args) -> int:
     if bad or not names:
         raise MetacalError(f"unknown scenario(s) {', '.join(bad) or '(none)'}; choose from "
                            f"{', '.join(SCENE_SCENARIOS)}")
+    from metacal.bench.distributed import session, sharding
+
     params = load_vehicle(args.vehicle)
     models = common.Models.load(params, args.model, args.drag_model)
     methods = common.parse_methods(args.methods)
-    for name in names:
-        runner = SceneRunner(name, params, args.sensing, args.duration, args.controller,
-                             args.threads)
-        out = args.out / name
-        res = run_table1(params, sensing=args.sensing, seeds=args.seeds,
-                         tuning_seeds=args.tuning_seeds, duration=runner.duration,
-                         controller=args.controller, grid=args.grid, methods=methods,
-                         models=models, out=out, runner=runner,
-                         scenario={"benchmark": "scenarios", "scenario": name,
-                                   "plant": "mujoco", "mismatch": "scene (see scenario)"})
-        res["paired"] = paired_differences(res["methods"])
-        table = report.table1_markdown(res).replace(
-            "lemniscate, paper mismatch", f"MuJoCo scenario {name}")
-        save_text(out / "table.md", table)
-        if not args.no_render:
-            from metacal.sim.mujoco_scene import render_strip
-
-            runner(None, [None], [0], record=True)
-            try:
-                render_strip(runner.plant, out / "flight.png")
-                res["render"] = "flight.png"
-            except Exception as exc:  # no OpenGL here: the numbers stand without the picture
-                res["render"] = f"not rendered: {type(exc).__name__}: {exc}".splitlines()[0]
-                logging.getLogger("metacal").warning(f"note: {res['render']}")
-        save_results(out / "results.json", res)
-        print()
-        print(table)
-        pr = res["paired"]
-        for m in ("meta-adapt", "meta-adapt-fc", "meta-ls-fc", "meta-ls-window"):
-            e = pr.get(m, {}).get("estimation_rmse")
-            if e:
-                print(f"  {m:14s} / {pr['baseline']}: estimation RMSE x{e['ratio_of_means']:.2f}"
-                      f" (paired diff {e['mean_difference']:+.3f}, 95% CI "
-                      f"[{e['ci95'][0]:+.3f}, {e['ci95'][1]:+.3f}] m/s^2)")
-        print(f"-> {out} ({res['wall_time_s']:.1f} s)")
-        runner.plant.close()
+    shard = sharding(args, models)
+    with session(args):
+        for name in names:
+            _run_scenario(args, name, params, models, methods, shard)
     return 0
+
+
+def _run_scenario(args, name, params, models, methods, shard) -> None:
+    """One scenario of ``run``: the benchmark, the paired differences, the render."""
+    from metacal.bench import report
+    from metacal.bench.table1 import run_table1
+
+    runner = SceneRunner(name, params, args.sensing, args.duration, args.controller,
+                         args.threads)
+    out = args.out / name
+    res = run_table1(params, sensing=args.sensing, seeds=args.seeds,
+                     tuning_seeds=args.tuning_seeds, duration=runner.duration,
+                     controller=args.controller, grid=args.grid, methods=methods,
+                     models=models, out=out, runner=runner, shard=shard,
+                     scenario={"benchmark": "scenarios", "scenario": name,
+                               "plant": "mujoco", "mismatch": "scene (see scenario)",
+                               "backend": args.backend, "workers": args.workers})
+    res["paired"] = paired_differences(res["methods"])
+    table = report.table1_markdown(res).replace(
+        "lemniscate, paper mismatch", f"MuJoCo scenario {name}")
+    save_text(out / "table.md", table)
+    if not args.no_render:
+        from metacal.sim.mujoco_scene import render_strip
+
+        runner(None, [None], [0], record=True)
+        try:
+            render_strip(runner.plant, out / "flight.png")
+            res["render"] = "flight.png"
+        except Exception as exc:  # no OpenGL here: the numbers stand without the picture
+            res["render"] = f"not rendered: {type(exc).__name__}: {exc}".splitlines()[0]
+            logging.getLogger("metacal").warning(f"note: {res['render']}")
+    save_results(out / "results.json", res)
+    print()
+    print(table)
+    pr = res["paired"]
+    for m in ("meta-adapt", "meta-adapt-fc", "meta-ls-fc", "meta-ls-window"):
+        e = pr.get(m, {}).get("estimation_rmse")
+        if e:
+            print(f"  {m:14s} / {pr['baseline']}: estimation RMSE x{e['ratio_of_means']:.2f}"
+                  f" (paired diff {e['mean_difference']:+.3f}, 95% CI "
+                  f"[{e['ci95'][0]:+.3f}, {e['ci95'][1]:+.3f}] m/s^2)")
+    print(f"-> {out} ({res['wall_time_s']:.1f} s)")
+    runner.plant.close()

@@ -66,6 +66,8 @@ class _Runner:
         self.params, self.track, self.duration = params, track, duration
         self.controller = controller
         self._ctrl = {}
+        self.recipe = ("table1", dict(params=params, track=track, duration=duration,
+                                      controller=controller))   # rebuilds it in a worker
 
     def _controller(self, name, cfg, traj):
         from metacal.cli.common import build_controller
@@ -119,10 +121,12 @@ EMPTY = {"estimation_rmse": {"mean": None, "std": None},
 def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFAULT_DURATION,
                controller="dfbc", gains_source=None, grid="full", methods=common.METHODS,
                models=None, out: Path, log=None, figures=True, runner=None,
-               scenario: dict | None = None) -> dict:
+               scenario: dict | None = None, shard=None) -> dict:
     """Run the benchmark (module docstring), write every output into ``out``; returns the
     results dict (the content of results.json). ``runner`` (same call as ``_Runner``) and
-    ``scenario`` (config entries) replace the lemniscate (``metacal bench scenarios``).
+    ``scenario`` (config entries) replace the lemniscate (``metacal bench scenarios``);
+    ``shard(runner)`` wraps the runner to run its batches sharded by seed on a backend
+    (:func:`metacal.bench.distributed.sharding`; same results).
     ``log``: where progress lines go (default: the ``metacal`` logger, stderr)."""
     log = log or common.progress
     if seeds < 1:
@@ -134,6 +138,7 @@ def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFA
     out = Path(out)
     t_start = time.perf_counter()
     runner = runner or _Runner(params, sensing, duration, controller)
+    runner = shard(runner) if shard is not None else runner
     eval_seeds = list(range(seeds))
     tune_seeds = list(range(common.TUNING_SEED0, common.TUNING_SEED0 + tuning_seeds))
     results, tuning_record, series = {}, {}, {}
@@ -217,10 +222,13 @@ def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFA
 @saves_config()
 def run(args) -> int:
     from metacal.bench import report
+    from metacal.bench.distributed import session, sharding
 
     params, models, methods = common.cli_setup(args)
-    res = run_table1(params, sensing=args.sensing, seeds=args.seeds,
-                     tuning_seeds=args.tuning_seeds, duration=args.duration,
-                     controller=args.controller, gains_source=args.gains_source,
-                     grid=args.grid, methods=methods, models=models, out=args.out)
+    with session(args):
+        res = run_table1(params, sensing=args.sensing, seeds=args.seeds,
+                         tuning_seeds=args.tuning_seeds, duration=args.duration,
+                         controller=args.controller, gains_source=args.gains_source,
+                         grid=args.grid, methods=methods, models=models, out=args.out,
+                         shard=sharding(args, models))
     return common.cli_finish(report.table1_markdown(res), args.out, res)

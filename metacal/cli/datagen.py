@@ -31,10 +31,9 @@ def add_arguments(p) -> None:
     p.add_argument("--sensing", default=None, choices=TRACKS, help="sensing track (default imu)")
     p.add_argument("--shards", type=positive_int, default=1,
                    help="split the rollouts into this many seeded shards (default 1)")
-    p.add_argument("--backend", default="local", choices=("local", "ray"),
-                   help="where the shards run (results depend only on --shards)")
-    p.add_argument("--workers", type=positive_int, default=1, help="processes / Ray CPUs")
-    p.add_argument("--address", default=None, help="Ray cluster address (--backend ray)")
+    from metacal.backend import add_backend_flags
+
+    add_backend_flags(p, "the shards (results depend only on --shards)")
     p.add_argument("--plant", default=None, choices=("casadi", "mujoco"),
                    help="true plant (default: the preset's; payload and wind are MuJoCo)")
     p.add_argument("--out", type=Path, required=True, help="dataset .npz to write")

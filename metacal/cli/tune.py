@@ -35,6 +35,9 @@ def add_arguments(p) -> None:
     p.add_argument("--grid", choices=("full", "coarse"), default="full")
     p.add_argument("--out", type=Path, default=Path("results/tune"), help="output directory")
     add_log_arguments(p)
+    from metacal.backend import add_backend_flags
+
+    add_backend_flags(p, "the logs' scoring")
 
 
 def method_names(spec: str, table) -> list[str]:
@@ -62,14 +65,17 @@ def scored(d_hat: np.ndarray, ref: np.ndarray) -> float:
 
 
 def tune_on_logs(method: str, logs, refs, params, track: str, model, grid: str = "full",
-                 drag_model=None):
-    """:func:`metacal.bench.tuning.tune` with each log as one tuning seed (module docstring)."""
+                 drag_model=None, backend=None):
+    """:func:`metacal.bench.tuning.tune` with each log as one tuning seed (module docstring);
+    ``backend``: the parsed backend flags to shard the logs (None: in this process)."""
+    from metacal.backend import distributed
     from metacal.bench import tuning
     from metacal.cli.estimate import basis_size, run_estimator_on_log
     from metacal.symbolic.estimators import build_estimator
     from metacal.symbolic.gains import DEFAULT_GAINS
 
     base = DEFAULT_GAINS.replace(dt=logs[0].dt)
+    sharded = backend is not None and distributed(backend.backend, backend.workers)
 
     def make(m, gains):
         return build_estimator(m, params, track, gains, model, drag_model)
@@ -77,7 +83,12 @@ def tune_on_logs(method: str, logs, refs, params, track: str, model, grid: str =
     def run_batch(est, gains_list, seed_list):
         score = np.zeros(len(gains_list))
         seeds = np.asarray(seed_list)
-        for s in np.unique(seeds):
+        if sharded:   # the logs sharded over the backend: the same scores
+            from metacal.bench.distributed import score_logs
+
+            score = score_logs(backend, method, params, track, model, drag_model, gains_list,
+                               seeds, logs, refs)
+        for s in () if sharded else np.unique(seeds):
             idx = np.flatnonzero(seeds == s)
             d_hat = run_estimator_on_log(est, logs[s], params,
                                          gains=[gains_list[i] for i in idx])
@@ -102,9 +113,12 @@ def run(args) -> int:
            "logs": [str(p) for p in args.logs], "grid": args.grid,
            "score": "mean over logs of the estimation RMSE (m/s^2) against the reference",
            "methods": {}}
-    for m in methods:
-        res = tune_on_logs(m, logs, ref_arrays, params, track, args.model, args.grid,
-                           args.drag_model)
+    from metacal.backend import session
+
+    with session(args.backend, args.workers, args.address):
+        results = [tune_on_logs(m, logs, ref_arrays, params, track, args.model, args.grid,
+                                args.drag_model, backend=args) for m in methods]
+    for m, res in zip(methods, results, strict=True):
         with atomic_path(args.out / "gains" / f"{m}.toml") as tmp:
             res.best.save_toml(tmp)
         out["methods"][m] = res.to_dict()

@@ -17,7 +17,9 @@ One call of :func:`generate` runs all rollouts of a preset as a single batch on
   ``+-fourier_bounds``, docs/paper.md section 5), with probability ``p_payload`` a swinging
   payload (:class:`~metacal.sim.disturbances.PendulumForce`) and with probability ``p_gust``
   broadband gusts (:class:`~metacal.sim.disturbances.GustForce`);
-- sensors: the benchmark sensor models (``imu`` track by default), noise seeded per rollout.
+- sensors: the benchmark sensor models (``imu`` track by default), noise seeded per rollout,
+  plus the IMU realism settings ``gyro_bias_walk``, ``accel_bias_walk``, ``accel_vibration``,
+  ``vibration_freq`` (:data:`metacal.sim.sensors.IMU_REALISM`, off by default).
 
 Presets: ``meta-learn`` (500 rollouts; Fourier bounds [2, 2, 1, 0.5] N at 0.1, 0.25, 0.5 Hz)
 and ``shifted`` (200 rollouts; larger *and* faster: [3, 3, 1.5, 0.75] N at 0.3, 0.9, 2 Hz, and
@@ -84,7 +86,7 @@ from metacal.sim.disturbances import (
 )
 from metacal.sim.runner import RunConfig, run_closed_loop
 from metacal.sim.scenarios import initial_states
-from metacal.sim.sensors import TRACKS, SensorConfig, Sensors
+from metacal.sim.sensors import IMU_REALISM, TRACKS, SensorConfig, Sensors
 from metacal.symbolic import dmeas
 from metacal.symbolic import quadrotor as quad
 from metacal.symbolic import rotations as rot
@@ -128,6 +130,11 @@ class DatagenConfig:
     gust_cutoff: tuple = (0.2, 1.0)                    # Hz
     plant: str = "casadi"                              # casadi | mujoco
     scene: str = ""                                    # MuJoCo scene (mujoco plant only)
+    # IMU realism (metacal.sim.sensors.IMU_REALISM; off by default)
+    gyro_bias_walk: float = 0.0                        # rad/s/sqrt(s)
+    accel_bias_walk: float = 0.0                       # m/s^2/sqrt(s)
+    accel_vibration: float = 0.0                       # m/s^2 RMS
+    vibration_freq: float = 180.0                      # Hz
 
     def __post_init__(self):
         if self.plant not in ("casadi", "mujoco"):
@@ -149,6 +156,11 @@ class DatagenConfig:
                 raise MetacalError(f"{name} must be a probability")
         if not 0 <= self.mass_error < 1 or not 0 <= self.inertia_error < 1:
             raise MetacalError("mass_error and inertia_error must be in [0, 1)")
+        self.sensor_config()   # validates the IMU settings
+
+    def sensor_config(self) -> SensorConfig:
+        """The sensors of the rollouts: the track and the IMU realism settings."""
+        return SensorConfig(track=self.track, **{k: getattr(self, k) for k in IMU_REALISM})
 
     def to_dict(self) -> dict:
         """The configuration as a plain mapping (saved beside the data set)."""
@@ -257,7 +269,7 @@ def generate(cfg: DatagenConfig,
         mismatch = mismatch.with_motors(params.motor_tau)
     log = run_closed_loop(params, traj, DFBC(params, run_cfg.dt_inner), x0=x0, config=run_cfg,
                           mismatch=mismatch, force=force,
-                          sensors=Sensors(SensorConfig(track=cfg.track)), seeds=seeds,
+                          sensors=Sensors(cfg.sensor_config()), seeds=seeds,
                           progress=progress, plant=plant)
     thrust = log["thrust"]
     # the runner starts from the hover input: collective thrust of quad.hover_input

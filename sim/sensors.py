@@ -20,6 +20,9 @@ Off by default (so the benchmark figures above are unchanged), the IMU can add
   (the rotor rate, aliased by the sampling) with a random phase and RMS ``accel_vibration``
   m/s^2, plus white noise of the same RMS (the broadband part).
 
+:data:`IMU_REALISM` names these four settings with their units; ``metacal simulate`` and
+``metacal datagen`` expose them as flags (``--gyro-bias-walk`` ...), validated here.
+
 Tracks (docs/protocol.md): ``ideal`` (no noise, no bias, exact specific force),
 ``velocity`` (noisy mocap, no accelerometer: ``accel`` is None), ``imu`` (noisy mocap plus
 noisy, biased accelerometer). ``latency_steps`` delays every signal by whole samples through
@@ -39,6 +42,15 @@ from metacal.symbolic import rotations as rot
 from metacal.symbolic import window
 from metacal.symbolic.measurement import TRACKS, Measurement
 from metacal.symbolic.types import Seeds
+
+IMU_REALISM: dict[str, str] = {
+    "gyro_bias_walk": "gyro bias random walk, rad/s/sqrt(s) (default 0)",
+    "accel_bias_walk": "specific-force bias random walk, m/s^2/sqrt(s) (default 0)",
+    "accel_vibration": "airframe vibration on the specific force, m/s^2 RMS of the "
+                       "sinusoid and of the broadband part (default 0)",
+    "vibration_freq": "vibration frequency, Hz (default 180, aliased by the sampling)",
+}
+"""The IMU realism settings of :class:`SensorConfig` (off by default) and their meaning."""
 
 
 @dataclass(frozen=True)
@@ -67,8 +79,9 @@ class SensorConfig:
         for k in ("pos_noise", "vel_noise", "att_noise", "gyro_noise", "gyro_bias",
                   "accel_noise", "accel_bias", "gyro_bias_walk", "accel_bias_walk",
                   "accel_vibration", "vibration_freq"):
-            if not getattr(self, k) >= 0:
-                raise MetacalError(f"sensor {k} must be >= 0")
+            v = getattr(self, k)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
+                raise MetacalError(f"sensor {k} must be a finite number >= 0, got {v!r}")
         if self.latency_steps < 0:
             raise MetacalError("latency_steps must be >= 0")
 

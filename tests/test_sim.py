@@ -231,3 +231,38 @@ def test_imu_extras_off_by_default_keep_samples():
     ma, mb = a.measure(0.0, x, np.zeros((1, 3))), b.measure(0.0, x, np.zeros((1, 3)))
     assert np.array_equal(ma.accel, mb.accel)
     assert ma.accel[0] == pytest.approx(bias[3:] + 0.2 * noise[0, 12:15], abs=1e-15)
+
+
+def test_simulate_and_datagen_expose_the_imu_realism(tmp_path, capsys):
+    """``simulate --accel-bias-walk s``: with no estimator the accelerometer never feeds back,
+    so the log differs from the run without it only in ``accel``, by the walk itself: its
+    quadratic variation over the run is ``s^2 t`` (closed form, each increment
+    N(0, s^2 dt)); ``--accel-vibration a`` adds RMS ``sqrt(2) a``. Bad values fail in one
+    line, and datagen records the settings in the dataset config."""
+    from metacal.sim.datagen import DatagenConfig, preset_config
+
+    base = ["simulate", "--scenario", "hover", "--mismatch", "none", "--duration", "20"]
+    logs = {}
+    for name, extra in (("plain", []), ("walk", ["--accel-bias-walk", "0.3"]),
+                        ("vib", ["--accel-vibration", "0.4"])):
+        assert cli_main([*base, *extra, "--out", str(tmp_path / name)]) == 0
+        logs[name] = np.load(tmp_path / name / "log.npz")
+    plain = logs["plain"]
+    for key in ("p", "v", "q", "omega", "thrust"):
+        assert np.array_equal(logs["walk"][key], plain[key]), key
+    walk = logs["walk"]["accel"] - plain["accel"]
+    assert np.abs(walk[0]).max() == 0.0                       # b_0: no drift yet
+    T = (walk.shape[0] - 1) * 0.02
+    qv = np.sum(np.diff(walk, axis=0) ** 2) / 3              # per axis
+    assert qv == pytest.approx(0.3 ** 2 * T, rel=0.12)        # 3 x 999 increments
+    vib = logs["vib"]["accel"] - plain["accel"]
+    assert np.sqrt(np.mean(vib ** 2)) == pytest.approx(0.4 * np.sqrt(2), rel=0.06)
+    conf = json.loads((tmp_path / "walk" / "metrics.json").read_text())["config"]["imu"]
+    assert conf["accel_bias_walk"] == 0.3 and conf["gyro_bias_walk"] == 0.0
+    for bad in ("-0.1", "nan", "inf"):
+        assert cli_main([*base, "--accel-vibration", bad, "--out", str(tmp_path / "x")]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "accel_vibration" in err[0]
+    cfg = preset_config("meta-learn", rollouts=2, gyro_bias_walk=0.01)
+    assert DatagenConfig.from_dict(cfg.to_dict()).sensor_config().gyro_bias_walk == 0.01
+    assert DatagenConfig.from_dict({"rollouts": 2}).sensor_config().gyro_bias_walk == 0.0

@@ -34,6 +34,9 @@ def add_arguments(p) -> None:
     from metacal.backend import add_backend_flags
 
     add_backend_flags(p, "the shards (results depend only on --shards)")
+    from metacal.cli.simulate import add_imu_flags
+
+    add_imu_flags(p)
     p.add_argument("--plant", default=None, choices=("casadi", "mujoco"),
                    help="true plant (default: the preset's; payload and wind are MuJoCo)")
     p.add_argument("--out", type=Path, required=True, help="dataset .npz to write")
@@ -50,8 +53,10 @@ def run(args) -> int:
     if args.out.is_dir():
         raise MetacalError(f"cannot write {args.out}: it is an existing directory")
     check_output_dir(args.out.parent)
+    from metacal.cli.simulate import imu_options
+
     cfg = preset_config(args.preset, rollouts=args.rollouts, seed=args.seed, track=args.sensing,
-                        plant=args.plant)
+                        plant=args.plant, **imu_options(args))
     check_allocation(estimated_bytes(cfg), f"datagen of {cfg.rollouts} rollouts")
     from tqdm import tqdm
 

@@ -25,7 +25,7 @@ from metacal.io import check_allocation, save_json, save_npz
 from metacal.sim import metrics, scenarios
 from metacal.sim.mujoco_scenarios import SCENE_SCENARIOS, build_scene_scenario
 from metacal.sim.runner import RunConfig, log_bytes, run_closed_loop
-from metacal.sim.sensors import TRACKS, SensorConfig, Sensors
+from metacal.sim.sensors import IMU_REALISM, TRACKS, SensorConfig, Sensors
 from metacal.symbolic.estimators import build_estimator
 from metacal.symbolic.params import PRESETS
 
@@ -50,9 +50,23 @@ def add_arguments(p) -> None:
     p.add_argument("--duration", type=positive_float, default=None,
                    help="s (default: the scenario's)")
     p.add_argument("--out", type=Path, default=Path("results/simulate"))
+    add_imu_flags(p)
     p.add_argument("--export-log", type=Path, default=None,
                    help="also write a realistic flight log (jitter, dropouts, latency, "
                         "throttle, motor lag; metacal.sim.logexport; default: none)")
+
+
+def add_imu_flags(p) -> None:
+    """The IMU realism flags (:data:`metacal.sim.sensors.IMU_REALISM`): ``--gyro-bias-walk``,
+    ``--accel-bias-walk``, ``--accel-vibration``, ``--vibration-freq`` (validated by
+    :class:`~metacal.sim.sensors.SensorConfig`)."""
+    for name, text in IMU_REALISM.items():
+        p.add_argument("--" + name.replace("_", "-"), type=float, default=None, help=text)
+
+
+def imu_options(args) -> dict:
+    """The IMU realism settings given on the command line (the others keep their defaults)."""
+    return {k: getattr(args, k) for k in IMU_REALISM if getattr(args, k, None) is not None}
 
 
 def check_duration(cfg: RunConfig) -> None:
@@ -75,6 +89,7 @@ def run(args) -> int:
         sc, scene_plant = scenarios.build_scenario(args.scenario, params, args.mismatch), None
     cfg = RunConfig(duration=args.duration or sc.duration, feedforward=args.feedforward)
     check_duration(cfg)
+    sensor_cfg = SensorConfig(track=args.sensing, **imu_options(args))
     controller = build_controller(args.controller, params, cfg, sc.trajectory)
     estimator = build_estimator(args.estimator, params, args.sensing, load_gains(args.gains),
                                 args.model, args.drag_model, period=cfg.dt)
@@ -86,7 +101,7 @@ def run(args) -> int:
     t0 = time.perf_counter()
     log = run_closed_loop(params, sc.trajectory, controller, estimator, x0=sc.x0, config=cfg,
                           mismatch=sc.mismatch, force=sc.force,
-                          sensors=Sensors(SensorConfig(track=args.sensing)),
+                          sensors=Sensors(sensor_cfg),
                           seeds=np.array([args.seed]), plant=plant)
     wall = time.perf_counter() - t0
     fl = log.flight_log(0)
@@ -102,7 +117,8 @@ def run(args) -> int:
                    "estimator": args.estimator,
                    "feedforward": args.feedforward, "sensing": args.sensing,
                    "seed": args.seed, "duration": cfg.duration, "dt": cfg.dt,
-                   "inner_substeps": cfg.inner_substeps, "vehicle": params.to_dict()},
+                   "inner_substeps": cfg.inner_substeps, "vehicle": params.to_dict(),
+                   "imu": {k: getattr(sensor_cfg, k) for k in IMU_REALISM}},
     }
     if hasattr(controller, "rejected"):
         result["controller_rejected_steps"] = int(controller.rejected[0])

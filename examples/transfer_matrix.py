@@ -26,7 +26,7 @@ Writes ``OUT/transfer.json``::
      "logs": {SOURCE: {LOG: {"meta-adapt", "hold", "do"}}}, "config": {...}}
 
 and prints both tables. ``--smoke`` is a minimal run (three rollouts, one epoch, the
-``meta-learn`` and MuJoCo targets, two 1 s logs) for the tests.
+``meta-learn`` and MuJoCo targets on the training seed itself, two 1 s logs) for the tests.
 """
 
 from __future__ import annotations
@@ -49,15 +49,16 @@ def _run(*argv) -> None:
 
 
 def build(out: Path, rollouts: int, epochs: int, mujoco_preset: str, train_flags: list,
-          log_duration: float | None, targets=TARGETS, log_runs=LOGS) -> dict:
+          log_duration: float | None, targets=TARGETS, log_runs=LOGS, held_out: int = 1
+          ) -> dict:
     """Run every command (outputs already there are reused) -> the matrix."""
     out.mkdir(parents=True, exist_ok=True)
     data = out / "data"
     sources = {"casadi": "meta-learn", "mujoco": mujoco_preset}
     for preset in dict.fromkeys([*targets, *sources.values()]):   # train 0, held out 1
-        for seed in (0, 1):
+        for seed in dict.fromkeys((0, held_out)):
             path = data / f"{preset}_{seed}.npz"
-            if not path.exists() and (seed == 1 or preset in sources.values()):
+            if not path.exists() and (seed == held_out or preset in sources.values()):
                 _run("datagen", "--preset", preset, "--rollouts", rollouts, "--seed", seed,
                      "--out", path)
     reps = {}
@@ -82,7 +83,8 @@ def build(out: Path, rollouts: int, epochs: int, mujoco_preset: str, train_flags
         matrix["query_mse"][src] = {}
         for tgt in targets:
             ev = out / "eval" / src / tgt
-            _run("evaluate", "--data", data / f"{tgt}_1.npz", "--model", rep, "--out", ev)
+            _run("evaluate", "--data", data / f"{tgt}_{held_out}.npz", "--model", rep,
+                 "--out", ev)
             r = json.loads((ev / "results.json").read_text())
             matrix["query_mse"][src][tgt] = {"model": r["model_mse"], "hold": r["hold_mse"],
                                              "mean_n": r["mean_n_mse"],
@@ -97,7 +99,7 @@ def build(out: Path, rollouts: int, epochs: int, mujoco_preset: str, train_flags
             for (scenario, _), key in zip(log_runs, r["config"]["logs"], strict=True)}
     matrix["config"] = {"rollouts": rollouts, "epochs": epochs, "sources": sources,
                         "train_flags": train_flags, "log_duration": log_duration,
-                        "held_out_seed": 1, "logs": [f"{s} ({p})" for s, p in log_runs],
+                        "held_out_seed": held_out, "logs": [f"{s} ({p})" for s, p in log_runs],
                         "query_mse": "m^2/s^4, offline (metacal evaluate --data)",
                         "logs_rmse": "m/s^2, online with default gains "
                                      "(metacal evaluate --logs)"}
@@ -134,9 +136,9 @@ def main(argv=None) -> int:
     ap.add_argument("--smoke", action="store_true", help="a minimal run (tests)")
     a = ap.parse_args(argv)
     flags = ["--signals", a.signals, "--k", str(a.k), "--constant-feature"]
-    if a.smoke:   # one held-out MuJoCo target and two logs
+    if a.smoke:   # one MuJoCo target and two logs, evaluated on the training seed
         show(build(a.out, 3, 1, a.mujoco_preset, flags, a.log_duration or 1.0,
-                   ("meta-learn", a.mujoco_preset), (LOGS[0], LOGS[1])))
+                   ("meta-learn", a.mujoco_preset), (LOGS[0], LOGS[1]), held_out=0))
         return 0
     show(build(a.out, a.rollouts, a.epochs, a.mujoco_preset, flags, a.log_duration))
     return 0

@@ -132,3 +132,14 @@ def test_backend_bad_input_one_line():
     with pytest.raises(MetacalError, match="unknown backend"):
         map_shards(abs, [1], backend="dask")
     assert map_shards(abs, [-1, -2]) == [1, 2]
+
+
+def test_bench_backend_flags_bad_input_one_line(tmp_path, capsys):
+    from metacal.cli import main
+
+    assert main(["bench", "table1", "--address", "10.0.0.1:6379", "--out",
+                 str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "needs --backend ray" in err[0]
+    with pytest.raises(MetacalError, match="already open"), session(), session():
+        pass

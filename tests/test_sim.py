@@ -241,7 +241,7 @@ def test_simulate_and_datagen_expose_the_imu_realism(tmp_path, capsys):
     line, and datagen records the settings in the dataset config."""
     from metacal.sim.datagen import DatagenConfig, preset_config
 
-    base = ["simulate", "--scenario", "hover", "--mismatch", "none", "--duration", "20"]
+    base = ["simulate", "--scenario", "hover", "--mismatch", "none", "--duration", "10"]
     logs = {}
     for name, extra in (("plain", []), ("walk", ["--accel-bias-walk", "0.3"]),
                         ("vib", ["--accel-vibration", "0.4"])):

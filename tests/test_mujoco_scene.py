@@ -264,3 +264,24 @@ def test_implicitfast_integrator_keeps_the_motor_time_constant():
                                                   rel=1e-9)
     with pytest.raises(MetacalError, match="unknown integrator"):
         ScenePlant(P, DT, SceneConfig(), integrator="rk45")
+
+
+def test_cli_bench_sim_mujoco_schema(tmp_path):
+    """``bench sim --plant mujoco``: every plant on the same work (B rollouts x control steps
+    x 4 inner steps), rates = steps / seconds, RK4 against implicitfast reported."""
+    import json
+
+    from metacal.cli import main
+
+    assert main(["bench", "sim", "--plant", "mujoco", "--batch", "2", "--duration", "0.1",
+                 "--repeat", "1", "--processes", "0", "--out", str(tmp_path)]) == 0
+    res = json.loads((tmp_path / "results.json").read_text())
+    for scene in ("payload", "wind"):
+        r = res[scene]
+        assert set(r) == {"mujoco", "mujoco_implicitfast", "casadi",
+                          "implicitfast_vs_rk4_max_position_m"}
+        for label in ("mujoco", "mujoco_implicitfast", "casadi"):
+            assert r[label]["physics_steps"] == 2 * 5 * 4
+            assert r[label]["physics_steps_per_s"][0] == pytest.approx(
+                40 / r[label]["seconds"][0])
+        assert 0 < r["implicitfast_vs_rk4_max_position_m"] < 1e-3

@@ -13,10 +13,13 @@ native batched rollouts (one ``mujoco.rollout`` call per inner period for the wh
 controller, estimator, batch and duration, without the scene's extra physics, which the
 CasADi plant does not have), with the scene's physics integrated by RK4 (``mujoco``, the
 default) and by ``implicitfast`` (``mujoco_implicitfast``, first order; the largest position
-difference from the RK4 run on the same seeds is reported beside it). Reports physics steps
-per second (rollouts times physics steps over wall time) and the mean tracking RMSE for each,
-``--repeat`` times (the best and all). The machine may be shared: the 1-minute load average
-is recorded after every run.
+difference from the RK4 run on the same seeds is reported beside it), and, with RK4, the
+batch split by seed over ``--processes`` worker processes of one rollout thread each
+(``mujoco_processes``: the Python side of each shard runs beside the other's physics; timed
+from the first shard's start to the last one's end, after the workers are warmed up).
+Reports physics steps per second (rollouts times physics steps over wall time) and the mean
+tracking RMSE for each, ``--repeat`` times (the best and all). The machine may be shared:
+the 1-minute load average is recorded after every run.
 
 Writes ``DIR/results.json``.
 """
@@ -54,6 +57,9 @@ def add_arguments(p) -> None:
                    help=f"estimator in the loop (mujoco): one of {estimator_names()}")
     p.add_argument("--threads", type=nonneg_int, default=2, help="MuJoCo rollout threads")
     p.add_argument("--repeat", type=positive_int, default=3, help="timed runs (default 3)")
+    p.add_argument("--processes", type=nonneg_int, default=2,
+                   help="mujoco: also the batch split by seed over this many processes "
+                        "(1 rollout thread each; 0 or 1: not measured; default 2)")
     p.add_argument("--out", type=Path, default=Path("results/bench/sim"))
 
 
@@ -107,6 +113,51 @@ def _timed(params, sc, plant, cfg, estimator, seeds):
     return time.perf_counter() - t0, log
 
 
+_WORKER: dict = {}   # per process: the scene, plant and estimator of a shard
+
+
+def _shard_run(job: tuple) -> tuple[float, float]:
+    """One shard of the split measurement, in a worker process: ``job = (scene, seeds,
+    duration, estimator, warm)``; builds (once per process) and runs the closed loop ->
+    (start, end) wall-clock times (s since the epoch) of the run alone."""
+    from metacal.sim.mujoco_scenarios import build_scene_scenario
+
+    name, seeds, duration, estimator, warm = job
+    params = preset("paper")
+    key = (name, tuple(seeds), duration, estimator)
+    if key not in _WORKER:
+        sc, plant = build_scene_scenario(name, params, seeds=seeds, duration=duration,
+                                         nthread=1)
+        _WORKER[key] = (sc, plant, build_estimator(estimator, params, "imu"))
+    sc, plant, est = _WORKER[key]
+    cfg = RunConfig(duration=0.1 if warm else duration)
+    ctrl = DFBC(params, cfg.dt_inner)
+    t0 = time.time()
+    run_closed_loop(params, sc.trajectory, ctrl, est, x0=sc.x0, config=cfg,
+                    mismatch=sc.mismatch, force=sc.force, plant=plant, seeds=np.asarray(seeds),
+                    sensors=Sensors(SensorConfig(track="imu")))
+    return t0, time.time()
+
+
+def _split_rates(name: str, B: int, cfg: RunConfig, estimator: str, n: int, repeat: int
+                 ) -> list[float]:
+    """Wall time (s) of each of ``repeat`` runs of the batch split by seed over ``n`` worker
+    processes (spawned and warmed up first): from the first shard's start to the last
+    shard's end."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    shards = [s.tolist() for s in np.array_split(np.arange(B), n)]
+    walls = []
+    with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn")) as pool:
+        list(pool.map(_shard_run, [(name, s, cfg.duration, estimator, True) for s in shards]))
+        for _ in range(repeat):
+            spans = list(pool.map(_shard_run, [(name, s, cfg.duration, estimator, False)
+                                               for s in shards]))
+            walls.append(max(e for _, e in spans) - min(t for t, _ in spans))
+    return walls
+
+
 def _run_mujoco(args) -> int:
     from metacal.sim.mujoco_scenarios import build_scene_scenario
 
@@ -131,19 +182,24 @@ def _run_mujoco(args) -> int:
         for pl in plants.values():
             _timed(params, sc, pl, warm, est, seeds)
         res, logs = {}, {}
-        for label, pl in plants.items():
+        labels = list(plants) + (["mujoco_processes"] if args.processes > 1 else [])
+        for label in labels:
             walls, loads = [], []
-            for _ in range(args.repeat):
-                wall, logs[label] = _timed(params, sc, pl, cfg, est, seeds)
+            if label == "mujoco_processes":
+                walls = _split_rates(name, B, cfg, args.estimator, args.processes, args.repeat)
+                loads = [os.getloadavg()[0]] * len(walls)
+            for _ in range(args.repeat if label in plants else 0):
+                wall, logs[label] = _timed(params, sc, plants[label], cfg, est, seeds)
                 walls.append(wall)
                 loads.append(os.getloadavg()[0])
             rates = [steps / w for w in walls]
-            e = logs[label]["x_true"][:, :, 0:3] - logs[label]["p_ref"]
             res[label] = {"physics_steps": steps, "seconds": walls,
                           "physics_steps_per_s": rates, "best_physics_steps_per_s": max(rates),
                           "rollout_steps_per_s_best": B * cfg.n_steps / min(walls),
-                          "load_average_1min": loads,
-                          "tracking_rmse": float(np.mean(metrics.rmse(e)))}
+                          "load_average_1min": loads}
+            if label in logs:
+                e = logs[label]["x_true"][:, :, 0:3] - logs[label]["p_ref"]
+                res[label]["tracking_rmse"] = float(np.mean(metrics.rmse(e)))
             print(f"{name:8s} {label:19s}: {steps} physics steps (B = {B}) -> "
                   + ", ".join(f"{r:,.0f}" for r in rates) + " physics steps/s "
                   f"(best {max(rates):,.0f}; load {', '.join(f'{x:.2f}' for x in loads)})")

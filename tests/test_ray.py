@@ -143,3 +143,24 @@ def test_bench_backend_flags_bad_input_one_line(tmp_path, capsys):
     assert len(err) == 1 and "needs --backend ray" in err[0]
     with pytest.raises(MetacalError, match="already open"), session(), session():
         pass
+
+
+@pytest.mark.slow
+def test_tune_on_logs_on_ray_equals_local(tmp_path, ray_up):
+    """``metacal tune --logs`` with the logs sharded on Ray: the same scores and winners."""
+    from metacal.cli.estimate import load_logs
+    from metacal.cli.tune import tune_on_logs
+    from metacal.formats.flightlog import scoring_reference
+    from metacal.sim.logexport import CLEAN, WIND_CONDITIONS, save_exported_log, simulate_condition
+
+    paths = []
+    for i, sim in enumerate(simulate_condition(P, next(iter(WIND_CONDITIONS)), [0, 1],
+                                               duration=1.5)):
+        paths.append(tmp_path / f"log{i}.npz")
+        save_exported_log(paths[-1], sim, P, CLEAN, seed=i)
+    logs = load_logs(paths)
+    refs = [scoring_reference(lg, "auto")[1] for lg in logs]
+    kw = dict(grid="coarse")
+    local = tune_on_logs("do", logs, refs, P, "velocity", None, **kw)
+    on_ray = tune_on_logs("do", logs, refs, P, "velocity", None, backend=ray_up, **kw)
+    assert on_ray.table == local.table and on_ray.best_values == local.best_values

@@ -69,11 +69,23 @@ def main() -> None:
     ap.add_argument("--vehicle", default="paper", help="preset of the simulated vehicle")
     ap.add_argument("--logs-dir", type=Path, default=None,
                     help="where the simulated logs are (re)used (default OUT/logs)")
+    ap.add_argument("--existing", action="store_true",
+                    help="use the logs already in --logs-dir, named CONDITION-N.npz (one "
+                         "condition per name prefix), instead of simulating them")
     ap.add_argument("--flights", type=int, default=3)
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--methods", default=METHODS)
     a = ap.parse_args()
-    logs = make_logs(a.logs_dir or a.out / "logs", a.flights, a.duration, a.vehicle)
+    if a.existing:
+        if a.logs_dir is None:
+            raise SystemExit("--existing needs --logs-dir")
+        logs = {}
+        for path in sorted(a.logs_dir.glob("*-*.npz")):
+            logs.setdefault(path.stem.rsplit("-", 1)[0], []).append(str(path))
+        if len(logs) < 2:
+            raise SystemExit(f"--existing: need logs of at least 2 conditions in {a.logs_dir}")
+    else:
+        logs = make_logs(a.logs_dir or a.out / "logs", a.flights, a.duration, a.vehicle)
     summary = {}
     for held in logs:
         fold = a.out / f"holdout-{held}"

@@ -28,6 +28,12 @@ from metacal.mpc.transcription import transcription
 from metacal.symbolic import quadrotor as quad
 from metacal.symbolic.params import QuadParams
 
+SINGLE_QP = {"constr_viol_tol": 1e-5, "dual_inf_tol": 1e-6}
+"""qrqp tolerances of the single-precision build (float epsilon 1.2e-7): the objective is
+scaled to ``max(diag H) = 1`` first, so the dual tolerance is relative to the curvature; the
+constraint tolerance is on the rotor thrust bounds, N. The defaults (1e-8) are below what float
+arithmetic resolves, and qrqp then fails on cold starts."""
+
 
 def _normalize_quaternions(X: ca.MX) -> ca.MX:
     q = X[quad.STATE.q, :]
@@ -37,9 +43,11 @@ def _normalize_quaternions(X: ca.MX) -> ca.MX:
 
 
 def build_mpc_step(params: QuadParams, settings: MPCSettings | None = None,
-                   control_dt: float = 0.02, name: str = "mpc_step") -> ca.Function:
+                   control_dt: float = 0.02, name: str = "mpc_step",
+                   precision: str = "double") -> ca.Function:
     """The Function of the module docstring for ``params``, ``settings`` (its ``qp_solver``
-    is ignored: qrqp) and a control period ``control_dt`` s (the shift)."""
+    is ignored: qrqp) and a control period ``control_dt`` s (the shift); ``precision`` of the
+    C it is generated into (``"single"``: :data:`SINGLE_QP`)."""
     settings = (settings or MPCSettings()).replace(qp_solver="qrqp")
     if not (control_dt > 0):
         raise MetacalError(f"control_dt must be positive, got {control_dt}")
@@ -58,8 +66,15 @@ def build_mpc_step(params: QuadParams, settings: MPCSettings | None = None,
     z = ca.vertcat(x, ca.vec(X_lin), ca.vec(U_lin), ca.vec(REF), d)
     data = condensed_data(tr)
     h, g, a, lba, uba, lbx, ubx, _, Gamma, f = data(z)
+    opts = dict(qrqp_options(settings), error_on_fail=True)
+    if precision == "single":
+        scale = 1.0 / ca.mmax(ca.diag(h))   # the objective scaled to max(diag h) = 1
+        h, g = h * scale, g * scale
+        opts.update(SINGLE_QP)
+    elif precision != "double":
+        raise MetacalError(f"precision must be 'double' or 'single', got {precision!r}")
     qp = ca.conic("mpc_qrqp", "qrqp", {"h": data.sparsity_out(0), "a": data.sparsity_out(2)},
-                  dict(qrqp_options(settings), error_on_fail=True))
+                  opts)
     du = qp(h=h, g=g, a=a, lba=lba, uba=uba, lbx=lbx, ubx=ubx)["x"]
     dx = ca.reshape(f + ca.mtimes(Gamma, du), NX, N + 1)
     X_next = _normalize_quaternions(X_lin + dx)
@@ -70,9 +85,9 @@ def build_mpc_step(params: QuadParams, settings: MPCSettings | None = None,
 
 
 def mpc_c_functions(params: QuadParams, settings: MPCSettings | None = None,
-                    control_dt: float = 0.02) -> list[ca.Function]:
-    """The Functions the C library adds for ``--controller mpc``."""
-    return [build_mpc_step(params, settings, control_dt)]
+                    control_dt: float = 0.02, precision: str = "double") -> list[ca.Function]:
+    """The Functions the C library adds for ``--controller mpc`` (in ``precision``)."""
+    return [build_mpc_step(params, settings, control_dt, precision=precision)]
 
 
 

@@ -125,3 +125,32 @@ def test_checked_step_treats_non_finite_sample_as_missing(tmp_path):
     for bad_u in (np.full(4, np.inf), np.full(4, 1e6)):
         assert_held(np.asarray(checked(state, y, bad_u, pv, 1)[0]).ravel())
     assert_held(np.asarray(checked(state, y, u, pv, np.nan)[0]).ravel())
+
+
+CROSS = shutil.which("arm-none-eabi-gcc")
+
+
+@pytest.mark.skipif(CROSS is None, reason="arm-none-eabi-gcc absent (Debian: apt-get install "
+                                          "gcc-arm-none-eabi): Cortex-M cross-compile skipped")
+def test_cortex_m4_build_is_single_precision_without_heap(tmp_path):
+    """On the M4F (single-precision FPU) the float library links without one software-double
+    helper and without malloc; the double build needs the helpers (the check can fail)."""
+    from metacal.clib import cortex_m_report
+
+    est = build_estimator("do", P, "imu")
+    reports = {}
+    for precision in ("single", "double"):
+        generate(est, P, tmp_path / precision, precision=precision)
+        reports[precision] = cortex_m_report(tmp_path / precision, "cortex-m4")
+    single = reports["single"]
+    assert single["casadi_real"] == "float" and single["soft_double_calls"] == []
+    assert "__aeabi_dmul" in reports["double"]["soft_double_calls"]
+    assert single["heap_symbols"] == [] and single["object"]["data"] == 0
+    assert single["object"]["bss"] == 0                    # all state in the caller's buffers
+    for name in ("step_checked", "step", "dfbc_outer", "dfbc_inner"):
+        e = single["entry_points"][f"metacal_do_{name}"]
+        assert not e["dynamic_stack"] and 0 < e["stack_bytes"] < 4096
+        assert e["code_bytes"] > 0
+    # the checked step calls the raw step: at least its frame deeper
+    ep = single["entry_points"]
+    assert ep["metacal_do_step_checked"]["stack_bytes"] > ep["metacal_do_step"]["stack_bytes"]

@@ -23,6 +23,13 @@ def add_arguments(p) -> None:
     p.add_argument("--out", type=Path, default=Path("results/codegen"))
     p.add_argument("--controller", choices=("dfbc", "mpc"), default="dfbc",
                    help="mpc: add the RTI-NMPC step (metacal.mpc.codegen) beside the DFBC")
+    p.add_argument("--precision", choices=("double", "single"), default="double",
+                   help="single: casadi_real = float with single-precision math (FPUs without "
+                        "double support, e.g. Cortex-M4F/M7)")
+    p.add_argument("--target", choices=("host", "cortex-m4", "cortex-m7"), default="host",
+                   help="cortex-m4|cortex-m7: also cross-compile with arm-none-eabi-gcc and "
+                        "write OUT/<target>.json (code size, static data, worst-case stack "
+                        "per entry point; metacal.clib.cortex_m_report)")
 
 
 @saves_config()
@@ -34,6 +41,10 @@ def run(args) -> int:
     from metacal.symbolic.gains import DEFAULT_PERIOD as LOOP_PERIOD  # the library's loop
 
     check_output_dir(args.out)
+    if args.target != "host":
+        from metacal.clib import cross_tool
+
+        cross_tool("gcc")      # fail before writing anything when the toolchain is absent
 
     params = load_vehicle(args.vehicle)
     est = build_estimator(args.estimator, params, args.sensing, load_gains(args.gains),
@@ -42,12 +53,28 @@ def run(args) -> int:
     if args.controller == "mpc":
         from metacal.mpc.codegen import mpc_c_functions
 
-        extra = mpc_c_functions(params)
-    generate(est, params, args.out, extra_functions=extra, prefix=args.prefix)
+        extra = mpc_c_functions(params, precision=args.precision)
+    generate(est, params, args.out, extra_functions=extra, prefix=args.prefix,
+             precision=args.precision)
     from metacal.clib import default_prefix
 
     prefix = args.prefix if args.prefix is not None else default_prefix(args.estimator)
-    print(f"C library for '{args.estimator}' + DFBC{' + MPC' if extra else ''} "
+    print(f"C library ({args.precision}) for '{args.estimator}' + DFBC"
+          f"{' + MPC' if extra else ''} "
           f"(symbols {prefix}*) -> {args.out} "
           f"(metacal_gen.c/.h, metacal_config.h, example_main.c)")
+    if args.target != "host":
+        from metacal.clib import cortex_m_report
+        from metacal.io import save_json
+
+        rep = cortex_m_report(args.out, args.target)
+        save_json(args.out / f"{args.target}.json", rep)
+        fw = rep["firmware"]
+        print(f"{args.target} ({rep['casadi_real']}): firmware text {fw['text']} B, data "
+              f"{fw['data']} B, bss {fw['bss']} B; heap {rep['heap_symbols'] or 'none'}; "
+              f"soft double {len(rep['soft_double_calls'])} helpers")
+        for name, e in rep["entry_points"].items():
+            print(f"  {name}: stack {e['stack_bytes']} B, code {e['code_bytes']} B, "
+                  f"work {e['work_bytes']} B")
+        print(f"-> {args.out / (args.target + '.json')}")
     return 0

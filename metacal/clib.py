@@ -429,7 +429,8 @@ def cortex_m_report(lib_dir: Path, target: str = "cortex-m4") -> dict:
          "object": {"text", "data", "bss"},          # the library alone, bytes
          "firmware": {"text", "data", "bss"},        # + libm/libc and the static work buffers
          "heap_symbols": [...],                      # malloc & co. linked (none expected)
-         "soft_double_calls": [...],                 # __aeabi_d* helpers linked (double emulation)
+         "soft_double_calls": [...],     # __aeabi_d* (double emulation) the library calls
+         "firmware_soft_double": [...],  # ... linked at all (also by the toolchain's libm)
          "entry_points": {NAME: {"stack_bytes", "code_bytes", "work_bytes", "external_calls",
                                  "dynamic_stack"}}}
 
@@ -491,11 +492,14 @@ def cortex_m_report(lib_dir: Path, target: str = "cortex-m4") -> dict:
         run([cc, *flags, "-I", str(lib_dir), "--specs=nano.specs", "--specs=nosys.specs",
              "-Wl,--gc-sections", str(main), str(obj), "-lm", "-o", str(elf)])
         linked = {ln.split()[-1] for ln in run([nm_tool, str(elf)]).splitlines() if ln.strip()}
+        undefined = {ln.split()[-1] for ln in run([nm_tool, "-u", str(obj)]).splitlines()
+                     if ln.strip()}
         report = {"target": target, "cflags": list(flags),
                   "toolchain": run([cc, "-dumpversion"]).strip(), "casadi_real": real,
                   "object": size_of(obj), "firmware": size_of(elf),
                   "heap_symbols": sorted(s for s in linked if s in HEAP_SYMBOLS),
-                  "soft_double_calls": sorted(s for s in linked if _SOFT_DOUBLE.match(s))}
+                  "soft_double_calls": sorted(s for s in undefined if _SOFT_DOUBLE.match(s)),
+                  "firmware_soft_double": sorted(s for s in linked if _SOFT_DOUBLE.match(s))}
     stack, dynamic, graph = _call_graph(ci)
     out = {}
     for e in entries:

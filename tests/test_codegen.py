@@ -145,6 +145,7 @@ def test_cortex_m4_build_is_single_precision_without_heap(tmp_path):
     single = reports["single"]
     assert single["casadi_real"] == "float" and single["soft_double_calls"] == []
     assert "__aeabi_dmul" in reports["double"]["soft_double_calls"]
+    assert single["firmware_soft_double"] == []              # nor does the M4 libm
     assert single["heap_symbols"] == [] and single["object"]["data"] == 0
     assert single["object"]["bss"] == 0                    # all state in the caller's buffers
     for name in ("step_checked", "step", "dfbc_outer", "dfbc_inner"):

@@ -72,7 +72,8 @@ def run(args) -> int:
         fw = rep["firmware"]
         print(f"{args.target} ({rep['casadi_real']}): firmware text {fw['text']} B, data "
               f"{fw['data']} B, bss {fw['bss']} B; heap {rep['heap_symbols'] or 'none'}; "
-              f"soft double {len(rep['soft_double_calls'])} helpers")
+              f"soft-double helpers called {len(rep['soft_double_calls'])} "
+              f"(linked, with libm: {len(rep['firmware_soft_double'])})")
         for name, e in rep["entry_points"].items():
             print(f"  {name}: stack {e['stack_bytes']} B, code {e['code_bytes']} B, "
                   f"work {e['work_bytes']} B")

@@ -21,7 +21,7 @@ from __future__ import annotations
 import casadi as ca
 
 from metacal import MetacalError
-from metacal.mpc.condensing import condensed_data, qrqp_options
+from metacal.mpc.condensing import condensed_data, qrqp_options, state_increments
 from metacal.mpc.rti import shift_matrices
 from metacal.mpc.settings import NREF, NU, NX, MPCSettings
 from metacal.mpc.transcription import transcription
@@ -65,7 +65,7 @@ def build_mpc_step(params: QuadParams, settings: MPCSettings | None = None,
     U_lin = ca.if_else(shift, ca.mtimes(U, ca.DM(Mu.T)), U)
     z = ca.vertcat(x, ca.vec(X_lin), ca.vec(U_lin), ca.vec(REF), d)
     data = condensed_data(tr)
-    h, g, a, lba, uba, lbx, ubx, _, Gamma, f = data(z)
+    h, g, a, lba, uba, lbx, ubx, _, Anz, Bnz, f = data(z)
     opts = dict(qrqp_options(settings), error_on_fail=True)
     if precision == "single":
         scale = 1.0 / ca.mmax(ca.diag(h))   # the objective scaled to max(diag h) = 1
@@ -76,7 +76,7 @@ def build_mpc_step(params: QuadParams, settings: MPCSettings | None = None,
     qp = ca.conic("mpc_qrqp", "qrqp", {"h": data.sparsity_out(0), "a": data.sparsity_out(2)},
                   opts)
     du = qp(h=h, g=g, a=a, lba=lba, uba=uba, lbx=lbx, ubx=ubx)["x"]
-    dx = ca.reshape(f + ca.mtimes(Gamma, du), NX, N + 1)
+    dx = ca.horzcat(*state_increments(tr, Anz, Bnz, f, du))
     X_next = _normalize_quaternions(X_lin + dx)
     U_next = ca.fmin(ca.fmax(U_lin + ca.reshape(du, NU, N), params.thrust_min),
                      params.thrust_max)

@@ -16,7 +16,9 @@ with ``Q``, ``S``, ``R`` the state, cross and input blocks of the stage Hessians
 Hessian last in ``Q``) and ``q``, ``r`` the gradient blocks. One CasADi Function (compiled like
 the QP data) evaluates ``Hc``, ``gc``, the bounds, ``Gamma`` and ``f``; the active-set solver
 (qpOASES, hot-started, or DAQP) works on 4 N = 80 variables and the state increments are
-recovered as ``f + Gamma du``.
+recovered as ``f + Gamma du`` by a forward recursion through the stage Jacobians
+(:func:`recover_increments`; ``Gamma`` itself is never formed, which keeps the work memory of
+the data Function small).
 """
 
 from __future__ import annotations
@@ -24,9 +26,9 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from metacal.mpc.qp import ConicQP
+from metacal.mpc.qp import ConicQP, _Buffered
 from metacal.mpc.settings import NU, NX, MPCSettings
-from metacal.mpc.transcription import Transcription
+from metacal.mpc.transcription import Transcription, maybe_compile
 
 
 def _full(sparsity: ca.Sparsity, nz: ca.MX) -> ca.MX:
@@ -37,11 +39,17 @@ def _full(sparsity: ca.Sparsity, nz: ca.MX) -> ca.MX:
 
 
 def condensed_data(tr: Transcription) -> ca.Function:
-    """``mpc_condensed_data(z) -> (h, g, a (0 x 4N), lba, uba, lbx, ubx, cost, Gamma, f)``.
+    """``mpc_condensed_data(z) -> (h, g, a (0 x 4N), lba, uba, lbx, ubx, cost, A, B, f)``.
+
+    ``A`` (nnz(A_k), N) and ``B`` (nnz(B_k), N): the nonzeros of the stage Jacobians, ``f``
+    (13 (N+1)) the free response; with them :func:`recover_increments` (or
+    :func:`state_increments`) forms ``dx = f + Gamma du`` by a forward recursion, so
+    ``Gamma`` is never stored.
 
     O(N^2) condensing: with ``P_N = Q_N``, ``P_k = Q_k + A_k^T P_{k+1} A_k`` and
     ``Z_i = B_i^T P_{i+1} A_i + S_i^T``, the blocks are ``Hc_ii = R_i + B_i^T P_{i+1} B_i``,
-    ``Hc_ij = Z_i Gamma_ij`` (i > j); with ``lam_N = Q_N f_N + q_N``,
+    ``Hc_ij = Z_i Gamma_ij`` (i > j; ``Gamma_ij = A_{i-1} ... A_{j+1} B_j`` formed column by
+    column, one at a time); with ``lam_N = Q_N f_N + q_N``,
     ``lam_k = Q_k f_k + q_k + A_k^T lam_{k+1}``: ``gc_j = B_j^T lam_{j+1} + S_j^T f_j + r_j``.
     """
     N, nu = tr.N, NU * tr.N
@@ -66,11 +74,6 @@ def condensed_data(tr: Transcription) -> ca.Function:
     f = [x0 - X[:, 0]]
     for k in range(N):
         f.append(ca.mtimes(A[k], f[k]) + Xn[:, k] - X[:, k + 1])
-    # Gamma_{k,j} (13 x 4) for j < k: Gamma_{j+1,j} = B_j, Gamma_{k+1,j} = A_k Gamma_{k,j}
-    Gam = {}
-    for k in range(1, N + 1):
-        for j in range(k):
-            Gam[k, j] = B[j] if j == k - 1 else times_A(Anz[:, k - 1], Gam[k - 1, j])
     P = [None] * (N + 1)
     lam = [None] * (N + 1)
     P[N], lam[N] = Q[N], ca.mtimes(Q[N], f[N]) + q[N]
@@ -78,26 +81,55 @@ def condensed_data(tr: Transcription) -> ca.Function:
         P[k] = Q[k] + ca.mtimes([A[k].T, P[k + 1], A[k]])
         lam[k] = ca.mtimes(Q[k], f[k]) + q[k] + ca.mtimes(A[k].T, lam[k + 1])
     blocks = [[None] * N for _ in range(N)]
-    gc = []
+    gc, Z = [], []
     for i in range(N):
         BP = ca.mtimes(B[i].T, P[i + 1])
         blocks[i][i] = R[i] + ca.mtimes(BP, B[i])
-        Zi = ca.densify(ca.mtimes(BP, A[i]) + S[i].T)
-        for j in range(i):
-            blocks[i][j] = times_Z(Zi, Gam[i, j])
-            blocks[j][i] = blocks[i][j].T
+        Z.append(ca.densify(ca.mtimes(BP, A[i]) + S[i].T))
         gc.append(ca.mtimes(B[i].T, lam[i + 1]) + ca.mtimes(S[i].T, f[i]) + r[i])
-    Hc = ca.densify(ca.vertcat(*[ca.horzcat(*row) for row in blocks]))
-    zero = ca.MX.zeros(NX, NU)
-    Gamma = ca.densify(ca.vertcat(*[ca.horzcat(*[Gam.get((k, j), zero) for j in range(N)])
-                                    for k in range(N + 1)]))
+    for j in range(N):           # column j: Gamma_{i,j} for i = j+1 .. N-1, one at a time
+        gam = B[j]
+        for i in range(j + 1, N):
+            blocks[i][j] = times_Z(Z[i], gam)
+            blocks[j][i] = blocks[i][j].T
+            if i + 1 < N:
+                gam = times_A(Anz[:, i], gam)
+    Hc = ca.densify(ca.horzcat(*[ca.vertcat(*[blocks[i][j] for i in range(N)])
+                                 for j in range(N)]))
     lbx = ca.vec(tr.params.thrust_min - U)
     ubx = ca.vec(tr.params.thrust_max - U)
     empty = ca.MX(0, 1)
     return ca.Function("mpc_condensed_data", [z],
                        [Hc, ca.densify(ca.vertcat(*gc)), ca.MX(0, nu), empty, empty, lbx, ubx,
-                        ca.sum2(C) + CN, Gamma, ca.densify(ca.vertcat(*f))],
-                       ["z"], ["h", "g", "a", "lba", "uba", "lbx", "ubx", "cost", "Gamma", "f"])
+                        ca.sum2(C) + CN, Anz, Bnz, ca.densify(ca.vertcat(*f))],
+                       ["z"], ["h", "g", "a", "lba", "uba", "lbx", "ubx", "cost", "A", "B",
+                               "f"])
+
+
+def state_increments(tr: Transcription, Anz: ca.GenericCommonMX, Bnz: ca.GenericCommonMX,
+                     f: ca.GenericCommonMX, du: ca.GenericCommonMX) -> list:
+    """``[dx_0, ..., dx_N]`` (13 each) ``= f + Gamma du`` by the forward recursion
+    ``y_0 = 0``, ``y_{k+1} = A_k y_k + B_k du_k`` (``dx_k = f_k + y_k``); symbolic (SX or MX)
+    in the outputs ``A``, ``B``, ``f`` of :func:`condensed_data` and ``du`` (4 N)."""
+    y = 0 * f[0:NX]
+    dx = [f[0:NX]]
+    for k in range(tr.N):
+        y = (ca.mtimes(type(Anz)(tr.A_sp, Anz[:, k]), y)
+             + ca.mtimes(type(Bnz)(tr.B_sp, Bnz[:, k]), du[NU * k:NU * (k + 1)]))
+        dx.append(f[NX * (k + 1):NX * (k + 2)] + y)
+    return dx
+
+
+def recover_increments(tr: Transcription) -> ca.Function:
+    """``mpc_condensed_recover(A, B, f, du) -> dw``: the increments ``[dx_0, du_0, ...,
+    dx_N]`` (stage-major, :mod:`metacal.mpc.transcription`) of a condensed solution ``du``."""
+    N = tr.N
+    Anz, Bnz = ca.SX.sym("A", tr.A_sp.nnz(), N), ca.SX.sym("B", tr.B_sp.nnz(), N)
+    f, du = ca.SX.sym("f", NX * (N + 1)), ca.SX.sym("du", NU * N)
+    dx = state_increments(tr, Anz, Bnz, f, du)
+    dw = ca.vertcat(*[ca.vertcat(dx[k], du[NU * k:NU * (k + 1)]) for k in range(N)], dx[N])
+    return ca.Function("mpc_condensed_recover", [Anz, Bnz, f, du], [dw],
+                       ["A", "B", "f", "du"], ["dw"])
 
 
 def qrqp_options(settings: MPCSettings) -> dict:
@@ -117,17 +149,17 @@ def condensed_qp(tr: Transcription, settings: MPCSettings) -> ConicQP:
     else:
         opts = {"daqp": {"iter_limit": settings.qp_max_iter}}
     qp = ConicQP(name, condensed_data(tr), name, opts, settings, flags=("-O3",))
-    N = tr.N
-    Gamma = qp.data.res[8].reshape(NX * (N + 1), NU * N, order="F")
-    f = qp.data.res[9].reshape(N + 1, NX)
-    # w = [dx_0, du_0, ..., dx_N] is stage-major: views of one (N+1, 17) buffer
-    buf = np.zeros((N + 1, NX + NU))
-    dw, dx, du_view = buf.reshape(-1)[:tr.nw], buf[:, :NX], buf[:N, NX:]
+    fn, _ = maybe_compile(recover_increments(tr), settings, ("-O3",))
+    rec = _Buffered(fn)
+    # the recursion reads the data Function's outputs A, B, f directly (no copies)
+    for i, out in enumerate((8, 9, 10)):
+        rec.args[i] = qp.data.res[out]
+        rec.buf.set_arg(i, memoryview(rec.args[i]))
 
     def recover(du: np.ndarray) -> np.ndarray:
-        np.add(f, (Gamma @ du).reshape(N + 1, NX), out=dx)
-        du_view[...] = du.reshape(N, NU)
-        return dw
+        rec.args[3][:] = du
+        rec.eval()
+        return rec.res[0]
 
     qp._recover = recover
     return qp

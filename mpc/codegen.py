@@ -21,11 +21,15 @@ from __future__ import annotations
 import casadi as ca
 
 from metacal import MetacalError
-from metacal.mpc.condensing import condensed_data, qrqp_options, state_increments
+from metacal.mpc.condensing import (
+    condensed_data,
+    normalize_node_quaternions,
+    qrqp_options,
+    rti_update,
+)
 from metacal.mpc.rti import shift_matrices
 from metacal.mpc.settings import NREF, NU, NX, MPCSettings
 from metacal.mpc.transcription import transcription
-from metacal.symbolic import quadrotor as quad
 from metacal.symbolic.params import QuadParams
 
 SINGLE_QP = {"constr_viol_tol": 1e-5, "dual_inf_tol": 1e-6}
@@ -33,13 +37,6 @@ SINGLE_QP = {"constr_viol_tol": 1e-5, "dual_inf_tol": 1e-6}
 scaled to ``max(diag H) = 1`` first, so the dual tolerance is relative to the curvature; the
 constraint tolerance is on the rotor thrust bounds, N. The defaults (1e-8) are below what float
 arithmetic resolves, and qrqp then fails on cold starts."""
-
-
-def _normalize_quaternions(X: ca.MX) -> ca.MX:
-    q = X[quad.STATE.q, :]
-    n = ca.sqrt(ca.sum1(q * q))
-    return ca.vertcat(X[:quad.STATE.q.start, :], q / ca.repmat(n, 4, 1),
-                      X[quad.STATE.q.stop:, :])
 
 
 def build_mpc_step(params: QuadParams, settings: MPCSettings | None = None,
@@ -60,7 +57,7 @@ def build_mpc_step(params: QuadParams, settings: MPCSettings | None = None,
     d = ca.MX.sym("d", 3)
     shift = ca.MX.sym("shift")
     Mx, Mu = shift_matrices(N, control_dt / settings.dt)
-    Xs = _normalize_quaternions(ca.mtimes(X, ca.DM(Mx.T)))
+    Xs = normalize_node_quaternions(ca.mtimes(X, ca.DM(Mx.T)))
     X_lin = ca.if_else(shift, Xs, X)
     U_lin = ca.if_else(shift, ca.mtimes(U, ca.DM(Mu.T)), U)
     z = ca.vertcat(x, ca.vec(X_lin), ca.vec(U_lin), ca.vec(REF), d)
@@ -76,10 +73,7 @@ def build_mpc_step(params: QuadParams, settings: MPCSettings | None = None,
     qp = ca.conic("mpc_qrqp", "qrqp", {"h": data.sparsity_out(0), "a": data.sparsity_out(2)},
                   opts)
     du = qp(h=h, g=g, a=a, lba=lba, uba=uba, lbx=lbx, ubx=ubx)["x"]
-    dx = ca.horzcat(*state_increments(tr, Anz, Bnz, f, du))
-    X_next = _normalize_quaternions(X_lin + dx)
-    U_next = ca.fmin(ca.fmax(U_lin + ca.reshape(du, NU, N), params.thrust_min),
-                     params.thrust_max)
+    X_next, U_next = rti_update(tr)(Anz, Bnz, f, du, X_lin, U_lin)
     return ca.Function(name, [x, X, U, REF, d, shift], [U_next[:, 0], X_next, U_next],
                        ["x", "X", "U", "REF", "d", "shift"], ["u0", "X_next", "U_next"])
 

@@ -26,9 +26,10 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from metacal.mpc.qp import ConicQP, _Buffered
+from metacal.mpc.qp import ConicQP, QPSolution, _Buffered
 from metacal.mpc.settings import NU, NX, MPCSettings
 from metacal.mpc.transcription import Transcription, maybe_compile
+from metacal.symbolic import quadrotor as quad
 
 
 def _full(sparsity: ca.Sparsity, nz: ca.MX) -> ca.MX:
@@ -132,14 +133,110 @@ def recover_increments(tr: Transcription) -> ca.Function:
                        ["A", "B", "f", "du"], ["dw"])
 
 
+def normalize_node_quaternions(X: ca.GenericCommonMX) -> ca.GenericCommonMX:
+    """``X`` (13, n) state trajectory (SX or MX) with every node's quaternion (wxyz) scaled
+    to unit norm."""
+    q = X[quad.STATE.q, :]
+    q = q / ca.repmat(ca.sqrt(ca.sum1(q * q)), 4, 1)
+    return ca.vertcat(X[:quad.STATE.q.start, :], q, X[quad.STATE.q.stop:, :])
+
+
+def rti_update(tr: Transcription) -> ca.Function:
+    """``mpc_rti_update(A, B, f, du, X, U) -> (X_next, U_next)``: the new linearization
+    trajectory after a condensed solve ``du`` (4 N): ``X (13, N+1) + dx`` with every node's
+    quaternion renormalized, ``U (4, N) + du`` clipped to the rotor limits (N). ``A``, ``B``,
+    ``f``: the outputs of :func:`condensed_data`. The one update of the Python RTI step of
+    :class:`FusedCondensedQP` and of the generated C step (:mod:`metacal.mpc.codegen`)."""
+    N = tr.N
+    Anz, Bnz = ca.SX.sym("A", tr.A_sp.nnz(), N), ca.SX.sym("B", tr.B_sp.nnz(), N)
+    f, du = ca.SX.sym("f", NX * (N + 1)), ca.SX.sym("du", NU * N)
+    X, U = ca.SX.sym("X", NX, N + 1), ca.SX.sym("U", NU, N)
+    Xn = normalize_node_quaternions(X + ca.horzcat(*state_increments(tr, Anz, Bnz, f, du)))
+    Un = ca.fmin(ca.fmax(U + ca.reshape(du, NU, N), tr.params.thrust_min), tr.params.thrust_max)
+    return ca.Function("mpc_rti_update", [Anz, Bnz, f, du, X, U], [Xn, Un],
+                       ["A", "B", "f", "du", "X", "U"], ["X_next", "U_next"])
+
+
+class FusedCondensedQP:
+    """The whole RTI step on the condensed QP as one CasADi call (no Python between the
+    pieces): ``z`` assembled from the inputs, the QP data (compiled), the conic solve, and
+    :func:`rti_update` (compiled), evaluated through ``Function.buffer`` on fixed arrays.
+
+    :meth:`iterate` takes ``x`` (13,), ``X`` (N+1, 13), ``U`` (N, 4), the stacked reference
+    (N+1, 14) and ``d`` and returns ``(ok, X_next, U_next)`` (new arrays); a failed solve is
+    ``ok = False`` (the solver's error is caught, the trajectories are then meaningless).
+    Used for ``qp_solver="daqp"`` (the default); iteration counts are not reported (-1)."""
+
+    def __init__(self, tr: Transcription, settings: MPCSettings, plugin: str, opts: dict):
+        self.name = plugin
+        self.tr = tr
+        data = condensed_data(tr)
+        data_fn, self.compiled = maybe_compile(data, settings, ("-O3",))
+        update_fn, _ = maybe_compile(rti_update(tr), settings, ("-O3",))
+        N = tr.N
+        x, d = ca.MX.sym("x", NX), ca.MX.sym("d", tr.n_dpar)
+        X, U = ca.MX.sym("X", NX, N + 1), ca.MX.sym("U", NU, N)
+        REF = ca.MX.sym("REF", data.size1_in(0) - NX - NX * (N + 1) - NU * N - tr.n_dpar, 1)
+        h, g, a, lba, uba, lbx, ubx, cost, Anz, Bnz, f = data_fn(
+            ca.vertcat(x, ca.vec(X), ca.vec(U), REF, d))
+        solver = ca.conic(f"mpc_{plugin}_fused", plugin,
+                          {"h": data.sparsity_out(0), "a": data.sparsity_out(2)},
+                          dict(opts, error_on_fail=True))
+        du = solver(h=h, g=g, a=a, lba=lba, uba=uba, lbx=lbx, ubx=ubx)["x"]
+        Xn, Un = update_fn(Anz, Bnz, f, du, X, U)
+        self.fn = ca.Function("mpc_rti_fused", [x, X, U, REF, d],
+                              [Xn, Un, cost, du, Anz, Bnz, f])
+        self._io = _Buffered(self.fn)
+        self._cost = self._io.res[2]
+        self._settings = settings
+        self._recover = None
+        self._split = np.cumsum([NX, NX * (N + 1), NU * N, REF.numel()])
+
+    def reset_warm_start(self) -> None:
+        """Nothing to forget: every solve starts cold."""
+
+    def cost(self) -> float:
+        """Objective of the last QP-data evaluation (at the linearization point)."""
+        return float(self._cost[0])
+
+    def solve(self, z: np.ndarray) -> QPSolution:
+        """The QP alone at the flat parameter ``z`` of the transcription: its increments
+        ``dw`` (for inspection; :meth:`iterate` is the RTI step)."""
+        x, X, U, ref, d = np.split(np.asarray(z, dtype=float), self._split)
+        ok, _, _ = self.iterate(x, X, U, ref, d)
+        if self._recover is None:
+            fn, _ = maybe_compile(recover_increments(self.tr), self._settings, ("-O3",))
+            self._recover = fn
+        io = self._io
+        N = self.tr.N
+        dw = np.array(self._recover(io.res[4].reshape(N, -1).T, io.res[5].reshape(N, -1).T,
+                                    io.res[6], io.res[3])).ravel()
+        return QPSolution(ok, dw, -1, "success" if ok else "failed")
+
+    def iterate(self, x: np.ndarray, X: np.ndarray, U: np.ndarray, ref: np.ndarray,
+                d: np.ndarray) -> tuple[bool, np.ndarray, np.ndarray]:
+        """One RTI step (class docstring)."""
+        io = self._io
+        for buf, v in zip(io.args, (x, X, U, ref, d), strict=True):
+            buf[:] = v.reshape(-1)            # row-major (N+1, 13) == col-major 13 x (N+1)
+        try:
+            io.eval()
+        except RuntimeError:                  # the conic's error_on_fail
+            return False, X, U
+        N = self.tr.N
+        Xn, Un = io.res[0].reshape(N + 1, NX).copy(), io.res[1].reshape(N, NU).copy()
+        return bool(np.all(np.isfinite(Xn)) and np.all(np.isfinite(Un))), Xn, Un
+
+
 def qrqp_options(settings: MPCSettings) -> dict:
     """Options of CasADi's ``qrqp`` conic for the condensed QP (silent)."""
     return {"max_iter": settings.qp_max_iter, "print_iter": False, "print_header": False,
             "print_info": False}
 
 
-def condensed_qp(tr: Transcription, settings: MPCSettings) -> ConicQP:
-    """qpOASES, DAQP or qrqp (``settings.qp_solver``) on the condensed QP."""
+def condensed_qp(tr: Transcription, settings: MPCSettings) -> ConicQP | FusedCondensedQP:
+    """qpOASES, DAQP or qrqp (``settings.qp_solver``) on the condensed QP (DAQP as the
+    :class:`FusedCondensedQP` step)."""
     name = settings.qp_solver
     if name == "qpoases":
         opts = {"printLevel": "none", "sparse": False, "hessian_type": "posdef",
@@ -147,7 +244,8 @@ def condensed_qp(tr: Transcription, settings: MPCSettings) -> ConicQP:
     elif name == "qrqp":
         opts = qrqp_options(settings)
     else:
-        opts = {"daqp": {"iter_limit": settings.qp_max_iter}}
+        return FusedCondensedQP(tr, settings, "daqp",
+                                {"daqp": {"iter_limit": settings.qp_max_iter}})
     qp = ConicQP(name, condensed_data(tr), name, opts, settings, flags=("-O3",))
     fn, _ = maybe_compile(recover_increments(tr), settings, ("-O3",))
     rec = _Buffered(fn)

@@ -18,7 +18,7 @@ import numpy as np
 
 from metacal import MetacalError
 from metacal.mpc.nlp import solve_nlp
-from metacal.mpc.qp import make_qp
+from metacal.mpc.qp import QPSolution, make_qp
 from metacal.mpc.settings import (
     NREF,
     NU,
@@ -179,8 +179,17 @@ class MPC:
         z[self._z_U] = self.U.ravel()
         z[self._z_ref] = ref.stacked().ravel()
         z[self._z_d] = d
-        sol = self.qp.solve(z)
-        if sol.ok:
+        if hasattr(self.qp, "iterate"):        # the fused RTI step (condensing)
+            ok, X, U = self.qp.iterate(x, self.X, self.U, ref.stacked(), d)
+            sol = QPSolution(ok, None, -1, "success" if ok else "failed")
+            if ok:
+                self.X, self.U = X, U
+        else:
+            sol = self.qp.solve(z)
+        if sol.ok and sol.dw is None:
+            self._failures = 0
+            u, status = self.U[0].copy(), STATUS_OK
+        elif sol.ok:
             dw = sol.dw
             self.X = self.X + dw[pb.ix]
             self.X[:, quad.STATE.q] /= np.linalg.norm(self.X[:, quad.STATE.q], axis=1,

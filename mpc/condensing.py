@@ -59,42 +59,22 @@ def condensed_data(tr: Transcription) -> ca.Function:
     Xn, Anz, Bnz, Hnz, G, C = tr.stage.map(N, "serial")(X[:, :N], U, REF[:, :N],
                                                          ca.repmat(dpar, 1, N))
     HN, gN, CN = tr.terminal(X[:, N], REF[:, N], dpar)
-    # the block products inside the O(N^2) loops as small straight-line SX kernels
-    a_sym, g_sym = ca.SX.sym("a", tr.A_sp.nnz()), ca.SX.sym("g", NX, NU)
-    z_sym = ca.SX.sym("zr", NU, NX)
-    times_A = ca.Function("cond_AG", [a_sym, g_sym], [ca.mtimes(ca.SX(tr.A_sp, a_sym), g_sym)])
-    times_Z = ca.Function("cond_ZG", [z_sym, g_sym], [ca.mtimes(z_sym, g_sym)])
-    A = [ca.MX(tr.A_sp, Anz[:, k]) for k in range(N)]
-    B = [ca.MX(tr.B_sp, Bnz[:, k]) for k in range(N)]
-    Hk = [_full(tr.H_stage_sp, Hnz[:, k]) for k in range(N)]
-    Q = [H[:NX, :NX] for H in Hk] + [_full(tr.H_term_sp, HN)]
-    S = [H[:NX, NX:] for H in Hk]
-    R = [H[NX:, NX:] for H in Hk]
-    q = [G[:NX, k] for k in range(N)] + [gN]
-    r = [G[NX:, k] for k in range(N)]
+    kernels = _kernels(tr)
     f = [x0 - X[:, 0]]
     for k in range(N):
-        f.append(ca.mtimes(A[k], f[k]) + Xn[:, k] - X[:, k + 1])
-    P = [None] * (N + 1)
-    lam = [None] * (N + 1)
-    P[N], lam[N] = Q[N], ca.mtimes(Q[N], f[N]) + q[N]
-    for k in range(N - 1, 0, -1):
-        P[k] = Q[k] + ca.mtimes([A[k].T, P[k + 1], A[k]])
-        lam[k] = ca.mtimes(Q[k], f[k]) + q[k] + ca.mtimes(A[k].T, lam[k + 1])
+        f.append(ca.mtimes(ca.MX(tr.A_sp, Anz[:, k]), f[k]) + Xn[:, k] - X[:, k + 1])
+    QN = _full(tr.H_term_sp, HN)
+    P, lam = ca.densify(QN), ca.mtimes(QN, f[N]) + gN
     blocks = [[None] * N for _ in range(N)]
-    gc, Z = [], []
-    for i in range(N):
-        BP = ca.mtimes(B[i].T, P[i + 1])
-        blocks[i][i] = R[i] + ca.mtimes(BP, B[i])
-        Z.append(ca.densify(ca.mtimes(BP, A[i]) + S[i].T))
-        gc.append(ca.mtimes(B[i].T, lam[i + 1]) + ca.mtimes(S[i].T, f[i]) + r[i])
+    gc, Z = [None] * N, [None] * N
+    for k in range(N - 1, -1, -1):     # backward: P_k, lam_k and the diagonal blocks
+        blocks[k][k], Z[k], gc[k], P, lam = kernels["back"](
+            Anz[:, k], Bnz[:, k], Hnz[:, k], G[:, k], f[k], P, lam)
     for j in range(N):           # column j: Gamma_{i,j} for i = j+1 .. N-1, one at a time
-        gam = B[j]
+        gam = ca.densify(ca.MX(tr.B_sp, Bnz[:, j]))
         for i in range(j + 1, N):
-            blocks[i][j] = times_Z(Z[i], gam)
+            blocks[i][j], gam = kernels["column"](Z[i], Anz[:, i], gam)
             blocks[j][i] = blocks[i][j].T
-            if i + 1 < N:
-                gam = times_A(Anz[:, i], gam)
     Hc = ca.densify(ca.horzcat(*[ca.vertcat(*[blocks[i][j] for i in range(N)])
                                  for j in range(N)]))
     lbx = ca.vec(tr.params.thrust_min - U)
@@ -105,6 +85,32 @@ def condensed_data(tr: Transcription) -> ca.Function:
                         ca.sum2(C) + CN, Anz, Bnz, ca.densify(ca.vertcat(*f))],
                        ["z"], ["h", "g", "a", "lba", "uba", "lbx", "ubx", "cost", "A", "B",
                                "f"])
+
+
+def _kernels(tr: Transcription) -> dict[str, ca.Function]:
+    """The per-stage and per-block work of the condensing as small straight-line SX
+    Functions (compiled with the data Function, called O(N) and O(N^2) times):
+
+    - ``back(A, B, H, G, f_k, P_{k+1}, lam_{k+1}) -> (Hc_kk, Z_k, gc_k, P_k, lam_k)``;
+    - ``column(Z_i, A_i, Gamma_ij) -> (Hc_ij = Z_i Gamma_ij, Gamma_{i+1,j} = A_i Gamma_ij)``.
+    """
+    a, b = ca.SX.sym("A", tr.A_sp.nnz()), ca.SX.sym("B", tr.B_sp.nnz())
+    A, B = ca.SX(tr.A_sp, a), ca.SX(tr.B_sp, b)
+    h, g = ca.SX.sym("H", tr.H_stage_sp.nnz()), ca.SX.sym("G", NX + NU)
+    Hu = ca.SX(tr.H_stage_sp, h)
+    H = Hu + Hu.T - ca.diag(ca.diag(Hu))
+    Q, S, R = H[:NX, :NX], H[:NX, NX:], H[NX:, NX:]
+    fk, P, lam = ca.SX.sym("f", NX), ca.SX.sym("P", NX, NX), ca.SX.sym("lam", NX)
+    BP, AP = ca.mtimes(B.T, P), ca.mtimes(A.T, P)
+    back = ca.Function("cond_back", [a, b, h, g, fk, P, lam], [
+        ca.densify(R + ca.mtimes(BP, B)), ca.densify(ca.mtimes(BP, A) + S.T),
+        ca.densify(ca.mtimes(B.T, lam) + ca.mtimes(S.T, fk) + g[NX:]),
+        ca.densify(Q + ca.mtimes(AP, A)),
+        ca.densify(ca.mtimes(Q, fk) + g[:NX] + ca.mtimes(A.T, lam))])
+    z, gam = ca.SX.sym("Z", NU, NX), ca.SX.sym("gam", NX, NU)
+    column = ca.Function("cond_column", [z, a, gam],
+                         [ca.mtimes(z, gam), ca.densify(ca.mtimes(A, gam))])
+    return {"back": back, "column": column}
 
 
 def state_increments(tr: Transcription, Anz: ca.GenericCommonMX, Bnz: ca.GenericCommonMX,

@@ -51,6 +51,7 @@ from metacal.io import atomic_dir
 from metacal.symbolic.codegen import PRECISIONS, generate_c, single_precision
 
 if TYPE_CHECKING:
+    from metacal.mpc.settings import MPCSettings
     from metacal.symbolic.estimators import Estimator
     from metacal.symbolic.params import QuadParams
 from collections.abc import Sequence
@@ -202,12 +203,15 @@ def _mark_unused(src: str) -> str:
 def generate(estimator: Estimator, params: QuadParams, out: Path,
              example_accel: Sequence[float] = (0.5, -0.2, 9.81),
              steps: int = 200, prefix: str | None = None,
-             extra_functions: Sequence[ca.Function] = (), precision: str = "double") -> Path:
+             extra_functions: Sequence[ca.Function] = (), precision: str = "double",
+             mpc: MPCSettings | None = None) -> Path:
     """Write the library for a built :class:`~metacal.symbolic.estimators.Estimator` into the
     directory ``out`` (module docstring); ``prefix`` of every exported symbol (default
     :func:`default_prefix`); ``extra_functions``: more CasADi Functions for the same library
-    (e.g. the MPC step of :func:`metacal.mpc.codegen.mpc_c_functions`), prefixed alike;
-    ``precision``: ``"double"`` or ``"single"`` (module docstring)."""
+    prefixed alike; ``precision``: ``"double"`` or ``"single"`` (module docstring); ``mpc``:
+    add the MPC step ``<prefix>mpc_step`` of :mod:`metacal.mpc.codegen` with these settings
+    (its pieces ``<prefix>mpc_qp``, ``<prefix>mpc_update`` and the box-QP solver), at the
+    control period of the runner."""
     from metacal.mpc.dfbc import build_dfbc_inner, build_dfbc_outer
     from metacal.sim.runner import RunConfig  # the loop periods (outer and inner)
 
@@ -223,13 +227,22 @@ def generate(estimator: Estimator, params: QuadParams, out: Path,
            _renamed(build_dfbc_outer(params), f"{prefix}dfbc_outer"),
            _renamed(build_dfbc_inner(params, RunConfig().dt_inner), f"{prefix}dfbc_inner"),
            *[_renamed(fn, f"{prefix}{fn.name()}") for fn in extra_functions]]
+    glue = ("", "")
+    if mpc is not None:
+        from metacal.mpc.codegen import mpc_c_functions, mpc_c_glue
+
+        pieces = [_renamed(fn, f"{prefix}{fn.name()}")
+                  for fn in mpc_c_functions(params, mpc, RunConfig().dt)]
+        fns += pieces
+        glue = mpc_c_glue(prefix, pieces, precision)
     with atomic_dir(out) as tmp:
-        _write(estimator, params, fns, tmp, prefix, example_accel, steps, precision)
+        _write(estimator, params, fns, tmp, prefix, example_accel, steps, precision, glue)
     return Path(out)
 
 
 def _write(estimator: Estimator, params: QuadParams, fns: list[ca.Function], out: Path,
-           prefix: str, example_accel: Sequence[float], steps: int, precision: str) -> None:
+           prefix: str, example_accel: Sequence[float], steps: int, precision: str,
+           glue: tuple[str, str]) -> None:
     spec = estimator.spec
     generate_c(fns, out, "metacal_gen", {"prefix": f"{prefix}cg_"}, precision=precision)
     single = precision == "single"
@@ -241,10 +254,11 @@ def _write(estimator: Estimator, params: QuadParams, fns: list[ca.Function], out
     c_file, h_file = out / "metacal_gen.c", out / "metacal_gen.h"
     c_file.write_text(fix(_mark_unused(c_file.read_text()) + GUARD_TEMPLATE.format(
         prefix=prefix, y_limits=_fmt(limits),
-        u_limit=repr(THRUST_LIMIT_FACTOR * params.thrust_max))))
+        u_limit=repr(THRUST_LIMIT_FACTOR * params.thrust_max)) + glue[0]))
     header = h_file.read_text()
     tail = header.rfind("#ifdef __cplusplus")
-    h_file.write_text(header[:tail].rstrip() + "\n" + GUARD_DECL.format(prefix=prefix))
+    h_file.write_text(header[:tail].rstrip() + "\n" + fix(glue[1])
+                      + GUARD_DECL.format(prefix=prefix))
     P = prefix.upper()
     cfg = CONFIG_TEMPLATE.format(real="float" if single else "double", name=spec.name,
                                  track=estimator.track, prefix=prefix, P=P,

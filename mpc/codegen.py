@@ -1,19 +1,24 @@
-"""The RTI step of the MPC as one CasADi Function, for the generated C library.
+"""The RTI step of the MPC for the generated C library.
 
-``mpc_step(x, X, U, REF, d, shift) -> (u0, X_next, U_next)`` performs, in one call, what
-:meth:`metacal.mpc.rti.MPC.step` does on success: shift the previous solution by the control
-period (``shift = 1``; ``0`` on the first call), build the condensed QP
-(:mod:`metacal.mpc.condensing`), solve it with CasADi's ``qrqp`` active-set solver and update
-the linearization trajectory. Layouts (column-major, as CasADi stores them): ``x`` (13) the
-measured state, ``X`` (13, N+1) and ``U`` (4, N) the previous solution (the first call takes
-a cold start, e.g. :meth:`~metacal.mpc.rti.MPC.cold_start`), ``REF`` (14, N+1) the reference
+``<prefix>mpc_step(x, X, U, REF, d, shift) -> (u0, X_next, U_next)`` performs, in one call,
+what :meth:`metacal.mpc.rti.MPC.step` does on success: shift the previous solution by the
+control period (``shift = 1``; ``0`` on the first call), build the condensed QP
+(:mod:`metacal.mpc.condensing`), solve it and update the linearization trajectory. Layouts
+(column-major, as CasADi stores them): ``x`` (13) the measured state, ``X`` (13, N+1) and
+``U`` (4, N) the previous solution (the first call takes a cold start, e.g.
+:meth:`~metacal.mpc.rti.MPC.cold_start`), ``REF`` (14, N+1) the reference
 ``[p, v, a, j, yaw, yaw_rate]`` at ``t + k dt``, ``d`` (3) m/s^2 world. ``u0`` (4) rotor
 thrusts N.
 
-CasADi generates self-contained C for this Function (the QP solver included): static memory,
-no heap, work arrays sized by the ``*_work`` function. A failed QP solve makes the generated
-function return nonzero; the caller then keeps the shifted previous solution or falls back
-(the chain of :mod:`metacal.mpc.rti`). Python reference: ``MPC`` with ``qp_solver="qrqp"``.
+It is three pieces: ``<prefix>mpc_qp`` (CasADi-generated: shift and condensed QP data,
+:func:`build_mpc_qp`), a hand-written dense box-QP solver (:data:`BOXQP_C`: primal active set,
+Cholesky of the free block, no heap) and ``<prefix>mpc_update`` (CasADi-generated,
+:func:`metacal.mpc.condensing.rti_update`), joined by the hand-written ``<prefix>mpc_step``
+of :func:`mpc_c_glue`, which has the calling convention and metadata functions of a
+CasADi-generated function (``_work``, ``_sparsity_in``, ...). It returns nonzero when an
+input is not finite or the QP fails; the caller then keeps the shifted previous solution or
+falls back (the chain of :mod:`metacal.mpc.rti`). Python reference: ``MPC`` with a condensed
+solver (``qp_solver="daqp"`` or ``"qrqp"``): the same QP, solved exactly.
 """
 
 from __future__ import annotations
@@ -21,31 +26,28 @@ from __future__ import annotations
 import casadi as ca
 
 from metacal import MetacalError
-from metacal.mpc.condensing import (
-    condensed_data,
-    normalize_node_quaternions,
-    qrqp_options,
-    rti_update,
-)
+from metacal.mpc.condensing import condensed_data, normalize_node_quaternions, rti_update
 from metacal.mpc.rti import shift_matrices
 from metacal.mpc.settings import NREF, NU, NX, MPCSettings
 from metacal.mpc.transcription import transcription
 from metacal.symbolic.params import QuadParams
 
-SINGLE_QP = {"constr_viol_tol": 1e-5, "dual_inf_tol": 1e-6}
-"""qrqp tolerances of the single-precision build (float epsilon 1.2e-7): the objective is
-scaled to ``max(diag H) = 1`` first, so the dual tolerance is relative to the curvature; the
-constraint tolerance is on the rotor thrust bounds, N. The defaults (1e-8) are below what float
-arithmetic resolves, and qrqp then fails on cold starts."""
+BOXQP_TOL = {"double": 1e-10, "single": 1e-5}
+"""Dual tolerance of the box-QP solver per precision (float epsilon 1.2e-7): a bound is
+released when its multiplier is below ``-tol``; the objective is scaled to
+``max(diag H) = 1`` first, so the tolerance is relative to the curvature."""
+BOXQP_MAX_ITER_PER_VAR = 4
+"""Active-set iterations allowed per variable (80 variables at N = 20) before a failure."""
 
 
-def build_mpc_step(params: QuadParams, settings: MPCSettings | None = None,
-                   control_dt: float = 0.02, name: str = "mpc_step",
-                   precision: str = "double") -> ca.Function:
-    """The Function of the module docstring for ``params``, ``settings`` (its ``qp_solver``
-    is ignored: qrqp) and a control period ``control_dt`` s (the shift); ``precision`` of the
-    C it is generated into (``"single"``: :data:`SINGLE_QP`)."""
-    settings = (settings or MPCSettings()).replace(qp_solver="qrqp")
+def build_mpc_qp(params: QuadParams, settings: MPCSettings | None = None,
+                 control_dt: float = 0.02, name: str = "mpc_qp") -> ca.Function:
+    """``mpc_qp(x, X, U, REF, d, shift) -> (h, g, lbx, ubx, A, B, f, X_lin, U_lin)``: the
+    shift by ``control_dt`` s (when ``shift`` = 1) and the condensed QP at the shifted
+    trajectory ``X_lin``, ``U_lin`` (:func:`metacal.mpc.condensing.condensed_data`), with
+    ``h`` (4N, 4N) and ``g`` scaled by ``1 / max(diag h)`` (the same minimizer, better
+    numbers for single precision)."""
+    settings = settings or MPCSettings()
     if not (control_dt > 0):
         raise MetacalError(f"control_dt must be positive, got {control_dt}")
     tr = transcription(params, settings)
@@ -61,27 +63,193 @@ def build_mpc_step(params: QuadParams, settings: MPCSettings | None = None,
     X_lin = ca.if_else(shift, Xs, X)
     U_lin = ca.if_else(shift, ca.mtimes(U, ca.DM(Mu.T)), U)
     z = ca.vertcat(x, ca.vec(X_lin), ca.vec(U_lin), ca.vec(REF), d)
-    data = condensed_data(tr)
-    h, g, a, lba, uba, lbx, ubx, _, Anz, Bnz, f = data(z)
-    opts = dict(qrqp_options(settings), error_on_fail=True)
-    if precision == "single":
-        scale = 1.0 / ca.mmax(ca.diag(h))   # the objective scaled to max(diag h) = 1
-        h, g = h * scale, g * scale
-        opts.update(SINGLE_QP)
-    elif precision != "double":
-        raise MetacalError(f"precision must be 'double' or 'single', got {precision!r}")
-    qp = ca.conic("mpc_qrqp", "qrqp", {"h": data.sparsity_out(0), "a": data.sparsity_out(2)},
-                  opts)
-    du = qp(h=h, g=g, a=a, lba=lba, uba=uba, lbx=lbx, ubx=ubx)["x"]
-    X_next, U_next = rti_update(tr)(Anz, Bnz, f, du, X_lin, U_lin)
-    return ca.Function(name, [x, X, U, REF, d, shift], [U_next[:, 0], X_next, U_next],
-                       ["x", "X", "U", "REF", "d", "shift"], ["u0", "X_next", "U_next"])
+    h, g, _, _, _, lbx, ubx, _, Anz, Bnz, f = condensed_data(tr)(z)
+    scale = 1.0 / ca.mmax(ca.diag(h))
+    return ca.Function(name, [x, X, U, REF, d, shift],
+                       [h * scale, g * scale, lbx, ubx, Anz, Bnz, f, X_lin, U_lin],
+                       ["x", "X", "U", "REF", "d", "shift"],
+                       ["h", "g", "lbx", "ubx", "A", "B", "f", "X_lin", "U_lin"])
 
 
 def mpc_c_functions(params: QuadParams, settings: MPCSettings | None = None,
-                    control_dt: float = 0.02, precision: str = "double") -> list[ca.Function]:
-    """The Functions the C library adds for ``--controller mpc`` (in ``precision``)."""
-    return [build_mpc_step(params, settings, control_dt, precision=precision)]
+                    control_dt: float = 0.02) -> list[ca.Function]:
+    """The generated pieces of the MPC step: ``[mpc_qp, mpc_update]``."""
+    settings = settings or MPCSettings()
+    update = rti_update(transcription(params, settings))
+    ins = update.mx_in()
+    return [build_mpc_qp(params, settings, control_dt),
+            ca.Function("mpc_update", ins, update.call(ins), update.name_in(),
+                        update.name_out())]
 
 
+BOXQP_C = r"""
+/* min 0.5 x'Hx + g'x  s.t.  lb <= x <= ub  (H n x n column-major, positive definite;
+   lb <= 0 <= ub). Primal active set from x = 0: st[i] = -1/+1 at the lower/upper bound,
+   0 free; each iteration solves the free block by Cholesky (L: n*n, r, p: n; idx: n).
+   Returns the iterations, or -1 (not positive definite / iteration limit). */
+static int {prefix}boxqp(casadi_int n, const casadi_real* H, const casadi_real* g,
+                         const casadi_real* lb, const casadi_real* ub, casadi_real* x,
+                         casadi_int* st, casadi_int* idx, casadi_real* L, casadi_real* r,
+                         casadi_real* p, casadi_int max_iter, casadi_real tol) {{
+  casadi_int i, j, k, nf, it, blk;
+  casadi_real s, t, alpha, worst;
+  for (i = 0; i < n; ++i) {{
+    st[i] = lb[i] >= 0 ? -1 : (ub[i] <= 0 ? 1 : 0);   /* a bound at 0 starts active */
+    x[i] = st[i] < 0 ? lb[i] : (st[i] > 0 ? ub[i] : 0);
+  }}
+  for (it = 0; it < max_iter; ++it) {{
+    nf = 0;
+    for (i = 0; i < n; ++i) if (!st[i]) idx[nf++] = i;
+    for (k = 0; k < nf; ++k) {{          /* r = -(H x + g) on the free set */
+      i = idx[k];
+      s = g[i];
+      for (j = 0; j < n; ++j) s += H[i + j * n] * x[j];
+      r[k] = -s;
+    }}
+    for (k = 0; k < nf; ++k)             /* L = chol(H_FF), lower triangle */
+      for (j = k; j < nf; ++j) L[j + k * nf] = H[idx[j] + idx[k] * n];
+    for (k = 0; k < nf; ++k) {{
+      s = L[k + k * nf];
+      for (j = 0; j < k; ++j) s -= L[k + j * nf] * L[k + j * nf];
+      if (!(s > 0)) return -1;
+      s = sqrt(s);
+      L[k + k * nf] = s;
+      for (i = k + 1; i < nf; ++i) {{
+        t = L[i + k * nf];
+        for (j = 0; j < k; ++j) t -= L[i + j * nf] * L[k + j * nf];
+        L[i + k * nf] = t / s;
+      }}
+    }}
+    for (k = 0; k < nf; ++k) {{          /* p = L^-T L^-1 r */
+      s = r[k];
+      for (j = 0; j < k; ++j) s -= L[k + j * nf] * p[j];
+      p[k] = s / L[k + k * nf];
+    }}
+    for (k = nf - 1; k >= 0; --k) {{
+      s = p[k];
+      for (j = k + 1; j < nf; ++j) s -= L[j + k * nf] * p[j];
+      p[k] = s / L[k + k * nf];
+    }}
+    alpha = 1;                           /* the longest feasible step along p, <= 1 */
+    blk = -1;
+    for (k = 0; k < nf; ++k) {{
+      i = idx[k];
+      if (p[k] < 0 && x[i] + alpha * p[k] < lb[i]) {{ alpha = (lb[i] - x[i]) / p[k]; blk = k; }}
+      else if (p[k] > 0 && x[i] + alpha * p[k] > ub[i]) {{
+        alpha = (ub[i] - x[i]) / p[k]; blk = k; }}
+    }}
+    for (k = 0; k < nf; ++k) x[idx[k]] += alpha * p[k];
+    if (blk >= 0) {{                     /* a bound blocks: it becomes active */
+      i = idx[blk];
+      st[i] = p[blk] < 0 ? -1 : 1;
+      x[i] = st[i] < 0 ? lb[i] : ub[i];
+      continue;
+    }}
+    worst = -tol;                        /* the minimizer on this face: multipliers */
+    j = -1;
+    for (i = 0; i < n; ++i) {{
+      if (!st[i]) continue;
+      s = g[i];
+      for (k = 0; k < n; ++k) s += H[i + k * n] * x[k];
+      s = st[i] < 0 ? s : -s;
+      if (s < worst) {{ worst = s; j = i; }}
+    }}
+    if (j < 0) return (int)(it + 1);
+    st[j] = 0;                           /* release the most negative multiplier */
+  }}
+  return -1;
+}}
+"""
 
+GLUE_C = r"""
+/* ---- hand-written (metacal.mpc.codegen): {prefix}mpc_step = {prefix}mpc_qp + box QP +
+   {prefix}mpc_update, with the calling convention of a generated function ---- */
+static const casadi_int {prefix}mpc_u0_sparsity[3] = {{{nu}, 1, 1}};
+
+CASADI_SYMBOL_EXPORT int {prefix}mpc_step(const casadi_real** arg, casadi_real** res,
+                                          casadi_int* iw, casadi_real* w, int mem) {{
+  static const casadi_int n_in[6] = {{{n_in_sizes}}};
+  casadi_real *h = w + {o_h}, *g = w + {o_g}, *lb = w + {o_lb}, *ub = w + {o_ub};
+  casadi_real *A = w + {o_A}, *B = w + {o_B}, *f = w + {o_f}, *Xl = w + {o_Xl};
+  casadi_real *Ul = w + {o_Ul}, *du = w + {o_du}, *L = w + {o_L}, *r = w + {o_r};
+  casadi_real *p = w + {o_p}, *Xn = w + {o_Xn}, *Un = w + {o_Un}, *wk = w + {o_wk};
+  casadi_int *st = iw, *idx = iw + {nv}, *iwk = iw + {o_iwk};
+  casadi_int i, j;
+  int flag;
+  for (i = 0; i < 6; ++i) {{               /* a non-finite input: no step */
+    if (!arg[i]) return 1;
+    for (j = 0; j < n_in[i]; ++j) if (!isfinite(arg[i][j])) return 1;
+  }}
+  res[3] = h; res[4] = g; res[5] = lb; res[6] = ub; res[7] = A; res[8] = B; res[9] = f;
+  res[10] = Xl; res[11] = Ul;
+  if ({prefix}mpc_qp(arg, res + 3, iwk, wk, mem)) return 1;
+  flag = {prefix}boxqp({nv}, h, g, lb, ub, du, st, idx, L, r, p, {max_iter}, {tol});
+  if (flag < 0) return 1;
+  arg[6] = A; arg[7] = B; arg[8] = f; arg[9] = du; arg[10] = Xl; arg[11] = Ul;
+  res[3] = Xn; res[4] = Un;
+  if ({prefix}mpc_update(arg + 6, res + 3, iwk, wk, mem)) return 1;
+  for (i = 0; i < {nu}; ++i) if (res[0]) res[0][i] = Un[i];
+  for (i = 0; i < {nxt}; ++i) if (res[1]) res[1][i] = Xn[i];
+  for (i = 0; i < {nv}; ++i) if (res[2]) res[2][i] = Un[i];
+  return 0;
+}}
+
+CASADI_SYMBOL_EXPORT casadi_int {prefix}mpc_step_n_in(void) {{ return 6; }}
+CASADI_SYMBOL_EXPORT casadi_int {prefix}mpc_step_n_out(void) {{ return 3; }}
+CASADI_SYMBOL_EXPORT const char* {prefix}mpc_step_name_in(casadi_int i) {{
+  return {prefix}mpc_qp_name_in(i); }}
+CASADI_SYMBOL_EXPORT const char* {prefix}mpc_step_name_out(casadi_int i) {{
+  static const char* names[3] = {{"u0", "X_next", "U_next"}};
+  return i >= 0 && i < 3 ? names[i] : 0; }}
+CASADI_SYMBOL_EXPORT const casadi_int* {prefix}mpc_step_sparsity_in(casadi_int i) {{
+  return {prefix}mpc_qp_sparsity_in(i); }}
+CASADI_SYMBOL_EXPORT const casadi_int* {prefix}mpc_step_sparsity_out(casadi_int i) {{
+  if (i == 0) return {prefix}mpc_u0_sparsity;
+  return i < 3 ? {prefix}mpc_update_sparsity_out(i - 1) : 0; }}
+CASADI_SYMBOL_EXPORT int {prefix}mpc_step_work(casadi_int *sz_arg, casadi_int* sz_res,
+                                               casadi_int *sz_iw, casadi_int *sz_w) {{
+  if (sz_arg) *sz_arg = {sz_arg};
+  if (sz_res) *sz_res = {sz_res};
+  if (sz_iw) *sz_iw = {sz_iw};
+  if (sz_w) *sz_w = {sz_w};
+  return 0; }}
+"""
+
+GLUE_H = """
+/* the MPC step (metacal.mpc.codegen): work sizes as for the generated functions */
+#define {prefix}mpc_step_SZ_ARG {sz_arg}
+#define {prefix}mpc_step_SZ_RES {sz_res}
+#define {prefix}mpc_step_SZ_IW {sz_iw}
+#define {prefix}mpc_step_SZ_W {sz_w}
+int {prefix}mpc_step(const casadi_real** arg, casadi_real** res, casadi_int* iw,
+                     casadi_real* w, int mem);
+int {prefix}mpc_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
+                          casadi_int *sz_w);
+"""
+
+
+def mpc_c_glue(prefix: str, functions: list[ca.Function], precision: str = "double") -> tuple[
+        str, str]:
+    """``(C source, header declarations)`` of the box-QP solver and ``<prefix>mpc_step`` for
+    the generated ``[mpc_qp, mpc_update]`` of :func:`mpc_c_functions` (work sizes from
+    theirs; ``precision`` picks :data:`BOXQP_TOL`)."""
+    qp, up = functions
+    nv = qp.nnz_out(1)
+    nxt = qp.nnz_out(7)
+    sizes = {"h": qp.nnz_out(0), "g": nv, "lb": nv, "ub": nv, "A": qp.nnz_out(4),
+             "B": qp.nnz_out(5), "f": qp.nnz_out(6), "Xl": nxt, "Ul": nv, "du": nv,
+             "L": nv * nv, "r": nv, "p": nv, "Xn": nxt, "Un": nv}
+    offsets, o = {}, 0
+    for key, n in sizes.items():
+        offsets[f"o_{key}"] = o
+        o += n
+    offsets["o_wk"] = o
+    sz = {"sz_arg": 6 + max(qp.sz_arg(), up.sz_arg()),
+          "sz_res": 3 + max(qp.sz_res(), up.sz_res()),
+          "sz_iw": 2 * nv + max(qp.sz_iw(), up.sz_iw()),
+          "sz_w": o + max(qp.sz_w(), up.sz_w())}
+    src = BOXQP_C.format(prefix=prefix) + GLUE_C.format(
+        prefix=prefix, nu=NU, nv=nv, nxt=nxt, o_iwk=2 * nv,
+        n_in_sizes=", ".join(str(qp.nnz_in(i)) for i in range(6)),
+        max_iter=BOXQP_MAX_ITER_PER_VAR * nv, tol=repr(BOXQP_TOL[precision]), **offsets, **sz)
+    return src, GLUE_H.format(prefix=prefix, **sz)

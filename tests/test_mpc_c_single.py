@@ -5,9 +5,9 @@ host compiler (the float build with ``-Wdouble-promotion -Werror``: no double ar
 and called through :class:`metacal.clib.CFunction`. Closed loops on the lemniscate with a
 constant external force, the estimator estimating it, driven entirely by C: estimator + MPC
 and estimator + DFBC (outer loop at 50 Hz, inner at 200 Hz). Stated tolerances of the float
-build against the double build: rotor thrusts within 5e-3 N at every step (the first, cold
-MPC step included; measured 1.4e-3 N over 3 s), positions within 5e-5 m, disturbance
-estimates within 1e-4 m/s^2 (measured 5e-6 m and 3e-6 m/s^2).
+build against the double build: rotor thrusts within 2e-3 N at every step (the first, cold
+MPC step included; measured 4.1e-4 N over 3 s), positions within 5e-5 m, disturbance
+estimates within 1e-4 m/s^2 (measured 2e-6 m and 9e-7 m/s^2).
 """
 
 import re
@@ -19,7 +19,6 @@ import pytest
 
 from metacal.clib import CFunction, build_shared, generate
 from metacal.mpc.batch import BatchMPC
-from metacal.mpc.codegen import mpc_c_functions
 from metacal.mpc.rti import MPC
 from metacal.mpc.settings import MPCSettings
 from metacal.sim import trajectories as trj
@@ -29,7 +28,7 @@ from metacal.symbolic.estimators import build_estimator
 from metacal.symbolic.params import preset
 
 P = preset("paper")
-S = MPCSettings(qp_solver="qrqp")
+S = MPCSettings()
 DT, DT_INNER = 0.02, 0.005
 F_EXT = np.array([0.25, -0.15, 0.1])      # N, world: what the estimator has to find
 ESTIMATOR = "meta-adapt-fc"
@@ -46,8 +45,7 @@ def libs(tmp_path_factory):
 
     def build(precision):
         out = root / precision
-        generate(est, P, out, precision=precision,
-                 extra_functions=mpc_c_functions(P, S, DT, precision=precision))
+        generate(est, P, out, precision=precision, mpc=S)
         flags = ("-O0", *WARN) + (("-Wdouble-promotion",) if precision == "single" else ())
         return precision, build_shared(out, flags)
     with ThreadPoolExecutor(2) as pool:       # the two compilations side by side
@@ -110,7 +108,7 @@ def test_single_precision_closed_loop_matches_double(libs, controller):
     u_s, p_s, d_s = _loop(est, built["single"], "single", controller, 60)
     assert np.ptp(u_d) > 0.3                        # the rotors move
     assert np.linalg.norm(d_d[-1] - F_EXT / P.mass) < 0.1   # the force is estimated
-    np.testing.assert_allclose(u_s, u_d, atol=5e-3)
+    np.testing.assert_allclose(u_s, u_d, atol=2e-3)
     np.testing.assert_allclose(p_s, p_d, atol=5e-5)
     np.testing.assert_allclose(d_s, d_d, atol=1e-4)
 

@@ -47,8 +47,8 @@ def add_arguments(p) -> None:
                                      "[every available one]")
     p.add_argument("--repeat", type=positive_int, default=1, help="closed loops per solver [1]")
     p.add_argument("--c-step", action="store_true",
-                   help="also time the generated C MPC step (metacal.mpc.codegen) in the loop "
-                        "-> c_step.json")
+                   help="also time the generated C MPC step (metacal.mpc.codegen), double and "
+                        "single precision, in the loop -> c_step.json")
 
 
 def available_solvers() -> list[str]:
@@ -120,46 +120,49 @@ def _closed_loop(controller, params, sc, cfg, sensors):
                            mismatch=sc.mismatch, force=sc.force, sensors=sensors)
 
 
-def c_step_timing(params, sc, cfg, steps: int | None = None) -> dict:
-    """Median/p99 time (ms) of the generated C MPC step (compiled with the system compiler,
-    called through ``Function.buffer``) in a closed loop on the scenario's trajectory with the
-    nominal plant at the control period; tracking RMSE in m."""
-    from metacal.mpc.codegen import build_mpc_step
-    from metacal.mpc.qp import _Buffered
+def c_step_timing(params, sc, cfg, steps: int | None = None,
+                  precision: str = "double") -> dict:
+    """Median/p99 time (ms) of the generated C MPC step (:mod:`metacal.mpc.codegen`, the
+    library of :func:`metacal.clib.generate` compiled with the system compiler at -O3, called
+    through :class:`metacal.clib.CFunction`) in ``precision`` in a closed loop on the
+    scenario's trajectory with the nominal plant at the control period; tracking RMSE in m."""
+    import tempfile
+
+    from metacal.clib import CFunction, build_shared, generate
     from metacal.mpc.rti import MPC
     from metacal.symbolic import quadrotor as quad
-    from metacal.symbolic.codegen import compile_shared
+    from metacal.symbolic.estimators import build_estimator
 
-    settings = MPCSettings(qp_solver="qrqp")
-    lib = compile_shared(build_mpc_step(params, settings, cfg.dt))
-    if lib is None:
-        raise MetacalError("--c-step needs a C compiler (and METACAL_NO_COMPILE unset)")
-    fn = _Buffered(lib)
+    settings = MPCSettings()
+    with tempfile.TemporaryDirectory() as tmp:
+        generate(build_estimator("do", params, "imu"), params, Path(tmp) / "lib",
+                 precision=precision, mpc=settings)
+        fn = CFunction(build_shared(Path(tmp) / "lib", ("-O3",)), "metacal_do_mpc_step",
+                       precision)
     refs = BatchMPC(params, settings, trajectory=sc.trajectory)
     plant = quad.build_discrete_dynamics(params, cfg.dt)
     x = np.array(sc.x0[0], dtype=float)
     cold = MPC(params, settings)
-    times, errs = [], []
+    times, errs, failed = [], [], 0
     n = steps or int(round(sc.duration / cfg.dt))
     for k in range(n):
         ref = refs.horizon_reference(k * cfg.dt, sc.trajectory)[0]
         if k == 0:
             cold.cold_start(x, ref, np.zeros(3))
-            fn.args[1][:], fn.args[2][:] = cold.X.ravel(), cold.U.ravel()
+            X, U = cold.X.T, cold.U.T
         errs.append(x[0:3] - ref.p[0])
-        fn.args[0][:] = x
-        fn.args[3][:] = ref.stacked().ravel()
-        fn.args[4][:] = 0.0
-        fn.args[5][:] = float(k > 0)
         t0 = time.perf_counter()
-        fn.eval()
+        status, (u0, Xn, Un) = fn(x, X, U, ref.stacked().T, np.zeros(3), float(k > 0))
         times.append(time.perf_counter() - t0)
-        fn.args[1][:], fn.args[2][:] = fn.res[1], fn.res[2]
-        x = np.array(plant(x, fn.res[0], np.zeros(3))).ravel()
+        if status == 0:
+            X, U = Xn, Un
+        failed += status != 0
+        x = np.array(plant(x, u0.ravel() if status == 0 else U[:, 0], np.zeros(3))).ravel()
     s = _stats(times)
     return {"c_step_median_ms": s["median_ms"], "c_step_p99_ms": s["p99_ms"],
             "c_step_max_ms": s["max_ms"], "tracking_rmse": float(np.sqrt(np.mean(
-                np.square(errs)))), "work_doubles": int(lib.sz_w()), "steps": n}
+                np.square(errs)))), "work_bytes": int(fn.work_bytes), "failed": int(failed),
+            "steps": n, "precision": precision}
 
 
 @saves_config()
@@ -223,10 +226,12 @@ def run(args) -> int:
     }
     save_results(args.out / "results.json", result)
     if args.c_step:
-        cs = c_step_timing(params, sc, cfg)
+        cs = {p: c_step_timing(params, sc, cfg, precision=p) for p in ("double", "single")}
         save_json(args.out / "c_step.json", cs)
-        print(f"C step   median {cs['c_step_median_ms']:.3f} ms  p99 {cs['c_step_p99_ms']:.3f}  "
-              f"rmse {cs['tracking_rmse']:.6f} m  work {cs['work_doubles']} doubles")
+        for p, c in cs.items():
+            print(f"C step ({p}) median {c['c_step_median_ms']:.3f} ms  p99 "
+                  f"{c['c_step_p99_ms']:.3f}  rmse {c['tracking_rmse']:.6f} m  work "
+                  f"{c['work_bytes']} B  failed {c['failed']}")
     print(f"default {default}: median {result['rti_median_ms']:.3f} ms")
     print(f"-> {args.out / 'results.json'}")
     return 0

@@ -49,18 +49,17 @@ def run(args) -> int:
     params = load_vehicle(args.vehicle)
     est = build_estimator(args.estimator, params, args.sensing, load_gains(args.gains),
                           args.model, args.drag_model, period=LOOP_PERIOD)
-    extra = []
+    mpc = None
     if args.controller == "mpc":
-        from metacal.mpc.codegen import mpc_c_functions
+        from metacal.mpc.settings import MPCSettings
 
-        extra = mpc_c_functions(params, precision=args.precision)
-    generate(est, params, args.out, extra_functions=extra, prefix=args.prefix,
-             precision=args.precision)
+        mpc = MPCSettings()
+    generate(est, params, args.out, prefix=args.prefix, precision=args.precision, mpc=mpc)
     from metacal.clib import default_prefix
 
     prefix = args.prefix if args.prefix is not None else default_prefix(args.estimator)
     print(f"C library ({args.precision}) for '{args.estimator}' + DFBC"
-          f"{' + MPC' if extra else ''} "
+          f"{' + MPC' if mpc else ''} "
           f"(symbols {prefix}*) -> {args.out} "
           f"(metacal_gen.c/.h, metacal_config.h, example_main.c)")
     if args.target != "host":

@@ -44,9 +44,10 @@ def build_mpc_qp(params: QuadParams, settings: MPCSettings | None = None,
                  control_dt: float = 0.02, name: str = "mpc_qp") -> ca.Function:
     """``mpc_qp(x, X, U, REF, d, shift) -> (h, g, lbx, ubx, A, B, f, X_lin, U_lin)``: the
     shift by ``control_dt`` s (when ``shift`` = 1) and the condensed QP at the shifted
-    trajectory ``X_lin``, ``U_lin`` (:func:`metacal.mpc.condensing.condensed_data`), with
-    ``h`` (4N, 4N) and ``g`` scaled by ``1 / max(diag h)`` (the same minimizer, better
-    numbers for single precision)."""
+    trajectory ``X_lin``, ``U_lin`` (:func:`metacal.mpc.condensing.condensed_data`; ``h``
+    (4N, 4N) dense column-major). ``<prefix>mpc_step`` scales ``h`` and ``g`` by
+    ``1 / max(diag h)`` in place before the box QP (the same minimizer, better numbers for
+    single precision, no second copy of ``h``)."""
     settings = settings or MPCSettings()
     if not (control_dt > 0):
         raise MetacalError(f"control_dt must be positive, got {control_dt}")
@@ -64,9 +65,8 @@ def build_mpc_qp(params: QuadParams, settings: MPCSettings | None = None,
     U_lin = ca.if_else(shift, ca.mtimes(U, ca.DM(Mu.T)), U)
     z = ca.vertcat(x, ca.vec(X_lin), ca.vec(U_lin), ca.vec(REF), d)
     h, g, _, _, _, lbx, ubx, _, Anz, Bnz, f = condensed_data(tr)(z)
-    scale = 1.0 / ca.mmax(ca.diag(h))
     return ca.Function(name, [x, X, U, REF, d, shift],
-                       [h * scale, g * scale, lbx, ubx, Anz, Bnz, f, X_lin, U_lin],
+                       [h, g, lbx, ubx, Anz, Bnz, f, X_lin, U_lin],
                        ["x", "X", "U", "REF", "d", "shift"],
                        ["h", "g", "lbx", "ubx", "A", "B", "f", "X_lin", "U_lin"])
 
@@ -175,6 +175,7 @@ CASADI_SYMBOL_EXPORT int {prefix}mpc_step(const casadi_real** arg, casadi_real**
   casadi_real *p = w + {o_p}, *Xn = w + {o_Xn}, *Un = w + {o_Un}, *wk = w + {o_wk};
   casadi_int *st = iw, *idx = iw + {nv}, *iwk = iw + {o_iwk};
   casadi_int i, j;
+  casadi_real scale = 0;
   int flag;
   for (i = 0; i < 6; ++i) {{               /* a non-finite input: no step */
     if (!arg[i]) return 1;
@@ -183,6 +184,11 @@ CASADI_SYMBOL_EXPORT int {prefix}mpc_step(const casadi_real** arg, casadi_real**
   res[3] = h; res[4] = g; res[5] = lb; res[6] = ub; res[7] = A; res[8] = B; res[9] = f;
   res[10] = Xl; res[11] = Ul;
   if ({prefix}mpc_qp(arg, res + 3, iwk, wk, mem)) return 1;
+  for (i = 0; i < {nv}; ++i) if (h[i * ({nv} + 1)] > scale) scale = h[i * ({nv} + 1)];
+  if (!(scale > 0)) return 1;
+  scale = 1 / scale;                       /* the objective scaled to max(diag h) = 1 */
+  for (i = 0; i < {nv} * {nv}; ++i) h[i] *= scale;
+  for (i = 0; i < {nv}; ++i) g[i] *= scale;
   flag = {prefix}boxqp({nv}, h, g, lb, ub, du, st, idx, L, r, p, {max_iter}, {tol});
   if (flag < 0) return 1;
   arg[6] = A; arg[7] = B; arg[8] = f; arg[9] = du; arg[10] = Xl; arg[11] = Ul;

@@ -32,7 +32,8 @@ QP_SOLVERS = ("osqp", "hpipm", "qpoases", "daqp", "qrqp")
 """QP solvers of the RTI step: ``osqp`` (sparse ADMM, OSQP's own interface), ``hpipm``
 (Riccati-based interior point on the stage-structured QP, CasADi ``conic`` plugin), ``qpoases``
 and ``daqp`` (active set on the condensed dense QP in the input increments only), ``qrqp``
-(CasADi's active-set solver on the same condensed QP; the one the generated C uses)."""
+(CasADi's active-set solver on the same condensed QP; the generated C solves that QP with its
+own box-QP solver, :mod:`metacal.mpc.codegen`)."""
 
 
 @dataclass(frozen=True)

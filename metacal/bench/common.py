@@ -104,9 +104,10 @@ class Models:
 
 
 def select_gains(method: str, models: Models, track: str, run_batch, *, source: str,
-                 scenario: str, seeds, grid: str, log=None) -> tuple[Gains, dict]:
-    """Tuned (module :mod:`metacal.bench.tuning`) or paper gains for ``method``; returns the
-    gains and a record for results.json."""
+                 scenario: str, seeds, grid: str, log=None,
+                 score: str = "estimation") -> tuple[Gains, dict]:
+    """Tuned (module :mod:`metacal.bench.tuning`, tuning ``score``) or paper gains for
+    ``method``; returns the gains and a record for results.json."""
     log = log or progress
     if source not in GAINS_SOURCES:
         raise MetacalError(f"unknown gains source {source!r}; choose from {GAINS_SOURCES}")
@@ -116,7 +117,7 @@ def select_gains(method: str, models: Models, track: str, run_batch, *, source: 
     t0 = time.perf_counter()
     rep = getattr(models, "representation", None)
     res = tuning.tune(method, lambda m, g: models.make_estimator(m, g, track), run_batch, seeds,
-                      DEFAULT_GAINS, grid, k=rep.k if rep is not None else None)
+                      DEFAULT_GAINS, grid, k=rep.k if rep is not None else None, score=score)
     n = len(res.table)
     if n > 1:
         log(f"  tuned {method:14s} {n:3d} candidates in {time.perf_counter() - t0:5.1f} s: "
@@ -127,7 +128,8 @@ def select_gains(method: str, models: Models, track: str, run_batch, *, source: 
 
 
 def method_setup(method: str, models: Models, track: str, runner, *, source: str,
-                 scenario: str, seeds, grid: str, log=None) -> tuple | None:
+                 scenario: str, seeds, grid: str, log=None,
+                 score: str = "estimation") -> tuple | None:
     """The start of one method's benchmark: ``None`` when it cannot run (logged; the caller
     records :data:`UNAVAILABLE` with ``models.missing(method)``), else
     ``(gains, record, estimator)`` with the tuned or paper gains (:func:`select_gains`)."""
@@ -136,7 +138,8 @@ def method_setup(method: str, models: Models, track: str, runner, *, source: str
         log(f"  {method:14s} {UNAVAILABLE}")
         return None
     gains, record = select_gains(method, models, track, runner, source=source,
-                                 scenario=scenario, seeds=seeds, grid=grid, log=log)
+                                 scenario=scenario, seeds=seeds, grid=grid, log=log,
+                                 score=score)
     return gains, record, models.make_estimator(method, gains, track)
 
 

@@ -56,6 +56,10 @@ def add_arguments(p) -> None:
     p.add_argument("--controller", default="dfbc", choices=CONTROLLERS)
     p.add_argument("--gains-source", default=None, choices=common.GAINS_SOURCES,
                    help="tuned (default; imu/velocity) or paper (default for ideal)")
+    p.add_argument("--tuning-score", default="estimation", choices=("estimation", "tracking"),
+                   help="what tuned gains minimize: the estimation RMSE of the estimation "
+                        "run (default) or the tracking RMSE of the control run with "
+                        "--controller in the loop")
     common.add_monte_carlo_flags(p, "results/bench/table1", DEFAULT_DURATION)
 
 
@@ -119,11 +123,13 @@ EMPTY = {"estimation_rmse": {"mean": None, "std": None},
 def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFAULT_DURATION,
                controller="dfbc", gains_source=None, grid="full", methods=common.METHODS,
                models=None, out: Path, log=None, figures=True, runner=None,
-               scenario: dict | None = None) -> dict:
+               scenario: dict | None = None, tuning_score: str = "estimation") -> dict:
     """Run the benchmark (module docstring), write every output into ``out``; returns the
     results dict (the content of results.json). ``runner`` (same call as ``_Runner``) and
     ``scenario`` (config entries) replace the lemniscate (``metacal bench scenarios``).
-    ``log``: where progress lines go (default: the ``metacal`` logger, stderr)."""
+    ``log``: where progress lines go (default: the ``metacal`` logger, stderr).
+    ``tuning_score``: ``"tracking"`` tunes on the control run with ``controller`` in the loop
+    (:func:`metacal.bench.tuning.tune`)."""
     log = log or common.progress
     if seeds < 1:
         raise MetacalError("--seeds must be >= 1")
@@ -143,8 +149,11 @@ def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFA
         f"{duration:g} s, {seeds} seeds, gains {gains_source}")
     for method in methods:
         t0 = time.perf_counter()
-        setup = common.method_setup(method, models, sensing, runner, source=gains_source,
-                                    scenario="table1", seeds=tune_seeds, grid=grid, log=log)
+        tune_runner = runner if tuning_score == "estimation" else (
+            lambda est, g, s: runner(est, g, s, feedforward=True, controller=controller))
+        setup = common.method_setup(method, models, sensing, tune_runner, source=gains_source,
+                                    scenario="table1", seeds=tune_seeds, grid=grid, log=log,
+                                    score=tuning_score)
         if setup is None:
             results[method] = dict(EMPTY, status=common.UNAVAILABLE,
                                    reason=models.missing(method))
@@ -189,7 +198,10 @@ def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFA
               "dt": RunConfig().dt, "inner_substeps": RunConfig().inner_substeps,
               "seeds": eval_seeds, "tuning_seeds": tune_seeds if gains_source == "tuned" else [],
               "gains_source": gains_source, "grid": grid, "methods": list(methods),
-              "tuning_score": "mean estimation RMSE over tuning seeds (estimation run, DFBC)",
+              "tuning_score": ("mean estimation RMSE over tuning seeds (estimation run, DFBC)"
+                               if tuning_score == "estimation" else
+                               f"mean tracking RMSE over tuning seeds (control run, "
+                               f"{controller})"),
               "metrics": {"rmse": "sqrt(mean over axes and time of e^2), per seed",
                           "std": "sample std over seeds (ddof=1)",
                           "paper": "mean_t ||e_t|| / sqrt(n), n=12 est, n=3 trk, mean over seeds"},
@@ -222,5 +234,6 @@ def run(args) -> int:
     res = run_table1(params, sensing=args.sensing, seeds=args.seeds,
                      tuning_seeds=args.tuning_seeds, duration=args.duration,
                      controller=args.controller, gains_source=args.gains_source,
-                     grid=args.grid, methods=methods, models=models, out=args.out)
+                     grid=args.grid, methods=methods, models=models, out=args.out,
+                     tuning_score=args.tuning_score)
     return common.cli_finish(report.table1_markdown(res), args.out, res)

@@ -87,12 +87,36 @@ class TuningResult:
     seeds: tuple
     table: list = field(default_factory=list)   # [{"values": {...}, "score": float}]
     at_edge: tuple = ()                          # tuned gains whose best value is a grid end
+    score: str = "estimation"                    # one of SCORES
 
     def to_dict(self) -> dict:
         return {"method": self.method, "best": self.best_values, "best_score": self.best_score,
-                "seeds": list(self.seeds), "score": "mean estimation RMSE (m/s^2) over seeds",
+                "seeds": list(self.seeds), "score": ("mean estimation RMSE (m/s^2) over seeds"
+                                                  if self.score == "estimation" else
+                                                  "mean tracking RMSE (m) over seeds"),
                 "at_grid_edge": list(self.at_edge),
                 "candidates": self.table}
+
+
+SCORES = ("estimation", "tracking")
+"""Tuning scores: the estimation RMSE of the estimation run (m/s^2; the default) or the
+tracking RMSE of the control run (m)."""
+
+
+def _group_scores(est, run_batch, gains_list, seed_list, n_cand: int, score: str) -> np.ndarray:
+    """Mean score over the seeds of each of ``n_cand`` candidates run as one batch."""
+    try:
+        log = run_batch(est, gains_list, seed_list)
+    except MetacalError:
+        if n_cand == 1:
+            return np.array([np.inf])
+        per = len(seed_list) // n_cand
+        return np.concatenate([_group_scores(est, run_batch, gains_list[i * per:(i + 1) * per],
+                                             seed_list[i * per:(i + 1) * per], 1, score)
+                               for i in range(n_cand)])
+    e = (log["d_hat"] - log["d_true"]) if score == "estimation" else (
+        log["x_true"][..., 0:3] - log["p_ref"])
+    return np.mean(metrics.rmse(e).reshape(n_cand, -1), axis=1)
 
 
 def certified(method: str, gains: Gains, k: int | None) -> bool:
@@ -103,13 +127,19 @@ def certified(method: str, gains: Gains, k: int | None) -> bool:
 
 
 def tune(method: str, make_estimator, run_batch, seeds, base: Gains = DEFAULT_GAINS,
-         grid: str = "full", k: int | None = None) -> TuningResult:
+         grid: str = "full", k: int | None = None, score: str = "estimation") -> TuningResult:
     """Run the procedure of the module docstring for ``method``.
 
     make_estimator(method, gains) -> an Estimator built for ``gains`` (its n_c);
     run_batch(estimator, gains_list, seeds) -> RunLog of the estimation run, one rollout per
-    entry (estimator state reset to ``gains_list``); seeds: the tuning seeds.
+    entry (estimator state reset to ``gains_list``); seeds: the tuning seeds. ``score``
+    (:data:`SCORES`): ``"tracking"`` scores the position RMSE ``p_true - p_ref`` (m) of the
+    runs instead (``run_batch`` then runs the control run, ``d_hat`` fed forward, e.g. with
+    the MPC in the loop); a group whose closed loop diverges is rerun one candidate at a
+    time and the divergent candidates score infinite.
     """
+    if score not in SCORES:
+        raise MetacalError(f"unknown tuning score {score!r}; choose from {', '.join(SCORES)}")
     seeds = tuple(int(s) for s in seeds)
     if not seeds:
         raise MetacalError("tuning needs at least one seed")
@@ -122,9 +152,7 @@ def tune(method: str, make_estimator, run_batch, seeds, base: Gains = DEFAULT_GA
         est = make_estimator(method, cands[idx[0]][1])
         gains_list = [cands[i][1] for i in idx for _ in seeds]
         seed_list = [s for _ in idx for s in seeds]
-        log = run_batch(est, gains_list, seed_list)
-        e = metrics.rmse(log["d_hat"] - log["d_true"]).reshape(len(idx), len(seeds))
-        sc = np.mean(e, axis=1)
+        sc = _group_scores(est, run_batch, gains_list, seed_list, len(idx), score)
         scores[idx] = np.where(np.isfinite(sc), sc, np.inf)
     ok = np.array([certified(method, g, k) for _, g in cands])
     if not ok.any():
@@ -136,4 +164,4 @@ def tune(method: str, make_estimator, run_batch, seeds, base: Gains = DEFAULT_GA
     edge = tuple(k for k, v in cands[best][0].items()
                  if len(spec[k]) > 1 and v in (spec[k][0], spec[k][-1]))
     return TuningResult(method, cands[best][0], cands[best][1], float(scores[best]), seeds,
-                        table, edge)
+                        table, edge, score)

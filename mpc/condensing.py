@@ -163,6 +163,10 @@ def rti_update(tr: Transcription) -> ca.Function:
                        ["A", "B", "f", "du", "X", "U"], ["X_next", "U_next"])
 
 
+FUSED_RESIDUAL_TOL = 1e-6
+"""Largest projected-gradient residual (N) of an accepted condensed solve (the fused step)."""
+
+
 class FusedCondensedQP:
     """The whole RTI step on the condensed QP as one CasADi call (no Python between the
     pieces): ``z`` assembled from the inputs, the QP data (compiled), the conic solve, and
@@ -170,8 +174,12 @@ class FusedCondensedQP:
 
     :meth:`iterate` takes ``x`` (13,), ``X`` (N+1, 13), ``U`` (N, 4), the stacked reference
     (N+1, 14) and ``d`` and returns ``(ok, X_next, U_next)`` (new arrays); a failed solve is
-    ``ok = False`` (the solver's error is caught, the trajectories are then meaningless).
-    Used for ``qp_solver="daqp"`` (the default); iteration counts are not reported (-1)."""
+    ``ok = False``. A solve counts as failed unless its solution passes the optimality test
+    of the box-constrained QP inside the same call: the projected-gradient residual
+    ``max |du - clip(du - (Hc du + gc) / max(diag Hc), lbx, ubx)|`` at most
+    :data:`FUSED_RESIDUAL_TOL` (N) -- independent of the solver's own status, which the call
+    does not expose. Used for ``qp_solver="daqp"`` (the default); iteration counts are not
+    reported (-1)."""
 
     def __init__(self, tr: Transcription, settings: MPCSettings, plugin: str, opts: dict):
         self.name = plugin
@@ -187,11 +195,13 @@ class FusedCondensedQP:
             ca.vertcat(x, ca.vec(X), ca.vec(U), REF, d))
         solver = ca.conic(f"mpc_{plugin}_fused", plugin,
                           {"h": data.sparsity_out(0), "a": data.sparsity_out(2)},
-                          dict(opts, error_on_fail=True))
+                          dict(opts, error_on_fail=False))
         du = solver(h=h, g=g, a=a, lba=lba, uba=uba, lbx=lbx, ubx=ubx)["x"]
         Xn, Un = update_fn(Anz, Bnz, f, du, X, U)
+        step = (ca.mtimes(h, du) + g) / ca.mmax(ca.diag(h))
+        residual = ca.mmax(ca.fabs(du - ca.fmin(ca.fmax(du - step, lbx), ubx)))
         self.fn = ca.Function("mpc_rti_fused", [x, X, U, REF, d],
-                              [Xn, Un, cost, du, Anz, Bnz, f])
+                              [Xn, Un, cost, du, Anz, Bnz, f, residual])
         self._io = _Buffered(self.fn)
         self._cost = self._io.res[2]
         self._settings = settings
@@ -225,13 +235,12 @@ class FusedCondensedQP:
         io = self._io
         for buf, v in zip(io.args, (x, X, U, ref, d), strict=True):
             buf[:] = v.reshape(-1)            # row-major (N+1, 13) == col-major 13 x (N+1)
-        try:
-            io.eval()
-        except RuntimeError:                  # the conic's error_on_fail
-            return False, X, U
+        io.eval()
         N = self.tr.N
         Xn, Un = io.res[0].reshape(N + 1, NX).copy(), io.res[1].reshape(N, NU).copy()
-        return bool(np.all(np.isfinite(Xn)) and np.all(np.isfinite(Un))), Xn, Un
+        self.residual = float(io.res[7][0])
+        ok = self.residual <= FUSED_RESIDUAL_TOL    # False for NaN too
+        return ok and bool(np.all(np.isfinite(Xn)) and np.all(np.isfinite(Un))), Xn, Un
 
 
 def qrqp_options(settings: MPCSettings) -> dict:

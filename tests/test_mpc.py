@@ -235,3 +235,37 @@ def test_every_qp_solver_solves_the_same_qp(name):
                                                                       atol=1e-6)
     assert at_bound.sum() >= 4                              # the limits are active
     np.testing.assert_allclose(got.dw, expected.dw, atol=1e-5)
+
+
+def test_tracking_scored_tuning_picks_the_best_tracker_and_survives_divergence():
+    """tuning.tune(score="tracking") ranks by the control run's position RMSE (not by the
+    estimation error), and a batch whose closed loop diverges is split so that only the
+    divergent candidate scores infinite."""
+    from metacal import MetacalError
+    from metacal.bench import tuning
+
+    cands = tuning.candidates("do")
+    gains = [g for _, g in cands]
+    last, best = len(cands) - 1, 1
+
+    def run_batch(est, gains_list, seeds):
+        i = np.array([gains.index(g) for g in gains_list], dtype=float)
+        if last in i:
+            raise MetacalError("closed loop diverged")
+        ones = np.ones((len(i), 10, 3))
+        return {"x_true": np.concatenate([np.abs(i - best)[:, None, None] * ones,
+                                          np.zeros((len(i), 10, 10))], axis=2),
+                "p_ref": 0 * ones, "d_hat": (1.0 / (i + 1))[:, None, None] * ones,
+                "d_true": 0 * ones}      # the estimation error favours the last candidate
+
+    res = tuning.tune("do", lambda m, g: _DummyEstimator(), run_batch, seeds=[0])
+    assert res.best_values != cands[best][0]           # the estimation score: another one
+    res = tuning.tune("do", lambda m, g: _DummyEstimator(), run_batch, seeds=[0],
+                      score="tracking")
+    assert res.best_values == cands[best][0] and res.score == "tracking"
+    assert res.table[last]["score"] is None                     # diverged: infinite
+    assert res.table[best]["score"] == 0.0 and res.table[0]["score"] == 1.0
+
+
+class _DummyEstimator:
+    pass

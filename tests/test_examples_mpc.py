@@ -1,6 +1,7 @@
 """The MPC example scripts in their smoke mode: each claim they print holds."""
 
 import importlib.util
+import json
 from pathlib import Path
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -37,3 +38,15 @@ def test_thrust_limits_example_shows_the_fallback_chain(tmp_path):
 def test_disturbance_prediction_along_the_horizon_beats_a_held_estimate(tmp_path):
     res = _load("mpc_disturbance_prediction").main(["--smoke", "--out", str(tmp_path)])
     assert res["predicted"] < 0.9 * res["constant"]
+
+
+def test_tracking_tuning_example_compares_two_rankings(tmp_path):
+    res = _load("mpc_tracking_tuning").main(["--smoke", "--out", str(tmp_path)])
+    assert res["methods"]["hold"]["difference"]["mean"] == 0.0   # no gains: the same runs
+    for score, order in res["rankings"].items():
+        key = f"{score}_tuned"
+        means = [res["methods"][m][key] for m in order]
+        assert means == sorted(means)
+    rec = json.loads((tmp_path / "tracking" / "tuning.json").read_text())
+    assert rec["do"]["tuning"]["score"] == "mean tracking RMSE (m) over seeds"
+    assert (tmp_path / "comparison.json").exists()

@@ -50,3 +50,24 @@ def test_tracking_tuning_example_compares_two_rankings(tmp_path):
     rec = json.loads((tmp_path / "tracking" / "tuning.json").read_text())
     assert rec["do"]["tuning"]["score"] == "mean tracking RMSE (m) over seeds"
     assert (tmp_path / "comparison.json").exists()
+
+
+def test_compare_estimators_notebook_smoke(tmp_path, monkeypatch):
+    """Both trackers with every estimator: any estimate fed forward beats none; the shipped
+    .ipynb has the cells of its jupytext source and no outputs."""
+    import jupytext
+    import nbformat
+
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    res = _load("mpc_compare_estimators").main(["--smoke", "--out", str(tmp_path)])
+    for controller, rows in res.items():
+        assert len(rows) >= 9
+        worst = max(r["tracking_rmse"] for m, r in rows.items() if m != "none")
+        assert worst < rows["none"]["tracking_rmse"], controller
+    assert len(list(tmp_path.glob("*.png"))) == 2
+
+    def cells(nb):
+        return [(c.cell_type, c.source.strip()) for c in nb.cells]
+    ipynb = nbformat.read(EXAMPLES / "mpc_compare_estimators.ipynb", as_version=4)
+    assert cells(ipynb) == cells(jupytext.read(EXAMPLES / "mpc_compare_estimators.py"))
+    assert not [c for c in ipynb.cells if c.cell_type == "code" and c.get("outputs")]

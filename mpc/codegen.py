@@ -10,10 +10,12 @@ control period (``shift = 1``; ``0`` on the first call), build the condensed QP
 ``[p, v, a, j, yaw, yaw_rate]`` at ``t + k dt``, ``d`` (3) m/s^2 world. ``u0`` (4) rotor
 thrusts N.
 
-It is three pieces: ``<prefix>mpc_qp`` (CasADi-generated: shift and condensed QP data,
-:func:`build_mpc_qp`), a hand-written dense box-QP solver (:data:`BOXQP_C`: primal active set,
-Cholesky of the free block, no heap) and ``<prefix>mpc_update`` (CasADi-generated,
-:func:`metacal.mpc.condensing.rti_update`), joined by the hand-written ``<prefix>mpc_step``
+It is four pieces: ``<prefix>mpc_shift`` and ``<prefix>mpc_data`` (CasADi-generated: the shift,
+:func:`build_mpc_shift`, and the condensed QP data, written straight into the step's buffers),
+a hand-written dense box-QP solver (:data:`BOXQP_C`: primal active set, Cholesky of the free
+block, no heap; the QP scaled to ``max(diag H) = 1`` first) and ``<prefix>mpc_update``
+(CasADi-generated, :func:`metacal.mpc.condensing.rti_update`), joined by the hand-written
+``<prefix>mpc_step``
 of :func:`mpc_c_glue`, which has the calling convention and metadata functions of a
 CasADi-generated function (``_work``, ``_sparsity_in``, ...). It returns nonzero when an
 input is not finite or the QP fails; the caller then keeps the shifted previous solution or
@@ -40,19 +42,16 @@ BOXQP_MAX_ITER_PER_VAR = 4
 """Active-set iterations allowed per variable (80 variables at N = 20) before a failure."""
 
 
-def build_mpc_qp(params: QuadParams, settings: MPCSettings | None = None,
-                 control_dt: float = 0.02, name: str = "mpc_qp") -> ca.Function:
-    """``mpc_qp(x, X, U, REF, d, shift) -> (h, g, lbx, ubx, A, B, f, X_lin, U_lin)``: the
-    shift by ``control_dt`` s (when ``shift`` = 1) and the condensed QP at the shifted
-    trajectory ``X_lin``, ``U_lin`` (:func:`metacal.mpc.condensing.condensed_data`; ``h``
-    (4N, 4N) dense column-major). ``<prefix>mpc_step`` scales ``h`` and ``g`` by
-    ``1 / max(diag h)`` in place before the box QP (the same minimizer, better numbers for
-    single precision, no second copy of ``h``)."""
+def build_mpc_shift(params: QuadParams, settings: MPCSettings | None = None,
+                    control_dt: float = 0.02, name: str = "mpc_shift") -> ca.Function:
+    """``mpc_shift(x, X, U, REF, d, shift) -> (z, X_lin, U_lin)``: the previous solution
+    shifted by ``control_dt`` s (when ``shift`` = 1; quaternions renormalized) and the flat
+    parameter ``z`` of the condensed QP data at it
+    (:func:`metacal.mpc.condensing.condensed_data`)."""
     settings = settings or MPCSettings()
     if not (control_dt > 0):
         raise MetacalError(f"control_dt must be positive, got {control_dt}")
-    tr = transcription(params, settings)
-    N = tr.N
+    N = settings.horizon
     x = ca.MX.sym("x", NX)
     X = ca.MX.sym("X", NX, N + 1)
     U = ca.MX.sym("U", NU, N)
@@ -64,22 +63,23 @@ def build_mpc_qp(params: QuadParams, settings: MPCSettings | None = None,
     X_lin = ca.if_else(shift, Xs, X)
     U_lin = ca.if_else(shift, ca.mtimes(U, ca.DM(Mu.T)), U)
     z = ca.vertcat(x, ca.vec(X_lin), ca.vec(U_lin), ca.vec(REF), d)
-    h, g, _, _, _, lbx, ubx, _, Anz, Bnz, f = condensed_data(tr)(z)
-    return ca.Function(name, [x, X, U, REF, d, shift],
-                       [h, g, lbx, ubx, Anz, Bnz, f, X_lin, U_lin],
-                       ["x", "X", "U", "REF", "d", "shift"],
-                       ["h", "g", "lbx", "ubx", "A", "B", "f", "X_lin", "U_lin"])
+    return ca.Function(name, [x, X, U, REF, d, shift], [z, X_lin, U_lin],
+                       ["x", "X", "U", "REF", "d", "shift"], ["z", "X_lin", "U_lin"])
 
 
 def mpc_c_functions(params: QuadParams, settings: MPCSettings | None = None,
                     control_dt: float = 0.02) -> list[ca.Function]:
-    """The generated pieces of the MPC step: ``[mpc_qp, mpc_update]``."""
+    """The generated pieces of the MPC step: ``[mpc_shift, mpc_data, mpc_update]`` (the
+    shift, :func:`~metacal.mpc.condensing.condensed_data` and
+    :func:`~metacal.mpc.condensing.rti_update`)."""
     settings = settings or MPCSettings()
-    update = rti_update(transcription(params, settings))
-    ins = update.mx_in()
-    return [build_mpc_qp(params, settings, control_dt),
-            ca.Function("mpc_update", ins, update.call(ins), update.name_in(),
-                        update.name_out())]
+    tr = transcription(params, settings)
+
+    def named(fn: ca.Function, name: str) -> ca.Function:
+        ins = fn.mx_in()
+        return ca.Function(name, ins, fn.call(ins), fn.name_in(), fn.name_out())
+    return [build_mpc_shift(params, settings, control_dt),
+            named(condensed_data(tr), "mpc_data"), named(rti_update(tr), "mpc_update")]
 
 
 BOXQP_C = r"""
@@ -162,14 +162,16 @@ static int {prefix}boxqp(casadi_int n, const casadi_real* H, const casadi_real* 
 """
 
 GLUE_C = r"""
-/* ---- hand-written (metacal.mpc.codegen): {prefix}mpc_step = {prefix}mpc_qp + box QP +
-   {prefix}mpc_update, with the calling convention of a generated function ---- */
+/* ---- hand-written (metacal.mpc.codegen): {prefix}mpc_step = {prefix}mpc_shift +
+   {prefix}mpc_data + box QP + {prefix}mpc_update, with the calling convention of a
+   generated function ---- */
 static const casadi_int {prefix}mpc_u0_sparsity[3] = {{{nu}, 1, 1}};
 
 CASADI_SYMBOL_EXPORT int {prefix}mpc_step(const casadi_real** arg, casadi_real** res,
                                           casadi_int* iw, casadi_real* w, int mem) {{
   static const casadi_int n_in[6] = {{{n_in_sizes}}};
-  casadi_real *h = w + {o_h}, *g = w + {o_g}, *lb = w + {o_lb}, *ub = w + {o_ub};
+  casadi_real *z = w + {o_z}, *h = w + {o_h}, *g = w + {o_g}, *lb = w + {o_lb};
+  casadi_real *ub = w + {o_ub};
   casadi_real *A = w + {o_A}, *B = w + {o_B}, *f = w + {o_f}, *Xl = w + {o_Xl};
   casadi_real *Ul = w + {o_Ul}, *du = w + {o_du}, *L = w + {o_L}, *r = w + {o_r};
   casadi_real *p = w + {o_p}, *Xn = w + {o_Xn}, *Un = w + {o_Un}, *wk = w + {o_wk};
@@ -181,9 +183,12 @@ CASADI_SYMBOL_EXPORT int {prefix}mpc_step(const casadi_real** arg, casadi_real**
     if (!arg[i]) return 1;
     for (j = 0; j < n_in[i]; ++j) if (!isfinite(arg[i][j])) return 1;
   }}
-  res[3] = h; res[4] = g; res[5] = lb; res[6] = ub; res[7] = A; res[8] = B; res[9] = f;
-  res[10] = Xl; res[11] = Ul;
-  if ({prefix}mpc_qp(arg, res + 3, iwk, wk, mem)) return 1;
+  res[3] = z; res[4] = Xl; res[5] = Ul;
+  if ({prefix}mpc_shift(arg, res + 3, iwk, wk, mem)) return 1;
+  arg[6] = z;                              /* data outputs: h g a lba uba lbx ubx cost A B f */
+  res[3] = h; res[4] = g; res[5] = 0; res[6] = 0; res[7] = 0; res[8] = lb; res[9] = ub;
+  res[10] = 0; res[11] = A; res[12] = B; res[13] = f;
+  if ({prefix}mpc_data(arg + 6, res + 3, iwk, wk, mem)) return 1;
   for (i = 0; i < {nv}; ++i) if (h[i * ({nv} + 1)] > scale) scale = h[i * ({nv} + 1)];
   if (!(scale > 0)) return 1;
   scale = 1 / scale;                       /* the objective scaled to max(diag h) = 1 */
@@ -203,12 +208,12 @@ CASADI_SYMBOL_EXPORT int {prefix}mpc_step(const casadi_real** arg, casadi_real**
 CASADI_SYMBOL_EXPORT casadi_int {prefix}mpc_step_n_in(void) {{ return 6; }}
 CASADI_SYMBOL_EXPORT casadi_int {prefix}mpc_step_n_out(void) {{ return 3; }}
 CASADI_SYMBOL_EXPORT const char* {prefix}mpc_step_name_in(casadi_int i) {{
-  return {prefix}mpc_qp_name_in(i); }}
+  return {prefix}mpc_shift_name_in(i); }}
 CASADI_SYMBOL_EXPORT const char* {prefix}mpc_step_name_out(casadi_int i) {{
   static const char* names[3] = {{"u0", "X_next", "U_next"}};
   return i >= 0 && i < 3 ? names[i] : 0; }}
 CASADI_SYMBOL_EXPORT const casadi_int* {prefix}mpc_step_sparsity_in(casadi_int i) {{
-  return {prefix}mpc_qp_sparsity_in(i); }}
+  return {prefix}mpc_shift_sparsity_in(i); }}
 CASADI_SYMBOL_EXPORT const casadi_int* {prefix}mpc_step_sparsity_out(casadi_int i) {{
   if (i == 0) return {prefix}mpc_u0_sparsity;
   return i < 3 ? {prefix}mpc_update_sparsity_out(i - 1) : 0; }}
@@ -237,25 +242,26 @@ int {prefix}mpc_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
 def mpc_c_glue(prefix: str, functions: list[ca.Function], precision: str = "double") -> tuple[
         str, str]:
     """``(C source, header declarations)`` of the box-QP solver and ``<prefix>mpc_step`` for
-    the generated ``[mpc_qp, mpc_update]`` of :func:`mpc_c_functions` (work sizes from
-    theirs; ``precision`` picks :data:`BOXQP_TOL`)."""
-    qp, up = functions
-    nv = qp.nnz_out(1)
-    nxt = qp.nnz_out(7)
-    sizes = {"h": qp.nnz_out(0), "g": nv, "lb": nv, "ub": nv, "A": qp.nnz_out(4),
-             "B": qp.nnz_out(5), "f": qp.nnz_out(6), "Xl": nxt, "Ul": nv, "du": nv,
-             "L": nv * nv, "r": nv, "p": nv, "Xn": nxt, "Un": nv}
+    the generated ``[mpc_shift, mpc_data, mpc_update]`` of :func:`mpc_c_functions` (work
+    sizes from theirs; ``precision`` picks :data:`BOXQP_TOL`)."""
+    sh, data, up = functions
+    nv = data.nnz_out(1)
+    nxt = sh.nnz_out(1)
+    sizes = {"z": sh.nnz_out(0), "h": data.nnz_out(0), "g": nv, "lb": nv, "ub": nv,
+             "A": data.nnz_out(8), "B": data.nnz_out(9), "f": data.nnz_out(10), "Xl": nxt,
+             "Ul": nv, "du": nv, "L": nv * nv, "r": nv, "p": nv, "Xn": nxt, "Un": nv}
     offsets, o = {}, 0
     for key, n in sizes.items():
         offsets[f"o_{key}"] = o
         o += n
     offsets["o_wk"] = o
-    sz = {"sz_arg": 6 + max(qp.sz_arg(), up.sz_arg()),
-          "sz_res": 3 + max(qp.sz_res(), up.sz_res()),
-          "sz_iw": 2 * nv + max(qp.sz_iw(), up.sz_iw()),
-          "sz_w": o + max(qp.sz_w(), up.sz_w())}
+    fns = (sh, data, up)
+    sz = {"sz_arg": 6 + max(f.sz_arg() for f in fns),
+          "sz_res": 3 + max(f.sz_res() for f in fns),
+          "sz_iw": 2 * nv + max(f.sz_iw() for f in fns),
+          "sz_w": o + max(f.sz_w() for f in fns)}
     src = BOXQP_C.format(prefix=prefix) + GLUE_C.format(
         prefix=prefix, nu=NU, nv=nv, nxt=nxt, o_iwk=2 * nv,
-        n_in_sizes=", ".join(str(qp.nnz_in(i)) for i in range(6)),
+        n_in_sizes=", ".join(str(sh.nnz_in(i)) for i in range(6)),
         max_iter=BOXQP_MAX_ITER_PER_VAR * nv, tol=repr(BOXQP_TOL[precision]), **offsets, **sz)
     return src, GLUE_H.format(prefix=prefix, **sz)

@@ -269,3 +269,20 @@ def test_tracking_scored_tuning_picks_the_best_tracker_and_survives_divergence()
 
 class _DummyEstimator:
     pass
+
+
+def test_fused_daqp_step_rejects_an_unconverged_solve():
+    """With one active-set iteration DAQP cannot reach the optimum of a QP with active
+    rotor limits: the fused step's optimality test (projected-gradient residual) rejects it
+    and the fallback answers; with the default iteration limit the same step succeeds."""
+    from metacal.mpc.batch import BatchMPC
+    from metacal.mpc.settings import STATUS_FALLBACK
+    from metacal.sim import trajectories as trj
+    from metacal.sim.scenarios import initial_states
+
+    traj = trj.circle(radius=2.5, period=1.6)
+    x = initial_states(traj)[0]
+    ref = BatchMPC(P, S, trajectory=traj).horizon_reference(0.0, traj)[0]
+    for max_iter, status in ((1, STATUS_FALLBACK), (200, STATUS_OK)):
+        mpc = MPC(P, S.replace(qp_solver="daqp", qp_max_iter=max_iter))
+        assert mpc.step(x, ref, np.zeros(3)).status == status, max_iter

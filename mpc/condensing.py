@@ -113,18 +113,24 @@ def _kernels(tr: Transcription) -> dict[str, ca.Function]:
     return {"back": back, "column": column}
 
 
+def _forward_stage(tr: Transcription) -> ca.Function:
+    """``(y_k, A_k, B_k, du_k, f_{k+1}) -> (y_{k+1}, dx_{k+1})`` of :func:`state_increments`
+    as an SX Function (mapped over the stages: one loop body in generated C)."""
+    y, a, b = ca.SX.sym("y", NX), ca.SX.sym("A", tr.A_sp.nnz()), ca.SX.sym("B", tr.B_sp.nnz())
+    du, f = ca.SX.sym("du", NU), ca.SX.sym("f", NX)
+    y_next = ca.mtimes(ca.SX(tr.A_sp, a), y) + ca.mtimes(ca.SX(tr.B_sp, b), du)
+    return ca.Function("cond_forward", [y, a, b, du, f], [y_next, f + y_next])
+
+
 def state_increments(tr: Transcription, Anz: ca.GenericCommonMX, Bnz: ca.GenericCommonMX,
-                     f: ca.GenericCommonMX, du: ca.GenericCommonMX) -> list:
-    """``[dx_0, ..., dx_N]`` (13 each) ``= f + Gamma du`` by the forward recursion
+                     f: ca.GenericCommonMX, du: ca.GenericCommonMX) -> ca.GenericCommonMX:
+    """``[dx_0, ..., dx_N]`` (13, N+1) ``= f + Gamma du`` by the forward recursion
     ``y_0 = 0``, ``y_{k+1} = A_k y_k + B_k du_k`` (``dx_k = f_k + y_k``); symbolic (SX or MX)
     in the outputs ``A``, ``B``, ``f`` of :func:`condensed_data` and ``du`` (4 N)."""
-    y = 0 * f[0:NX]
-    dx = [f[0:NX]]
-    for k in range(tr.N):
-        y = (ca.mtimes(type(Anz)(tr.A_sp, Anz[:, k]), y)
-             + ca.mtimes(type(Bnz)(tr.B_sp, Bnz[:, k]), du[NU * k:NU * (k + 1)]))
-        dx.append(f[NX * (k + 1):NX * (k + 2)] + y)
-    return dx
+    N = tr.N
+    _, dx = _forward_stage(tr).mapaccum("cond_forward_acc", N)(
+        0 * f[0:NX], Anz, Bnz, ca.reshape(du, NU, N), ca.reshape(f[NX:], NX, N))
+    return ca.horzcat(f[0:NX], dx)
 
 
 def recover_increments(tr: Transcription) -> ca.Function:
@@ -134,7 +140,8 @@ def recover_increments(tr: Transcription) -> ca.Function:
     Anz, Bnz = ca.SX.sym("A", tr.A_sp.nnz(), N), ca.SX.sym("B", tr.B_sp.nnz(), N)
     f, du = ca.SX.sym("f", NX * (N + 1)), ca.SX.sym("du", NU * N)
     dx = state_increments(tr, Anz, Bnz, f, du)
-    dw = ca.vertcat(*[ca.vertcat(dx[k], du[NU * k:NU * (k + 1)]) for k in range(N)], dx[N])
+    dw = ca.vertcat(*[ca.vertcat(dx[:, k], du[NU * k:NU * (k + 1)]) for k in range(N)],
+                    dx[:, N])
     return ca.Function("mpc_condensed_recover", [Anz, Bnz, f, du], [dw],
                        ["A", "B", "f", "du"], ["dw"])
 
@@ -154,10 +161,10 @@ def rti_update(tr: Transcription) -> ca.Function:
     ``f``: the outputs of :func:`condensed_data`. The one update of the Python RTI step of
     :class:`FusedCondensedQP` and of the generated C step (:mod:`metacal.mpc.codegen`)."""
     N = tr.N
-    Anz, Bnz = ca.SX.sym("A", tr.A_sp.nnz(), N), ca.SX.sym("B", tr.B_sp.nnz(), N)
-    f, du = ca.SX.sym("f", NX * (N + 1)), ca.SX.sym("du", NU * N)
-    X, U = ca.SX.sym("X", NX, N + 1), ca.SX.sym("U", NU, N)
-    Xn = normalize_node_quaternions(X + ca.horzcat(*state_increments(tr, Anz, Bnz, f, du)))
+    Anz, Bnz = ca.MX.sym("A", tr.A_sp.nnz(), N), ca.MX.sym("B", tr.B_sp.nnz(), N)
+    f, du = ca.MX.sym("f", NX * (N + 1)), ca.MX.sym("du", NU * N)
+    X, U = ca.MX.sym("X", NX, N + 1), ca.MX.sym("U", NU, N)
+    Xn = normalize_node_quaternions(X + state_increments(tr, Anz, Bnz, f, du))
     Un = ca.fmin(ca.fmax(U + ca.reshape(du, NU, N), tr.params.thrust_min), tr.params.thrust_max)
     return ca.Function("mpc_rti_update", [Anz, Bnz, f, du, X, U], [Xn, Un],
                        ["A", "B", "f", "du", "X", "U"], ["X_next", "U_next"])

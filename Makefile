@@ -9,7 +9,7 @@ TORCH_PIN ?= torch==2.13.0
 export MPLBACKEND ?= Agg
 export MUJOCO_GL ?= egl
 
-.PHONY: setup demo test test-fast lint docs wheel-check clean model notebooks
+.PHONY: setup demo test test-fast lint docs wheel-check clean model notebooks cortex-m
 
 setup: $(STAMP)
 
@@ -34,10 +34,19 @@ model: setup
 	$(VENV)/bin/metacal train --data $(MODEL_DATA)/train.npz --drag --no-progress --out metacal/models/drag
 	rm -f metacal/models/default/checkpoint.pt
 
-# The gain-verification notebooks: examples/verify_*.ipynb (plain Jupyter, no outputs) are
-# generated from their jupytext sources examples/verify_*.py (paired; the tests check the sync).
+# The notebooks: examples/verify_*.ipynb (gain verification) and
+# examples/mpc_compare_estimators.ipynb (plain Jupyter, no outputs) are generated from their
+# jupytext sources examples/*.py (paired; the tests check the sync).
 notebooks: setup
-	$(VENV)/bin/jupytext --sync examples/verify_*.py
+	$(VENV)/bin/jupytext --sync examples/verify_*.py examples/mpc_compare_estimators.py
+
+# The single-precision C library (estimator, DFBC, MPC) cross-compiled for Cortex-M4 and M7:
+# code size, static data and worst-case stack per entry point in results/codegen/<target>.json.
+# Needs Debian's gcc-arm-none-eabi (installed here when missing; root or sudo required).
+cortex-m: setup
+	command -v arm-none-eabi-gcc >/dev/null || apt-get install -y -q gcc-arm-none-eabi
+	$(VENV)/bin/metacal codegen --controller mpc --estimator meta-adapt-fc --precision single --target cortex-m4 --out results/codegen/cortex-m4
+	$(VENV)/bin/metacal codegen --controller mpc --estimator meta-adapt-fc --precision single --target cortex-m7 --out results/codegen/cortex-m7
 
 test: setup
 	$(PY) -m pytest -q

@@ -29,6 +29,7 @@ Trivial predictors for the query steps: ``hold`` = the last measured support lab
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,6 +40,8 @@ from metacal.symbolic.representation import SIGNALS, signal_dim
 
 @dataclass(frozen=True)
 class SegmentSpec:
+    """Segment geometry: window M (history), support N, query horizon H, stride (samples)."""
+
     history: int = 3      # M
     support: int = 10     # N
     horizon: int = 0      # H
@@ -54,7 +57,7 @@ class SegmentSpec:
         return self.support + self.horizon
 
 
-def signal_array(data, signals) -> np.ndarray:
+def signal_array(data: Mapping, signals: Sequence[str]) -> np.ndarray:
     """(B, T, signal_dim): the selected measured signals of a dataset, in order."""
     signal_dim(signals)
     parts = []
@@ -94,7 +97,8 @@ def segment_starts(length: np.ndarray, spec: SegmentSpec, offset: int = 0) -> np
     return np.concatenate(rows).astype(np.int64)
 
 
-def gather(Z, d_meas, d_true, starts, spec: SegmentSpec):
+def gather(Z: np.ndarray, d_meas: np.ndarray, d_true: np.ndarray, starts: np.ndarray,
+           spec: SegmentSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """-> z (S, N+H, n_z), y_support (S, N, 3) measured, y_query (S, H+1, 3) true."""
     b, k0 = starts[:, 0:1], starts[:, 1:2]
     steps = k0 + np.arange(spec.steps)[None]
@@ -123,12 +127,13 @@ def theta_flat(Theta: np.ndarray) -> np.ndarray:
     return np.swapaxes(Theta, -1, -2).reshape(Theta.shape[:-2] + (-1,))
 
 
-def trivial_predictions(y_s: np.ndarray, horizon: int):
+def trivial_predictions(y_s: np.ndarray, horizon: int) -> tuple[np.ndarray, np.ndarray]:
     """-> hold (S, H+1, 3), mean_n (S, H+1, 3) (module docstring)."""
     hold = np.repeat(y_s[:, -1:], horizon + 1, axis=1)
     mean = np.repeat(y_s.mean(axis=1, keepdims=True), horizon + 1, axis=1)
     return hold, mean
 
 
-def mse(pred, target) -> float:
+def mse(pred: np.ndarray, target: np.ndarray) -> float:
+    """Mean squared error over every entry."""
     return float(np.mean((pred - target) ** 2))

@@ -23,13 +23,15 @@ import numpy as np
 import torch
 
 from metacal import MetacalError
-from metacal.formats.dataset import load_dataset
+from metacal.formats.dataset import Dataset, load_dataset
 from metacal.symbolic import representation as rep
 from metacal.training.meta import MLP
 
 
 @dataclass(frozen=True)
 class DragConfig:
+    """Training configuration of the learned drag model (the ``vanilla-nn`` baseline)."""
+
     hidden: tuple = (32, 32)
     lr: float = 3e-3
     epochs: int = 30
@@ -44,14 +46,17 @@ class DragConfig:
             raise MetacalError("drag model: hidden sizes >= 1, epochs >= 0, lr > 0")
 
 
-def _samples(data, rollouts):
+def _samples(data: Dataset, rollouts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     L = data["length"][rollouts]
     valid = np.arange(data["t"].shape[0])[None] < L[:, None]
     x = np.concatenate([data[k][rollouts] for k in ("p", "v", "q", "omega")], axis=-1)
     return x[valid], data["d_true"][rollouts][valid]
 
 
-def train_drag(cfg: DragConfig, data_path, out=None, progress: bool = True) -> dict:
+def train_drag(cfg: DragConfig, data_path: str | Path, out: str | Path | None = None,
+               progress: bool = True) -> dict:
+    """Train the drag model ``x (13,) -> d (3,)`` on ``data_path`` and (when ``out``) write
+    the artifact; returns ``{"meta": ..., "seconds": ...}``."""
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     data = load_dataset(data_path)

@@ -16,6 +16,8 @@ estimators run.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from metacal.formats.dataset import Dataset
@@ -42,7 +44,7 @@ def filtered_labels(d_meas: np.ndarray, length: np.ndarray, L: float, dt: float)
 
 def evaluate(model: Representation, data: Dataset, support: int | None = None,
              horizon: int | None = None, lam: float | None = None, stride: int | None = None,
-             filter_grid=None) -> dict:
+             filter_grid: Sequence[float] | None = None) -> dict:
     """-> {model_mse, hold_mse, mean_n_mse, [filter_mse, filter_L], segments, support,
     horizon, history, lambda}.
     Defaults (support, horizon, lambda) from the model's training; segments non-overlapping

@@ -10,6 +10,8 @@ samples. Gradients flow through the solve into the encoder (paper eq. 8-9).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import torch
 from torch import nn
@@ -24,8 +26,9 @@ class MLP(nn.Module):
     features); ``prior`` adds a learned ``theta0`` (k, 3) the ridge base learner pulls
     toward."""
 
-    def __init__(self, sizes, x_mean, x_std, output_activation: str = "tanh",
-                 constant_feature: bool = False, axes=None, prior: bool = False):
+    def __init__(self, sizes: Sequence[int], x_mean: np.ndarray, x_std: np.ndarray,
+                 output_activation: str = "tanh", constant_feature: bool = False,
+                 axes: Sequence[Sequence[int]] | None = None, prior: bool = False):
         super().__init__()
         self.constant_feature = constant_feature
         self.axes = None if axes is None else torch.as_tensor(np.asarray(axes), dtype=torch.long)
@@ -47,6 +50,7 @@ class MLP(nn.Module):
         return lam if self.log_lam is None else lam * torch.exp(self.log_lam)
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
+        """Features ``(..., k)`` of raw windows ``z (..., n_z)``."""
         h = (z - self.x_mean) / self.x_std
         if self.axes is not None:
             h = h[..., self.axes]                       # (..., 3, n_in): one row per axis
@@ -91,7 +95,8 @@ def ridge_theta(phi_s: torch.Tensor, y_s: torch.Tensor, lam: float,
     return torch.linalg.solve(G, rhs)
 
 
-def meta_predict(net: MLP, z: torch.Tensor, y_s: torch.Tensor, support: int, lam: float):
+def meta_predict(net: MLP, z: torch.Tensor, y_s: torch.Tensor, support: int,
+                 lam: float) -> torch.Tensor:
     """z (S, N+H, n_z) windows of support then future steps; y_s (S, N, 3) measured labels ->
     query predictions (S, H+1, 3) at steps kN, ..., kN+H."""
     phi = net(z)
@@ -100,5 +105,6 @@ def meta_predict(net: MLP, z: torch.Tensor, y_s: torch.Tensor, support: int, lam
 
 
 def outer_loss(pred: torch.Tensor, target: torch.Tensor, kind: str) -> torch.Tensor:
+    """Mean absolute (``l1``) or squared (``mse``) query error."""
     err = pred - target
     return err.abs().mean() if kind == "l1" else (err ** 2).mean()

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,6 +36,8 @@ LOSSES = ("l1", "mse")
 
 @dataclass(frozen=True)
 class TrainConfig:
+    """Meta-training configuration (``metacal train``; defaults are the paper's set-up)."""
+
     signals: tuple = ("v",)
     history: int = 3             # M
     support: int = 10            # N
@@ -77,9 +80,11 @@ class TrainConfig:
 
     @property
     def spec(self) -> ds.SegmentSpec:
+        """The segment geometry (M, N, H, stride)."""
         return ds.SegmentSpec(self.history, self.support, self.horizon, self.stride)
 
     def to_dict(self) -> dict:
+        """Plain mapping of the fields (for meta.json and checkpoints)."""
         return dataclasses.asdict(self)
 
 
@@ -92,11 +97,14 @@ class Segments:
     d_true: np.ndarray     # (B, T, 3)
     starts: np.ndarray     # (S, 2)
 
-    def batch(self, idx, spec):
+    def batch(self, idx: np.ndarray | slice, spec: ds.SegmentSpec
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Windows, support labels and query labels of segments ``idx``."""
         return ds.gather(self.Z, self.d_meas, self.d_true, self.starts[idx], spec)
 
 
-def build_segments(data: Dataset, cfg: TrainConfig, rollouts=None, stride=None) -> Segments:
+def build_segments(data: Dataset, cfg: TrainConfig, rollouts: np.ndarray | None = None,
+                   stride: int | None = None) -> Segments:
     """Segments of ``data`` (optionally only ``rollouts``), at ``stride`` (default cfg's)."""
     rollouts = np.arange(data.rollouts) if rollouts is None else np.asarray(rollouts)
     spec = dataclasses.replace(cfg.spec, stride=stride or cfg.stride)
@@ -106,7 +114,8 @@ def build_segments(data: Dataset, cfg: TrainConfig, rollouts=None, stride=None) 
     return Segments(Z, data["d_meas"][rollouts], data["d_true"][rollouts], starts)
 
 
-def normalization(seg: Segments, data: Dataset, cfg: TrainConfig, rollouts):
+def normalization(seg: Segments, data: Dataset, cfg: TrainConfig, rollouts: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
     """Per signal component mean/std over valid samples, tiled over the window."""
     s = ds.signal_array({k: data[k][rollouts] for k in cfg.signals}, cfg.signals)
     L = data["length"][rollouts]
@@ -116,7 +125,8 @@ def normalization(seg: Segments, data: Dataset, cfg: TrainConfig, rollouts):
     return np.tile(mean, cfg.history + 1), np.tile(std, cfg.history + 1)
 
 
-def evaluate_segments(predict_fn, seg: Segments, spec, batch: int = 4096) -> dict:
+def evaluate_segments(predict_fn: Callable[[np.ndarray, np.ndarray], np.ndarray], seg: Segments,
+                      spec: ds.SegmentSpec, batch: int = 4096) -> dict:
     """Query MSE of ``predict_fn(z, y_s) -> (S, H+1, 3)`` and of the trivial predictors."""
     sums = np.zeros(3)
     n = 0
@@ -133,7 +143,7 @@ def evaluate_segments(predict_fn, seg: Segments, spec, batch: int = 4096) -> dic
 
 
 def _torch_predictor(net: MLP, cfg: TrainConfig):
-    def predict(z, y_s):
+    def predict(z: np.ndarray, y_s: np.ndarray) -> np.ndarray:
         with torch.no_grad():
             return meta_predict(net, torch.from_numpy(z), torch.from_numpy(y_s), cfg.support,
                                 cfg.lam).numpy()
@@ -189,8 +199,9 @@ def load_checkpoint(path: Path, cfg: TrainConfig) -> dict:
     return saved
 
 
-def train(cfg: TrainConfig, data_path, val_path=None, out=None, resume: bool = False,
-          progress: bool = True, log=print) -> dict:
+def train(cfg: TrainConfig, data_path: str | Path, val_path: str | Path | None = None,
+          out: str | Path | None = None, resume: bool = False, progress: bool = True,
+          log: Callable[[str], None] = print) -> dict:
     """Train, export and (when ``out``) write the artifact; returns the result dict."""
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
@@ -313,12 +324,13 @@ def train(cfg: TrainConfig, data_path, val_path=None, out=None, resume: bool = F
     return {"meta": meta, "net": net, "seconds": seconds}
 
 
-def _data_info(data: Dataset, path) -> dict:
+def _data_info(data: Dataset, path: str | Path) -> dict:
     return {"path": str(path), "sha256": rep.file_sha256(path), "rollouts": data.rollouts,
             "preset": data.config.get("preset"), "seed": data.config.get("seed")}
 
 
-def _export_check(net: MLP, fn, seg: Segments, rng, n: int = 1000) -> dict:
+def _export_check(net: MLP, fn: object, seg: Segments, rng: np.random.Generator,
+                  n: int = 1000) -> dict:
     """CasADi phi vs the torch net on n windows of the validation data."""
     idx = rng.integers(0, seg.starts.shape[0], n)
     z = seg.Z[seg.starts[idx, 0], seg.starts[idx, 1]]

@@ -143,3 +143,22 @@ def test_train_cli_refuses_per_axis_with_a_non_axis_signal(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert code == 2 and "per-axis" in err and len(err.splitlines()) == 1
     assert not (tmp_path / "m").exists()
+
+
+def test_verify_feature_bounds_cover_the_whole_per_axis_basis(tmp_path):
+    """metacal verify --model: one bound per feature of the basis (three per-axis blocks and
+    the constant), each holding on random windows; the Lipschitz bound holds too."""
+    from metacal.cli.verify import load_model_bounds
+
+    net, axes = _per_axis_net()
+    d = _save(tmp_path, net, axes)
+    r = rep.load_representation(d)
+    nb = load_model_bounds(d, signal_rate=1.0)
+    assert nb.phi_bar.shape == (r.k,) and nb.phi_bar[-1] == 1.0
+    rng = np.random.default_rng(6)
+    z = rng.normal(scale=3, size=(2000, r.n_z))
+    f = r.features(z)
+    assert np.all(np.abs(f) <= nb.phi_bar + 1e-12)
+    z2 = z + rng.normal(scale=1e-3, size=z.shape)
+    ratio = np.linalg.norm(r.features(z2) - f, axis=1) / np.linalg.norm(z2 - z, axis=1)
+    assert np.max(ratio) <= nb.lipschitz

@@ -108,9 +108,18 @@ def load_model_bounds(model_dir: str | Path, signal_rate: float) -> NetworkBound
     with np.load(Path(model_dir) / "weights.npz", allow_pickle=False) as f:
         w = {k: np.asarray(f[k], dtype=float) for k in f.files}
     layers = [(w[f"W{i}"], w[f"b{i}"]) for i in range(rp.n_layers(w))]
-    return network_bounds(layers, math.sqrt(rep.history + 1) * signal_rate,
-                             output_activation=arch["output_activation"],
-                             input_scale=w["x_std"])
+    nb = network_bounds(layers, math.sqrt(rep.history + 1) * signal_rate,
+                        output_activation=arch["output_activation"], input_scale=w["x_std"])
+    # the whole basis: the per-axis encoder's three blocks (each sees its own disjoint part of
+    # z, so the Jacobian's 2-norm is the largest block's: the Lipschitz bound is unchanged)
+    # and the constant feature (|1| <= 1, rate 0)
+    phi_bar = np.tile(nb.phi_bar, 3) if rep.per_axis else nb.phi_bar
+    if arch.get("constant_feature", False):
+        phi_bar = np.append(phi_bar, 1.0)
+    if phi_bar.size != rep.k:
+        raise MetacalError(f"--model: feature bounds for {phi_bar.size} features, the basis "
+                           f"has {rep.k}")
+    return NetworkBounds(phi_bar, nb.lipschitz, nb.phi_rate_bar)
 
 
 def run(args) -> int:

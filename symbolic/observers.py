@@ -76,7 +76,7 @@ from metacal.symbolic import registry, window
 from metacal.symbolic.builder import D_MAX, NY, STATE_TAIL, Builder, EstimatorSpec, Y
 from metacal.symbolic.params import QuadParams
 from metacal.symbolic.quadrotor import thrust_acceleration
-from metacal.symbolic.representation import blockdiag_phi
+from metacal.symbolic.representation import blockdiag_phi, theta_matrix
 from metacal.symbolic.types import CasadiExpr
 
 if TYPE_CHECKING:
@@ -199,7 +199,7 @@ def _rls_theta(b: Builder, rep: Representation, phi: CasadiExpr, dm: CasadiExpr)
     Rm = ca.reshape(Rc, k, k)
     Rm = ca.if_else(ca.trace(Rm) <= 0, lam_e * ca.DM.eye(k), Rm)   # R_0 = lam_e I at start
     Theta = ca.reshape(theta, k, 3)
-    Theta0 = ca.DM(_prior(rep).reshape(3, k).T)
+    Theta0 = ca.DM(theta_matrix(_prior(rep), k))
     R_new = forget * Rm + ca.mtimes(phi, phi.T) + (1 - forget) * lam_e * ca.DM.eye(k)
     R_new = 0.5 * (R_new + R_new.T)
     rhs = (forget * ca.mtimes(Rm, Theta) + ca.mtimes(phi, dm.T)
@@ -220,7 +220,7 @@ def ridge_window(Phi_s: CasadiExpr, D_s: CasadiExpr, lam: CasadiExpr | float,
     k = Phi_s.shape[1]
     rhs = ca.mtimes(Phi_s.T, D_s)
     if theta0 is not None:
-        rhs = rhs + lam * ca.DM(np.asarray(theta0, dtype=float).reshape(3, k).T)
+        rhs = rhs + lam * ca.DM(theta_matrix(theta0, k))
     return ca.solve(ca.mtimes(Phi_s.T, Phi_s) + lam * ca.DM.eye(k), rhs)
 
 

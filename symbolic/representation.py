@@ -90,6 +90,12 @@ PER_AXIS_SIGNALS = ("p", "v", "thrust_acc", "d_meas_prev")
 """Signals with one component per world axis (ENU), usable by the per-axis encoder."""
 
 
+def theta_matrix(theta: np.ndarray, k: int) -> np.ndarray:
+    """An axis-major theta (3k,) (:data:`THETA_ORDER`) as the (k, 3) matrix ``Theta`` whose
+    column ``a`` is ``theta_a`` (``d = phi^T Theta``)."""
+    return np.asarray(theta, dtype=float).reshape(3, k).T
+
+
 def axis_indices(signals: Sequence[str], history: int) -> list[list[int]]:
     """Indices into the flat window ``z`` of each axis' sub-window ``z^a`` (module docstring),
     time-major newest last like ``z``: three lists of ``len(signals) (M + 1)`` indices."""

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from metacal import MetacalError
-from metacal.symbolic.representation import SIGNALS, signal_dim
+from metacal.symbolic.representation import SIGNALS, signal_dim, theta_matrix
 
 
 @dataclass(frozen=True)
@@ -118,7 +118,7 @@ def ridge_theta(phi_s: np.ndarray, y_s: np.ndarray, lam: float,
     G = np.einsum("snk,snj->skj", phi_s, phi_s) + lam * np.eye(k)
     rhs = np.einsum("snk,sni->ski", phi_s, y_s)
     if theta0 is not None:
-        rhs = rhs + lam * np.asarray(theta0, dtype=float).reshape(3, k).T
+        rhs = rhs + lam * theta_matrix(theta0, k)
     return np.linalg.solve(G, rhs)
 
 

@@ -27,8 +27,6 @@ def _ints(text: str) -> tuple:
 LOG_RECIPE = {"signals": ("v", "thrust_acc", "d_meas_prev"), "history": 10, "k": 10,
               "constant_feature": True, "per_axis": True, "prior": True, "lam": 1.0,
               "epochs": 200}
-DATA_DEFAULTS = {"signals": ("v",), "history": 3, "k": 3, "constant_feature": False,
-                 "per_axis": False, "prior": False}
 
 
 def add_arguments(p) -> None:
@@ -123,7 +121,7 @@ def run(args) -> int:
         print(f"drag model: val MSE {m['val_mse']:.4f} (zero predictor {m['zero_mse']:.4f}) "
               f"in {res['seconds']:.1f} s -> {args.out}")
         return 0
-    recipe = LOG_RECIPE if args.logs is not None else DATA_DEFAULTS
+    recipe = LOG_RECIPE if args.logs is not None else {}
     arch = {key: recipe.get(key) if getattr(args, key) is None else getattr(args, key)
             for key in ("signals", "history", "k", "constant_feature", "per_axis", "prior",
                         "lam", "epochs")}

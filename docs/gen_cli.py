@@ -32,7 +32,7 @@ subcommand:
 - `--out` is the output directory (or file, for `datagen`); `--model` a representation
   artifact directory, `--drag-model` a drag-model artifact directory, `--gains` a
   [gains TOML](formats.md#gains-toml), `--vehicle` a preset name or a
-  [vehicle TOML](formats.md#vehicle-toml), `--sensing` the sensing track
+  [vehicle TOML](formats.md#vehicle-toml), `--track` the measurement track
   (`imu`, `velocity`, `ideal`; see [Benchmark protocol](protocol.md)).
 - A subcommand imports its own module only when it runs, so `metacal --help` is fast and a
   missing optional dependency (torch, mujoco) affects only the commands that need it.
@@ -51,7 +51,7 @@ PROSE: dict[str, str] = {
     "": "The top level lists the subcommands.",
     "demo": (
         "The main job on the shipped models: `bench table1` on the IMU track, `bench push`, and "
-        "(full mode) the reproduction mode with ideal sensing and the paper's gains; writes "
+        "(full mode) the reproduction mode on the ideal track and the paper's gains; writes "
         "`OUT/report.md` with the tables, paired differences to the DO with 95 % confidence "
         "intervals, figures and the protocol, and one directory per benchmark. `--quick` uses "
         "fewer seeds, shorter runs and coarse tuning grids."),
@@ -96,7 +96,7 @@ PROSE: dict[str, str] = {
         "separate tuning seeds (or the paper's with `--gains-source paper`)."),
     "bench push": (
         "Push-rod force estimation at hover: synthetic push profiles per seed, or a recorded "
-        "profile with `--force`; estimation RMSE and lag per method."),
+        "profile with `--force-file`; estimation RMSE and lag per method."),
     "bench datagen": "Data-generation speed of a preset (warm cache, or `--cold`).",
     "bench train": "Training ablation over the window `M` and the support `N`.",
 }

@@ -98,7 +98,7 @@ def run(smoke: bool = False, out: str | None = None) -> dict:
     for ax in axes:
         ax.set_xticks(x, methods, rotation=45, ha="right", fontsize=8)
         ax.legend(fontsize=8)
-    fig1.suptitle(f"lemniscate, paper mismatch, IMU sensing, {duration:g} s, default gains")
+    fig1.suptitle(f"lemniscate, paper mismatch, IMU track, {duration:g} s, default gains")
     fig1.tight_layout()
     fig2, axes = plt.subplots(1, 2, figsize=(10, 3.2), sharey=True)
     for ax, controller in zip(axes, CONTROLLERS):

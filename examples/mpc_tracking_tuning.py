@@ -1,7 +1,7 @@
 """Does tuning the estimators for tracking, with the MPC in the loop, change their ranking?
 
 The MPC rows of Table I (``metacal bench table1 --controller mpc``: the lemniscate with the
-paper's plant mismatch, IMU sensing) twice, on the same evaluation seeds:
+paper's plant mismatch, IMU track) twice, on the same evaluation seeds:
 
 1. gains tuned for **estimation** (the default procedure of :mod:`metacal.bench.tuning`: the
    estimation RMSE of the estimation run, DFBC);

@@ -1,7 +1,7 @@
 """Leave-one-condition-out on realistic simulated logs, with the real-data commands only.
 
 Flights: the lemniscate in four wind conditions (``metacal.sim.logexport.WIND_CONDITIONS``),
-three flights each, velocity-only sensing, exported with the defects of real logs (time
+three flights each, velocity-only track, exported with the defects of real logs (time
 jitter, dropouts, 20 ms motion-capture latency, 30 ms motor lag, throttle instead of thrust).
 For each held-out condition: ``metacal calibrate`` and ``metacal train --logs`` and
 ``metacal tune --logs`` on the other three conditions, ``metacal evaluate --logs`` on the
@@ -92,7 +92,7 @@ def main() -> None:
         train = [p for c, ps in logs.items() if c != held for p in ps]
         cal = fold / "cal.toml"
         run(["calibrate", "--logs", *train, "--vehicle", a.vehicle, "--out", str(cal)])
-        common = ["--calibration", str(cal), "--sensing", "velocity"]
+        common = ["--calibration", str(cal), "--track", "velocity"]
         model = fold / "model"
         extra = []
         for flag in ("signals", "k", "history", "support", "epochs", "horizon", "lam"):

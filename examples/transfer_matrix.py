@@ -72,7 +72,7 @@ def build(out: Path, rollouts: int, epochs: int, mujoco_preset: str, train_flags
         path = out / "logs" / f"{scenario}.npz"
         if not path.exists():
             extra = ["--duration", log_duration] if log_duration else []
-            _run("simulate", "--scenario", scenario, "--plant", plant, "--sensing", "imu",
+            _run("simulate", "--scenario", scenario, "--plant", plant, "--track", "imu",
                  *extra, "--out", out / "runs" / scenario, "--export-log", path)
         logs.append(path)
     cal = out / "logs" / "calibration.toml"   # the exported logs carry throttle, not thrust

@@ -14,13 +14,12 @@ where or in which order they run: ``--backend ray`` gives results identical to
 A command that maps many times (a benchmark: one map per tuning batch and per evaluation
 run) opens one :func:`session` around its work, so the process pool or the Ray connection
 (and the workers' caches, e.g. compiled Functions) lives for the whole command instead of
-one map. :func:`add_backend_flags` declares the flags ``--backend``, ``--workers`` and
-``--address`` of every command that can scale out.
+one map. The commands' flags ``--backend``, ``--workers`` and ``--address`` are declared by
+:func:`metacal.cli.common.add_backend_flags`; this module takes their plain values.
 """
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
@@ -29,19 +28,6 @@ from metacal import MetacalError
 
 BACKENDS = ("local", "ray")
 _SESSION: dict = {}   # the open session: backend, workers, address, pool (local)
-
-
-def add_backend_flags(p: argparse.ArgumentParser, what: str = "the shards") -> None:
-    """``--backend local|ray``, ``--workers N`` (processes / Ray CPUs) and ``--address ADDR``
-    (a Ray cluster) on the argparse parser ``p``."""
-    from metacal.cli.common import positive_int
-
-    p.add_argument("--backend", default="local", choices=BACKENDS,
-                   help=f"where {what} run (the results do not depend on it)")
-    p.add_argument("--workers", type=positive_int, default=1,
-                   help="processes (local) or CPUs of a local Ray (default 1)")
-    p.add_argument("--address", default=None,
-                   help="Ray cluster address, e.g. auto or ray://HOST:10001 (--backend ray)")
 
 
 def check(backend: str, workers: int, address: str | None) -> None:

@@ -299,9 +299,9 @@ def _cases() -> list[Case]:
           Case("estimate-log-thrust-all-nan", [*EST, "{log_nan_thrust}", "--out", _out("e")], 2,
                "thrust"),
           Case("estimate-log-complex", [*EST, "{log_complex}", "--out", _out("e")], 2, "complex"),
-          Case("bench-push-force-empty-npz", ["bench", "push", "--force", "{empty_npz}", "--out",
-                                              _out("p")], 2, "force profile"),
-          Case("bench-push-force-truncated-npz", ["bench", "push", "--force", "{trunc_npz}",
+          Case("bench-push-force-empty-npz", ["bench", "push", "--force-file", "{empty_npz}",
+                                              "--out", _out("p")], 2, "force profile"),
+          Case("bench-push-force-truncated-npz", ["bench", "push", "--force-file", "{trunc_npz}",
                                                   "--out", _out("p")], 2,
                "force profile")]
     # ---------------------------------------------------------------- bad vehicles, gains

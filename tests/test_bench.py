@@ -195,7 +195,7 @@ def test_table1_smoke_schema_and_files(tmp_path):
     models = _synthetic_models()
     models.drag_model = None
     models.errors["drag"] = "no drag model in this test"
-    res = run_table1(P, sensing="imu", seeds=2, tuning_seeds=1, duration=1.0, grid="coarse",
+    res = run_table1(P, track="imu", seeds=2, tuning_seeds=1, duration=1.0, grid="coarse",
                      methods=("none", "hold", "do", "vanilla-nn", "meta-adapt-fc"),
                      models=models, out=tmp_path, log=lambda *a: None)
     _check_schema(res, ("estimation_rmse", "tracking_rmse", "estimation_rmse_paper",
@@ -222,7 +222,7 @@ def test_table1_smoke_schema_and_files(tmp_path):
 def test_table1_ideal_uses_paper_gains_and_compares(tmp_path):
     from metacal.bench.table1 import run_table1
 
-    res = run_table1(P, sensing="ideal", seeds=1, duration=1.0, methods=("none", "hold", "do"),
+    res = run_table1(P, track="ideal", seeds=1, duration=1.0, methods=("none", "hold", "do"),
                      models=_synthetic_models(), out=tmp_path, log=lambda *a: None,
                      figures=False)
     assert res["config"]["gains_source"] == "paper"
@@ -251,7 +251,7 @@ def test_push_smoke_with_recorded_file(tmp_path):
 
 
 def test_bench_cli_rejects_bad_input(tmp_path, capsys):
-    assert cli_main(["bench", "push", "--force", str(tmp_path / "missing.npz"), "--seeds", "1",
+    assert cli_main(["bench", "push", "--force-file", str(tmp_path / "missing.npz"), "--seeds", "1",
                      "--out", str(tmp_path)]) == 2
     assert "force file not found" in capsys.readouterr().err
     assert cli_main(["bench", "table1", "--methods", "bogus", "--out", str(tmp_path)]) == 2

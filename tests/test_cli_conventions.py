@@ -24,7 +24,7 @@ COMMON = {"help", "verbose", "quiet", "config"}
 # entry once its module is fixed.
 KNOWN_VIOLATIONS: set[str] = set()
 
-# Commands that run the simulator: their --sensing offers every track (``ideal`` included);
+# Commands that run the simulator: their --track offers every track (``ideal`` included);
 # every other command reads recorded logs or builds code for a real vehicle: imu | velocity.
 SIMULATING = {"simulate", "datagen", "demo"} | {f"bench {t}" for t in SUBCOMMANDS}
 # Outputs that are one file or a trained model (never a default under results/): required or
@@ -35,7 +35,7 @@ FLAG_TYPES = {"--seed": "nonneg_int", "--seeds": "positive_int", "--tuning-seeds
               "--batch": "positive_int", "--repeat": "positive_int", "--rollouts": "positive_int",
               "--duration": "positive_float", "--dt": "positive_float", "--rate": "positive_float",
               **{f: "Path" for f in ("--out", "--model", "--drag-model", "--gains", "--data",
-                                     "--logs", "--calibration", "--force")}}
+                                     "--logs", "--calibration", "--force-file")}}
 # Spellings of one concept that must not appear (the one to use in brackets).
 RENAMED = {"--repeats": "--repeat", "--n-seeds": "--seeds", "--output": "--out"}
 
@@ -63,7 +63,7 @@ def _type_name(action) -> str:
 
 def convention_violations() -> dict[str, str]:
     """Every breach (key -> details) of: one type per concept (:data:`FLAG_TYPES`; other flags:
-    the type and choices most subcommands give them); ``--sensing`` choices by whether the
+    the type and choices most subcommands give them); ``--track`` choices by whether the
     command simulates (:data:`SIMULATING`); ``--model`` always an artifact directory (never
     a choice); one spelling per concept (:data:`RENAMED`); output under
     ``results/<command>[/<target>]`` unless the output is a single file or a model; and
@@ -84,6 +84,8 @@ def convention_violations() -> dict[str, str]:
             if flag in RENAMED:
                 out[f"{flag} in {name}"] = f"spelled {RENAMED[flag]} elsewhere"
         out_flag = opts.get("--out")
+        if out_flag is not None and out_flag.default is None and "--force" in opts:
+            out_flag = argparse.Namespace(default=parser.get_default("_out_default"))
         if out_flag is not None:
             want = Path("results", *argv)
             if name in OUT_NOT_DEFAULTED:
@@ -91,11 +93,11 @@ def convention_violations() -> dict[str, str]:
                     out[f"--out default of {name}"] = f"{out_flag.default}: a file or model"
             elif out_flag.default is None or Path(out_flag.default) != want:
                 out[f"--out default of {name}"] = f"{out_flag.default}, not {want}"
-        sensing = opts.get("--sensing")
-        if sensing is not None:
+        track = opts.get("--track")
+        if track is not None:
             want = TRACKS if name in SIMULATING else LOG_TRACKS
-            if tuple(sorted(sensing.choices)) != tuple(sorted(want)):
-                out[f"--sensing choices in {name}"] = f"{sensing.choices}, not {want}"
+            if tuple(sorted(track.choices)) != tuple(sorted(want)):
+                out[f"--track choices in {name}"] = f"{track.choices}, not {want}"
         model = opts.get("--model")
         if model is not None and model.choices:
             out[f"--model choices in {name}"] = "--model is an artifact directory"
@@ -107,7 +109,7 @@ def convention_violations() -> dict[str, str]:
         if flag not in FLAG_TYPES:
             aspects.append(("type", _type_name))
         for aspect, key in aspects:
-            if flag == "--sensing" and aspect == "choices":
+            if flag == "--track" and aspect == "choices":
                 continue
             variants = Counter(key(action) for _, action in where)
             common = variants.most_common(1)[0][0]
@@ -134,12 +136,12 @@ def test_the_rules_catch_a_breach(monkeypatch):
         real(p)
         p.add_argument("--repeats", type=int, default=1)
         p.add_argument("--seeds", type=int, default=1)
-        next(a for a in p._actions if a.dest == "sensing").choices = ("imu", "velocity", "ideal")
+        next(a for a in p._actions if a.dest == "track").choices = ("imu", "velocity", "ideal")
 
     monkeypatch.setattr(estimate, "add_arguments", broken)
     found = convention_violations()
     assert {"--repeats in estimate", "--seeds type in estimate",
-            "--sensing choices in estimate"} <= set(found), found
+            "--track choices in estimate"} <= set(found), found
 
 
 @pytest.mark.parametrize("argv", LEAVES, ids=" ".join)
@@ -229,11 +231,11 @@ def test_saved_config_repeats_the_run(tmp_path):
 
     first, again = tmp_path / "a", tmp_path / "b"
     assert main(["simulate", "--scenario", "circle", "--duration", "0.6", "--estimator", "do",
-                 "--feedforward", "--sensing", "velocity", "--seed", "3", "--out",
+                 "--feedforward", "--track", "velocity", "--seed", "3", "--out",
                  str(first)]) == 0
     saved = first / "config.toml"
     text = saved.read_text()
-    assert 'scenario = "circle"' in text and "seed = 3" in text and 'sensing = "velocity"' in text
+    assert 'scenario = "circle"' in text and "seed = 3" in text and 'track = "velocity"' in text
     assert main(["simulate", "--config", str(saved), "--out", str(again)]) == 0
 
     def metrics(d):

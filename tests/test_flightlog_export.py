@@ -16,7 +16,7 @@ from metacal.symbolic.params import GRAVITY, preset
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory):
     d = tmp_path_factory.mktemp("export")
-    assert main(["simulate", "--scenario", "lemniscate", "--mismatch", "none", "--sensing",
+    assert main(["simulate", "--scenario", "lemniscate", "--mismatch", "none", "--track",
                  "imu", "--duration", "7.5", "--out", str(d / "sim"), "--export-log",
                  str(d / "log.npz")]) == 0
     return d

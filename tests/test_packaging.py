@@ -187,7 +187,7 @@ def test_plain_install_needs_no_torch_or_mujoco(plain_venv, tmp_path):
         assert out.returncode == 0, (args, out.stderr[-2000:])
         return out.stdout
 
-    run("simulate", "--scenario", "hover", "--duration", "2", "--sensing", "imu", "--out", "sim")
+    run("simulate", "--scenario", "hover", "--duration", "2", "--track", "imu", "--out", "sim")
     for name in ("meta-adapt-fc", "vanilla-nn"):
         assert "estimation RMSE" in run("estimate", "--log", "sim/log.npz", "--estimator", name,
                                         "--out", f"est-{name}")

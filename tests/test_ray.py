@@ -4,15 +4,13 @@ process, local processes and a local Ray (``ray.init(num_cpus=2)``)."""
 
 from __future__ import annotations
 
-from argparse import Namespace
-
 import numpy as np
 import pytest
 
 from metacal import MetacalError
 from metacal.backend import map_shards, session
 from metacal.bench import common, distributed
-from metacal.bench.table1 import _Runner, run_table1
+from metacal.bench.table1 import Table1Runner, run_table1
 from metacal.sim import datagen
 from metacal.symbolic.gains import DEFAULT_GAINS
 from metacal.symbolic.params import preset
@@ -57,7 +55,7 @@ def ray_up():
     """One local Ray (2 CPUs) for the module's Ray tests."""
     pytest.importorskip("ray")  # the optional [ray] extra
     with session("ray", 2):
-        yield Namespace(backend="ray", workers=2, address=None)
+        yield dict(backend="ray", workers=2, address=None)
 
 
 @pytest.mark.slow
@@ -80,7 +78,7 @@ def _logs_equal(a, b) -> bool:
 def test_batch_split_by_seed_is_the_batch_in_one_piece():
     """Rollouts grouped by seed, cut into shards, run apart and put back in order: bit for
     bit the batch run in one piece (the seeds out of order and repeated, two gain sets)."""
-    runner = _Runner(P, "imu", 0.3, "dfbc")
+    runner = Table1Runner(P, "imu", 0.3, "dfbc")
     models = common.Models.load(P)
     g = [DEFAULT_GAINS, DEFAULT_GAINS.with_values(L=8.0)]
     gains, seeds = [g[0], g[1], g[1], g[0]], [3, 1, 3, 2]
@@ -109,12 +107,12 @@ def test_bench_table1_and_scene_batches_on_ray_equal_local(tmp_path, ray_up):
     the local run exactly; so does a batch of the MuJoCo scene ``wind``."""
     from metacal.bench.scenarios import SceneRunner
 
-    kw = dict(sensing="imu", seeds=3, tuning_seeds=2, duration=0.6, grid="coarse",
+    kw = dict(track="imu", seeds=3, tuning_seeds=2, duration=0.6, grid="coarse",
               methods=("hold", "do"), figures=False)
     models = common.Models.load(P)
     local = run_table1(P, out=tmp_path / "local", models=models, **kw)
     on_ray = run_table1(P, out=tmp_path / "ray", models=models,
-                        shard=distributed.sharding(ray_up, models), **kw)
+                        shard=distributed.sharding(models, **ray_up), **kw)
     assert _methods(on_ray) == _methods(local)
     assert on_ray["methods"]["do"]["gains"]["values"] == local["methods"]["do"]["gains"]["values"]
     scene = SceneRunner("wind", P, "imu", 0.4, "dfbc")
@@ -148,8 +146,8 @@ def test_bench_backend_flags_bad_input_one_line(tmp_path, capsys):
 @pytest.mark.slow
 def test_tune_on_logs_on_ray_equals_local(tmp_path, ray_up):
     """``metacal tune --logs`` with the logs sharded on Ray: the same scores and winners."""
-    from metacal.cli.estimate import load_logs
-    from metacal.cli.tune import tune_on_logs
+    from metacal.api.logs import load_logs
+    from metacal.bench.logtuning import tune_on_logs
     from metacal.formats.flightlog import scoring_reference
     from metacal.sim.logexport import CLEAN, WIND_CONDITIONS, save_exported_log, simulate_condition
 
@@ -162,5 +160,5 @@ def test_tune_on_logs_on_ray_equals_local(tmp_path, ray_up):
     refs = [scoring_reference(lg, "auto")[1] for lg in logs]
     kw = dict(grid="coarse")
     local = tune_on_logs("do", logs, refs, P, "velocity", None, **kw)
-    on_ray = tune_on_logs("do", logs, refs, P, "velocity", None, backend=ray_up, **kw)
+    on_ray = tune_on_logs("do", logs, refs, P, "velocity", None, **ray_up, **kw)
     assert on_ray.table == local.table and on_ray.best_values == local.best_values

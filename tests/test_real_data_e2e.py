@@ -1,6 +1,6 @@
 """End to end on realistic exported logs, leave one condition out:
 simulate --export-log (several conditions) -> calibrate -> train --logs -> tune --logs ->
-evaluate --logs on the held-out condition (velocity-only sensing, reference d_ref)."""
+evaluate --logs on the held-out condition (velocity-only track, reference d_ref)."""
 
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ def test_simulate_calibrate_train_tune_evaluate_loco(tmp_path):
         for seed in (0, 1):
             path = tmp_path / f"{cond}-{seed}.npz"
             assert main(["simulate", "--scenario", scenario, "--mismatch", mismatch,
-                         "--sensing", "velocity", "--duration", "6", "--seed", str(seed),
+                         "--track", "velocity", "--duration", "6", "--seed", str(seed),
                          "--out", str(tmp_path / "sim" / f"{cond}-{seed}"),
                          "--export-log", str(path)]) == 0
             logs.setdefault(cond, []).append(str(path))
@@ -32,7 +32,7 @@ def test_simulate_calibrate_train_tune_evaluate_loco(tmp_path):
     test = logs[HELD_OUT]
     cal = tmp_path / "cal.toml"
     assert main(["calibrate", "--logs", *train, "--vehicle", "paper", "--out", str(cal)]) == 0
-    common = ["--calibration", str(cal), "--sensing", "velocity"]
+    common = ["--calibration", str(cal), "--track", "velocity"]
     model = tmp_path / "model"
     assert main(["train", "--logs", *train, "--out", str(model), "--epochs", "2",
                  "--support", "10", "--k", "4", "--history", "2", "--labels", "d_ref",

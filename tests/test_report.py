@@ -34,7 +34,7 @@ def test_paired_difference_calls_a_tie_a_tie():
     assert p["mean"] == pytest.approx(0.0, abs=1e-12)
     assert p["low"] < 0 < p["high"]
     assert p["tie"] is True
-    assert "**tie**" in report._delta_cell(p)
+    assert "**tie**" in report.delta_cell(p)
     # d = [1.0, -0.5, 0.8, -0.9]: mean +0.1 but sd 0.92, so the interval contains 0: a tie
     q = report.paired_difference([2.0, 2.5, 3.8, 3.1], [1.0, 3.0, 3.0, 4.0])
     assert q["mean"] == pytest.approx(0.1, abs=1e-12) and q["tie"] is True
@@ -57,7 +57,7 @@ def test_pairing_separates_a_consistent_difference_from_noise():
 
 
 def _push_res(methods: dict, grid="full") -> dict:
-    cfg = {"force": "synthetic", "sensing": "imu", "duration": 42.0, "seeds": [0, 1, 2, 3],
+    cfg = {"force": "synthetic", "track": "imu", "duration": 42.0, "seeds": [0, 1, 2, 3],
            "gains_source": "tuned", "grid": grid}
     return {"methods": methods, "config": cfg}
 

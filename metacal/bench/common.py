@@ -14,8 +14,9 @@ from pathlib import Path
 import numpy as np
 
 from metacal import MetacalError
+from metacal.api.progress import progress
 from metacal.bench import tuning
-from metacal.cli.common import progress
+from metacal.bench.provenance import relative_path
 from metacal.symbolic import registry
 from metacal.symbolic.estimators import Estimator
 from metacal.symbolic.gains import DEFAULT_GAINS, Gains
@@ -93,8 +94,6 @@ class Models:
     def describe(self, out: str | Path) -> dict:
         """The models of a result, for its ``results.json`` in directory ``out``: artifact
         paths relative to ``out``, what loaded, why not."""
-        from metacal.bench.report import relative_path
-
         rep = self.representation
         return {"model_dir": relative_path(self.model_dir, out),
                 "drag_dir": relative_path(self.drag_dir, out),
@@ -149,33 +148,9 @@ def save_gains(out: Path, method: str, gains: Gains) -> str:
     return str(path.relative_to(out))
 
 
-def cli_setup(args) -> tuple:
-    """``(params, models, methods)`` of a benchmark command: the vehicle, the learned models
-    (``--model``, ``--drag-model``) and the methods (``--methods``), every method able to run
-    (:meth:`Models.require`)."""
-    from metacal.cli.common import load_vehicle
-    from metacal.io import check_output_dir
-
-    check_output_dir(args.out)
-    params = load_vehicle(args.vehicle)
-    methods = parse_methods(args.methods)
-    models = Models.load(params, args.model, args.drag_model)
-    models.require(methods)
-    for given, kind in ((args.model, "representation"), (args.drag_model, "drag")):
-        if given is not None and kind in models.errors:   # asked for by name: must load
-            raise MetacalError(models.errors[kind])
-    return params, models, methods
-
-
-def cli_finish(markdown: str, out: Path, res: dict) -> int:
-    """Print a benchmark's table and where it went; exit code 0."""
-    print()
-    print(markdown)
-    print(f"-> {out} ({res['wall_time_s']:.1f} s)")
-    return 0
-
-
 def parse_methods(text: str | None) -> tuple:
+    """Method names from a comma-separated list (empty or None: :data:`METHODS`); an unknown
+    name is a one-line error."""
     if not text:
         return METHODS
     names = tuple(s.strip() for s in text.split(",") if s.strip())
@@ -215,28 +190,3 @@ def representation_fit(rep, log, b: int = 0) -> dict:
             "reference_v_constant_residual_rmse": resid(np.hstack([fl["v"], ones])),
             "d_true_rms": float(np.sqrt(np.mean(d**2))),
             "note": "one least-squares theta per run on the true disturbance (oracle)"}
-
-
-def add_monte_carlo_flags(p, out: str, duration: float | None, duration_help: str = "s",
-                          tuning_help: str | None = None) -> None:
-    """The flags every Monte-Carlo estimator benchmark (``table1``, ``push``, ``scenarios``)
-    shares, with one meaning each: ``--seeds`` (count), ``--tuning-seeds``, ``--duration``,
-    ``--grid``, ``--methods``, the model flags, ``--vehicle``, ``--out`` (default ``out``) and
-    the backend flags (:func:`metacal.backend.add_backend_flags`: the tuning and evaluation
-    batches sharded by seed, :mod:`metacal.bench.distributed`)."""
-    from metacal.backend import add_backend_flags
-    from metacal.cli.common import add_model_flags, estimator_names, positive_float, positive_int
-
-    p.add_argument("--seeds", type=positive_int, default=10,
-                   help="number of evaluation seeds: seeds 0..K-1 (default 10)")
-    p.add_argument("--tuning-seeds", type=positive_int, default=2,
-                   help=tuning_help or f"tuning seeds (from {TUNING_SEED0}; default 2)")
-    p.add_argument("--duration", type=positive_float, default=duration, help=duration_help)
-    p.add_argument("--grid", default="full", choices=("full", "coarse"))
-    p.add_argument("--methods", default=None,
-                   help=f"comma-separated subset of {estimator_names(benchmark=True)} "
-                        "(default: all)")
-    add_model_flags(p)
-    p.add_argument("--vehicle", default="paper", help="preset or vehicle TOML (default: paper)")
-    p.add_argument("--out", type=Path, default=Path(out))
-    add_backend_flags(p, "the tuning and evaluation batches")

@@ -12,34 +12,21 @@ import time
 from pathlib import Path
 
 from metacal.bench.provenance import save_results
-from metacal.cli.common import saves_config
 
 
-def add_arguments(p) -> None:
-    from metacal.sim.datagen import PRESETS
-
-    p.add_argument("--preset", default="meta-learn", choices=tuple(PRESETS),
-                   help="datagen preset (default: meta-learn; payload and wind need MuJoCo)")
-    from metacal.cli.common import positive_int
-
-    p.add_argument("--rollouts", type=positive_int, default=None,
-                   help="rollouts (>= 1; default: the preset's)")
-    p.add_argument("--cold", action="store_true",
-                   help="compile into a fresh, empty cache (measures C compilation too)")
-    p.add_argument("--out", type=Path, default=Path("results/bench/datagen"))
-
-
-@saves_config()
-def run(args) -> int:
-    from metacal.cli.datagen import estimated_bytes
+def bench_datagen(*, preset: str = "meta-learn", rollouts: int | None = None, cold: bool = False,
+                  out: Path) -> dict:
+    """Run the benchmark of the module docstring; writes ``out/results.json`` and returns
+    its content."""
+    from metacal.api.datagen import estimated_bytes
     from metacal.io import check_allocation, check_output_dir
     from metacal.sim.datagen import generate, preset_config
 
-    check_output_dir(args.out)
-    cfg = preset_config(args.preset, rollouts=args.rollouts)
+    check_output_dir(out)
+    cfg = preset_config(preset, rollouts=rollouts)
     check_allocation(estimated_bytes(cfg), f"datagen of {cfg.rollouts} rollouts")
     tmp = None
-    if args.cold:
+    if cold:
         tmp = tempfile.TemporaryDirectory(prefix="metacal-cache-")
         os.environ["METACAL_CACHE"] = tmp.name
     times = []
@@ -53,10 +40,10 @@ def run(args) -> int:
     sim_steps = int(data["length"].shape[0] * data["t"].shape[0])
     res = {"preset": cfg.preset, "rollouts": cfg.rollouts, "steps": steps,
            "simulated_steps": sim_steps, "seconds": times[1], "seconds_first": times[0],
-           "cold_compile": bool(args.cold), "target_seconds": 5.0,
+           "cold_compile": bool(cold), "target_seconds": 5.0,
            "rollout_steps_per_second": sim_steps / times[1], "config": cfg.to_dict()}
-    save_results(args.out / "results.json", res)
+    save_results(out / "results.json", res)
     print(f"datagen {cfg.preset}: {cfg.rollouts} rollouts, {steps} valid steps "
           f"({sim_steps} simulated): {times[1]:.2f} s warm, {times[0]:.2f} s first "
-          f"({'cold compile' if args.cold else 'cached native code'}) -> {args.out}")
-    return 0
+          f"({'cold compile' if cold else 'cached native code'}) -> {out}")
+    return res

@@ -31,7 +31,7 @@ def build_runner(kind: str, kwargs: dict):
     """A benchmark runner from its recipe: ``kind`` in :data:`RUNNERS` and its constructor
     arguments."""
     if kind == "table1":
-        from metacal.bench.table1 import _Runner as Table1Runner
+        from metacal.bench.table1 import Table1Runner
 
         return Table1Runner(**kwargs)
     if kind == "scenario":
@@ -39,7 +39,7 @@ def build_runner(kind: str, kwargs: dict):
 
         return SceneRunner(**kwargs)
     if kind == "push":
-        from metacal.bench.push import _Runner as PushRunner
+        from metacal.bench.push import PushRunner
 
         return PushRunner(**kwargs)
     raise MetacalError(f"unknown runner {kind!r}; choose from {', '.join(RUNNERS)}")
@@ -48,7 +48,7 @@ def build_runner(kind: str, kwargs: dict):
 @dataclass(frozen=True)
 class Shard:
     """One shard of a batch call: the runner's recipe ``(kind, kwargs)``, the method (None:
-    no estimator) with its vehicle, sensing track and model paths, the rollouts' gain sets
+    no estimator) with its vehicle, measurement track and model paths, the rollouts' gain sets
     and seeds, and the call's keyword arguments."""
 
     recipe: tuple
@@ -157,26 +157,19 @@ class ShardedRunner:
         return merge_logs(logs, index, len(seeds))
 
 
-def session(args):
-    """The backend session of a command with the backend flags (``--backend``,
-    ``--workers``, ``--address``; :func:`metacal.backend.session`)."""
-    from metacal import backend
+def sharding(models, backend: str = "local", workers: int = 1, address: str | None = None):
+    """The ``shard`` argument of ``run_table1`` / ``run_push`` for a backend
+    (:mod:`metacal.backend`): None (batches run in this process) unless it is Ray or several
+    workers."""
+    from metacal import backend as be
 
-    return backend.session(args.backend, args.workers, args.address)
-
-
-def sharding(args, models):
-    """The ``shard`` argument of ``run_table1`` / ``run_push`` for a command's backend flags:
-    None (batches run in this process) unless they name Ray or several workers."""
-    from metacal import backend
-
-    backend.check(args.backend, args.workers, args.address)
-    if not backend.distributed(args.backend, args.workers):
+    be.check(backend, workers, address)
+    if not be.distributed(backend, workers):
         return None
 
     def wrap(runner):
-        return ShardedRunner(runner, models, runner.track, backend=args.backend,
-                             workers=args.workers, address=args.address)
+        return ShardedRunner(runner, models, runner.track, backend=backend, workers=workers,
+                             address=address)
     return wrap
 
 
@@ -198,9 +191,9 @@ class LogShard:
 
 def score_log_shard(shard: LogShard) -> list[np.ndarray]:
     """Per log of the shard, the estimation RMSE (m/s^2) of each gain set against the log's
-    reference (:func:`metacal.cli.tune.scored`, one batch per log as the local run)."""
-    from metacal.cli.estimate import run_estimator_on_log
-    from metacal.cli.tune import scored
+    reference (:func:`metacal.api.scoring.scored`, one batch per log as the local run)."""
+    from metacal.api.logs import run_estimator_on_log
+    from metacal.api.scoring import scored
     from metacal.symbolic.estimators import build_estimator
 
     out = []
@@ -216,20 +209,21 @@ def score_log_shard(shard: LogShard) -> list[np.ndarray]:
     return out
 
 
-def score_logs(args, method: str, params, track: str, model, drag_model, gains_list,
-               seeds, logs, refs) -> np.ndarray:
-    """``metacal tune``'s per-entry scores (entry i: gain set ``gains_list[i]`` on log
-    ``seeds[i]``) with the logs sharded over the command's backend (``args``: the backend
-    flags), at most ``--workers`` shards; the same numbers as the local loop."""
+def score_logs(method: str, params, track: str, model, drag_model, gains_list, seeds, logs,
+               refs, *, backend: str = "local", workers: int = 1,
+               address: str | None = None) -> np.ndarray:
+    """The per-entry scores of :func:`metacal.bench.logtuning.tune_on_logs` (entry i: gain
+    set ``gains_list[i]`` on log ``seeds[i]``) with the logs sharded over the backend, at most
+    ``workers`` shards; the same numbers as the local loop."""
     seeds = np.asarray(seeds)
     by_log = {int(s): np.flatnonzero(seeds == s) for s in np.unique(seeds)}
-    groups = np.array_split(np.array(list(by_log)), max(1, min(args.workers, len(by_log))))
+    groups = np.array_split(np.array(list(by_log)), max(1, min(workers, len(by_log))))
     shards = [LogShard(method, params, track, model, drag_model,
                        [[gains_list[i] for i in by_log[int(s)]] for s in g],
                        [logs[int(s)] for s in g], [refs[int(s)] for s in g]) for g in groups]
     score = np.zeros(len(gains_list))
-    for g, res in zip(groups, map_shards(score_log_shard, shards, backend=args.backend,
-                                         workers=args.workers, address=args.address),
+    for g, res in zip(groups, map_shards(score_log_shard, shards, backend=backend,
+                                         workers=workers, address=address),
                       strict=True):
         for s, sc in zip(g, res, strict=True):
             score[by_log[int(s)]] = sc

@@ -6,7 +6,7 @@ compiled Function through a bound buffer, and the batched Python wrapper
 :meth:`Estimator.step` for a batch of one, in microseconds (median of repeated calls).
 
 Recovery, per estimator (:func:`recovery_metrics`): one closed-loop hover flight with the
-paper's plant mismatch (DFBC, :data:`RECOVERY_DURATION` s) is logged once per sensing track
+paper's plant mismatch (DFBC, :data:`RECOVERY_DURATION` s) is logged once per measurement track
 (IMU and velocity); the
 estimator runs causally over the clean log and over three perturbed copies, each with one
 event at :data:`EVENT_TIME` s:
@@ -31,20 +31,11 @@ import casadi as ca
 import numpy as np
 
 from metacal.bench.provenance import save_results
-from metacal.cli.common import saves_config
 from metacal.symbolic.estimators import Estimator
 from metacal.symbolic.gains import DEFAULT_GAINS
 from metacal.symbolic.measurement import Measurement
 from metacal.symbolic.observers import ESTIMATOR_NAMES, NEEDS_MODEL
 from metacal.symbolic.params import preset
-
-
-def add_arguments(p) -> None:
-    from metacal.cli.common import positive_int
-
-    p.add_argument("--repeat", type=positive_int, default=2000,
-                   help="timed calls per estimator (>= 1)")
-    p.add_argument("--out", type=Path, default=Path("results/bench/estimators"))
 
 
 def _median_us(fn, repeat: int) -> float:
@@ -82,15 +73,15 @@ EVENTS = ("nan_burst", "spike", "gap")
 
 
 def recovery_log(params, track: str = "imu") -> dict:
-    """The clean flight log of the recovery metric (module docstring), sensing ``track``."""
-    from metacal.cli.common import build_controller
+    """The clean flight log of the recovery metric (module docstring), measurement ``track``."""
+    from metacal.api.vehicles import controller
     from metacal.sim import scenarios
     from metacal.sim.runner import RunConfig, run_closed_loop
     from metacal.sim.sensors import SensorConfig, Sensors
 
     sc = scenarios.build_scenario("hover", params, "paper")
     cfg = RunConfig(duration=RECOVERY_DURATION, feedforward=False)
-    log = run_closed_loop(params, sc.trajectory, build_controller("dfbc", params, cfg),
+    log = run_closed_loop(params, sc.trajectory, controller("dfbc", params, cfg),
                           x0=sc.x0, config=cfg, mismatch=sc.mismatch, force=sc.force,
                           sensors=Sensors(SensorConfig(track=track)), seeds=np.array([0]))
     return log.flight_log(0)
@@ -143,7 +134,7 @@ def recovery_time(err: np.ndarray, clean: np.ndarray, k_end: int, dt: float) -> 
 def recovery_metrics(est, params, log: dict) -> dict:
     """Per event of the module docstring: recovery time (s) and peak error after the event
     (m/s^2) of estimator ``est`` on ``log`` (a flight log with ``d_true``)."""
-    from metacal.cli.estimate import run_estimator_on_log
+    from metacal.api.logs import run_estimator_on_log
     from metacal.formats.flightlog import FlightLog
 
     dt = float(log["t"][1] - log["t"][0])
@@ -170,11 +161,12 @@ def _fmt_recovery(r: dict) -> str:
     return f"{t} / {r['peak_error']:.3g}"
 
 
-@saves_config()
-def run(args) -> int:
+def bench_estimators(*, repeat: int = 2000, out: Path) -> dict:
+    """Run the benchmark of the module docstring; writes ``out/results.json`` and returns
+    its content."""
     from metacal.io import check_output_dir
 
-    check_output_dir(args.out)
+    check_output_dir(out)
     params = preset("paper")
     rep, rep_name = _representation()
     rows = {}
@@ -194,9 +186,9 @@ def run(args) -> int:
         est.step(meas, u)
         bf = est._step._by_batch[1]
         rows[name] = {
-            "casadi_call_us": _median_us(lambda f=fn, a=dm: f(*a), args.repeat),
-            "compiled_buffer_us": _median_us(bf._eval, args.repeat),
-            "wrapper_step_us": _median_us(lambda e=est: e.step(meas, u), args.repeat),
+            "casadi_call_us": _median_us(lambda f=fn, a=dm: f(*a), repeat),
+            "compiled_buffer_us": _median_us(bf._eval, repeat),
+            "wrapper_step_us": _median_us(lambda e=est: e.step(meas, u), repeat),
             "n_state": est.spec.n_state, "instructions": int(fn.n_instructions()),
         }
         r = rows[name]
@@ -215,13 +207,14 @@ def run(args) -> int:
             r = recovery[track][name] = recovery_metrics(est, params, log)
             cells = "  ".join(f"{ev} {_fmt_recovery(r[ev])}" for ev in EVENTS)
             print(f"  {name:15s} clean RMSE {r['clean_rmse']:.3f}  {cells}")
-    save_results(args.out / "results.json", {
-        "methods": rows, "representation": rep_name, "repeat": args.repeat,
+    res = {
+        "methods": rows, "representation": rep_name, "repeat": repeat,
         "recovery": {"events": {"nan_burst": f"{BURST} samples of NaN velocity",
                                 "spike": "one sample of 1e6 N collective thrust",
                                 "gap": f"{BURST} samples with every signal missing"},
                      "event_time_s": EVENT_TIME, "duration_s": RECOVERY_DURATION,
                      "criterion": f"windowed ({WINDOW} samples) RMS error within 2x the clean "
                                   f"run's (floor {ERROR_FLOOR} m/s^2) until the end",
-                     "tracks": recovery}})
-    return 0
+                     "tracks": recovery}}
+    save_results(out / "results.json", res)
+    return res

@@ -1,7 +1,7 @@
 """``metacal bench mpc [--out DIR] [--solvers A,B] [--repeat R]``: RTI-NMPC speed per QP solver.
 
 Closed loop on the paper's lemniscate with the nominal plant (no mismatch, no external force,
-ideal sensing, 50 Hz control, runner of :mod:`metacal.sim.runner`), once per available QP
+ideal track, 50 Hz control, runner of :mod:`metacal.sim.runner`), once per available QP
 solver of :data:`metacal.mpc.settings.QP_SOLVERS` (the same work for each: one RTI step per
 control step) and once with the same optimal-control problem solved to convergence by ipopt at
 every step (warm-started from its shifted previous solution). Per solver: step times (median,
@@ -28,7 +28,6 @@ import numpy as np
 
 from metacal import MetacalError
 from metacal.bench.provenance import save_results
-from metacal.cli.common import saves_config
 from metacal.io import save_json
 from metacal.mpc.batch import BatchMPC, MPCCommand
 from metacal.mpc.settings import QP_SOLVERS, STATUS_OK, MPCSettings
@@ -36,19 +35,6 @@ from metacal.sim import scenarios
 from metacal.sim.runner import RunConfig, run_closed_loop
 from metacal.sim.sensors import SensorConfig, Sensors
 from metacal.symbolic.params import preset
-
-
-def add_arguments(p) -> None:
-    from metacal.cli.common import positive_int
-
-    p.add_argument("--out", type=Path, default=Path("results/bench/mpc"))
-    p.add_argument("--no-ipopt", action="store_true", help="skip the ipopt closed loop")
-    p.add_argument("--solvers", help=f"comma-separated subset of {','.join(QP_SOLVERS)} "
-                                     "[every available one]")
-    p.add_argument("--repeat", type=positive_int, default=1, help="closed loops per solver [1]")
-    p.add_argument("--c-step", action="store_true",
-                   help="also time the generated C MPC step (metacal.mpc.codegen), double and "
-                        "single precision, in the loop -> c_step.json")
 
 
 def available_solvers() -> list[str]:
@@ -165,11 +151,14 @@ def c_step_timing(params, sc, cfg, steps: int | None = None,
             "steps": n, "precision": precision}
 
 
-@saves_config()
-def run(args) -> int:
+def bench_mpc(*, solvers: list[str] | None = None, repeat: int = 1, ipopt: bool = True,
+              c_step: bool = False, out: Path) -> dict:
+    """Run the benchmark of the module docstring (``solvers``: default every available one;
+    ``ipopt``: also the ipopt closed loop; ``c_step``: also the generated C step); writes
+    ``out/results.json`` and returns its content."""
     names = available_solvers()
-    if args.solvers:
-        wanted = [n.strip() for n in args.solvers.split(",") if n.strip()]
+    if solvers:
+        wanted = list(solvers)
         bad = [n for n in wanted if n not in QP_SOLVERS]
         if bad:
             raise MetacalError(f"--solvers: unknown {', '.join(bad)}; choose from "
@@ -178,8 +167,8 @@ def run(args) -> int:
         if missing:
             raise MetacalError(f"--solvers: not installed: {', '.join(missing)}")
         names = wanted
-    if args.repeat < 1:
-        raise MetacalError(f"--repeat must be >= 1, got {args.repeat}")
+    if repeat < 1:
+        raise MetacalError(f"--repeat must be >= 1, got {repeat}")
     params = preset("paper")
     base = MPCSettings()
     sc = scenarios.build_scenario("lemniscate", params, "none")
@@ -187,7 +176,7 @@ def run(args) -> int:
     sensors = Sensors(SensorConfig(track="ideal"))
     # repeats interleave the solvers, so a change of machine load hits all of them alike
     runs = {name: {"times": [], "iters": [], "rmse": None, "failed": 0} for name in names}
-    for _ in range(args.repeat):
+    for _ in range(repeat):
         for name in names:
             rti = _RecordingMPC(params, base.replace(qp_solver=name), trajectory=sc.trajectory)
             log = _closed_loop(rti, params, sc, cfg, sensors)
@@ -211,7 +200,7 @@ def run(args) -> int:
     result = {"solvers": table, "default": default,
               "rti_median_ms": table[default]["rti_median_ms"], "ipopt_median_ms": None,
               "tracking_rmse": table[default]["tracking_rmse"], "ipopt_tracking_rmse": None}
-    if not args.no_ipopt:
+    if ipopt:
         ip = _IpoptMPC(params, base, trajectory=sc.trajectory)
         log_ip = _closed_loop(ip, params, sc, cfg, sensors)
         result["ipopt_median_ms"] = _stats(ip.times)["median_ms"]
@@ -219,19 +208,19 @@ def run(args) -> int:
         print(f"ipopt    median {result['ipopt_median_ms']:.3f} ms  rmse "
               f"{result['ipopt_tracking_rmse']:.6f} m")
     result["config"] = {
-        "scenario": "lemniscate", "mismatch": "none", "sensing": "ideal", "dt": cfg.dt,
-        "inner_substeps": cfg.inner_substeps, "duration": cfg.duration, "repeat": args.repeat,
+        "scenario": "lemniscate", "mismatch": "none", "track": "ideal", "dt": cfg.dt,
+        "inner_substeps": cfg.inner_substeps, "duration": cfg.duration, "repeat": repeat,
         "mpc": base.to_dict(), "vehicle": params.to_dict(),
         "machine": platform.machine(), "python": platform.python_version(),
     }
-    save_results(args.out / "results.json", result)
-    if args.c_step:
+    save_results(out / "results.json", result)
+    if c_step:
         cs = {p: c_step_timing(params, sc, cfg, precision=p) for p in ("double", "single")}
-        save_json(args.out / "c_step.json", cs)
+        save_json(out / "c_step.json", cs)
         for p, c in cs.items():
             print(f"C step ({p}) median {c['c_step_median_ms']:.3f} ms  p99 "
                   f"{c['c_step_p99_ms']:.3f}  rmse {c['tracking_rmse']:.6f} m  work "
                   f"{c['work_bytes']} B  failed {c['failed']}")
     print(f"default {default}: median {result['rti_median_ms']:.3f} ms")
-    print(f"-> {args.out / 'results.json'}")
-    return 0
+    print(f"-> {out / 'results.json'}")
+    return result

@@ -15,6 +15,7 @@ missing distribution or a slow ``git`` call (timeout) gives ``None`` for that en
 
 from __future__ import annotations
 
+import os
 import platform
 import subprocess
 from importlib import metadata
@@ -82,3 +83,14 @@ def save_results(path: str | Path, results: dict) -> None:
     from metacal.io import save_json
 
     save_json(path, {**results, "provenance": provenance()})
+
+
+def relative_path(path, base: Path) -> str:
+    """``path`` relative to ``base`` (the output directory) as shown in reports; ``none`` for
+    None. Paths on another drive or root stay absolute."""
+    if path is None:
+        return "none"
+    try:
+        return os.path.relpath(Path(path).resolve(), Path(base).resolve())
+    except ValueError:
+        return str(path)

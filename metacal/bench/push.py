@@ -3,9 +3,9 @@
 Scenario: hover at ``[0, 0, 1.5]`` m, nominal plant (no model mismatch), DFBC, 50 Hz, for
 42 s while an external force profile (N, world ENU) is applied:
 
-- ``--force FILE``: a recorded profile (``.npz`` with an array ``force`` or ``.csv``; 3xT or
-  Tx3; one sample per ``--dt`` s; linearly interpolated, held after its end), the same for
-  every seed (seeds then vary the sensor noise);
+- ``--force-file FILE``: a recorded profile (``.npz`` with an array ``force`` or ``.csv``; 3xT or
+  Tx3; one sample per ``--dt`` s, default the control period; linearly interpolated, held
+  after its end), the same for every seed (seeds then vary the sensor noise);
 - default: a seeded synthetic profile per seed
   (:func:`metacal.sim.disturbances.synthetic_push_profile`: ~7 smooth pushes of 1.5-2.8 N,
   0.3-2.8 s, mostly horizontal, plus a drifting vertical offset of 0.8-1.7 N).
@@ -17,7 +17,7 @@ the delay in ``[-0.2, 1.0]`` s that best aligns estimate and truth
 
 Gains: tuned by :mod:`metacal.bench.tuning` on synthetic profiles of the tuning seeds (always
 synthetic, so a recorded profile is never tuned on), or the paper's push-rod settings
-(``--gains-source paper``; default for ``--sensing ideal``).
+(``--gains-source paper``; default for ``--track ideal``).
 
 Outputs in ``--out``: ``results.json`` (``{"methods": {NAME: {"estimation_rmse": {"mean",
 "std"}, "lag_s": ..}}, "config": ..}``), ``table.md``, ``report.md``, ``push_estimates.png``,
@@ -34,14 +34,13 @@ import numpy as np
 from metacal import MetacalError
 from metacal.bench import common
 from metacal.bench.provenance import save_results
-from metacal.cli.common import saves_config
 from metacal.io import save_json, save_text
 from metacal.sim import metrics
 from metacal.sim import trajectories as tr
 from metacal.sim.disturbances import GridForce, PlantMismatch, RecordedForce, synthetic_push_profile
 from metacal.sim.runner import RunConfig, run_closed_loop
 from metacal.sim.scenarios import initial_states
-from metacal.sim.sensors import TRACKS, SensorConfig, Sensors
+from metacal.sim.sensors import SensorConfig, Sensors
 
 DEFAULT_DURATION = 42.0
 HOVER = (0.0, 0.0, 1.5)
@@ -49,42 +48,31 @@ LAG_RANGE = (-0.2, 1.0)
 PROFILE_SEED_OFFSET = 7919   # profile draws use their own stream, not the noise seeds
 
 
-def add_arguments(p) -> None:
-    from metacal.cli.common import positive_float
-
-    p.add_argument("--force", type=Path, default=None,
-                   help="recorded force profile (.npz 'force' or .csv; N, world ENU; "
-                        "default: synthetic profiles, one per seed)")
-    p.add_argument("--dt", type=positive_float, default=0.02,
-                   help="sample time of the force profile, s (default 0.02)")
-    p.add_argument("--sensing", default="imu", choices=TRACKS)
-    p.add_argument("--gains-source", default=None, choices=common.GAINS_SOURCES,
-                   help="tuned (default; imu/velocity) or paper (default for ideal)")
-    common.add_monte_carlo_flags(p, "results/bench/push", DEFAULT_DURATION)
-
-
-def synthetic_forces(seeds, duration: float, dt: float = 0.02) -> np.ndarray:
-    """(B, T, 3) N: one synthetic profile per seed."""
+def synthetic_forces(seeds, duration: float, dt: float) -> np.ndarray:
+    """(B, T, 3) N: one synthetic profile per seed, sampled every ``dt`` s."""
     return np.stack([synthetic_push_profile(np.random.default_rng(int(s) + PROFILE_SEED_OFFSET),
                                             duration + 1.0, dt) for s in seeds])
 
 
-class _Runner:
-    def __init__(self, params, track, duration, recorded: RecordedForce | None = None,
-                 force_dt: float = 0.02):
+class PushRunner:
+    """Runs batches of the hover scenario under push forces (one rollout per seed / gain
+    set): synthetic profiles sampled at the control period, or the ``recorded`` one."""
+
+    def __init__(self, params, track, duration, recorded: RecordedForce | None = None):
         from metacal.mpc.dfbc import DFBC
 
         self.params, self.track, self.duration = params, track, duration
-        self.recorded, self.force_dt = recorded, force_dt
+        self.recorded = recorded
         self.recipe = ("push", dict(params=params, track=track, duration=duration,
-                                    recorded=recorded, force_dt=force_dt))   # for a worker
+                                    recorded=recorded))   # rebuilds it in a worker
         self.cfg = RunConfig(duration=duration, feedforward=False)
         self.ctrl = DFBC(params, self.cfg.dt_inner)
 
     def force(self, seeds, synthetic: bool):
         B = len(seeds)
         if synthetic or self.recorded is None:
-            return GridForce(synthetic_forces(seeds, self.duration, 0.02), 0.02)
+            dt = self.cfg.dt
+            return GridForce(synthetic_forces(seeds, self.duration, dt), dt)
         return RecordedForce(self.recorded.force, self.recorded.dt, B)
 
     def __call__(self, est, gains_list, seeds, synthetic=True):
@@ -99,24 +87,26 @@ class _Runner:
                                seeds=np.asarray(seeds))
 
 
-def run_push(params, *, force_file=None, force_dt=0.02, seeds=10, tuning_seeds=2,
-             duration=DEFAULT_DURATION, sensing="imu", gains_source=None, grid="full",
+def run_push(params, *, force_file=None, force_dt: float | None = None, seeds=10,
+             tuning_seeds=2, duration=DEFAULT_DURATION, track="imu", gains_source=None, grid="full",
              methods=common.METHODS, models=None, out: Path, log=None, figures=True,
              shard=None) -> dict:
     """Run the push-rod benchmark (module docstring), write every output into ``out``; returns
-    the results dict. ``log``: where progress lines go (default: the ``metacal`` logger);
+    the results dict. ``force_dt``: sample time of the recorded profile (default: the
+    control period). ``log``: where progress lines go (default: the ``metacal`` logger);
     ``shard(runner)``: the batches sharded by seed on a backend (as in ``run_table1``)."""
     log = log or common.progress
     if seeds < 1:
         raise MetacalError("--seeds must be >= 1")
-    gains_source = gains_source or ("paper" if sensing == "ideal" else "tuned")
+    gains_source = gains_source or ("paper" if track == "ideal" else "tuned")
     if gains_source == "tuned" and tuning_seeds < 1:
         raise MetacalError("--tuning-seeds must be >= 1 for tuned gains")
+    force_dt = force_dt or RunConfig().dt
     recorded = RecordedForce.load(force_file, force_dt) if force_file else None
     models = models or common.Models.load(params)
     out = Path(out)
     t_start = time.perf_counter()
-    local = _Runner(params, sensing, duration, recorded, force_dt)
+    local = PushRunner(params, track, duration, recorded)
     runner = shard(local) if shard is not None else local
     eval_seeds = list(range(seeds))
     tune_seeds = list(range(common.TUNING_SEED0, common.TUNING_SEED0 + tuning_seeds))
@@ -124,12 +114,12 @@ def run_push(params, *, force_file=None, force_dt=0.02, seeds=10, tuning_seeds=2
     results, tuning_record, shown = {}, {}, {}
     force_desc = (f"recorded profile {force_file}" if recorded is not None else
                   "synthetic push profiles (one per seed)")
-    log(f"push: hover 1.5 m, {force_desc}, {sensing} sensing, {duration:g} s, {seeds} seeds, "
+    log(f"push: hover 1.5 m, {force_desc}, {track} track, {duration:g} s, {seeds} seeds, "
         f"gains {gains_source}")
     d_true0 = None
     for method in methods:
         t0 = time.perf_counter()
-        setup = common.method_setup(method, models, sensing, runner, source=gains_source,
+        setup = common.method_setup(method, models, track, runner, source=gains_source,
                                     scenario="push", seeds=tune_seeds, grid=grid, log=log)
         if setup is None:
             results[method] = {"estimation_rmse": {"mean": None, "std": None}, "lag_s": None,
@@ -161,7 +151,7 @@ def run_push(params, *, force_file=None, force_dt=0.02, seeds=10, tuning_seeds=2
     config = {"benchmark": "push", "scenario": "hover", "hover_position": list(HOVER),
               "mismatch": "none", "force": force_desc,
               "force_file": None if force_file is None else str(force_file),
-              "force_dt": force_dt, "sensing": sensing, "controller": "dfbc",
+              "force_dt": force_dt, "track": track, "controller": "dfbc",
               "duration": duration, "dt": dt, "seeds": eval_seeds,
               "tuning_seeds": tune_seeds if gains_source == "tuned" else [],
               "tuning_profiles": "synthetic", "gains_source": gains_source, "grid": grid,
@@ -180,22 +170,7 @@ def run_push(params, *, force_file=None, force_dt=0.02, seeds=10, tuning_seeds=2
         pick = {n: d for n, d in shown.items() if n in ("hold", "do", "l1", "meta-adapt-fc",
                                                           "meta-ls-fc")}
         report.push_figure(t0_log, force0, d_true0, pick, out / "push_estimates.png",
-                           f"push-rod forces, seed 0, {sensing} sensing")
+                           f"push-rod forces, seed 0, {track} track")
     save_text(out / "table.md", report.push_markdown(res))
     save_text(out / "report.md", report.push_report(res, figures=figures))
     return res
-
-
-@saves_config()
-def run(args) -> int:
-    from metacal.bench import report
-    from metacal.bench.distributed import session, sharding
-
-    params, models, methods = common.cli_setup(args)
-    with session(args):
-        res = run_push(params, force_file=args.force, force_dt=args.dt, seeds=args.seeds,
-                       tuning_seeds=args.tuning_seeds, duration=args.duration,
-                       sensing=args.sensing, gains_source=args.gains_source, grid=args.grid,
-                       methods=methods, models=models, out=args.out,
-                       shard=sharding(args, models))
-    return common.cli_finish(report.push_markdown(res), args.out, res)

@@ -7,11 +7,11 @@ set beside ours in the reproduction section.
 from __future__ import annotations
 
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 
+from metacal.bench.provenance import relative_path
 from metacal.sim import plots
 
 LABELS = {"none": "none (no estimator)", "hold": "hold last d_meas", "mean-n": "mean of last n",
@@ -102,7 +102,7 @@ def paired_to_reference(methods: dict, key: str, ref: str = PAIRED_BASELINE) -> 
             and len(r[f"{key}_seeds"]) == len(base)}
 
 
-def _delta_cell(p: dict | None, nd: int = 3) -> str:
+def delta_cell(p: dict | None, nd: int = 3) -> str:
     """``+0.012 [+0.010, +0.014] (+5.1 %)``, ``... tie`` when the interval contains 0."""
     if not p or p.get("mean") is None:
         return "–"
@@ -218,7 +218,7 @@ def goal_text(goal: dict) -> str:
 def table1_markdown(res: dict) -> str:
     cfg = res["config"]
     grid = cfg.get("grid") if cfg.get("gains_source") == "tuned" else None
-    head = (f"Table I -- lemniscate, paper mismatch, {cfg['sensing']} sensing, "
+    head = (f"Table I -- lemniscate, paper mismatch, {cfg['track']} track, "
             f"{cfg['controller']}, {cfg['duration']:g} s, {len(cfg['seeds'])} seeds, "
             f"gains {cfg['gains_source']}\n\n")
     m = res["methods"]
@@ -234,9 +234,9 @@ def table1_markdown(res: dict) -> str:
         trk = _pm(r.get("tracking_rmse"), 4)
         if r.get("status") == "control run diverged":
             trk = "diverged"
-        rows.append(f"| {name} | {_pm(r['estimation_rmse'])} | {_delta_cell(d_est.get(name))} | "
+        rows.append(f"| {name} | {_pm(r['estimation_rmse'])} | {delta_cell(d_est.get(name))} | "
                     f"{_fmt(r.get('estimation_rmse_paper'))} | {trk} | "
-                    f"{_delta_cell(d_trk.get(name), 4)} | "
+                    f"{delta_cell(d_trk.get(name), 4)} | "
                     f"{_fmt(r.get('tracking_rmse_paper'), 4)} | "
                     f"{_gains_cell_flagged(name, r, grid)} |")
     notes = [paired_note()] if d_est or d_trk else []
@@ -266,7 +266,7 @@ def goal_paired_text(res: dict) -> str:
                    f"{'lower' if p['mean'] < 0 else 'higher'} on the shared seeds, outside "
                    f"the noise")
         lines.append(f"- {label}, paired over {p['n']} seeds: {me} − {base} = "
-                     f"{_delta_cell(p, 4).replace(' **tie**', '')}, {verdict}.")
+                     f"{delta_cell(p, 4).replace(' **tie**', '')}, {verdict}.")
     return ("Paired check:\n" + "\n".join(lines) + "\n") if lines else ""
 
 
@@ -285,7 +285,7 @@ def fit_text(res: dict) -> str:
 
 
 def reproduction_markdown(res: dict) -> str:
-    """Our ideal-sensing numbers beside the paper's (docs/paper.md section 7), and a short
+    """Our ideal-track numbers beside the paper's (docs/paper.md section 7), and a short
     comparison."""
     m = res["methods"]
     rows = ["| method | ours est. paper metric [per-axis] | paper est. | files est. [per-axis] "
@@ -313,7 +313,7 @@ def reproduction_markdown(res: dict) -> str:
             if r.get("estimation_rmse_paper") is not None and n != "none"}
     if cand:
         best = min(cand, key=cand.get)
-        notes.append(f"With ideal sensing the lowest estimation error (paper metric) is "
+        notes.append(f"On the ideal track the lowest estimation error (paper metric) is "
                      f"{best}'s {cand[best]:.3f}.")
     if hold.get("estimation_rmse_paper") is not None:
         notes.append(f"Holding the last exact disturbance measurement gives "
@@ -385,9 +385,9 @@ def certificate_figure(tuning: dict, k: int | None, grid: str, path: Path,
 
 def table1_report(res: dict, figures: bool = True, prefix: str = "") -> str:
     cfg = res["config"]
-    parts = [f"## Table I ({cfg['sensing']} sensing)\n", table1_markdown(res)]
-    if cfg["sensing"] == "ideal":
-        parts += ["\n### Reproduction: ideal sensing beside the paper (docs/paper.md section 7)\n",
+    parts = [f"## Table I ({cfg['track']} track)\n", table1_markdown(res)]
+    if cfg["track"] == "ideal":
+        parts += ["\n### Reproduction: ideal track beside the paper (docs/paper.md section 7)\n",
                   "Paper metric `mean_t ||e_t|| / sqrt(n)`, per-axis RMSE in brackets.\n\n",
                   reproduction_markdown(res)]
     if figures:
@@ -423,7 +423,7 @@ def protocol_text(cfg: dict, runs: str | None = None) -> str:
              "Gains: the authors' settings (docs/paper.md section 4), not tuned.")
     runs = runs or ("estimation figures from the estimation run (no feed-forward, same path "
                     "for all), tracking figures from the control run (d_hat fed forward)")
-    return (f"\nProtocol: every estimator receives the same {cfg['sensing']} measurement stream "
+    return (f"\nProtocol: every estimator receives the same {cfg['track']} measurement stream "
             f"and starts from d_hat = 0; {runs}; "
             f"evaluation seeds {cfg['seeds'][0]}..{cfg['seeds'][-1]}; "
             f"RMSE = {cfg['metrics']['rmse']}, ± = {cfg['metrics']['std']}. {gains}\n")
@@ -493,8 +493,8 @@ def table1_figures(series: dict, out: Path, title: str = "") -> None:
 def push_markdown(res: dict) -> str:
     cfg = res["config"]
     grid = cfg.get("grid") if cfg.get("gains_source") == "tuned" else None
-    head = (f"Push-rod forces -- hover at 1.5 m, no mismatch, {cfg['force']}, {cfg['sensing']} "
-            f"sensing, {cfg['duration']:g} s, {len(cfg['seeds'])} seeds, gains "
+    head = (f"Push-rod forces -- hover at 1.5 m, no mismatch, {cfg['force']}, {cfg['track']} "
+            f"track, {cfg['duration']:g} s, {len(cfg['seeds'])} seeds, gains "
             f"{cfg['gains_source']}\n\n")
     d_est = paired_to_reference(res["methods"], "estimation_rmse")
     rows = [f"| method | est. RMSE (m/s²) | Δ vs {PAIRED_BASELINE} | per-axis [x, y, z] | "
@@ -505,7 +505,7 @@ def push_markdown(res: dict) -> str:
             continue
         ax = r.get("estimation_rmse_axes")
         axs = "–" if ax is None else "[" + ", ".join(f"{a:.3f}" for a in ax) + "]"
-        rows.append(f"| {name} | {_pm(r['estimation_rmse'])} | {_delta_cell(d_est.get(name))} | "
+        rows.append(f"| {name} | {_pm(r['estimation_rmse'])} | {delta_cell(d_est.get(name))} | "
                     f"{axs} | {_fmt(r.get('lag_s'), 2)} | {_fmt(PAPER_PUSH.get(name))} | "
                     f"{_gains_cell_flagged(name, r, grid)} |")
     notes = ([paired_note()] if d_est else []) + ([edge_note(res)] if edge_note(res) else [])
@@ -556,17 +556,6 @@ def seed_figure(res: dict, path: Path, title: str = "") -> None:
 # ----------------------------------------------------------------------------------- demo
 
 
-def relative_path(path, base: Path) -> str:
-    """``path`` relative to ``base`` (the output directory) as shown in reports; ``none`` for
-    None. Paths on another drive or root stay absolute."""
-    if path is None:
-        return "none"
-    try:
-        return os.path.relpath(Path(path).resolve(), Path(base).resolve())
-    except ValueError:
-        return str(path)
-
-
 def demo_report(out: Path, table1: dict, push: dict, reproduction: dict | None, models,
                 quick: bool, wall_time_s: float, extra: str = "") -> str:
     """The markdown of ``metacal demo``'s ``report.md``: header (mode, wall time, models with
@@ -582,7 +571,7 @@ def demo_report(out: Path, table1: dict, push: dict, reproduction: dict | None, 
             push_report(push, prefix="push/", seed_figure=True)]
     if reproduction is not None:
         text.append(table1_report(reproduction, prefix="reproduction/").replace(
-            "## Table I (ideal sensing)", "## Reproduction mode: Table I with ideal sensing and "
+            "## Table I (ideal track)", "## Reproduction mode: Table I on the ideal track and "
             "the paper's gains"))
     if extra:
         text.append(extra)

@@ -27,25 +27,10 @@ import os
 import numpy as np
 
 from metacal import MetacalError
-from metacal.bench import common
 from metacal.bench.provenance import save_results
-from metacal.cli.common import saves_config
 from metacal.io import save_text
 from metacal.sim.runner import RunConfig, run_closed_loop
-from metacal.sim.sensors import TRACKS, SensorConfig, Sensors
-
-
-def add_arguments(p) -> None:
-    from metacal.cli.common import CONTROLLERS, nonneg_int
-
-    p.add_argument("--scenarios", default="payload,wind",
-                   help="comma-separated subset of payload, wind, push")
-    p.add_argument("--controller", default="dfbc", choices=CONTROLLERS)
-    p.add_argument("--sensing", default="imu", choices=TRACKS)
-    common.add_monte_carlo_flags(p, "results/bench/scenarios", None,
-                                 "s (default: the scenario's, 10 s; push 20 s)")
-    p.add_argument("--threads", type=nonneg_int, default=2, help="MuJoCo rollout threads")
-    p.add_argument("--no-render", action="store_true", help="skip the MuJoCo image strip")
+from metacal.sim.sensors import SensorConfig, Sensors
 
 
 class SceneRunner:
@@ -76,15 +61,14 @@ class SceneRunner:
 
     def __call__(self, est, gains_list, seeds, *, feedforward=False, controller="dfbc",
                  record=False):
-        from metacal.cli.common import build_controller
+        from metacal.api.vehicles import controller as build
 
         seeds = np.asarray(seeds)
         B = len(seeds)
         sc = self.scenario(seeds)
         cfg = RunConfig(duration=self.duration, feedforward=feedforward)
         if controller not in self._ctrl:
-            self._ctrl[controller] = build_controller(controller, self.params, cfg,
-                                                      sc.trajectory)
+            self._ctrl[controller] = build(controller, self.params, cfg, sc.trajectory)
         ctrl = self._ctrl[controller]
         if hasattr(ctrl, "set_trajectory"):
             ctrl.set_trajectory(sc.trajectory)
@@ -131,50 +115,54 @@ def paired_differences(methods: dict) -> dict:
     return out
 
 
-@saves_config()
-def run(args) -> int:
-    from metacal.cli.common import load_vehicle
+def scenario_names(text: str) -> list[str]:
+    """Scene names from a comma-separated list; unknown ones are a one-line error."""
     from metacal.sim.mujoco_scenarios import SCENE_SCENARIOS
 
-    if not args.no_render:  # the GL backend is chosen when mujoco is first imported
-        os.environ.setdefault("MUJOCO_GL", "egl")
-    names = [s.strip() for s in args.scenarios.split(",") if s.strip()]
+    names = [s.strip() for s in text.split(",") if s.strip()]
     bad = [s for s in names if s not in SCENE_SCENARIOS]
     if bad or not names:
         raise MetacalError(f"unknown scenario(s) {', '.join(bad) or '(none)'}; choose from "
                            f"{', '.join(SCENE_SCENARIOS)}")
-    from metacal.bench.distributed import session, sharding
-
-    params = load_vehicle(args.vehicle)
-    models = common.Models.load(params, args.model, args.drag_model)
-    methods = common.parse_methods(args.methods)
-    shard = sharding(args, models)
-    with session(args):
-        for name in names:
-            _run_scenario(args, name, params, models, methods, shard)
-    return 0
+    return names
 
 
-def _run_scenario(args, name, params, models, methods, shard) -> None:
-    """One scenario of ``run``: the benchmark, the paired differences, the render."""
+def run_scenarios(params, names, *, models, methods, out, track: str = "imu",
+                  controller: str = "dfbc", seeds: int = 10, tuning_seeds: int = 2,
+                  duration: float | None = None, grid: str = "full", threads: int = 2,
+                  render: bool = True, shard=None, backend: dict | None = None) -> dict:
+    """The benchmark of the module docstring for each scene of ``names`` into
+    ``out/<scene>/``; returns scene -> results. ``shard``: as in
+    :func:`metacal.bench.table1.run_table1`; ``backend``: recorded in each config."""
+    if render:  # the GL backend is chosen when mujoco is first imported
+        os.environ.setdefault("MUJOCO_GL", "egl")
+    return {name: run_scenario(name, params, models=models, methods=methods, out=out / name,
+                               track=track, controller=controller, seeds=seeds,
+                               tuning_seeds=tuning_seeds, duration=duration, grid=grid,
+                               threads=threads, render=render, shard=shard,
+                               backend=backend or {})
+            for name in names}
+
+
+def run_scenario(name, params, *, models, methods, out, track, controller, seeds,
+                 tuning_seeds, duration, grid, threads, render, shard, backend) -> dict:
+    """One scene of :func:`run_scenarios`: the benchmark, the paired differences, the
+    render; writes into ``out`` and prints the table."""
     from metacal.bench import report
     from metacal.bench.table1 import run_table1
 
-    runner = SceneRunner(name, params, args.sensing, args.duration, args.controller,
-                         args.threads)
-    out = args.out / name
-    res = run_table1(params, sensing=args.sensing, seeds=args.seeds,
-                     tuning_seeds=args.tuning_seeds, duration=runner.duration,
-                     controller=args.controller, grid=args.grid, methods=methods,
-                     models=models, out=out, runner=runner, shard=shard,
+    runner = SceneRunner(name, params, track, duration, controller, threads)
+    res = run_table1(params, track=track, seeds=seeds, tuning_seeds=tuning_seeds,
+                     duration=runner.duration, controller=controller, grid=grid,
+                     methods=methods, models=models, out=out, runner=runner, shard=shard,
                      scenario={"benchmark": "scenarios", "scenario": name,
                                "plant": "mujoco", "mismatch": "scene (see scenario)",
-                               "backend": args.backend, "workers": args.workers})
+                               **backend})
     res["paired"] = paired_differences(res["methods"])
     table = report.table1_markdown(res).replace(
         "lemniscate, paper mismatch", f"MuJoCo scenario {name}")
     save_text(out / "table.md", table)
-    if not args.no_render:
+    if render:
         from metacal.sim.mujoco_scene import render_strip
 
         runner(None, [None], [0], record=True)
@@ -196,3 +184,4 @@ def _run_scenario(args, name, params, models, methods, shard) -> None:
                   f"[{e['ci95'][0]:+.3f}, {e['ci95'][1]:+.3f}] m/s^2)")
     print(f"-> {out} ({res['wall_time_s']:.1f} s)")
     runner.plant.close()
+    return res

@@ -33,74 +33,12 @@ from pathlib import Path
 import numpy as np
 
 from metacal.bench.provenance import save_results
-from metacal.cli.common import (
-    estimator_names,
-    nonneg_int,
-    positive_float,
-    positive_int,
-    saves_config,
-)
 from metacal.mpc.dfbc import DFBC
 from metacal.sim import metrics, scenarios
 from metacal.sim.runner import PlantSim, RunConfig, run_closed_loop
 from metacal.sim.sensors import SensorConfig, Sensors
 from metacal.symbolic.estimators import build_estimator
 from metacal.symbolic.params import preset
-
-
-def add_arguments(p) -> None:
-    p.add_argument("--batch", type=positive_int, default=500)
-    p.add_argument("--duration", type=positive_float, default=None,
-                   help="s (default 7.5 for casadi, 2 for mujoco)")
-    p.add_argument("--plant", default="casadi", choices=("casadi", "mujoco"))
-    p.add_argument("--estimator", default="do",
-                   help=f"estimator in the loop (mujoco): one of {estimator_names()}")
-    p.add_argument("--threads", type=nonneg_int, default=2, help="MuJoCo rollout threads")
-    p.add_argument("--repeat", type=positive_int, default=3, help="timed runs (default 3)")
-    p.add_argument("--processes", type=nonneg_int, default=2,
-                   help="mujoco: also the batch split by seed over this many processes "
-                        "(1 rollout thread each; 0 or 1: not measured; default 2)")
-    p.add_argument("--out", type=Path, default=Path("results/bench/sim"))
-
-
-@saves_config()
-def run(args) -> int:
-    if args.plant == "mujoco":
-        return _run_mujoco(args)
-    params = preset("paper")
-    cfg = RunConfig(duration=args.duration or 7.5)
-    ctrl = DFBC(params, cfg.dt_inner)
-    plant = PlantSim(params, cfg.dt_inner)
-    out = {"config": {"duration": cfg.duration, "dt": cfg.dt,
-                      "inner_substeps": cfg.inner_substeps, "sensing": "imu"}}
-    for B in (1, max(1, args.batch)):
-        sc = scenarios.build_scenario("lemniscate", params, "paper", B)
-        kw = dict(x0=sc.x0, mismatch=sc.mismatch, force=sc.force, plant=plant,
-                  sensors=Sensors(SensorConfig(track="imu")))
-        run_closed_loop(params, sc.trajectory, ctrl, config=RunConfig(duration=0.1), **kw)
-        t0 = time.perf_counter()
-        run_closed_loop(params, sc.trajectory, ctrl, config=cfg, **kw)
-        wall = time.perf_counter() - t0
-        rate = B * cfg.n_steps / wall
-        out[f"batch_{B}"] = {"rollouts": B, "steps": cfg.n_steps, "seconds": wall,
-                             "rollout_steps_per_s": rate}
-        print(f"batch {B:4d}: {B * cfg.n_steps} rollout-steps in {wall:.3f} s "
-              f"-> {rate:,.0f} rollout-steps/s")
-    for mismatch in ("none", "paper"):
-        sc = scenarios.build_scenario("lemniscate", params, mismatch)
-        log = run_closed_loop(params, sc.trajectory, ctrl, x0=sc.x0, config=cfg,
-                              mismatch=sc.mismatch, force=sc.force, plant=plant,
-                              sensors=Sensors(SensorConfig(track="imu")))
-        e = log["x_true"][0, :, 0:3] - log["p_ref"][0]
-        r = {"tracking_rmse": float(metrics.rmse(e)),
-             "tracking_rmse_after_0.5s": float(metrics.rmse(metrics.skip(log.t, e, 0.5))),
-             "tracking_rmse_paper": float(metrics.paper_metric(e, metrics.PAPER_N_TRACKING))}
-        out[f"lemniscate_{mismatch}"] = r
-        print(f"lemniscate, mismatch {mismatch:5s}: tracking RMSE {r['tracking_rmse']:.4f} m "
-              f"(after 0.5 s {r['tracking_rmse_after_0.5s']:.4f}, paper metric "
-              f"{r['tracking_rmse_paper']:.4f})")
-    save_results(args.out / "results.json", out)
-    return 0
 
 
 def _timed(params, sc, plant, cfg, estimator, seeds):
@@ -158,17 +96,17 @@ def _split_rates(name: str, B: int, cfg: RunConfig, estimator: str, n: int, repe
     return walls
 
 
-def _run_mujoco(args) -> int:
+def _run_mujoco(*, batch, duration, estimator, threads, repeat, processes, out) -> dict:
     from metacal.sim.mujoco_scenarios import build_scene_scenario
 
     params = preset("paper")
-    B = max(1, args.batch)
-    cfg = RunConfig(duration=args.duration or 2.0)
+    B = max(1, batch)
+    cfg = RunConfig(duration=duration or 2.0)
     seeds = np.arange(B)
-    est = build_estimator(args.estimator, params, "imu")
-    out = {"config": {"plant": "mujoco", "batch": B, "duration": cfg.duration, "dt": cfg.dt,
-                      "inner_substeps": cfg.inner_substeps, "estimator": args.estimator,
-                      "controller": "dfbc", "threads": args.threads, "sensing": "imu",
+    est = build_estimator(estimator, params, "imu")
+    res_all = {"config": {"plant": "mujoco", "batch": B, "duration": cfg.duration, "dt": cfg.dt,
+                      "inner_substeps": cfg.inner_substeps, "estimator": estimator,
+                      "controller": "dfbc", "threads": threads, "track": "imu",
                       "cpu_count": os.cpu_count(), "load_average_start": os.getloadavg()}}
     steps = B * cfg.n_steps * cfg.inner_substeps
     for name in ("payload", "wind"):
@@ -176,19 +114,19 @@ def _run_mujoco(args) -> int:
         for label, integrator in (("mujoco", "RK4"), ("mujoco_implicitfast", "implicitfast")):
             sc, plants[label] = build_scene_scenario(
                 name, params, seeds=seeds, dt_inner=cfg.dt_inner, duration=cfg.duration,
-                nthread=args.threads, integrator=integrator)
+                nthread=threads, integrator=integrator)
         plants["casadi"] = PlantSim(params, cfg.dt_inner)
         warm = RunConfig(duration=0.1)
         for pl in plants.values():
             _timed(params, sc, pl, warm, est, seeds)
         res, logs = {}, {}
-        labels = list(plants) + (["mujoco_processes"] if args.processes > 1 else [])
+        labels = list(plants) + (["mujoco_processes"] if processes > 1 else [])
         for label in labels:
             walls, loads = [], []
             if label == "mujoco_processes":
-                walls = _split_rates(name, B, cfg, args.estimator, args.processes, args.repeat)
+                walls = _split_rates(name, B, cfg, estimator, processes, repeat)
                 loads = [os.getloadavg()[0]] * len(walls)
-            for _ in range(args.repeat if label in plants else 0):
+            for _ in range(repeat if label in plants else 0):
                 wall, logs[label] = _timed(params, sc, plants[label], cfg, est, seeds)
                 walls.append(wall)
                 loads.append(os.getloadavg()[0])
@@ -213,9 +151,53 @@ def _run_mujoco(args) -> int:
         for pl in plants.values():
             if hasattr(pl, "close"):
                 pl.close()
-        out[name] = res
-    out["config"]["load_average_end"] = os.getloadavg()
-    print(f"load average {out['config']['load_average_start'][0]:.2f} -> "
-          f"{out['config']['load_average_end'][0]:.2f} on {os.cpu_count()} cores")
-    save_results(args.out / "results.json", out)
-    return 0
+        res_all[name] = res
+    res_all["config"]["load_average_end"] = os.getloadavg()
+    print(f"load average {res_all['config']['load_average_start'][0]:.2f} -> "
+          f"{res_all['config']['load_average_end'][0]:.2f} on {os.cpu_count()} cores")
+    save_results(out / "results.json", res_all)
+    return res_all
+
+
+def bench_sim(*, plant: str = "casadi", duration: float | None = None, batch: int = 500,
+              estimator: str = "do", threads: int = 2, repeat: int = 3, processes: int = 2,
+              out: Path) -> dict:
+    """Run the benchmark of the module docstring; writes ``out/results.json`` and returns
+    its content."""
+    if plant == "mujoco":
+        return _run_mujoco(batch=batch, duration=duration, estimator=estimator,
+                           threads=threads, repeat=repeat, processes=processes, out=out)
+    params = preset("paper")
+    cfg = RunConfig(duration=duration or 7.5)
+    ctrl = DFBC(params, cfg.dt_inner)
+    sim = PlantSim(params, cfg.dt_inner)
+    res = {"config": {"duration": cfg.duration, "dt": cfg.dt,
+                      "inner_substeps": cfg.inner_substeps, "track": "imu"}}
+    for B in (1, max(1, batch)):
+        sc = scenarios.build_scenario("lemniscate", params, "paper", B)
+        kw = dict(x0=sc.x0, mismatch=sc.mismatch, force=sc.force, plant=sim,
+                  sensors=Sensors(SensorConfig(track="imu")))
+        run_closed_loop(params, sc.trajectory, ctrl, config=RunConfig(duration=0.1), **kw)
+        t0 = time.perf_counter()
+        run_closed_loop(params, sc.trajectory, ctrl, config=cfg, **kw)
+        wall = time.perf_counter() - t0
+        rate = B * cfg.n_steps / wall
+        res[f"batch_{B}"] = {"rollouts": B, "steps": cfg.n_steps, "seconds": wall,
+                             "rollout_steps_per_s": rate}
+        print(f"batch {B:4d}: {B * cfg.n_steps} rollout-steps in {wall:.3f} s "
+              f"-> {rate:,.0f} rollout-steps/s")
+    for mismatch in ("none", "paper"):
+        sc = scenarios.build_scenario("lemniscate", params, mismatch)
+        log = run_closed_loop(params, sc.trajectory, ctrl, x0=sc.x0, config=cfg,
+                              mismatch=sc.mismatch, force=sc.force, plant=sim,
+                              sensors=Sensors(SensorConfig(track="imu")))
+        e = log["x_true"][0, :, 0:3] - log["p_ref"][0]
+        r = {"tracking_rmse": float(metrics.rmse(e)),
+             "tracking_rmse_after_0.5s": float(metrics.rmse(metrics.skip(log.t, e, 0.5))),
+             "tracking_rmse_paper": float(metrics.paper_metric(e, metrics.PAPER_N_TRACKING))}
+        res[f"lemniscate_{mismatch}"] = r
+        print(f"lemniscate, mismatch {mismatch:5s}: tracking RMSE {r['tracking_rmse']:.4f} m "
+              f"(after 0.5 s {r['tracking_rmse_after_0.5s']:.4f}, paper metric "
+              f"{r['tracking_rmse_paper']:.4f})")
+    save_results(out / "results.json", res)
+    return res

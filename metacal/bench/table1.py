@@ -4,7 +4,7 @@ Scenario (docs/paper.md section 3): the lemniscate with the paper's plant mismat
 1.13 kg for the 0.83 kg nominal model, drag ``D = diag(0.6, 0.6, 0.1)`` 1/s, constant force
 ``[1, 1, 0]`` N), starting on the trajectory at speed; default duration three periods
 (22.5 s; ``--duration 7.5`` is the paper's single period). Controller DFBC (or the RTI-MPC),
-50 Hz. Every estimator gets the same measurement stream of one sensing track (``imu``,
+50 Hz. Every estimator gets the same measurement stream of one measurement track (``imu``,
 ``velocity`` or ``ideal``) and starts from ``d_hat = 0``.
 
 Per method, on the evaluation seeds ``0 .. K-1`` (sensor noise):
@@ -40,44 +40,29 @@ import numpy as np
 from metacal import MetacalError
 from metacal.bench import common
 from metacal.bench.provenance import save_results
-from metacal.cli.common import saves_config
 from metacal.io import save_json, save_text
 from metacal.sim import metrics, scenarios
 from metacal.sim.runner import RunConfig, run_closed_loop
-from metacal.sim.sensors import TRACKS, SensorConfig, Sensors
+from metacal.sim.sensors import SensorConfig, Sensors
 
 DEFAULT_DURATION = 22.5
 
 
-def add_arguments(p) -> None:
-    from metacal.cli.common import CONTROLLERS
-
-    p.add_argument("--sensing", default="imu", choices=TRACKS)
-    p.add_argument("--controller", default="dfbc", choices=CONTROLLERS)
-    p.add_argument("--gains-source", default=None, choices=common.GAINS_SOURCES,
-                   help="tuned (default; imu/velocity) or paper (default for ideal)")
-    p.add_argument("--tuning-score", default="estimation", choices=("estimation", "tracking"),
-                   help="what tuned gains minimize: the estimation RMSE of the estimation "
-                        "run (default) or the tracking RMSE of the control run with "
-                        "--controller in the loop")
-    common.add_monte_carlo_flags(p, "results/bench/table1", DEFAULT_DURATION)
-
-
-class _Runner:
+class Table1Runner:
     """Runs batches of the lemniscate scenario (one rollout per seed / gain set)."""
 
     def __init__(self, params, track: str, duration: float, controller: str):
         self.params, self.track, self.duration = params, track, duration
         self.controller = controller
-        self._ctrl = {}
+        self._ctrl = {}   # controller name -> controller, built once
         self.recipe = ("table1", dict(params=params, track=track, duration=duration,
                                       controller=controller))   # rebuilds it in a worker
 
     def _controller(self, name, cfg, traj):
-        from metacal.cli.common import build_controller
+        from metacal.api.vehicles import controller
 
         if name not in self._ctrl:
-            self._ctrl[name] = build_controller(name, self.params, cfg, traj)
+            self._ctrl[name] = controller(name, self.params, cfg, traj)
         ctrl = self._ctrl[name]
         if hasattr(ctrl, "set_trajectory"):
             ctrl.set_trajectory(traj)
@@ -122,13 +107,13 @@ EMPTY = {"estimation_rmse": {"mean": None, "std": None},
          "estimation_rmse_paper": None, "tracking_rmse_paper": None}
 
 
-def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFAULT_DURATION,
+def run_table1(params, *, track="imu", seeds=10, tuning_seeds=2, duration=DEFAULT_DURATION,
                controller="dfbc", gains_source=None, grid="full", methods=common.METHODS,
                models=None, out: Path, log=None, figures=True, runner=None,
                scenario: dict | None = None, shard=None,
                tuning_score: str = "estimation") -> dict:
     """Run the benchmark (module docstring), write every output into ``out``; returns the
-    results dict (the content of results.json). ``runner`` (same call as ``_Runner``) and
+    results dict (the content of results.json). ``runner`` (same call as :class:`Table1Runner`) and
     ``scenario`` (config entries) replace the lemniscate (``metacal bench scenarios``);
     ``shard(runner)`` wraps the runner to run its batches sharded by seed on a backend
     (:func:`metacal.bench.distributed.sharding`; same results).
@@ -138,26 +123,26 @@ def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFA
     log = log or common.progress
     if seeds < 1:
         raise MetacalError("--seeds must be >= 1")
-    gains_source = gains_source or ("paper" if sensing == "ideal" else "tuned")
+    gains_source = gains_source or ("paper" if track == "ideal" else "tuned")
     if gains_source == "tuned" and tuning_seeds < 1:
         raise MetacalError("--tuning-seeds must be >= 1 for tuned gains")
     models = models or common.Models.load(params)
     out = Path(out)
     t_start = time.perf_counter()
-    runner = runner or _Runner(params, sensing, duration, controller)
+    runner = runner or Table1Runner(params, track, duration, controller)
     runner = shard(runner) if shard is not None else runner
     eval_seeds = list(range(seeds))
     tune_seeds = list(range(common.TUNING_SEED0, common.TUNING_SEED0 + tuning_seeds))
     results, tuning_record, series = {}, {}, {}
     where = (f"scenario {scenario['scenario']}" if scenario else
              "lemniscate, paper mismatch")
-    log(f"table1: {where}, {sensing} sensing, {controller}, "
+    log(f"table1: {where}, {track} track, {controller}, "
         f"{duration:g} s, {seeds} seeds, gains {gains_source}")
     for method in methods:
         t0 = time.perf_counter()
         tune_runner = runner if tuning_score == "estimation" else (
             lambda est, g, s: runner(est, g, s, feedforward=True, controller=controller))
-        setup = common.method_setup(method, models, sensing, tune_runner, source=gains_source,
+        setup = common.method_setup(method, models, track, tune_runner, source=gains_source,
                                     scenario="table1", seeds=tune_seeds, grid=grid, log=log,
                                     score=tuning_score)
         if setup is None:
@@ -200,7 +185,7 @@ def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFA
     from metacal.bench import report
 
     config = {"benchmark": "table1", "scenario": "lemniscate", "mismatch": "paper",
-              "sensing": sensing, "controller": controller, "duration": duration,
+              "track": track, "controller": controller, "duration": duration,
               "dt": RunConfig().dt, "inner_substeps": RunConfig().inner_substeps,
               "seeds": eval_seeds, "tuning_seeds": tune_seeds if gains_source == "tuned" else [],
               "gains_source": gains_source, "grid": grid, "methods": list(methods),
@@ -221,7 +206,7 @@ def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFA
     save_results(out / "results.json", res)
     save_json(out / "tuning.json", tuning_record)
     if figures and series:
-        report.table1_figures(series, out, title=f"{sensing} sensing, {controller}")
+        report.table1_figures(series, out, title=f"{track} track, {controller}")
         if gains_source == "tuned":
             rep = models.representation
             report.certificate_figure(tuning_record, None if rep is None else rep.k, grid,
@@ -230,18 +215,3 @@ def run_table1(params, *, sensing="imu", seeds=10, tuning_seeds=2, duration=DEFA
     save_text(out / "table.md", report.table1_markdown(res))
     save_text(out / "report.md", report.table1_report(res, figures=figures))
     return res
-
-
-@saves_config()
-def run(args) -> int:
-    from metacal.bench import report
-    from metacal.bench.distributed import session, sharding
-
-    params, models, methods = common.cli_setup(args)
-    with session(args):
-        res = run_table1(params, sensing=args.sensing, seeds=args.seeds,
-                         tuning_seeds=args.tuning_seeds, duration=args.duration,
-                         controller=args.controller, gains_source=args.gains_source,
-                         grid=args.grid, methods=methods, models=models, out=args.out,
-                         shard=sharding(args, models), tuning_score=args.tuning_score)
-    return common.cli_finish(report.table1_markdown(res), args.out, res)

@@ -18,22 +18,13 @@ import json
 import time
 from pathlib import Path
 
+from metacal.api.progress import progress
 from metacal.bench.provenance import save_results
-from metacal.cli.common import nonneg_int, progress, saves_config
 
 HISTORIES = (0, 1, 3, 5)
 SUPPORTS = (5, 10, 20)
 SETS = {"train": ("meta-learn", 0, 500), "val": ("meta-learn", 1, 100),
         "meta-learn": ("meta-learn", 2, 200), "shifted": ("shifted", 3, 200)}
-
-
-def add_arguments(p) -> None:
-    p.add_argument("--epochs", type=nonneg_int, default=8,
-                   help="epochs per model (default 8; bounded run time)")
-    p.add_argument("--histories", default=",".join(map(str, HISTORIES)))
-    p.add_argument("--supports", default=",".join(map(str, SUPPORTS)))
-    p.add_argument("--train-rollouts", type=nonneg_int, default=500)
-    p.add_argument("--out", type=Path, default=Path("results/bench/train"))
 
 
 def _ensure(path: Path, preset: str, seed: int, rollouts: int, log) -> None:
@@ -50,71 +41,6 @@ def _ensure(path: Path, preset: str, seed: int, rollouts: int, log) -> None:
     stats = run_datagen(cfg, path)
     log(f"  generated {path.name}: {preset}, seed {seed}, {rollouts} rollouts "
         f"in {stats['seconds']:.1f} s")
-
-
-def _ints(text: str) -> tuple:
-    from metacal import MetacalError
-
-    try:
-        vals = tuple(int(v) for v in text.split(",") if v.strip())
-    except ValueError:
-        raise MetacalError(f"not a list of integers: {text!r}") from None
-    if not vals:
-        raise MetacalError("empty list")
-    return vals
-
-
-@saves_config()
-def run(args) -> int:
-    from metacal.formats.dataset import load_dataset
-    from metacal.symbolic import representation as rep
-    from metacal.training.evaluate import evaluate
-    from metacal.training.runtime import set_threads
-    from metacal.training.train import TrainConfig, train
-
-    set_threads(1)
-    out: Path = args.out
-    histories, supports = _ints(args.histories), _ints(args.supports)
-    t_start = time.perf_counter()
-    paths = {}
-    for name, (preset, seed, n) in SETS.items():
-        n = args.train_rollouts if name == "train" else n
-        paths[name] = out / "data" / f"{name}.npz"
-        _ensure(paths[name], preset, seed, n, progress)
-    tests = {s: load_dataset(paths[s]) for s in ("meta-learn", "shifted")}
-    rows = []
-    for M in histories:
-        for N in supports:
-            cfg = TrainConfig(history=M, support=N, epochs=args.epochs)
-            res = train(cfg, paths["train"], paths["val"], out=None, progress=False,
-                        log=lambda *a: None)
-            weights = res["net"].weights()
-            model = rep.Representation(rep.build_phi(weights), M, cfg.signals,
-                                       rep.signal_dim(cfg.signals), cfg.k,
-                                       meta={"base_learner": {"support": N, "horizon": 0,
-                                                              "lambda": cfg.lam}})
-            for set_name, data in tests.items():
-                r = evaluate(model, data)
-                rows.append({"history": M, "support": N, "set": set_name,
-                             "model_mse": r["model_mse"], "hold_mse": r["hold_mse"],
-                             "mean_n_mse": r["mean_n_mse"], "segments": r["segments"],
-                             "train_seconds": res["seconds"],
-                             "best_epoch": res["meta"]["training"]["best_epoch"]})
-                print(f"  M={M} N={N:2d} {set_name:10s} model {r['model_mse']:.4f}  "
-                      f"hold {r['hold_mse']:.4f}  mean-N {r['mean_n_mse']:.4f}")
-    seconds = time.perf_counter() - t_start
-    result = {"rows": rows, "seconds": seconds,
-              "config": {"epochs": args.epochs, "histories": histories, "supports": supports,
-                         "sets": {k: {"preset": p, "seed": s,
-                                      "rollouts": args.train_rollouts if k == "train" else n}
-                                  for k, (p, s, n) in SETS.items()},
-                         "encoder": TrainConfig().to_dict(),
-                         "note": "epochs bounded for run time; query labels true, support "
-                                 "labels measured (IMU track), H = 0"}}
-    save_results(out / "results.json", result)
-    _figure(rows, histories, supports, out / "fig2.png")
-    print(f"bench train: {len(rows) // 2} models in {seconds:.0f} s -> {out}")
-    return 0
 
 
 def _figure(rows, histories, supports, path: Path) -> None:
@@ -141,3 +67,58 @@ def _figure(rows, histories, supports, path: Path) -> None:
         ax.grid(True, which="both", alpha=0.3)
     axes[0].legend(fontsize=8)
     save_figure(fig, path, dpi=120)
+
+
+def bench_train(*, epochs: int = 8, histories=HISTORIES, supports=SUPPORTS,
+                train_rollouts: int = 500, out: Path) -> dict:
+    """Run the ablation of the module docstring over windows ``histories`` and supports
+    ``supports``; writes ``out/results.json`` and ``fig2.png``, returns the results."""
+    from metacal.formats.dataset import load_dataset
+    from metacal.symbolic import representation as rep
+    from metacal.training.evaluate import evaluate
+    from metacal.training.runtime import set_threads
+    from metacal.training.train import TrainConfig, train
+
+    set_threads(1)
+    out = Path(out)
+    histories, supports = tuple(histories), tuple(supports)
+    t_start = time.perf_counter()
+    paths = {}
+    for name, (preset, seed, n) in SETS.items():
+        n = train_rollouts if name == "train" else n
+        paths[name] = out / "data" / f"{name}.npz"
+        _ensure(paths[name], preset, seed, n, progress)
+    tests = {s: load_dataset(paths[s]) for s in ("meta-learn", "shifted")}
+    rows = []
+    for M in histories:
+        for N in supports:
+            cfg = TrainConfig(history=M, support=N, epochs=epochs)
+            res = train(cfg, paths["train"], paths["val"], out=None, progress=False,
+                        log=lambda *a: None)
+            weights = res["net"].weights()
+            model = rep.Representation(rep.build_phi(weights), M, cfg.signals,
+                                       rep.signal_dim(cfg.signals), cfg.k,
+                                       meta={"base_learner": {"support": N, "horizon": 0,
+                                                              "lambda": cfg.lam}})
+            for set_name, data in tests.items():
+                r = evaluate(model, data)
+                rows.append({"history": M, "support": N, "set": set_name,
+                             "model_mse": r["model_mse"], "hold_mse": r["hold_mse"],
+                             "mean_n_mse": r["mean_n_mse"], "segments": r["segments"],
+                             "train_seconds": res["seconds"],
+                             "best_epoch": res["meta"]["training"]["best_epoch"]})
+                print(f"  M={M} N={N:2d} {set_name:10s} model {r['model_mse']:.4f}  "
+                      f"hold {r['hold_mse']:.4f}  mean-N {r['mean_n_mse']:.4f}")
+    seconds = time.perf_counter() - t_start
+    result = {"rows": rows, "seconds": seconds,
+              "config": {"epochs": epochs, "histories": histories, "supports": supports,
+                         "sets": {k: {"preset": p, "seed": s,
+                                      "rollouts": train_rollouts if k == "train" else n}
+                                  for k, (p, s, n) in SETS.items()},
+                         "encoder": TrainConfig().to_dict(),
+                         "note": "epochs bounded for run time; query labels true, support "
+                                 "labels measured (IMU track), H = 0"}}
+    save_results(out / "results.json", result)
+    _figure(rows, histories, supports, out / "fig2.png")
+    print(f"bench train: {len(rows) // 2} models in {seconds:.0f} s -> {out}")
+    return result

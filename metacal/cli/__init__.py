@@ -272,6 +272,10 @@ def main(argv: list[str] | None = None) -> int:
             if getattr(args, "target", "") is None:
                 parser.exit(2, f"metacal {args.command}: error: choose a target\n")
             _setup_logging(args)
+            if hasattr(args, "_out_default"):   # declared by cli.common.add_out_flags
+                from metacal.cli.common import check_out
+
+                check_out(args)
             code = int(importlib.import_module(args._module).run(args) or 0)
             sys.stdout.flush()
             return code

@@ -29,11 +29,11 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from metacal.cli.common import load_vehicle
+    from metacal.api.vehicles import vehicle
     from metacal.formats.flightlog import load_flight_log
     from metacal.formats.thrustmap import fit_thrust_map
 
-    params = load_vehicle(args.vehicle)
+    params = vehicle(args.vehicle)
     if not 0 <= args.max_delay < 1:
         raise MetacalError("--max-delay must be in [0, 1) s")
     out = args.out

@@ -14,7 +14,7 @@ def add_arguments(p) -> None:
     add_model_flags(p)
     p.add_argument("--gains", type=Path, default=None,
                    help="estimator gains TOML (default: the built-in defaults)")
-    p.add_argument("--sensing", choices=LOG_TRACKS, default="imu",
+    p.add_argument("--track", choices=LOG_TRACKS, default="imu",
                    help="measurement track of the vehicle (default: imu)")
     p.add_argument("--vehicle", default="paper")
     p.add_argument("--prefix", default=None,
@@ -34,7 +34,8 @@ def add_arguments(p) -> None:
 
 @saves_config()
 def run(args) -> int:
-    from metacal.cli.common import load_gains, load_vehicle
+    from metacal.api.vehicles import gains as load_gains
+    from metacal.api.vehicles import vehicle as load_vehicle
     from metacal.clib import generate
     from metacal.io import check_output_dir
     from metacal.symbolic.estimators import build_estimator
@@ -47,7 +48,7 @@ def run(args) -> int:
         cross_tool("gcc")      # fail before writing anything when the toolchain is absent
 
     params = load_vehicle(args.vehicle)
-    est = build_estimator(args.estimator, params, args.sensing, load_gains(args.gains),
+    est = build_estimator(args.estimator, params, args.track, load_gains(args.gains),
                           args.model, args.drag_model, period=LOOP_PERIOD)
     mpc = None
     if args.controller == "mpc":

@@ -1,5 +1,6 @@
-"""Argument types and loaders shared by the ``metacal`` subcommands (vehicle, gains,
-controller): one place, so that a flag means the same thing in every command."""
+"""Argument types and flags shared by the ``metacal`` subcommands: one place, so that a flag
+means the same thing in every command. What the commands call lives in :mod:`metacal.api`
+(vehicles, gains, controllers, logs) and :mod:`metacal.bench`."""
 
 from __future__ import annotations
 
@@ -12,14 +13,10 @@ from pathlib import Path
 import numpy as np
 
 from metacal import MetacalError
-from metacal.sim.runner import RunConfig
-from metacal.symbolic.params import PRESETS, QuadParams, preset
+from metacal.api.progress import LOGGER
 
-_logger = logging.getLogger("metacal")
-
-CONTROLLERS = ("dfbc", "mpc")
 PLANTS = ("casadi", "mujoco")
-# ``--sensing``: a command that simulates offers every track of metacal.symbolic.measurement
+# ``--track``: a command that simulates offers every track of metacal.symbolic.measurement
 # (``ideal`` = the true disturbance-free measurement); one that reads a recorded log (or builds
 # code for a real vehicle) offers the tracks a real vehicle has
 LOG_TRACKS = ("imu", "velocity")
@@ -72,41 +69,6 @@ def positive_int(text: str) -> int:
     return val
 
 
-def load_vehicle(spec: str) -> QuadParams:
-    if spec in PRESETS:
-        return preset(spec)
-    path = Path(spec)
-    if path.suffix != ".toml":
-        raise MetacalError(f"--vehicle must be a preset ({', '.join(PRESETS)}) or a .toml file")
-    return QuadParams.load_toml(path)
-
-
-def load_gains(path, period: float | None = None):
-    """The gains file ``path`` (None: None). With ``period`` (the loop period, s) a file whose
-    ``dt`` differs is refused (:func:`metacal.symbolic.gains.check_period`)."""
-    if path is None:
-        return None
-    from metacal.symbolic.gains import Gains, check_period
-
-    gains = Gains.load_toml(path)
-    if period is not None:
-        check_period(gains, period)
-    return gains
-
-
-def build_controller(name: str, params: QuadParams, cfg: RunConfig, trajectory=None):
-    if name == "dfbc":
-        from metacal.mpc.dfbc import DFBC
-
-        return DFBC(params, cfg.dt_inner)
-    if name == "mpc":  # RTI-NMPC with the DFBC as hot-standby fallback (metacal.mpc.mpc)
-        from metacal.mpc.dfbc import DFBC
-        from metacal.mpc.mpc import BatchMPC
-
-        return BatchMPC(params, trajectory=trajectory, fallback=DFBC(params, cfg.dt_inner))
-    raise MetacalError(f"unknown controller {name!r}")
-
-
 def _out_dir(args) -> tuple[Path, str]:
     return Path(args.out), "config.toml"
 
@@ -134,13 +96,57 @@ def beside_file(args: argparse.Namespace) -> tuple[Path, str]:
     return out.parent, f"{out.stem}.config.toml"
 
 
-def progress(message: str) -> None:
-    """A progress or log line: the ``metacal`` logger (stderr; ``-q`` silences it). Results go
-    to stdout with ``print``."""
-    _logger.info(message)
-
-
 def show_progress(args: argparse.Namespace | None = None) -> bool:
     """Whether progress bars (tqdm, on stderr) are shown: the ``metacal`` logger is at INFO
     (no ``-q``) and the command's ``--no-progress`` (if any) is not given."""
-    return _logger.isEnabledFor(logging.INFO) and not getattr(args, "no_progress", False)
+    return LOGGER.isEnabledFor(logging.INFO) and not getattr(args, "no_progress", False)
+
+
+def add_backend_flags(p: argparse.ArgumentParser, what: str = "the shards") -> None:
+    """``--backend local|ray``, ``--workers N`` (processes / Ray CPUs) and ``--address ADDR``
+    (a Ray cluster) on the argparse parser ``p`` (:mod:`metacal.backend`)."""
+    from metacal.backend import BACKENDS
+
+    p.add_argument("--backend", default="local", choices=BACKENDS,
+                   help=f"where {what} run (the results do not depend on it)")
+    p.add_argument("--workers", type=positive_int, default=1,
+                   help="processes (local) or CPUs of a local Ray (default 1)")
+    p.add_argument("--address", default=None,
+                   help="Ray cluster address, e.g. auto or ray://HOST:10001 (--backend ray)")
+
+
+def add_out_flags(p: argparse.ArgumentParser, default: str, what: str = "output directory"
+                  ) -> None:
+    """``--out DIR`` (default ``default``) and ``--force``: a default output directory that
+    already holds results is refused unless ``--force`` is given (:func:`check_out`)."""
+    p.add_argument("--out", type=Path, default=None,
+                   help=f"{what} (default: {default}; if it holds results already, the run "
+                        "is refused without --force)")
+    p.add_argument("--force", action="store_true",
+                   help="replace the results of an earlier run in the default --out")
+    p.set_defaults(_out_default=default)
+
+
+def check_out(args: argparse.Namespace) -> Path:
+    """Resolve ``--out`` of :func:`add_out_flags`: the default when not given, refused (one
+    line) when that default directory already holds results and ``--force`` is not given."""
+    from metacal.io import check_output_dir
+
+    if args.out is None:
+        args.out = Path(args._out_default)
+        if args.out.is_dir() and any(args.out.iterdir()) and not args.force:
+            raise MetacalError(f"{args.out} holds the results of an earlier run: pass --force "
+                               f"to replace them, or --out DIR")
+    return check_output_dir(args.out)
+
+
+def add_log_arguments(p) -> None:
+    """The flags every command that reads flight logs shares."""
+    p.add_argument("--calibration", type=Path, default=None,
+                   help="thrust-map file (metacal calibrate) for logs with throttle only "
+                        "(default: none)")
+    p.add_argument("--rate", type=positive_float, default=None,
+                   help="resampling rate of the logs, Hz (default: a uniform log as it is, "
+                        "else its median rate)")
+    p.add_argument("--no-checks", action="store_true",
+                   help="skip the unit and quaternion-order plausibility checks")

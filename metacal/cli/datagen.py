@@ -9,16 +9,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from metacal.cli.common import beside_file, nonneg_int, positive_int, saves_config, show_progress
+from metacal.api.datagen import estimated_bytes
+from metacal.cli.common import (
+    add_backend_flags,
+    beside_file,
+    nonneg_int,
+    positive_int,
+    saves_config,
+    show_progress,
+)
 from metacal.sim.sensors import TRACKS
-
-BYTES_PER_SAMPLE = 1200   # runner log + dataset arrays + batch buffers, float64, per (B, T) sample
-
-
-def estimated_bytes(cfg) -> float:
-    """Memory a datagen run needs, bytes: rollouts x samples of the longest rollout x
-    :data:`BYTES_PER_SAMPLE` (measured peak RSS: ~0.8 kB per sample beyond a 60 MB base)."""
-    return float(cfg.rollouts) * (max(cfg.duration) / cfg.dt + 1) * BYTES_PER_SAMPLE
 
 
 def add_arguments(p) -> None:
@@ -28,11 +28,9 @@ def add_arguments(p) -> None:
     p.add_argument("--rollouts", type=positive_int, default=None,
                    help="number of rollouts (default: the preset's, 500 / 200)")
     p.add_argument("--seed", type=nonneg_int, default=0)
-    p.add_argument("--sensing", default=None, choices=TRACKS, help="sensing track (default imu)")
+    p.add_argument("--track", default=None, choices=TRACKS, help="measurement track (default imu)")
     p.add_argument("--shards", type=positive_int, default=1,
                    help="split the rollouts into this many seeded shards (default 1)")
-    from metacal.backend import add_backend_flags
-
     add_backend_flags(p, "the shards (results depend only on --shards)")
     from metacal.cli.simulate import add_imu_flags
 
@@ -55,7 +53,7 @@ def run(args) -> int:
     check_output_dir(args.out.parent)
     from metacal.cli.simulate import imu_options
 
-    cfg = preset_config(args.preset, rollouts=args.rollouts, seed=args.seed, track=args.sensing,
+    cfg = preset_config(args.preset, rollouts=args.rollouts, seed=args.seed, track=args.track,
                         plant=args.plant, **imu_options(args))
     check_allocation(estimated_bytes(cfg), f"datagen of {cfg.rollouts} rollouts")
     from tqdm import tqdm

@@ -31,7 +31,9 @@ from metacal import MetacalError
 from metacal.bench.provenance import save_results
 from metacal.cli.common import (
     LOG_TRACKS,
+    add_log_arguments,
     add_model_flags,
+    add_out_flags,
     estimator_names,
     nonneg_int,
     saves_config,
@@ -39,8 +41,6 @@ from metacal.cli.common import (
 
 
 def add_arguments(p) -> None:
-    from metacal.cli.estimate import add_log_arguments
-
     add_model_flags(p)
     p.add_argument("--data", type=Path, default=None,
                    help="dataset .npz (offline mode; one of --data or --logs)")
@@ -54,59 +54,27 @@ def add_arguments(p) -> None:
     p.add_argument("--estimators", default="all",
                    help=f"'all' or comma-separated names of {estimator_names()} (default: all)")
     p.add_argument("--vehicle", default="paper", help="preset or vehicle TOML (mass from logs)")
-    p.add_argument("--sensing", choices=LOG_TRACKS, default=None,
+    p.add_argument("--track", choices=LOG_TRACKS, default=None,
                    help="measurement track (default: imu when every log has accel)")
     p.add_argument("--reference", choices=("auto", "d_true", "d_ref"), default="auto")
-    p.add_argument("--out", type=Path, default=Path("results/evaluate"))
+    add_out_flags(p, "results/evaluate")
     add_log_arguments(p)
 
 
-def paired_ratio(r: np.ndarray, r_do: np.ndarray) -> dict:
-    """Per-log ratios ``r / r_do``: mean and 95 % Student-t interval of the mean."""
-    from scipy import stats
-
-    ratio = np.asarray(r, dtype=float) / np.asarray(r_do, dtype=float)
-    m = float(np.mean(ratio))
-    if ratio.size < 2:
-        return {"mean": m, "ci95": [m, m]}
-    half = float(stats.t.ppf(0.975, ratio.size - 1) * np.std(ratio, ddof=1)
-                 / np.sqrt(ratio.size))
-    return {"mean": m, "ci95": [m - half, m + half]}
-
-
 def _evaluate_logs(args) -> int:
+    from metacal.api.scoring import method_names, paired_ratio, score_methods_on_logs, scored_logs
     from metacal.bench.tuning import GRIDS
-    from metacal.cli.common import load_gains
-    from metacal.cli.estimate import basis_size, gains_at_rate, run_estimator_on_log, scored_logs
-    from metacal.cli.tune import method_names, scored
     from metacal.io import save_text
-    from metacal.symbolic.estimators import build_estimator
 
-    if args.out.exists() and not args.out.is_dir():
-        raise MetacalError(f"--out must be a directory: {args.out}")
     methods = method_names(args.estimators, GRIDS)
     if "do" not in methods:
         methods.append("do")           # the paired comparison needs it
-    logs, params, track, ref_name, ref_arrays = scored_logs(args)
+    logs, params, track, ref_name, ref_arrays = scored_logs(
+        args.logs, args.vehicle, track=args.track, reference=args.reference,
+        calibration=args.calibration, rate=args.rate, check=not args.no_checks)
     keys = [str(p) for p in args.logs]
-    per = {}
-    gains_used = {}
-    first = {}
-    for m in methods:
-        path = args.gains_dir / "gains" / f"{m}.toml" if args.gains_dir else None
-        gains = load_gains(path) if path is not None and path.is_file() else None
-        gains, note = gains_at_rate(gains, logs[0].dt, m, basis_size(m, args.model),
-                                    f"{path}: " if path else "")
-        gains_used[m] = (str(path) if gains is not None and path is not None and path.is_file()
-                         else "defaults") + (f" ({note})" if note else "")
-        est = build_estimator(m, params, track, gains, args.model, args.drag_model)
-        r = []
-        for i, (log, ref) in enumerate(zip(logs, ref_arrays)):
-            d_hat = run_estimator_on_log(est, log, params)
-            r.append(scored(d_hat, ref))
-            if i == 0:
-                first[m] = d_hat
-        per[m] = np.array(r)
+    per, gains_used, first = score_methods_on_logs(methods, logs, params, track, ref_arrays,
+                                                   args.gains_dir, args.model, args.drag_model)
     results = {"reference": ref_name, "track": track, "methods": {}}
     for m in methods:
         results["methods"][m] = {

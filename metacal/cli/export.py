@@ -13,14 +13,15 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from metacal.cli.common import load_vehicle, saves_config
+from metacal.api.vehicles import vehicle
+from metacal.cli.common import add_out_flags, saves_config
 from metacal.io import atomic_path, save_json, save_text
 from metacal.mpc import export
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("target", choices=export.TARGETS)
-    p.add_argument("--out", type=Path, default=Path("results/export"), help="output directory")
+    add_out_flags(p, "results/export")
     p.add_argument("--vehicle", default="paper", help="preset or vehicle TOML [paper]")
     p.add_argument("--model", type=Path, default=None,
                    help="representation artifact: export d = Phi(z) theta (default: none, the "
@@ -29,7 +30,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 @saves_config()
 def run(args) -> int:
-    params = load_vehicle(args.vehicle)
+    params = vehicle(args.vehicle)
     rep = None
     if args.model is not None:
         from metacal.symbolic.representation import load_representation

@@ -29,14 +29,14 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from metacal.cli.common import load_vehicle
+    from metacal.api.vehicles import vehicle
     from metacal.formats import flightlog as fl
 
     if args.out.suffix != ".npz":
         raise MetacalError("--out must be a .npz file")
     if args.out.is_dir():
         raise MetacalError(f"--out is a directory: {args.out}")
-    params = load_vehicle(args.vehicle) if args.vehicle else None
+    params = vehicle(args.vehicle) if args.vehicle else None
     cal = None
     if args.calibration is not None:
         from metacal.formats.thrustmap import Calibration

@@ -3,20 +3,21 @@ format, docs/formats.md, plus the true state), ``metrics.json`` and ``trajectory
 
 from __future__ import annotations
 
+import argparse
 import time
 from pathlib import Path
 
 import numpy as np
 
 from metacal import MetacalError
+from metacal.api.simulation import feeds_forward
+from metacal.api.vehicles import CONTROLLERS, controller, vehicle
+from metacal.api.vehicles import gains as load_gains
 from metacal.cli.common import (
-    CONTROLLERS,
     PLANTS,
     add_model_flags,
-    build_controller,
+    add_out_flags,
     estimator_names,
-    load_gains,
-    load_vehicle,
     nonneg_int,
     positive_float,
     saves_config,
@@ -42,14 +43,16 @@ def add_arguments(p) -> None:
     add_model_flags(p)
     p.add_argument("--gains", type=Path, default=None,
                    help="estimator gains TOML (default: the built-in defaults)")
-    p.add_argument("--feedforward", action="store_true", help="feed d_hat to the controller")
-    p.add_argument("--sensing", default="imu", choices=TRACKS)
+    p.add_argument("--feedforward", action=argparse.BooleanOptionalAction, default=None,
+                   help="feed d_hat to the controller (default: yes whenever an --estimator "
+                        "is chosen; --no-feedforward only observes)")
+    p.add_argument("--track", default="imu", choices=TRACKS, help="measurement track")
     p.add_argument("--vehicle", default="paper",
                    help=f"preset ({', '.join(PRESETS)}) or a vehicle TOML file")
     p.add_argument("--seed", type=nonneg_int, default=0)
     p.add_argument("--duration", type=positive_float, default=None,
                    help="s (default: the scenario's)")
-    p.add_argument("--out", type=Path, default=Path("results/simulate"))
+    add_out_flags(p, "results/simulate")
     add_imu_flags(p)
     p.add_argument("--export-log", type=Path, default=None,
                    help="also write a realistic flight log (jitter, dropouts, latency, "
@@ -82,16 +85,17 @@ def check_duration(cfg: RunConfig) -> None:
 
 @saves_config()
 def run(args) -> int:
-    params = load_vehicle(args.vehicle)
+    params = vehicle(args.vehicle)
     if args.scenario in SCENE_SCENARIOS:  # MuJoCo scenes (payload, wind, push)
         sc, scene_plant = build_scene_scenario(args.scenario, params, args.plant, [args.seed])
     else:
         sc, scene_plant = scenarios.build_scenario(args.scenario, params, args.mismatch), None
-    cfg = RunConfig(duration=args.duration or sc.duration, feedforward=args.feedforward)
+    feedforward = feeds_forward(args.estimator, args.feedforward)
+    cfg = RunConfig(duration=args.duration or sc.duration, feedforward=feedforward)
     check_duration(cfg)
-    sensor_cfg = SensorConfig(track=args.sensing, **imu_options(args))
-    controller = build_controller(args.controller, params, cfg, sc.trajectory)
-    estimator = build_estimator(args.estimator, params, args.sensing, load_gains(args.gains),
+    sensor_cfg = SensorConfig(track=args.track, **imu_options(args))
+    ctrl = controller(args.controller, params, cfg, sc.trajectory)
+    estimator = build_estimator(args.estimator, params, args.track, load_gains(args.gains),
                                 args.model, args.drag_model, period=cfg.dt)
     plant = scene_plant  # None: the CasADi batch plant (runner default)
     if args.plant == "mujoco" and plant is None:
@@ -99,7 +103,7 @@ def run(args) -> int:
 
         plant = MujocoPlant(params, cfg.dt_inner)
     t0 = time.perf_counter()
-    log = run_closed_loop(params, sc.trajectory, controller, estimator, x0=sc.x0, config=cfg,
+    log = run_closed_loop(params, sc.trajectory, ctrl, estimator, x0=sc.x0, config=cfg,
                           mismatch=sc.mismatch, force=sc.force,
                           sensors=Sensors(sensor_cfg),
                           seeds=np.array([args.seed]), plant=plant)
@@ -115,13 +119,13 @@ def run(args) -> int:
         "config": {"scenario": args.scenario, "mismatch": args.mismatch,
                    "controller": args.controller, "plant": args.plant,
                    "estimator": args.estimator,
-                   "feedforward": args.feedforward, "sensing": args.sensing,
+                   "feedforward": feedforward, "track": args.track,
                    "seed": args.seed, "duration": cfg.duration, "dt": cfg.dt,
                    "inner_substeps": cfg.inner_substeps, "vehicle": params.to_dict(),
                    "imu": {k: getattr(sensor_cfg, k) for k in IMU_REALISM}},
     }
-    if hasattr(controller, "rejected"):
-        result["controller_rejected_steps"] = int(controller.rejected[0])
+    if hasattr(ctrl, "rejected"):
+        result["controller_rejected_steps"] = int(ctrl.rejected[0])
     if args.estimator != "none":
         result["estimator_samples_rejected"] = {"missing": int(estimator.missing[0]),
                                                 "invalid": int(estimator.invalid[0]),
@@ -143,7 +147,8 @@ def run(args) -> int:
     plot_tracking(fl["t"], fl["x_true"][:, 0:3], fl["p_ref"], out / "trajectory.png",
                   f"{args.scenario} / {args.controller} / {args.estimator} "
                   f"(mismatch {args.mismatch})")
-    est = (f"estimation RMSE {result['estimation_rmse']:.3f} m/s^2, "
+    est = (f"estimation RMSE {result['estimation_rmse']:.3f} m/s^2 "
+           f"({'fed forward' if feedforward else 'observed only, not fed forward'}), "
            if "estimation_rmse" in result else "")
     print(f"{args.scenario}: {est}tracking RMSE {result['tracking_rmse']:.4f} m "
           f"(paper metric {result['tracking_rmse_paper']:.4f}), "

@@ -7,7 +7,14 @@ import argparse
 from argparse import BooleanOptionalAction
 from pathlib import Path
 
-from metacal.cli.common import LOG_TRACKS, nonneg_int, positive_float, saves_config, show_progress
+from metacal.cli.common import (
+    LOG_TRACKS,
+    add_log_arguments,
+    nonneg_int,
+    positive_float,
+    saves_config,
+    show_progress,
+)
 
 
 def _ints(text: str) -> tuple:
@@ -38,7 +45,7 @@ def add_arguments(p) -> None:
                    help="validation flight logs (default: every fifth of --logs)")
     p.add_argument("--vehicle", default=None,
                    help="vehicle preset or TOML (logs: mass check; default: none)")
-    p.add_argument("--sensing", choices=LOG_TRACKS, default=None,
+    p.add_argument("--track", choices=LOG_TRACKS, default=None,
                    help="logs: support-label track (default imu when every log has accel)")
     p.add_argument("--labels", choices=("auto", "d_true", "d_ref"), default="auto",
                    help="logs: query labels (auto: d_true when every log has it)")
@@ -87,8 +94,6 @@ def add_arguments(p) -> None:
     p.add_argument("--no-progress", action="store_true",
                    help="no progress bar on stderr (also off with -q)")
     p.add_argument("--out", type=Path, required=True, help="artifact directory")
-    from metacal.cli.estimate import add_log_arguments
-
     add_log_arguments(p)
 
 
@@ -105,9 +110,12 @@ def run(args) -> int:
     if (args.data is None) == (args.logs is None):
         raise MetacalError("give exactly one of --data or --logs")
     if args.logs is not None:
-        from metacal.cli.estimate import log_datasets
+        from metacal.api.logs import log_datasets
 
-        args.data, args.val = log_datasets(args)
+        args.data, args.val = log_datasets(
+            args.logs, args.val_logs, args.out, track=args.track, labels=args.labels,
+            chunk=args.chunk, calibration=args.calibration, rate=args.rate,
+            check=not args.no_checks)
     set_threads(1)
     opt = {k: v for k, v in (("epochs", args.epochs), ("hidden", args.hidden), ("lr", args.lr))
            if v is not None}

@@ -1,0 +1,64 @@
+"""Vehicles, gains files and controllers by name: the one factory of each for the API, the
+commands and the benchmarks."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from metacal import MetacalError
+from metacal.symbolic.gains import Gains
+from metacal.symbolic.params import PRESETS, QuadParams, preset
+
+if TYPE_CHECKING:
+    from metacal.mpc.dfbc import DFBC
+    from metacal.mpc.mpc import BatchMPC
+    from metacal.sim.runner import RunConfig
+    from metacal.sim.trajectories import Trajectory
+
+CONTROLLERS = ("dfbc", "mpc")
+"""The controller names :func:`controller` accepts."""
+
+
+def vehicle(spec: str | Path | QuadParams = "paper") -> QuadParams:
+    """A vehicle: a preset name (``"paper"``, ``"crazyflie"``) or a vehicle TOML file (see
+    ``docs/formats.md``). Mass in kg, inertia kg m^2 (body FLU), thrust limits N per rotor."""
+    if isinstance(spec, QuadParams):
+        return spec
+    if str(spec) in PRESETS:
+        return preset(str(spec))
+    path = Path(spec)
+    if path.suffix != ".toml":
+        raise MetacalError(f"vehicle must be a preset ({', '.join(PRESETS)}) or a .toml file, "
+                           f"got {str(spec)!r}")
+    return QuadParams.load_toml(path)
+
+
+def gains(spec: Gains | str | Path | None, period: float | None = None) -> Gains | None:
+    """Estimator gains: a :class:`Gains`, a gains TOML file, or None (the built-in defaults,
+    returned as None). With ``period`` (the loop period, s) gains whose ``dt`` differs are
+    refused (:func:`metacal.symbolic.gains.check_period`)."""
+    if spec is None:
+        return None
+    g = spec if isinstance(spec, Gains) else Gains.load_toml(spec)
+    if period is not None:
+        from metacal.symbolic.gains import check_period
+
+        check_period(g, period)
+    return g
+
+
+def controller(name: str, params: QuadParams, cfg: RunConfig,
+               trajectory: Trajectory | None = None) -> DFBC | BatchMPC:
+    """The controller ``name`` (:data:`CONTROLLERS`) for ``params`` at the loop periods of
+    ``cfg``: ``dfbc``, or ``mpc`` (RTI-NMPC on ``trajectory`` with the DFBC as hot-standby
+    fallback, :mod:`metacal.mpc.mpc`)."""
+    from metacal.mpc.dfbc import DFBC
+
+    if name == "dfbc":
+        return DFBC(params, cfg.dt_inner)
+    if name == "mpc":
+        from metacal.mpc.mpc import BatchMPC
+
+        return BatchMPC(params, trajectory=trajectory, fallback=DFBC(params, cfg.dt_inner))
+    raise MetacalError(f"unknown controller {name!r}; choose from {', '.join(CONTROLLERS)}")

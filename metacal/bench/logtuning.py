@@ -1,0 +1,54 @@
+"""Gain tuning on flight logs (``metacal tune``): the benchmarks' procedure
+(:mod:`metacal.bench.tuning`: same grids, certified gains only) with each log as one tuning
+seed.
+
+A candidate's score on a log is its estimation RMSE (m/s^2, all axes) over the log's scored
+samples (valid, reference finite) against the reference (``d_true``, else ``d_ref``;
+:func:`metacal.formats.flightlog.scoring_reference`), and its score is the mean over the logs.
+The base gains are the defaults at the logs' sample time, so every certificate is checked at
+that sample time.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from metacal.api.logs import basis_size, run_estimator_on_log
+from metacal.api.scoring import scored
+from metacal.bench import tuning
+
+
+def tune_on_logs(method: str, logs, refs, params, track: str, model, grid: str = "full",
+                 drag_model=None, *, backend: str = "local", workers: int = 1,
+                 address: str | None = None) -> tuning.TuningResult:
+    """:func:`metacal.bench.tuning.tune` with each log as one tuning seed (module docstring);
+    ``backend``, ``workers``, ``address`` (:mod:`metacal.backend`) shard the logs' scoring
+    (local with one worker: in this process; the same scores either way)."""
+    from metacal.backend import distributed
+    from metacal.symbolic.estimators import build_estimator
+    from metacal.symbolic.gains import DEFAULT_GAINS
+
+    base = DEFAULT_GAINS.replace(dt=logs[0].dt)
+    sharded = distributed(backend, workers)
+
+    def make(m, gains):
+        return build_estimator(m, params, track, gains, model, drag_model)
+
+    def run_batch(est, gains_list, seed_list):
+        score = np.zeros(len(gains_list))
+        seeds = np.asarray(seed_list)
+        if sharded:   # the logs sharded over the backend: the same scores
+            from metacal.bench.distributed import score_logs
+
+            score = score_logs(method, params, track, model, drag_model, gains_list, seeds,
+                               logs, refs, backend=backend, workers=workers, address=address)
+        for s in () if sharded else np.unique(seeds):
+            idx = np.flatnonzero(seeds == s)
+            d_hat = run_estimator_on_log(est, logs[s], params,
+                                         gains=[gains_list[i] for i in idx])
+            score[idx] = [scored(d, refs[s]) for d in d_hat]
+        # tuning.tune scores rmse(d_hat - d_true) per entry: hand it the per-log RMSE itself
+        return {"d_hat": score[:, None, None], "d_true": np.zeros((len(score), 1, 1))}
+
+    return tuning.tune(method, make, run_batch, range(len(logs)), base, grid,
+                       basis_size(method, model))

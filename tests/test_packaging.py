@@ -230,13 +230,38 @@ def test_import_contracts_hold(wheel, tmp_path):
 ])
 def test_a_wrong_import_breaks_its_contract(wheel, tmp_path, module, line, contract):
     """The contracts can fail: one forbidden import added to an installed copy breaks the
-    contract that names it (and only that one)."""
+    contract that names it (and only that one, besides the layers contract when the import
+    also goes up a layer)."""
     lint_imports(wheel, tmp_path, config=ROOT / "nonexistent")   # installs the copy
     path = tmp_path / "metacal" / module
     path.write_text(path.read_text() + f"\n{line}  # noqa\n")
     out = lint_imports(wheel, tmp_path)
     assert out.returncode != 0
-    assert "1 broken" in out.stdout, out.stdout[-3000:]
     report = out.stdout.split("Broken contracts")[1]
+    layers = "Layers of metacal" in report
+    assert f"{1 + layers} broken" in out.stdout, out.stdout[-3000:]
     importer = "metacal." + module.removesuffix(".py").replace("/", ".")
     assert contract in report and f"{importer} -> {line.split()[1]}" in report, report
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("module, line, contract", [
+    ("bench/common.py", "import metacal.cli.common", "bench, backend and api never import"),
+    ("backend.py", "import metacal.cli", "bench, backend and api never import"),
+    ("api/logs.py", "import metacal.bench.tuning", "api never imports the benchmarks"),
+    ("backend.py", "import metacal.bench.common", "Layers of metacal"),
+    ("clib.py", "import metacal.api.vehicles", "Layers of metacal"),
+])
+def test_a_wrong_import_breaks_a_wing_contract(wheel, tmp_path, module, line, contract):
+    """The wing's contracts can fail: an import against the direction cli -> bench -> api ->
+    libraries added to an installed copy breaks the contract that names it (a breach of a
+    forbidden contract also breaks the layers, so several may break)."""
+    lint_imports(wheel, tmp_path, config=ROOT / "nonexistent")   # installs the copy
+    path = tmp_path / "metacal" / module
+    path.write_text(path.read_text() + f"\n{line}  # noqa\n")
+    out = lint_imports(wheel, tmp_path)
+    assert out.returncode != 0
+    report = out.stdout.split("Broken contracts")[1]
+    importer = "metacal." + module.removesuffix(".py").replace("/", ".")
+    assert contract in report and importer in report, report
+

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from metacal.bench import provenance, report
+from metacal.bench import figures, provenance, report
 from metacal.sim import metrics, plots
 
 
@@ -105,7 +105,7 @@ def test_per_seed_rmse_from_pooled_error_norms_matches_the_metric():
     rng = np.random.default_rng(3)
     e = rng.normal(size=(4, 50, 3)) * np.array([1.0, 2.0, 3.0, 4.0])[:, None, None]
     pooled = np.linalg.norm(e, axis=-1).ravel()
-    np.testing.assert_allclose(report.seeds_from_series(pooled, 50), metrics.rmse(e),
+    np.testing.assert_allclose(figures.seeds_from_series(pooled, 50), metrics.rmse(e),
                                rtol=1e-12)
 
 

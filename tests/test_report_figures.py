@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from metacal.bench import report
+from metacal.bench import figures
 from metacal.mpc.dfbc import DFBC
 from metacal.sim import plots, scenarios
 from metacal.sim.runner import RunConfig, run_closed_loop
@@ -41,7 +41,7 @@ def test_recorded_theta_is_the_estimators_own_state_and_stays_out_of_the_flight_
 def test_certificate_region_marks_what_the_certificate_functions_certify(tmp_path):
     k = 3
     tuning = {"do": {"values": {"L": 8.0}}, "meta-adapt": {"values": {"P": 1.0, "n_c": 2}}}
-    reg = report.certificate_region(tuning, k, "coarse", n=41, n_P=15)
+    reg = figures.certificate_region(tuning, k, "coarse", n=41, n_P=15)
     obs, cl = reg["observer"], reg["cl"]["meta-adapt"]
     dt = DEFAULT_GAINS.dt
     # euler observer: contraction iff dt L < 2; the CL step iff dt P n_c k < 2 (no leakage)

@@ -65,11 +65,11 @@ def run_demo(out: Path, quick: bool = False, model_dir=None, drag_dir=None, log=
 def demo_figures(out: Path, push: dict, models) -> str:
     """The demo's figures beyond the benchmarks' own: per-seed push-rod RMSE and the learning
     curve of the shipped representation. Returns their markdown section."""
-    from metacal.bench import report
+    from metacal.bench import figures
     from metacal.sim import plots
 
-    report.seed_figure(push, out / "push" / "push_seed_rmse.png",
-                       "push-rod forces: per-seed estimation RMSE")
+    figures.seed_figure(push, out / "push" / "push_seed_rmse.png",
+                        "push-rod forces: per-seed estimation RMSE")
     rep = models.representation
     meta = getattr(rep, "meta", None) or {}
     hist = (meta.get("training") or {}).get("history") or []

@@ -146,7 +146,7 @@ def run_push(params, *, force_file=None, force_dt: float | None = None, seeds=10
         r = results[method]
         log(f"  {method:14s} est {r['estimation_rmse']['mean']:7.3f} m/s^2   lag "
             f"{'   -' if lag is None else f'{lag:5.2f}'} s   ({time.perf_counter() - t0:4.1f} s)")
-    from metacal.bench import report
+    from metacal.bench import figures, report
 
     config = {"benchmark": "push", "scenario": "hover", "hover_position": list(HOVER),
               "mismatch": "none", "force": force_desc,
@@ -167,9 +167,8 @@ def run_push(params, *, force_file=None, force_dt: float | None = None, seeds=10
     if figures and shown:
         f0 = local.force([0], recorded is None)
         force0 = np.stack([f0(t)[0] for t in t0_log])
-        pick = {n: d for n, d in shown.items() if n in ("hold", "do", "l1", "meta-adapt-fc",
-                                                          "meta-ls-fc")}
-        report.push_figure(t0_log, force0, d_true0, pick, out / "push_estimates.png",
+        pick = {n: d for n, d in shown.items() if n in figures.SHOWN}
+        figures.push_figure(t0_log, force0, d_true0, pick, out / "push_estimates.png",
                            f"push-rod forces, seed 0, {track} track")
     save_text(out / "table.md", report.push_markdown(res))
     save_text(out / "report.md", report.push_report(res, figures=figures))

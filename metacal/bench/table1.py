@@ -182,6 +182,7 @@ def run_table1(params, *, track="imu", seeds=10, tuning_seeds=2, duration=DEFAUL
         log(f"  {method:14s} est {e:7.3f} m/s^2   trk "
             f"{'  diverged' if tr is None else f'{tr:7.4f} m'}   "
             f"({time.perf_counter() - t0:4.1f} s)")
+    from metacal.bench import figures as figures_
     from metacal.bench import report
 
     config = {"benchmark": "table1", "scenario": "lemniscate", "mismatch": "paper",
@@ -206,10 +207,10 @@ def run_table1(params, *, track="imu", seeds=10, tuning_seeds=2, duration=DEFAUL
     save_results(out / "results.json", res)
     save_json(out / "tuning.json", tuning_record)
     if figures and series:
-        report.table1_figures(series, out, title=f"{track} track, {controller}")
+        figures_.table1_figures(series, out, title=f"{track} track, {controller}")
         if gains_source == "tuned":
             rep = models.representation
-            report.certificate_figure(tuning_record, None if rep is None else rep.k, grid,
+            figures_.certificate_figure(tuning_record, None if rep is None else rep.k, grid,
                                       out / "certificate_region.png",
                                       "sample-time certificates and the tuned gains")
     save_text(out / "table.md", report.table1_markdown(res))

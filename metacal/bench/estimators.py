@@ -17,7 +17,7 @@ event at :data:`EVENT_TIME` s:
 
 The recovery time is the time from the end of the event until the estimation error (m/s^2,
 RMS over a sliding 0.5 s window) returns within 2x the clean run's windowed error (floored
-at 0.02 m/s^2) and stays there to the end of the log; ``null`` when it never does. Also
+at :data:`ERROR_FLOOR`) and stays there to the end of the log; ``null`` when it never does. Also
 reported: the peak error after the event. Writes ``DIR/results.json`` (``methods``, and
 ``recovery.tracks.<track>.<estimator>.<event>``).
 """

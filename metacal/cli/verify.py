@@ -174,4 +174,16 @@ def format_report(report: st.Report) -> str:
         lines.append(f"  {'ok  ' if p.certified else 'FAIL'} {p.name:20s} rate {rate}{step}"
                      + (f"; {b}" if b else ""))
     lines.append(f"  limiting: {report.limiting}")
+    lines += [f"  {line}" for line in BOUNDS_NOTE]
     return "\n".join(lines)
+
+
+BOUNDS_NOTE = (
+    "what counts: the verdict and the decay rates (every error contracts at least that fast).",
+    "the *_ultimate bounds (e_p_ultimate_m: position error, m) are worst cases, the largest "
+    "error",
+    "the assumed bounds (--gamma-dot, --noise, --gamma-bar, ...) allow after the transient, "
+    "not a",
+    "predicted error: they are loose by design and shrink with tighter assumptions.",
+)
+"""Printed under every report: how to read the bounds beside the verdict."""

@@ -251,6 +251,8 @@ def test_a_wrong_import_breaks_its_contract(wheel, tmp_path, module, line, contr
     ("api/logs.py", "import metacal.bench.tuning", "api never imports the benchmarks"),
     ("backend.py", "import metacal.bench.common", "Layers of metacal"),
     ("clib.py", "import metacal.api.vehicles", "Layers of metacal"),
+    ("bench/common.py", "import metacal.bench.report", "Inside bench"),
+    ("api/vehicles.py", "import metacal.api.logs", "Inside api"),
 ])
 def test_a_wrong_import_breaks_a_wing_contract(wheel, tmp_path, module, line, contract):
     """The wing's contracts can fail: an import against the direction cli -> bench -> api ->

@@ -176,7 +176,7 @@ def run_scenario(name, params, *, models, methods, out, track, controller, seeds
     print()
     print(table)
     pr = res["paired"]
-    for m in ("meta-adapt", "meta-adapt-fc", "meta-ls-fc", "meta-ls-window"):
+    for m in report.THETA_METHODS:
         e = pr.get(m, {}).get("estimation_rmse")
         if e:
             print(f"  {m:14s} / {pr['baseline']}: estimation RMSE x{e['ratio_of_means']:.2f}"

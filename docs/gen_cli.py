@@ -57,7 +57,8 @@ PROSE: dict[str, str] = {
         "fewer seeds, shorter runs and coarse tuning grids."),
     "simulate": (
         "One closed-loop run of a named scenario (hover, circle, or the paper's lemniscate) with "
-        "a controller, an estimator (fed forward with `--feedforward`) and a true plant that "
+        "a controller, an estimator (its estimate fed forward unless `--no-feedforward`; the "
+        "printed line says which) and a true plant that "
         "differs from the nominal model by the chosen mismatch. Writes `log.npz` (a flight log), "
         "`metrics.json` and `trajectory.png`, and prints the estimation and tracking RMSE."),
     "estimate": (

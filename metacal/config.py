@@ -77,15 +77,3 @@ def to_mapping(obj: Any) -> Any:
     if isinstance(obj, Mapping):
         return {str(k): to_mapping(v) for k, v in obj.items()}
     return obj
-
-
-def load_toml_config(cls: type[T], path: str | Path, what: str) -> T:
-    """Read a TOML file (:func:`metacal.io.read_toml`) into ``cls`` via :func:`from_mapping`;
-    errors name the file."""
-    from metacal.io import read_toml
-
-    data = read_toml(path, what)
-    try:
-        return from_mapping(cls, data, what)
-    except MetacalError as exc:
-        raise MetacalError(f"{path}: {exc}") from None

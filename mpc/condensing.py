@@ -281,5 +281,5 @@ def condensed_qp(tr: Transcription, settings: MPCSettings) -> ConicQP | FusedCon
         rec.eval()
         return rec.res[0]
 
-    qp._recover = recover
+    qp.set_recovery(recover)
     return qp

@@ -8,6 +8,7 @@ mpc``), not as a controller for real time.
 from __future__ import annotations
 
 import time
+import weakref
 
 import casadi as ca
 import numpy as np
@@ -15,12 +16,15 @@ import numpy as np
 from metacal.mpc.ocp import OCP
 from metacal.mpc.settings import NREF, NU, NX
 
+_SOLVERS: weakref.WeakKeyDictionary[OCP, ca.Function] = weakref.WeakKeyDictionary()
+"""The ipopt solver of each live OCP (built on first use)."""
+
 
 def nlp_solver(ocp: OCP) -> ca.Function:
     """ipopt solver over ``w = [vec(X) (13 (N+1)), vec(U) (4 N)]`` with parameter
     ``p = [x0 (13), vec(REF) (14 (N+1)), dpar]``; constraints ``g = 0`` (initial condition
-    and shooting gaps). Built once per OCP (cached on it)."""
-    cached = getattr(ocp, "_nlp", None)
+    and shooting gaps). Built once per OCP (kept while the OCP lives)."""
+    cached = _SOLVERS.get(ocp)
     if cached is not None:
         return cached
     N = ocp.N
@@ -37,8 +41,9 @@ def nlp_solver(ocp: OCP) -> ca.Function:
     p = ca.vertcat(x0, ca.vec(REF), dpar)
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.tol": 1e-10,
             "ipopt.sb": "yes", "expand": True}
-    ocp._nlp = ca.nlpsol("mpc_nlp", "ipopt", {"x": w, "f": J, "g": g, "p": p}, opts)
-    return ocp._nlp
+    solver = _SOLVERS[ocp] = ca.nlpsol("mpc_nlp", "ipopt", {"x": w, "f": J, "g": g, "p": p},
+                                       opts)
+    return solver
 
 
 def solve_nlp(ocp: OCP, x: np.ndarray, ref_stacked: np.ndarray, dpar: np.ndarray,

@@ -16,7 +16,9 @@ Transcription` (measured state, linearization trajectory, reference, disturbance
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 import casadi as ca
 import numpy as np
@@ -35,6 +37,24 @@ class QPSolution:
     dw: np.ndarray
     iterations: int
     status: str
+
+
+class QPBackend(Protocol):
+    """What the real-time iteration calls on every backend :func:`make_qp` returns."""
+
+    name: str
+
+    def reset_warm_start(self) -> None:
+        """Forget the warm start (the next solve starts cold)."""
+        ...
+
+    def cost(self) -> float:
+        """Objective of the last QP-data evaluation (at the linearization point)."""
+        ...
+
+    def solve(self, z: np.ndarray) -> QPSolution:
+        """The QP at the flat parameter ``z`` of the transcription."""
+        ...
 
 
 class _Buffered:
@@ -134,11 +154,11 @@ def hpipm_data(tr: Transcription) -> ca.Function:
 
 class ConicQP:
     """A CasADi ``conic`` solver on a data Function ``(z) -> (h, g, a, lba, uba, lbx, ubx,
-    cost)``; ``recover(x) -> dw`` maps the solver's variables to the increments."""
+    cost)``; the solver's variables are the increments unless :meth:`set_recovery` maps
+    them."""
 
     def __init__(self, name: str, data: ca.Function, plugin: str, opts: dict,
-                 settings: MPCSettings, recover: ca.Function | None = None,
-                 buffered: bool = True,
+                 settings: MPCSettings, buffered: bool = True,
                  flags: tuple[str, ...] = ("-O2",)):
         self.name = name
         fn, self.compiled = maybe_compile(data, settings, flags)
@@ -157,6 +177,12 @@ class ConicQP:
             self.qp.buf.set_arg(i, memoryview(arr))
         self._x = self.qp.res[self.solver.name_out().index("x")]
         self._cost = self.data.res[7]
+        self._recover: Callable[[np.ndarray], np.ndarray] | None = None
+
+    def set_recovery(self, recover: Callable[[np.ndarray], np.ndarray]) -> None:
+        """Map the solver's variables ``x`` to the increments ``dw = recover(x)`` after each
+        solve (e.g. condensed input increments to all increments; ``recover`` may read the
+        outputs of :attr:`data`)."""
         self._recover = recover
 
     def reset_warm_start(self) -> None:
@@ -184,7 +210,7 @@ class ConicQP:
         return QPSolution(ok, x, int(st.get("iter_count", -1)), str(st.get("return_status", "")))
 
 
-def make_qp(tr: Transcription, settings: MPCSettings) -> OsqpQP | ConicQP:
+def make_qp(tr: Transcription, settings: MPCSettings) -> QPBackend:
     """The QP backend named by ``settings.qp_solver`` for the transcription ``tr``."""
     name = settings.qp_solver
     if name == "osqp":

@@ -33,10 +33,11 @@ from metacal.symbolic.types import Controller, FlatReference, ReferenceTrajector
 
 if TYPE_CHECKING:
     from metacal.sim.disturbances import PlantMismatch
+    from metacal.symbolic.builder import EstimatorSpec
     from metacal.symbolic.measurement import Measurement
 
-__all__ = ["Controller", "DisturbanceEstimator", "FlatReference", "Plant", "PlantStepper",
-           "ReferenceTrajectory", "StatefulPlant"]
+__all__ = ["Controller", "DisturbanceEstimator", "FlatReference", "PeriodChecked", "Plant",
+           "PlantStepper", "RecordedState", "ReferenceTrajectory", "StatefulPlant"]
 
 
 @runtime_checkable
@@ -99,3 +100,24 @@ class DisturbanceEstimator(Protocol):
         """One sample: the measurement ``meas`` (B rows) and the mean rotor thrusts u_prev
         (B, 4) N applied over the last period; returns ``d_hat`` (B, 3) m/s^2 world."""
         ...
+
+
+@runtime_checkable
+class PeriodChecked(Protocol):
+    """An estimator built for one sample time (:class:`~metacal.symbolic.estimators.Estimator`):
+    the runner hands it the loop period before the first step."""
+
+    def check_period(self, period: float) -> None:
+        """Raise :class:`~metacal.MetacalError` unless ``period`` (s) is the built sample
+        time."""
+        ...
+
+
+@runtime_checkable
+class RecordedState(Protocol):
+    """An estimator whose batched state the runner records
+    (:class:`~metacal.symbolic.estimators.Estimator`): ``state`` (B, n_state) with the
+    blocks named by ``spec.state_slices``."""
+
+    state: np.ndarray
+    spec: EstimatorSpec

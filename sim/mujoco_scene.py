@@ -149,7 +149,7 @@ class ScenePlant:
         self.dt_physics = self.dt_inner / self.n_physics
         self.nthread = int(nthread)
         self._pool = mj_rollout.Rollout(nthread=self.nthread)
-        self._models: dict = {}
+        self._models: tuple = (None, [], [])    # (key, stepping models, zero-length models)
         self.physics_steps = 0
         self.record = False          # keep rollout 0's full MuJoCo state after every period
         self.recorded: list[np.ndarray] = []
@@ -164,6 +164,28 @@ class ScenePlant:
         at rest below), true parameters ``mismatch``, turbulence ``seeds`` (B,), for
         ``n_inner`` inner periods."""
         return _SceneStepper(self, x0, mismatch, seeds, n_inner)
+
+    def rollout_models(self, key: tuple, base: mujoco.MjModel, n: int) -> tuple[list, list]:
+        """``n`` stepping copies of ``base`` (sensors off) and ``n`` zero-length ones (one
+        forward evaluation each, for the accelerometer), kept for later runs with the same
+        ``key`` (batch size and model structure); the caller sets their parameters."""
+        if self._models[0] == key:
+            return self._models[1], self._models[2]
+        models, zero = [], []
+        for _ in range(n):
+            m = copy.deepcopy(base)
+            z = copy.deepcopy(base)
+            # a zero-length step is one forward evaluation (sensors included) with no
+            # motion: Euler, not the four stages of RK4
+            z.opt.timestep = 0.0
+            z.opt.integrator = int(mujoco.mjtIntegrator.mjINT_EULER)
+            # sensors (the accelerometer needs the costly post-constraint pass) only in
+            # the zero-length steps that read them
+            m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+            models.append(m)
+            zero.append(z)
+        self._models = (key, models, zero)
+        return models, zero
 
     def xml(self, motors: bool, tau: np.ndarray, drag: bool) -> str:
         """The scene's MJCF with the rotor lag ``max(tau)`` s when ``motors``, with or without the
@@ -221,24 +243,10 @@ class _SceneStepper:
         # per-rollout models (stepping, and zero-length for the accelerometer), reused by
         # later runs of the same plant with the same batch size and model structure
         key = (B, shared, self.motors, has_drag, p.xml(self.motors, tau, has_drag))
-        if p._models.get("key") != key:
-            models, zero = [], []
-            for _ in range(n_models):
-                m = copy.deepcopy(base)
-                z = copy.deepcopy(base)
-                # a zero-length step is one forward evaluation (sensors included) with no
-                # motion: Euler, not the four stages of RK4
-                z.opt.timestep = 0.0
-                z.opt.integrator = int(mujoco.mjtIntegrator.mjINT_EULER)
-                # sensors (the accelerometer needs the costly post-constraint pass) only in
-                # the zero-length steps that read them
-                m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
-                models.append(m)
-                zero.append(z)
-            p._models = {"key": key, "models": models, "zero": zero}
-        self.unique = p._models["models"] + p._models["zero"]   # each model once
+        models, zero = p.rollout_models(key, base, n_models)
+        self.unique = models + zero   # each model once
         for b in range(n_models):
-            for m in (p._models["models"][b], p._models["zero"][b]):
+            for m in (models[b], zero[b]):
                 m.body_mass[self.body] = mass[b]
                 m.body_inertia[self.body] = inertia[b]
                 if has_drag:
@@ -246,11 +254,7 @@ class _SceneStepper:
                 if self.motors:
                     m.actuator_dynprm[self.motor_ids, 0] = tau_b[b]
                 mujoco.mj_setConst(m, self.scratch)
-        if shared:
-            self.models = p._models["models"] * B
-            self.zero = p._models["zero"] * B
-        else:
-            self.models, self.zero = p._models["models"], p._models["zero"]
+        self.models, self.zero = (models * B, zero * B) if shared else (models, zero)
         self.datas = [mujoco.MjData(base) for _ in range(max(1, p.nthread))]
         full = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
         self.nstate = mujoco.mj_stateSize(base, full)

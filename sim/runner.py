@@ -57,7 +57,9 @@ from metacal.sim.disturbances import ForceSignal, PlantMismatch, ZeroForce
 from metacal.sim.interfaces import (
     Controller,
     DisturbanceEstimator,
+    PeriodChecked,
     Plant,
+    RecordedState,
     ReferenceTrajectory,
     StatefulPlant,
 )
@@ -84,9 +86,10 @@ def log_bytes(batch: int, n_steps: int, n_theta: int = 0) -> float:
 def theta_slice(estimator: object) -> slice | None:
     """The ``"theta"`` slice of ``estimator.state`` (columns of the (B, n_state) state) when
     the estimator has one (``spec.state_slices``), else None."""
-    slices = getattr(getattr(estimator, "spec", None), "state_slices", None) or {}
-    sl = slices.get("theta")
-    return sl if isinstance(sl, slice) and hasattr(estimator, "state") else None
+    if not isinstance(estimator, RecordedState):
+        return None
+    sl = (estimator.spec.state_slices or {}).get("theta")
+    return sl if isinstance(sl, slice) else None
 
 
 @dataclass(frozen=True)
@@ -264,7 +267,7 @@ def run_closed_loop(params: QuadParams, trajectory: ReferenceTrajectory, control
     if x.shape[1] != quad.NX or not np.all(np.isfinite(x)):
         raise MetacalError(f"x0 must be finite with shape (B, {quad.NX})")
     estimator = estimator or NoEstimator()
-    if hasattr(estimator, "check_period"):   # the loop period owns the sample time
+    if isinstance(estimator, PeriodChecked):   # the loop period owns the sample time
         estimator.check_period(config.dt)
     mismatch = mismatch or PlantMismatch.nominal(params, B)
     force = force or ZeroForce(B)
@@ -291,7 +294,7 @@ def run_closed_loop(params: QuadParams, trajectory: ReferenceTrajectory, control
         ("thrust_acc", (3,)))}
     mixer_T = quad.mixer_matrix(params)[0]
     u_prev = np.tile(quad.hover_input(params), (B, 1))
-    if hasattr(plant, "start"):
+    if isinstance(plant, StatefulPlant):
         stepper = plant.start(x, mismatch, seeds, T * n_sub)
     else:
         stepper = PlantStepper(plant, params, x, mismatch, dt_in)

@@ -2,10 +2,10 @@ r"""Certificate of the FC observer with the concurrent-learning law (paper Theor
 
 Notation, the error recursion of the observer alone and the bounds it gives are in
 :mod:`metacal.symbolic.stability` (part 1); units as there (``d`` m/s^2, ``h`` s, ``phi``
-dimensionless, ``theta`` m/s^2). ``gamma_track = 0``.
+dimensionless, ``theta`` m/s^2).
 
-2. FC observer + concurrent learning (paper Theorem 2, ``gamma_track = 0``)
--------------------------------------------------------------------------
+2. FC observer + concurrent learning (paper Theorem 2)
+------------------------------------------------------
 ``Phi_k = blockdiag(phi_k^T, phi_k^T, phi_k^T)`` (3 x 3k), ``theta = [theta_x; theta_y; theta_z]``,
 buffer ``B_k`` of the last ``n_c`` samples, ``S_k = sum_{i in B_k} Phi_i^T Phi_i = I_3 (x) G_k``
 with ``G_k = sum_i phi_i phi_i^T`` (k x k)::
@@ -36,9 +36,10 @@ So ``[e; te]`` is block upper-triangular: the law uses ``d_meas``, not ``d_hat``
 * Joint system: a common Lyapunov matrix ``X >= I`` with ``M_v^T X M_v <= rho^2 X`` at every
   vertex ``v`` of the polytope {``phi_{k+1}`` at the corners of ``|phi_j| <= phibar_j``,
   ``phi_{k+1} - phi_k`` at the corners of ``|.| <= h phidot``, ``G`` in ``{smin I, smax I}``}
-  (cvxpy, Clarabel, SCS as fallback), bisection on ``rho``. ``M`` is multi-affine in these
-  parameters, so the vertex LMIs hold on the whole polytope. The ``G`` segment is isotropic
-  excitation; the cascade bounds below hold for any ``smin I <= G <= smax I``.
+  (:func:`~metacal.symbolic.lmi.lmi_contraction`), bisection on ``rho``. ``M`` is
+  multi-affine in these parameters, so the vertex LMIs hold on the whole polytope. The ``G``
+  segment is isotropic excitation; the cascade bounds below hold for any
+  ``smin I <= G <= smax I``.
 * Ultimate bounds (cascade, rigorous): ``||te||_{P^-1} <= u_th / (1 - rho_th)`` with
   ``u_th = h [sqrt(pmax n_c smax) (gbar' + nbar) + (thdot + sigma thstar) / sqrt(pmin)]``
   (``||sum_i Phi_i^T v_i|| <= sqrt(lambda_max(S) n_c) max ||v_i||``). The coupling

@@ -54,7 +54,7 @@ def certify_discrete_map(A: np.ndarray, u_bar: float, h: float, name: str = "dis
     if method != "closed form (symmetric)":
         for frac in (0.2, 0.5, 0.8):  # trade rate for conditioning
             r = rho + frac * (1 - rho)
-            res = min_condition(lambda P, r=r: [sym(r * r * P - A.T @ P @ A) >> 0], n)
+            res = min_condition(lambda P, r=r: [sym(r * r * P - A.T @ P @ A)], n)
             if res is not None and math.sqrt(res[0]) * u_bar / (1 - r) < bound:
                 bound, X, kappa = math.sqrt(res[0]) * u_bar / (1 - r), res[1], res[0]
         bound = min(bound, impulse_sum(A, kappa, rho) * u_bar)

@@ -20,9 +20,8 @@ and keys take the defaults shown; unknown keys are rejected)::
     forgetting = 0.98            # per-sample forgetting factor in (0, 1]
     cov_bound = 10.0             # covariance trace bound trace(P) <= cov_bound / lam
 
-(``adaptive.gamma_track`` of earlier files is refused: that tracking-error term was never
-part of the laws.) The run-time parameter blocks derived from these gains are listed in
-:mod:`metacal.symbolic.registry`.
+Unknown keys are refused. The run-time parameter blocks derived from these gains are listed
+in :mod:`metacal.symbolic.registry`.
 
 The discrete observer the estimators implement is ``w_{k+1} = w_k + K (d_meas_k - d_hat_k)``
 with ``K = ObserverGains.discrete_gain(h)``; see :mod:`metacal.symbolic.stability` for the
@@ -329,10 +328,6 @@ class Gains:
         if unknown:
             raise MetacalError(f"unknown gains key(s): {', '.join(map(str, unknown))}; "
                                f"allowed: dt, {', '.join(_SECTIONS)}")
-        adaptive = data.get("adaptive")
-        if isinstance(adaptive, dict) and "gamma_track" in adaptive:
-            raise MetacalError("[adaptive] gamma_track is not a gain (the tracking-error term "
-                               "is not part of the laws): remove the key")
         return from_mapping(cls, data, "gains")
 
     def save_toml(self, path: str | Path) -> None:

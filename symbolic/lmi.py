@@ -1,92 +1,172 @@
-"""LMI feasibility and bisection for the gain certificates: the only user of cvxpy.
+"""LMI feasibility and bisection for the gain certificates, solved with Clarabel's PSD cone.
 
-cvxpy is imported inside the functions (Clarabel first, SCS as a fallback), so importing
-:mod:`metacal.symbolic` never loads it. Lyapunov matrices are normalised to ``P >= I`` with a
-condition number at most :data:`KAPPA_MAX`.
+Each problem is a small semidefinite program in Clarabel's conic form
+``min c^T x  s.t.  b - A x in K``, where ``K`` holds one positive-semidefinite cone per LMI
+``F(x) = C + sum_i x_i G_i >= 0`` (so ``b = svec(C)``, column ``i`` of ``A`` is
+``-svec(G_i)``). ``svec`` is Clarabel's triangle vectorisation: the upper triangle column by
+column, off-diagonal entries times ``sqrt(2)``, so ``svec(S) . svec(T) = trace(S T)``. A
+symmetric matrix variable ``P`` is held in the same coordinates, ``P = smat(x_P)``.
+
+A bisection step counts as feasible only if the solver's matrix passes an eigenvalue check of
+the inequalities (:func:`_certified`), whatever status the solver reports: a solve that does
+not converge can make a decay rate smaller or a contraction larger, never wrong. Lyapunov
+matrices are normalised to ``P >= I`` with a condition number at most :data:`KAPPA_MAX`.
+clarabel is imported inside the solve, so importing :mod:`metacal.symbolic` never loads it.
 """
 
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING
 
 import numpy as np
-
-from metacal import MetacalError
-
-if TYPE_CHECKING:
-    import cvxpy as cp
 
 KAPPA_MAX = 1e4
 """Largest condition number allowed for a Lyapunov matrix."""
 
-
-def _solve(problem: cp.Problem) -> None:
-    import cvxpy as cp
-
-    try:
-        with warnings.catch_warnings():  # OPTIMAL_INACCURATE is accepted, no warning
-            warnings.simplefilter("ignore")
-            problem.solve(solver=cp.CLARABEL)
-        if problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
-            return
-    except cp.SolverError:
-        pass
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        problem.solve(solver=cp.SCS, eps=1e-7, max_iters=20000)
-    if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
-        raise MetacalError(f"LMI solvers failed (status {problem.status})")
+LinearLMI = Callable[[np.ndarray], Sequence[np.ndarray]]
+"""``P (n, n) symmetric -> [F_1(P), ...]``: symmetric matrices linear in ``P``; the LMIs
+``F_j(P) >= 0``."""
 
 
-def sym(x: np.ndarray | cp.Expression) -> np.ndarray | cp.Expression:
-    """Symmetric part ``(x + x^T) / 2`` (numpy array or cvxpy expression)."""
+def sym(x: np.ndarray) -> np.ndarray:
+    """Symmetric part ``(x + x^T) / 2`` of a square array."""
     return (x + x.T) / 2
+
+
+def _tri(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows, columns and weights (1 or sqrt 2) of the svec entries of an (n, n) matrix."""
+    col, row = np.tril_indices(n)          # (row, col) runs the upper triangle column-major
+    return row, col, np.where(row == col, 1.0, math.sqrt(2.0))
+
+
+def svec(S: np.ndarray) -> np.ndarray:
+    """Scaled triangle vector of the symmetric matrices ``S`` (..., n, n) -> (..., n(n+1)/2)."""
+    row, col, w = _tri(S.shape[-1])
+    return S[..., row, col] * w
+
+
+def smat(x: np.ndarray, n: int) -> np.ndarray:
+    """The symmetric (n, n) matrix with ``svec = x`` (the inverse of :func:`svec`)."""
+    row, col, w = _tri(n)
+    S = np.zeros((n, n))
+    S[row, col] = x / w
+    S[col, row] = x / w
+    return S
+
+
+def sym_basis(n: int) -> np.ndarray:
+    """The (m, n, n) symmetric matrices ``B_i`` with ``svec(B_i) = e_i``, m = n(n+1)/2."""
+    return np.stack([smat(e, n) for e in np.eye(n * (n + 1) // 2)])
+
+
+def _clarabel(c: np.ndarray, blocks: Sequence[tuple[np.ndarray, np.ndarray, int]],
+              equilibrate: bool) -> tuple[bool, np.ndarray]:
+    import clarabel
+    from scipy import sparse
+
+    A = sparse.csc_matrix(np.vstack([blk[1] for blk in blocks]))
+    b = np.concatenate([blk[0] for blk in blocks])
+    cones = [clarabel.PSDTriangleConeT(blk[2]) for blk in blocks]
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.max_threads = 1
+    settings.equilibrate_enable = equilibrate
+    n_x = c.size
+    sol = clarabel.DefaultSolver(sparse.csc_matrix((n_x, n_x)), np.asarray(c, dtype=float),
+                                 A, b, cones, settings).solve()
+    ok = sol.status in (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved)
+    return ok, np.array(sol.x, dtype=float)
+
+
+def _solve(c: np.ndarray, blocks: Sequence[tuple[np.ndarray, np.ndarray, int]]
+           ) -> tuple[bool, np.ndarray]:
+    """``min c^T x`` s.t. ``b_j - A_j x`` in the PSD cone of size ``q_j`` for every block
+    ``(b_j, A_j, q_j)``. Returns ``(solved, x)``: ``x`` is Clarabel's last iterate, also
+    when it did not converge (a second try without equilibration first)."""
+    ok, x = _clarabel(c, blocks, True)
+    if not ok:
+        ok, x = _clarabel(c, blocks, False)
+    return ok, x
+
+
+def _certified(P: np.ndarray, lmi_max: Callable[[np.ndarray], float], tol: float) -> bool:
+    """True if the candidate ``P`` proves the LMI by eigenvalues alone, whatever the solver
+    reported: ``P > 0`` with ``cond P <= KAPPA_MAX`` (1e-6 relative) and
+    ``lmi_max(P / lambda_min(P)) < -tol``."""
+    if not np.all(np.isfinite(P)):
+        return False
+    w = np.linalg.eigvalsh(P)
+    if w[0] <= 0 or w[-1] > KAPPA_MAX * (1 + 1e-6) * w[0]:
+        return False
+    return lmi_max(P / w[0]) < -tol
+
+
+def _box_blocks(n: int, kappa: float | None) -> list[tuple[np.ndarray, np.ndarray, int]]:
+    """``P - I >= 0`` and ``kappa I - P >= 0`` on ``x = [svec P, t]`` (``kappa`` None: the
+    last variable ``t`` is kappa)."""
+    m = n * (n + 1) // 2
+    vI = svec(np.eye(n))
+    lower = (-vI, np.hstack([-np.eye(m), np.zeros((m, 1))]), n)
+    if kappa is None:
+        upper = (np.zeros(m), np.hstack([np.eye(m), -vI[:, None]]), n)
+    else:
+        upper = (kappa * vI, np.hstack([np.eye(m), np.zeros((m, 1))]), n)
+    return [lower, upper]
 
 
 class _ContinuousLMI:
     """min s s.t. A^T P + P A + 2 alpha P <= s I, I <= P <= kappa_max I (alpha a parameter)."""
 
     def __init__(self, A: np.ndarray):
-        import cvxpy as cp
-
-        n = A.shape[0]
-        self.alpha = cp.Parameter(nonneg=False)
-        self.P = cp.Variable((n, n), symmetric=True)
-        self.s = cp.Variable()
-        I = np.eye(n)
-        self.prob = cp.Problem(cp.Minimize(self.s), [
-            sym(A.T @ self.P + self.P @ A + 2 * self.alpha * self.P) << self.s * I,
-            self.P >> I, self.P << KAPPA_MAX * I])
+        n = self.n = A.shape[0]
+        self.A = A
+        Bs = sym_basis(n)
+        self.lyap = svec(np.transpose(A) @ Bs + Bs @ A).T      # svec(A^T B_i + B_i A), column i
+        self.vI = svec(np.eye(n))
+        self.box = _box_blocks(n, KAPPA_MAX)
+        self.c = np.zeros(self.lyap.shape[1] + 1)
+        self.c[-1] = 1.0
         self.scale = max(1.0, float(np.linalg.norm(A, 2)))
+        self.P: np.ndarray | None = None
 
     def feasible(self, alpha: float) -> bool:
-        self.alpha.value = alpha
-        _solve(self.prob)
-        return float(self.s.value) < -1e-6 * self.scale
+        m = self.lyap.shape[0]
+        A_lmi = np.hstack([self.lyap + 2 * alpha * np.eye(m), -self.vI[:, None]])
+        _, x = _solve(self.c, [(np.zeros(m), A_lmi, self.n), *self.box])
+        P, A = smat(x[:-1], self.n), self.A
+        ok = _certified(P, lambda P: float(np.linalg.eigvalsh(
+            sym(A.T @ P + P @ A + 2 * alpha * P))[-1]), 1e-6 * self.scale)
+        self.P = P if ok else self.P       # the last matrix that certified a rate
+        return ok
 
 
 class _DiscreteLMI:
     """min s s.t. M_v^T X M_v - rho^2 X <= s I for all vertices v, I <= X <= kappa_max I."""
 
     def __init__(self, vertices: Sequence[np.ndarray]):
-        import cvxpy as cp
-
-        n = vertices[0].shape[0]
-        self.rho2 = cp.Parameter(nonneg=True)
-        self.X = cp.Variable((n, n), symmetric=True)
-        self.s = cp.Variable()
-        I = np.eye(n)
-        cons = [sym(M.T @ self.X @ M - self.rho2 * self.X) << self.s * I for M in vertices]
-        cons += [self.X >> I, self.X << KAPPA_MAX * I]
-        self.prob = cp.Problem(cp.Minimize(self.s), cons)
+        n = self.n = vertices[0].shape[0]
+        self.vertices = vertices
+        Bs = sym_basis(n)
+        # svec(M_v^T B_i M_v) as column i, per vertex
+        self.congr = [svec(np.transpose(M) @ Bs @ M).T for M in vertices]
+        self.vI = svec(np.eye(n))
+        self.box = _box_blocks(n, KAPPA_MAX)
+        self.c = np.zeros(self.vI.size + 1)
+        self.c[-1] = 1.0
+        self.X: np.ndarray | None = None
 
     def feasible(self, rho: float) -> bool:
-        self.rho2.value = rho * rho
-        _solve(self.prob)
-        return float(self.s.value) < -1e-9
+        m = self.vI.size
+        shift = rho * rho * np.eye(m)
+        blocks = [(np.zeros(m), np.hstack([T - shift, -self.vI[:, None]]), self.n)
+                  for T in self.congr]
+        _, x = _solve(self.c, blocks + self.box)
+        X = smat(x[:-1], self.n)
+        ok = _certified(X, lambda X: max(float(np.linalg.eigvalsh(
+            sym(M.T @ X @ M - rho * rho * X))[-1]) for M in self.vertices), 1e-9)
+        self.X = X if ok else self.X       # the last matrix that certified a contraction
+        return ok
 
 
 def lmi_decay_rate(A: np.ndarray, *, tol: float = 1e-4) -> tuple[float, np.ndarray | None]:
@@ -102,7 +182,7 @@ def lmi_decay_rate(A: np.ndarray, *, tol: float = 1e-4) -> tuple[float, np.ndarr
         mid = (lo + hi) / 2
         lo, hi = (mid, hi) if lmi.feasible(mid) else (lo, mid)
     lmi.feasible(lo)
-    return lo, np.array(lmi.P.value)
+    return lo, lmi.P
 
 
 def lmi_contraction(vertices: np.ndarray | Sequence[np.ndarray], *, tol: float = 1e-4,
@@ -130,26 +210,27 @@ def lmi_contraction(vertices: np.ndarray | Sequence[np.ndarray], *, tol: float =
             q_ok, q_bad = (q, q_bad) if lmi.feasible(1.0 - q) else (q_ok, q)
         hi = 1.0 - q_ok
     lmi.feasible(hi)
-    return hi, np.array(lmi.X.value)
+    return hi, lmi.X
 
 
-def min_condition(constraint_builder: Callable, n: int) -> tuple[float, np.ndarray] | None:
-    """``min kappa`` s.t. ``I <= P <= kappa I`` and the LMIs ``constraint_builder(P)`` (a list
-    of cvxpy constraints on the (n, n) variable ``P``). Returns ``(kappa, P / lambda_min(P))``
-    or ``None`` if infeasible."""
-    import cvxpy as cp
-
-    P = cp.Variable((n, n), symmetric=True)
-    kappa = cp.Variable()
-    prob = cp.Problem(cp.Minimize(kappa),
-                      [P >> np.eye(n), P << kappa * np.eye(n), *constraint_builder(P)])
-    try:
-        _solve(prob)
-    except MetacalError:
+def min_condition(lmis: LinearLMI, n: int) -> tuple[float, np.ndarray] | None:
+    """``min kappa`` s.t. ``I <= P <= kappa I`` and ``F_j(P) >= 0`` for the matrices
+    ``lmis(P)`` (:data:`LinearLMI`) on the (n, n) variable ``P``. Returns
+    ``(kappa, P / lambda_min(P))`` or ``None`` if infeasible or unsolved."""
+    Bs = sym_basis(n)
+    images = [lmis(B) for B in Bs]                 # images[i][j] = F_j(B_i)
+    blocks = _box_blocks(n, None)
+    for j in range(len(images[0])):
+        G = np.stack([np.asarray(im[j], dtype=float) for im in images])
+        Gv = svec(G).T                                    # column i: svec(F_j(B_i))
+        blocks.append((np.zeros(Gv.shape[0]), np.hstack([-Gv, np.zeros((Gv.shape[0], 1))]),
+                       G.shape[-1]))
+    c = np.zeros(Bs.shape[0] + 1)
+    c[-1] = 1.0
+    solved, x = _solve(c, blocks)
+    if not solved:
         return None
-    if P.value is None:
-        return None
-    Pv = sym(np.array(P.value))
+    Pv = smat(x[:-1], n)
     w = np.linalg.eigvalsh(Pv)
     if w[0] <= 0:
         return None

@@ -239,11 +239,6 @@ def hover_input(params: QuadParams) -> np.ndarray:
     return np.full(NU, params.hover_thrust)
 
 
-def free_fall_input() -> np.ndarray:
-    """(4,) zero rotor thrusts, N."""
-    return np.zeros(NU)
-
-
 def build_linearization(params: QuadParams, dt: float | None = None,
                         name: str = "linearization") -> ca.Function:
     """``linearization(x, u, d) -> (A, B, E)``: Jacobians of the continuous dynamics

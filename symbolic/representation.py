@@ -96,6 +96,13 @@ def theta_matrix(theta: np.ndarray, k: int) -> np.ndarray:
     return np.asarray(theta, dtype=float).reshape(3, k).T
 
 
+def theta_vector(Theta: np.ndarray) -> np.ndarray:
+    """Matrices ``Theta`` (..., k, 3) as axis-major vectors (..., 3k) (:data:`THETA_ORDER`):
+    the inverse of :func:`theta_matrix`."""
+    Theta = np.asarray(Theta, dtype=float)
+    return np.swapaxes(Theta, -1, -2).reshape(Theta.shape[:-2] + (-1,))
+
+
 def axis_indices(signals: Sequence[str], history: int) -> list[list[int]]:
     """Indices into the flat window ``z`` of each axis' sub-window ``z^a`` (module docstring),
     time-major newest last like ``z``: three lists of ``len(signals) (M + 1)`` indices."""
@@ -328,14 +335,13 @@ ARTIFACT_FILES = ("weights.npz", "meta.json")
 STALE_EXPORTS = ("phi.casadi", "drag_model.casadi")   # written by older versions; never read
 
 
-def save_artifact(out: str | Path, weights: dict, meta: dict, fn: ca.Function | None = None
-                  ) -> None:
+def save_artifact(out: str | Path, weights: dict, meta: dict) -> None:
     """Write the artifact directory ``out``: ``weights.npz`` and ``meta.json`` (with the
     weights' SHA-256). The complete directory is built beside ``out`` and swapped in
     atomically (:func:`metacal.io.atomic_dir`): a failed or killed run leaves an existing
     model directory untouched. Other files already in ``out`` (e.g. ``checkpoint.pt``) are
-    kept; stale ``.casadi`` exports are dropped. ``fn`` is ignored (accepted for callers of
-    the earlier signature: the Function is always rebuilt from the weights)."""
+    kept; stale ``.casadi`` exports are dropped. The loaders rebuild the CasADi Functions
+    from the weights."""
     with atomic_dir(out, drop=STALE_EXPORTS) as tmp:
         np.savez(tmp / "weights.npz", **{k: np.asarray(v, dtype=float) for k, v in weights.items()})
         digest = file_sha256(tmp / "weights.npz")

@@ -1,7 +1,7 @@
 r"""Gain certificates: Lyapunov/LMI checks of the estimators at the real sample time.
 
 Modules: result types :mod:`~metacal.symbolic.certificate`, LMI solving
-:mod:`~metacal.symbolic.lmi` (the only cvxpy user), linear discrete maps
+:mod:`~metacal.symbolic.lmi` (Clarabel's semidefinite cone), linear discrete maps
 :mod:`~metacal.symbolic.contraction`, the adaptive law
 :mod:`~metacal.symbolic.adaptive_certificate`, feature-network bounds
 :mod:`~metacal.symbolic.network_bounds`; this module holds the observer and loop
@@ -117,7 +117,7 @@ def certify_observer_continuous(L: np.ndarray, gamma_dot_bar: float, noise_bar: 
     best, bestP = math.inf, P
     for frac in (0.3, 0.5, 0.7, 0.85, 0.95):
         a = frac * alpha
-        res = min_condition(lambda X, a=a: [sym(L.T @ X + X @ L - 2 * a * X) >> 0], L.shape[0])
+        res = min_condition(lambda X, a=a: [sym(L.T @ X + X @ L - 2 * a * X)], L.shape[0])
         if res is not None and math.sqrt(res[0]) * u / a < best:
             best, bestP = math.sqrt(res[0]) * u / a, res[1]
     return Certificate("observer_continuous", True, alpha, None, {"e_ultimate_m_s2": best},

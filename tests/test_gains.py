@@ -24,10 +24,10 @@ def test_shipped_example_file_equals_the_defaults():
     assert Gains.load_toml(path) == DEFAULT_GAINS
 
 
-def test_gamma_track_is_refused_with_a_clear_message(tmp_path):
+def test_an_unknown_adaptive_key_is_refused_with_a_clear_message(tmp_path):
     path = tmp_path / "g.toml"
     path.write_text("[adaptive]\ngamma_track = 0.0\n")
-    with pytest.raises(MetacalError, match="gamma_track is not a gain.*remove the key"):
+    with pytest.raises(MetacalError, match=r"g\.toml.*adaptive: unknown key\(s\) gamma_track"):
         Gains.load_toml(path)
 
 

@@ -225,7 +225,7 @@ def test_import_contracts_hold(wheel, tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("module, line, contract", [
     ("symbolic/window.py", "import metacal.sim.metrics", "symbolic imports no mpc, sim"),
-    ("symbolic/gains.py", "import cvxpy", "cvxpy is imported only by the LMI module"),
+    ("symbolic/gains.py", "import clarabel", "clarabel is imported only by the LMI module"),
     ("cli/train.py", "import torch", "torch is imported only by modules of metacal.training"),
 ])
 def test_a_wrong_import_breaks_its_contract(wheel, tmp_path, module, line, contract):

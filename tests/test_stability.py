@@ -366,7 +366,7 @@ def test_cli_model_bounds_from_artifact(capsys, tmp_path):
     meta = {"kind": "phi", "signals": ["v"], "history": 1, "k": k,
             "architecture": {"activation": "tanh", "output_activation": "tanh",
                              "layers": [n_z, 8, k]}}
-    rp.save_artifact(tmp_path / "model", weights, meta, rp.build_phi(weights))
+    rp.save_artifact(tmp_path / "model", weights, meta)
     code, out, err = _cli(capsys, "--model", str(tmp_path / "model"), "--json",
                           "--input-rate", "5.0")
     assert code in (0, 1), err

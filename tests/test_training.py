@@ -34,9 +34,9 @@ def test_batched_base_learner_equals_naive_block_diagonal_solve():
     phi = rng.uniform(-1, 1, (S, N, k))
     y = rng.normal(size=(S, N, 3))
     naive = np.stack([naive_theta(phi[s], y[s], lam) for s in range(S)])
-    np.testing.assert_allclose(ds.theta_flat(ds.ridge_theta(phi, y, lam)), naive, atol=1e-10)
+    np.testing.assert_allclose(rep.theta_vector(ds.ridge_theta(phi, y, lam)), naive, atol=1e-10)
     Theta_t = ridge_theta(torch.from_numpy(phi), torch.from_numpy(y), lam).numpy()
-    np.testing.assert_allclose(ds.theta_flat(Theta_t), naive, atol=1e-10)
+    np.testing.assert_allclose(rep.theta_vector(Theta_t), naive, atol=1e-10)
     # and the prediction Phi(z) theta uses the same axis-major order
     d = np.einsum("sik,sk->si", rep.blockdiag_phi(phi[:, -1]), naive)
     np.testing.assert_allclose(d, (phi[:, -1:] @ Theta_t)[:, 0], atol=1e-10)
@@ -233,3 +233,13 @@ def test_corrupt_or_mismatched_artifacts_rejected(tmp_path):
     _one_line_error(tmp_path / "missing", "not found")
     with pytest.raises(MetacalError, match="kind"):
         rep.load_drag_model(out)
+
+
+def test_theta_vector_is_the_inverse_of_the_layout_reader():
+    rng = np.random.default_rng(1)
+    Theta = rng.normal(size=(5, 4, 3))
+    v = rep.theta_vector(Theta)
+    assert v.shape == (5, 12)
+    for s in range(5):
+        np.testing.assert_array_equal(rep.theta_matrix(v[s], 4), Theta[s])
+        np.testing.assert_array_equal(v[s, 4:8], Theta[s, :, 1])   # axis-major: theta_y

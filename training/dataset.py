@@ -122,11 +122,6 @@ def ridge_theta(phi_s: np.ndarray, y_s: np.ndarray, lam: float,
     return np.linalg.solve(G, rhs)
 
 
-def theta_flat(Theta: np.ndarray) -> np.ndarray:
-    """(..., k, 3) -> (..., 3k) axis-major ``[theta_x, theta_y, theta_z]``."""
-    return np.swapaxes(Theta, -1, -2).reshape(Theta.shape[:-2] + (-1,))
-
-
 def trivial_predictions(y_s: np.ndarray, horizon: int) -> tuple[np.ndarray, np.ndarray]:
     """-> hold (S, H+1, 3), mean_n (S, H+1, 3) (module docstring)."""
     hold = np.repeat(y_s[:, -1:], horizon + 1, axis=1)

@@ -16,6 +16,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from metacal.symbolic.representation import theta_vector
+
 
 class MLP(nn.Module):
     """sizes [n_in, h_1, ..., n_out]; tanh after hidden layers; ``output_activation`` tanh
@@ -72,8 +74,8 @@ class MLP(nn.Module):
             out[f"b{i}"] = layer.bias.detach().cpu().double().numpy().copy()
         out["x_mean"] = self.x_mean.cpu().numpy().copy()
         out["x_std"] = self.x_std.cpu().numpy().copy()
-        if self.theta0 is not None:                    # (k, 3) -> (3k,) axis-major
-            out["theta0"] = self.theta0.detach().cpu().double().numpy().T.reshape(-1).copy()
+        if self.theta0 is not None:
+            out["theta0"] = theta_vector(self.theta0.detach().cpu().double().numpy())
         return out
 
     def penalty(self, norm: str) -> torch.Tensor:

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import casadi as ca
 import numpy as np
@@ -39,6 +39,7 @@ class QPSolution:
     status: str
 
 
+@runtime_checkable
 class QPBackend(Protocol):
     """What the real-time iteration calls on every backend :func:`make_qp` returns."""
 

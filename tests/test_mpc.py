@@ -5,8 +5,9 @@ import scipy.linalg
 
 from metacal import MetacalError
 from metacal.mpc.batch import BatchMPC
-from metacal.mpc.ocp import reduced_indices
-from metacal.mpc.qp import make_qp
+from metacal.mpc.nlp import nlp_solver
+from metacal.mpc.ocp import OCP, reduced_indices
+from metacal.mpc.qp import QPBackend, make_qp
 from metacal.mpc.rti import MPC
 from metacal.mpc.settings import (
     QP_SOLVERS,
@@ -220,6 +221,7 @@ def test_every_qp_solver_solves_the_same_qp(name):
     x = quad.hover_state((0, 0, 1))
     ref = HorizonReference.hover(S.horizon + 1, (3.0, -3.0, 2.0), yaw=0.5)
     other = make_qp(mpc.problem, S.replace(qp_solver=name))
+    assert isinstance(other, QPBackend) and other.name == name
     for _ in range(6):
         r = mpc.step(x, ref, np.array([0.3, -0.2, 0.1]), elapsed=0.02)
         x = np.array(plant(x, r.u, np.zeros(3))).ravel()
@@ -286,3 +288,14 @@ def test_fused_daqp_step_rejects_an_unconverged_solve():
     for max_iter, status in ((1, STATUS_FALLBACK), (200, STATUS_OK)):
         mpc = MPC(P, S.replace(qp_solver="daqp", qp_max_iter=max_iter))
         assert mpc.step(x, ref, np.zeros(3)).status == status, max_iter
+
+
+def test_the_ipopt_reference_is_built_once_per_ocp_and_kept_outside_it():
+    mpc = MPC(P, S.replace(horizon=5))
+    ocp = mpc.problem.ocp
+    before = dict(vars(ocp))
+    first = nlp_solver(ocp)
+    assert nlp_solver(ocp) is first
+    assert vars(ocp).keys() == before.keys()         # nothing written on the OCP
+    other = OCP(P, S.replace(horizon=5), None, None)
+    assert nlp_solver(other) is not first

@@ -285,3 +285,18 @@ def test_cli_bench_sim_mujoco_schema(tmp_path):
             assert r[label]["physics_steps_per_s"][0] == pytest.approx(
                 40 / r[label]["seconds"][0])
         assert 0 < r["implicitfast_vs_rk4_max_position_m"] < 1e-3
+
+
+def test_a_later_run_of_the_same_plant_reuses_its_rollout_models():
+    """The plant keeps the models of its last batch structure: a second start with the same
+    batch reuses them (parameters set anew), another batch size builds new ones."""
+    plant, st1 = _stepper(SceneConfig(), B=2)
+    x0 = np.tile(quad.hover_state((0, 0, 1.0)), (2, 1))
+    st2 = plant.start(x0, PlantMismatch.nominal(P, 2), np.arange(2), 100)
+    assert st2.unique == st1.unique and all(a is b for a, b in zip(st1.unique, st2.unique))
+    st3 = plant.start(x0[:1], PlantMismatch.nominal(P, 1), np.arange(1), 100)
+    assert not any(m is st1.unique[0] for m in st3.unique)
+    stepping, zero = st3.unique                       # B = 1 (shared): one of each
+    sensors_off = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+    assert zero.opt.timestep == 0.0 and not zero.opt.disableflags & sensors_off
+    assert stepping.opt.disableflags & sensors_off

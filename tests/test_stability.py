@@ -27,6 +27,33 @@ def _random_with_abscissa(rng, n, abscissa):
 # ---------------------------------------------------------------- LMI vs eigenvalues
 
 
+def test_svec_is_clarabels_scaled_triangle_and_smat_inverts_it():
+    from metacal.symbolic import lmi
+
+    rng = np.random.default_rng(0)
+    S, T = (lmi.sym(rng.normal(size=(4, 4))) for _ in range(2))
+    v = lmi.svec(S)
+    assert v.shape == (10,)
+    assert v[:3] == pytest.approx([S[0, 0], math.sqrt(2) * S[0, 1], S[1, 1]])  # column-major
+    assert v @ lmi.svec(T) == pytest.approx(np.trace(S @ T))
+    np.testing.assert_allclose(lmi.smat(v, 4), S, atol=1e-15)
+    np.testing.assert_allclose(lmi.svec(lmi.sym_basis(4)), np.eye(10), atol=1e-15)
+
+
+def test_a_bisection_step_trusts_only_the_eigenvalue_check(monkeypatch):
+    """A candidate the solver calls solved counts only if it proves the LMI: a wrong matrix
+    makes the step infeasible (a more conservative result), never a false certificate."""
+    from metacal.symbolic import lmi
+
+    A = np.array([[0.9, 0.5], [0.0, 0.8]])
+    good = lmi._DiscreteLMI([A])
+    assert good.feasible(0.95)
+    monkeypatch.setattr(lmi, "_clarabel", lambda c, blocks, eq: (True, np.r_[lmi.svec(
+        np.eye(2)), -1.0]))                      # X = I, "s = -1": claims rho = 0.85 works
+    assert not lmi._DiscreteLMI([A]).feasible(0.85)   # ||A||_2 > 0.85: X = I proves nothing
+    assert lmi._DiscreteLMI([A]).feasible(1.2)        # ... but it does prove rho = 1.2
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_continuous_lmi_agrees_with_eigenvalues(seed):
     rng = np.random.default_rng(seed)

@@ -158,8 +158,9 @@ def rti_update(tr: Transcription) -> ca.Function:
     """``mpc_rti_update(A, B, f, du, X, U) -> (X_next, U_next)``: the new linearization
     trajectory after a condensed solve ``du`` (4 N): ``X (13, N+1) + dx`` with every node's
     quaternion renormalized, ``U (4, N) + du`` clipped to the rotor limits (N). ``A``, ``B``,
-    ``f``: the outputs of :func:`condensed_data`. The one update of the Python RTI step of
-    :class:`FusedCondensedQP` and of the generated C step (:mod:`metacal.mpc.codegen`)."""
+    ``f``: the outputs of :func:`condensed_data`. The Python RTI step of
+    :class:`FusedCondensedQP` and the generated C step (:mod:`metacal.mpc.codegen`) both use
+    this update."""
     N = tr.N
     Anz, Bnz = ca.MX.sym("A", tr.A_sp.nnz(), N), ca.MX.sym("B", tr.B_sp.nnz(), N)
     f, du = ca.MX.sym("f", NX * (N + 1)), ca.MX.sym("du", NU * N)

@@ -1,7 +1,7 @@
 """The nominal model in the forms other MPC stacks take (acados, do-mpc).
 
 The exported dynamics are the continuous-time nominal model of
-:func:`metacal.symbolic.quadrotor.build_dynamics` (the one the MPC predicts with): states
+:func:`metacal.symbolic.quadrotor.build_dynamics` (the model the MPC predicts with): states
 ``x`` (13) ``[p (3) m, v (3) m/s, q (4) wxyz body->world, omega (3) rad/s body]`` (world ENU,
 body FLU), inputs ``u`` (4) rotor thrusts N, and the disturbance as a parameter:
 

@@ -58,8 +58,8 @@ def build_mjcf(params: QuadParams, dt_inner: float, *, motor_tau: float = 0.0,
     """MJCF text of the vehicle with its nominal mass, inertia and drag (see module docstring).
 
     Rotor site i sits at ``(x, y) = (-A[2, i], A[1, i])`` with A the mixer matrix (``tau_x =
-    y f``, ``tau_y = -x f``) and its yaw gear is ``A[3, i]``; the mixer is the one source of
-    rotor geometry and yaw signs.
+    y f``, ``tau_y = -x f``) and its yaw gear is ``A[3, i]``; rotor geometry and yaw signs come from
+    the mixer alone.
 
     Scene hooks (:mod:`metacal.sim.mujoco_scene`): ``motor_tau > 0`` s makes each rotor a
     first-order lag (``dyntype="filter"``: ``ctrl`` = commanded thrust, the activation

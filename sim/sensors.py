@@ -26,7 +26,7 @@ Off by default (so the benchmark figures above are unchanged), the IMU can add
 Tracks (docs/protocol.md): ``ideal`` (no noise, no bias, exact specific force),
 ``velocity`` (noisy mocap, no accelerometer: ``accel`` is None), ``imu`` (noisy mocap plus
 noisy, biased accelerometer). ``latency_steps`` delays every signal by whole samples through
-the one ring-buffer helper. Noise is drawn per rollout from its own seed in
+the ring buffers of :mod:`metacal.symbolic.window`. Noise is drawn per rollout from its own seed in
 :meth:`Sensors.reset`, so runs are reproducible and a batch equals its rollouts run one by one.
 """
 

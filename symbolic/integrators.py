@@ -1,4 +1,4 @@
-"""The one RK4 implementation.
+"""Classic fourth-order Runge-Kutta step; every RK4 discretisation in the package calls it.
 
 ``rk4_step(f, x, u, dt, *args)`` returns ``x + dt/6 (k1 + 2 k2 + 2 k3 + k4)`` with
 ``k1 = f(x, u, *args)``, ``k2 = f(x + dt/2 k1, u, *args)``, ... : the input ``u`` and the

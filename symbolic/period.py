@@ -1,4 +1,4 @@
-"""The loop period as the one owner of the sample time of estimator gains.
+"""The loop period owns the sample time of estimator gains.
 
 :func:`check_period` refuses a :class:`~metacal.symbolic.gains.Gains` whose ``dt`` (s) differs
 from the loop period; :func:`rederive_at_period` re-derives the discrete gains at another
@@ -30,7 +30,7 @@ def _same_period(a: float, b: float) -> bool:
 def check_period(gains: Gains, period: float, where: str = "the loop") -> None:
     """Refuse ``gains`` whose ``dt`` differs from the loop period ``period`` (s).
 
-    The loop period is the one owner of the sample time: the discrete gains (``K = h L``,
+    The loop period owns the sample time: the discrete gains (``K = h L``,
     the low-pass and predictor constants) are derived at ``gains.dt``, so running them in a
     loop of another period is silently wrong. Raises :class:`MetacalError` naming both values.
     """

@@ -1,4 +1,4 @@
-"""Quadrotor rigid-body model: the one CasADi expression of the dynamics.
+"""Quadrotor rigid-body model: the CasADi expression of the dynamics, defined here only.
 
 World frame ENU (z up), body frame FLU, quaternion ``q = [w, x, y, z]`` body->world.
 State ``x = [p_w(3), v_w(3), q(4), omega_b(3)]`` (13, see :data:`STATE`), input ``u`` = four
@@ -116,7 +116,7 @@ def nominal_acceleration(q: Expr, v: Expr, thrust: Expr, params: QuadParams) -> 
     """The nominal translational model ``v_dot - d = g + (T/m) R e3 + a_drag_nominal``.
 
     :func:`translational_acceleration` with the nominal ``params.mass`` and ``params.drag``:
-    the one definition of what the disturbance ``d`` (m/s^2, world) is. Shapes as there.
+    this defines the disturbance ``d`` (m/s^2, world) for the whole package. Shapes as there.
     """
     drag = ca.DM(params.drag) if _is_casadi(q, v, thrust) else np.asarray(params.drag)
     return translational_acceleration(q, v, thrust, params.mass, drag)

@@ -1,4 +1,4 @@
-"""The one estimator registry: every fact about an estimator that is not its equations.
+"""Estimator registry: every fact about an estimator that is not its equations.
 
 For each name (:data:`REGISTRY`, an :class:`EstimatorInfo`): what it needs besides the
 measurement (a learned representation or drag model), the gain blocks of its step Function

@@ -332,7 +332,7 @@ def file_sha256(path: str | Path) -> str:
 MAX_FILE_BYTES = 64 << 20      # refuse larger meta.json / weights.npz (a model is < 1 MB)
 MAX_PARAMETERS = 10_000_000
 ARTIFACT_FILES = ("weights.npz", "meta.json")
-STALE_EXPORTS = ("phi.casadi", "drag_model.casadi")   # written by older versions; never read
+STALE_EXPORTS = ("phi.casadi", "drag_model.casadi")   # removed on save, never read
 
 
 def save_artifact(out: str | Path, weights: dict, meta: dict) -> None:

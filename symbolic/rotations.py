@@ -1,4 +1,4 @@
-"""The one rotation module: unit quaternions ``q = [w, x, y, z]`` (MuJoCo order), body->world.
+"""Rotations: unit quaternions ``q = [w, x, y, z]`` (MuJoCo order), body->world.
 
 Every function accepts either CasADi symbols/matrices (a single column vector) or numpy
 arrays with the component on the last axis (so ``(..., 4)`` batches work), and returns the

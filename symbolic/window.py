@@ -1,4 +1,4 @@
-"""The one ring-buffer helper: fixed-size windows of past samples, time-major, newest last.
+"""Ring buffers: fixed-size windows of past samples, time-major, newest last.
 
 A window of ``L`` samples of an ``n``-vector is stored flat as ``[s_{k-L+1}, ..., s_{k-1}, s_k]``
 (each ``s`` of length ``n``), i.e. ``buffer[i*n:(i+1)*n]`` is the sample ``L-1-i`` steps old.

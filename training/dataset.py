@@ -18,7 +18,7 @@ Base learner (paper eq. 9), with ``Phi = blockdiag(phi^T, phi^T, phi^T)`` over t
 
     theta* = (Phi^T Phi + lambda I)^-1 Phi^T Delta
 
-Because ``Phi`` is block-diagonal, ``Phi^T Phi = blockdiag(G, G, G)`` with the one Gram matrix
+Because ``Phi`` is block-diagonal, ``Phi^T Phi = blockdiag(G, G, G)`` with a single Gram matrix
 ``G = sum_i phi_i phi_i^T`` (k x k), so theta* is three k x k solves sharing ``G``:
 ``Theta = (G + lambda I)^-1 [sum_i phi_i d_i^T]`` (k x 3), ``theta = [Theta[:, 0]; Theta[:, 1];
 Theta[:, 2]]`` (axis-major, as :mod:`metacal.symbolic.representation`).

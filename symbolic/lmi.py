@@ -169,7 +169,7 @@ class _DiscreteLMI:
         return ok
 
 
-def lmi_decay_rate(A: np.ndarray, *, tol: float = 1e-4) -> tuple[float, np.ndarray | None]:
+def lmi_decay_rate(A: np.ndarray, *, tol: float = 1e-4) -> tuple[float, np.ndarray]:
     """Largest ``alpha`` (1/s) with ``A^T P + P A + 2 alpha P < 0`` for some ``P >= I``.
 
     ``A``: (n, n). Stable (Hurwitz) iff the returned ``alpha > 0``. Bisection to ``tol``
@@ -182,7 +182,7 @@ def lmi_decay_rate(A: np.ndarray, *, tol: float = 1e-4) -> tuple[float, np.ndarr
         mid = (lo + hi) / 2
         lo, hi = (mid, hi) if lmi.feasible(mid) else (lo, mid)
     lmi.feasible(lo)
-    return lo, lmi.P
+    return lo, lmi.P if lmi.P is not None else np.eye(lmi.n)   # P = I certifies the first lo
 
 
 def lmi_contraction(vertices: np.ndarray | Sequence[np.ndarray], *, tol: float = 1e-4,
@@ -210,7 +210,7 @@ def lmi_contraction(vertices: np.ndarray | Sequence[np.ndarray], *, tol: float =
             q_ok, q_bad = (q, q_bad) if lmi.feasible(1.0 - q) else (q_ok, q)
         hi = 1.0 - q_ok
     lmi.feasible(hi)
-    return hi, lmi.X
+    return hi, lmi.X if lmi.X is not None else np.eye(lmi.n)   # X = I: hi > max ||M_v||
 
 
 def min_condition(lmis: LinearLMI, n: int) -> tuple[float, np.ndarray] | None:

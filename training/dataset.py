@@ -18,7 +18,7 @@ Base learner (paper eq. 9), with ``Phi = blockdiag(phi^T, phi^T, phi^T)`` over t
 
     theta* = (Phi^T Phi + lambda I)^-1 Phi^T Delta
 
-Because ``Phi`` is block-diagonal, ``Phi^T Phi = blockdiag(G, G, G)`` with the one Gram matrix
+Because ``Phi`` is block-diagonal, ``Phi^T Phi = blockdiag(G, G, G)`` with a single Gram matrix
 ``G = sum_i phi_i phi_i^T`` (k x k), so theta* is three k x k solves sharing ``G``:
 ``Theta = (G + lambda I)^-1 [sum_i phi_i d_i^T]`` (k x 3), ``theta = [Theta[:, 0]; Theta[:, 1];
 Theta[:, 2]]`` (axis-major, as :mod:`metacal.symbolic.representation`).
@@ -120,11 +120,6 @@ def ridge_theta(phi_s: np.ndarray, y_s: np.ndarray, lam: float,
     if theta0 is not None:
         rhs = rhs + lam * theta_matrix(theta0, k)
     return np.linalg.solve(G, rhs)
-
-
-def theta_flat(Theta: np.ndarray) -> np.ndarray:
-    """(..., k, 3) -> (..., 3k) axis-major ``[theta_x, theta_y, theta_z]``."""
-    return np.swapaxes(Theta, -1, -2).reshape(Theta.shape[:-2] + (-1,))
 
 
 def trivial_predictions(y_s: np.ndarray, horizon: int) -> tuple[np.ndarray, np.ndarray]:

@@ -39,6 +39,7 @@ import numpy.typing as npt
 
 from metacal import MetacalError
 from metacal.sim.disturbances import PlantMismatch
+from metacal.sim.scene_config import SceneConfig
 from metacal.symbolic import quadrotor as quad
 from metacal.symbolic.batch import BatchCache
 from metacal.symbolic.params import GRAVITY, QuadParams
@@ -219,3 +220,59 @@ class MujocoPlant:
         B = np.shape(x)[0]
         return self._truth(x, u, f_ext, np.broadcast_to(mm.mass, (B,)),
                            np.broadcast_to(mm.inertia, (B, 3)), np.broadcast_to(mm.drag, (B, 3)))
+
+
+def build_scene_mjcf(params: QuadParams, dt_physics: float, scene: SceneConfig, *,
+                     motor_tau: float = 0.0, free: bool = True, drag: bool = True) -> str:
+    """MJCF of a scene (:class:`~metacal.sim.scene_config.SceneConfig`, the physics in
+    :mod:`metacal.sim.mujoco_scene`): the vehicle of :func:`build_mjcf` plus the payload chain,
+    the push-rod and the scenery; ``free=False`` holds the vehicle fixed;
+    ``drag=False`` without the linear-drag actuators (no rollout has linear drag)."""
+    arm = params.arm_length
+    body, world, act = [], [], []
+    pl = scene.payload
+    if pl is not None:
+        seg = pl.length / pl.n_links
+        indent, closing = "      ", []
+        for j in range(pl.n_links):
+            last = j == pl.n_links - 1
+            mass = pl.cable_mass / pl.n_links + (pl.mass if last else 0.0)
+            name = "payload" if last else f"cable{j}"
+            pos = (0.0, 0.0, -pl.attach) if j == 0 else (0.0, 0.0, -seg)
+            body.append(f'{indent}<body name="{name}" pos="{_fmt(pos)}">')
+            body.append(f'{indent}  <joint name="{name}_ball" type="ball" damping='
+                        f'"{pl.damping!r}"/>')
+            body.append(f'{indent}  <inertial pos="{_fmt((0, 0, -seg))}" mass="{mass!r}"'
+                        f' diaginertia="1e-9 1e-9 1e-9"/>')
+            body.append(f'{indent}  <geom type="capsule" fromto="0 0 0 0 0 {-seg!r}"'
+                        ' size="0.003" contype="0" conaffinity="0" mass="0"'
+                        ' rgba="0.1 0.1 0.1 1"/>')
+            if last:
+                body.append(f'{indent}  <geom type="sphere" pos="{_fmt((0, 0, -seg))}"'
+                            ' size="0.04" contype="0" conaffinity="0" mass="0"'
+                            ' rgba="0.9 0.5 0.1 1"/>')
+            closing.append(f"{indent}</body>")
+            indent += "  "
+        body.extend(reversed(closing))
+    if scene.push is not None:
+        d = np.asarray(scene.push.direction, dtype=float)
+        L = scene.push.rod_length
+        tip = np.asarray(scene.start, dtype=float) - d * arm
+        centre = tip - d * L / 2
+        world.append(f'    <body name="rod" pos="{_fmt(centre)}">')
+        world.append(f'      <joint name="push" type="slide" axis="{_fmt(d)}"'
+                     f' damping="{scene.push.damping!r}"/>')
+        world.append(f'      <inertial pos="0 0 0" mass="{scene.push.rod_mass!r}"'
+                     ' diaginertia="1e-4 1e-4 1e-4"/>')
+        world.append(f'      <geom name="rod" type="capsule" fromto="{_fmt(-d * L / 2)}'
+                     f' {_fmt(d * L / 2)}" size="0.01" mass="0" rgba="0.8 0.1 0.1 1"/>')
+        world.append("    </body>")
+        act.append('    <motor name="push" joint="push" gear="1" ctrllimited="false"/>')
+    world.append('    <geom name="floor" type="plane" size="10 10 0.1" pos="0 0 -0.5"'
+                 ' contype="0" conaffinity="0" rgba="0.85 0.85 0.85 1"/>')
+    world.append('    <camera name="side" mode="targetbody" target="quad" pos="0 -3.5 2.2"/>')
+    world.append('    <light pos="0 0 6" dir="0 0 -1" directional="true"/>')
+    return build_mjcf(params, dt_physics, motor_tau=motor_tau, free=free,
+                      contact=scene.push is not None, body_extra="\n".join(body),
+                      world_extra="\n".join(world), actuator_extra="\n".join(act),
+                      sensor='    <accelerometer name="imu_acc" site="com"/>', drag=drag)

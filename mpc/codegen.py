@@ -17,10 +17,12 @@ block, no heap; the QP scaled to ``max(diag H) = 1`` first) and ``<prefix>mpc_up
 (CasADi-generated, :func:`metacal.mpc.condensing.rti_update`), joined by the hand-written
 ``<prefix>mpc_step``
 of :func:`mpc_c_glue`, which has the calling convention and metadata functions of a
-CasADi-generated function (``_work``, ``_sparsity_in``, ...). It returns nonzero when an
-input is not finite or the QP fails; the caller then keeps the shifted previous solution or
-falls back (the chain of :mod:`metacal.mpc.rti`). Python reference: ``MPC`` with a condensed
-solver (``qp_solver="daqp"`` or ``"qrqp"``): the same QP, solved exactly.
+CasADi-generated function (``_work``, ``_sparsity_in``, ...). It returns 0 only with finite
+outputs, else one of :data:`STATUS_CODES` (an input not finite, the state or warm start outside
+:data:`STATE_LIMITS`, non-finite QP data or a failed QP, a non-finite result) and leaves the
+outputs untouched; the caller then keeps the shifted previous solution or falls back (the
+chain of :mod:`metacal.mpc.rti`). Python reference: ``MPC`` with a condensed solver
+(``qp_solver="daqp"`` or ``"qrqp"``): the same QP, solved exactly.
 """
 
 from __future__ import annotations
@@ -32,6 +34,8 @@ from metacal.mpc.condensing import condensed_data, normalize_node_quaternions, r
 from metacal.mpc.rti import shift_matrices
 from metacal.mpc.settings import NREF, NU, NX, MPCSettings
 from metacal.mpc.transcription import transcription
+from metacal.symbolic import quadrotor as quad
+from metacal.symbolic.gains import DEFAULT_PERIOD
 from metacal.symbolic.params import QuadParams
 
 BOXQP_TOL = {"double": 1e-10, "single": 1e-5}
@@ -40,14 +44,29 @@ released when its multiplier is below ``-tol``; the objective is scaled to
 ``max(diag H) = 1`` first, so the tolerance is relative to the curvature."""
 BOXQP_MAX_ITER_PER_VAR = 4
 """Active-set iterations allowed per variable (80 variables at N = 20) before a failure."""
+STATE_LIMITS = {"p": 1e5, "v": 1e3, "omega": 100.0}
+"""|entry| limits of the measured state and of every node of the warm start that
+``<prefix>mpc_step`` accepts (m, m/s, rad/s; the quaternion's squared norm must lie in
+:data:`QUAT_NORM2_RANGE`). The rate limit is the one the single-precision build needs: the
+stage Jacobians of the RK4 prediction grow with ``|omega| dt`` and the condensed Hessian with
+their product over the horizon -- at 1000 rad/s its entries reach 1e100 (double) and overflow
+float (3.4e38); at 100 rad/s (far beyond a gyro's 35 rad/s range) they stay below 1e24."""
+QUAT_NORM2_RANGE = (0.25, 4.0)
+"""Accepted squared norm of each quaternion (normalized before use)."""
+STATUS_CODES = {0: "success", 1: "an input is missing or not finite",
+                2: "the state or the warm start is outside STATE_LIMITS",
+                3: "the QP data is not finite or the QP failed",
+                4: "the result is not finite"}
+"""Return values of ``<prefix>mpc_step``; on a nonzero one the outputs are not written."""
 
 
 def build_mpc_shift(params: QuadParams, settings: MPCSettings | None = None,
-                    control_dt: float = 0.02, name: str = "mpc_shift") -> ca.Function:
+                    control_dt: float = DEFAULT_PERIOD, name: str = "mpc_shift") -> ca.Function:
     """``mpc_shift(x, X, U, REF, d, shift) -> (z, X_lin, U_lin)``: the previous solution
-    shifted by ``control_dt`` s (when ``shift`` = 1; quaternions renormalized) and the flat
-    parameter ``z`` of the condensed QP data at it
-    (:func:`metacal.mpc.condensing.condensed_data`)."""
+    shifted by ``control_dt`` s (when ``shift`` = 1), with every node's quaternion normalized
+    and the thrusts clipped to the rotor limits (the solution :meth:`MPC.step
+    <metacal.mpc.rti.MPC.step>` linearizes about is always so), and the flat parameter ``z``
+    of the condensed QP data at it (:func:`metacal.mpc.condensing.condensed_data`)."""
     settings = settings or MPCSettings()
     if not (control_dt > 0):
         raise MetacalError(f"control_dt must be positive, got {control_dt}")
@@ -59,16 +78,16 @@ def build_mpc_shift(params: QuadParams, settings: MPCSettings | None = None,
     d = ca.MX.sym("d", 3)
     shift = ca.MX.sym("shift")
     Mx, Mu = shift_matrices(N, control_dt / settings.dt)
-    Xs = normalize_node_quaternions(ca.mtimes(X, ca.DM(Mx.T)))
-    X_lin = ca.if_else(shift, Xs, X)
-    U_lin = ca.if_else(shift, ca.mtimes(U, ca.DM(Mu.T)), U)
+    X_lin = normalize_node_quaternions(ca.if_else(shift, ca.mtimes(X, ca.DM(Mx.T)), X))
+    U_lin = ca.fmin(ca.fmax(ca.if_else(shift, ca.mtimes(U, ca.DM(Mu.T)), U),
+                            params.thrust_min), params.thrust_max)
     z = ca.vertcat(x, ca.vec(X_lin), ca.vec(U_lin), ca.vec(REF), d)
     return ca.Function(name, [x, X, U, REF, d, shift], [z, X_lin, U_lin],
                        ["x", "X", "U", "REF", "d", "shift"], ["z", "X_lin", "U_lin"])
 
 
 def mpc_c_functions(params: QuadParams, settings: MPCSettings | None = None,
-                    control_dt: float = 0.02) -> list[ca.Function]:
+                    control_dt: float = DEFAULT_PERIOD) -> list[ca.Function]:
     """The generated pieces of the MPC step: ``[mpc_shift, mpc_data, mpc_update]`` (the
     shift, :func:`~metacal.mpc.condensing.condensed_data` and
     :func:`~metacal.mpc.condensing.rti_update`)."""
@@ -166,6 +185,7 @@ GLUE_C = r"""
    {prefix}mpc_data + box QP + {prefix}mpc_update, with the calling convention of a
    generated function ---- */
 static const casadi_int {prefix}mpc_u0_sparsity[3] = {{{nu}, 1, 1}};
+static const casadi_real {prefix}mpc_state_limit[{nx}] = {{{state_limits}}};
 
 CASADI_SYMBOL_EXPORT int {prefix}mpc_step(const casadi_real** arg, casadi_real** res,
                                           casadi_int* iw, casadi_real* w, int mem) {{
@@ -177,28 +197,43 @@ CASADI_SYMBOL_EXPORT int {prefix}mpc_step(const casadi_real** arg, casadi_real**
   casadi_real *p = w + {o_p}, *Xn = w + {o_Xn}, *Un = w + {o_Un}, *wk = w + {o_wk};
   casadi_int *st = iw, *idx = iw + {nv}, *iwk = iw + {o_iwk};
   casadi_int i, j;
-  casadi_real scale = 0;
+  casadi_real scale = 0, qn;
+  const casadi_real* s;
   int flag;
   for (i = 0; i < 6; ++i) {{               /* a non-finite input: no step */
     if (!arg[i]) return 1;
     for (j = 0; j < n_in[i]; ++j) if (!isfinite(arg[i][j])) return 1;
+  }}
+  for (j = 0; j < {nodes} + 1; ++j) {{       /* the state, then every node of the warm start */
+    s = j ? arg[1] + (j - 1) * {nx} : arg[0];
+    for (i = 0; i < {nx}; ++i)
+      if ({prefix}mpc_state_limit[i] > 0 && !(fabs(s[i]) <= {prefix}mpc_state_limit[i])) return 2;
+    qn = s[{q0}] * s[{q0}] + s[{q0} + 1] * s[{q0} + 1] + s[{q0} + 2] * s[{q0} + 2]
+         + s[{q0} + 3] * s[{q0} + 3];
+    if (!(qn >= {qn_lo} && qn <= {qn_hi})) return 2;
   }}
   res[3] = z; res[4] = Xl; res[5] = Ul;
   if ({prefix}mpc_shift(arg, res + 3, iwk, wk, mem)) return 1;
   arg[6] = z;                              /* data outputs: h g a lba uba lbx ubx cost A B f */
   res[3] = h; res[4] = g; res[5] = 0; res[6] = 0; res[7] = 0; res[8] = lb; res[9] = ub;
   res[10] = 0; res[11] = A; res[12] = B; res[13] = f;
-  if ({prefix}mpc_data(arg + 6, res + 3, iwk, wk, mem)) return 1;
+  if ({prefix}mpc_data(arg + 6, res + 3, iwk, wk, mem)) return 3;
+  for (i = 0; i < {nv} * {nv}; ++i) if (!isfinite(h[i])) return 3;
+  for (i = 0; i < {nv}; ++i) if (!isfinite(g[i]) || !isfinite(lb[i]) || !isfinite(ub[i])) return 3;
+  for (i = 0; i < {n_abf}; ++i) if (!isfinite(A[i])) return 3;   /* A, B, f are contiguous */
   for (i = 0; i < {nv}; ++i) if (h[i * ({nv} + 1)] > scale) scale = h[i * ({nv} + 1)];
-  if (!(scale > 0)) return 1;
+  if (!(scale > 0)) return 3;
   scale = 1 / scale;                       /* the objective scaled to max(diag h) = 1 */
   for (i = 0; i < {nv} * {nv}; ++i) h[i] *= scale;
   for (i = 0; i < {nv}; ++i) g[i] *= scale;
   flag = {prefix}boxqp({nv}, h, g, lb, ub, du, st, idx, L, r, p, {max_iter}, {tol});
-  if (flag < 0) return 1;
+  if (flag < 0) return 3;
+  for (i = 0; i < {nv}; ++i) if (!isfinite(du[i])) return 3;
   arg[6] = A; arg[7] = B; arg[8] = f; arg[9] = du; arg[10] = Xl; arg[11] = Ul;
   res[3] = Xn; res[4] = Un;
-  if ({prefix}mpc_update(arg + 6, res + 3, iwk, wk, mem)) return 1;
+  if ({prefix}mpc_update(arg + 6, res + 3, iwk, wk, mem)) return 4;
+  for (i = 0; i < {nxt}; ++i) if (!isfinite(Xn[i])) return 4;   /* fail over, never NaN out */
+  for (i = 0; i < {nv}; ++i) if (!isfinite(Un[i])) return 4;
   for (i = 0; i < {nu}; ++i) if (res[0]) res[0][i] = Un[i];
   for (i = 0; i < {nxt}; ++i) if (res[1]) res[1][i] = Xn[i];
   for (i = 0; i < {nv}; ++i) if (res[2]) res[2][i] = Un[i];
@@ -236,6 +271,12 @@ int {prefix}mpc_step(const casadi_real** arg, casadi_real** res, casadi_int* iw,
                      casadi_real* w, int mem);
 int {prefix}mpc_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
                           casadi_int *sz_w);
+casadi_int {prefix}mpc_step_n_in(void);
+casadi_int {prefix}mpc_step_n_out(void);
+const char* {prefix}mpc_step_name_in(casadi_int i);
+const char* {prefix}mpc_step_name_out(casadi_int i);
+const casadi_int* {prefix}mpc_step_sparsity_in(casadi_int i);
+const casadi_int* {prefix}mpc_step_sparsity_out(casadi_int i);
 """
 
 
@@ -260,8 +301,17 @@ def mpc_c_glue(prefix: str, functions: list[ca.Function], precision: str = "doub
           "sz_res": 3 + max(f.sz_res() for f in fns),
           "sz_iw": 2 * nv + max(f.sz_iw() for f in fns),
           "sz_w": o + max(f.sz_w() for f in fns)}
+    limits = [0.0] * NX
+    for key, lim in STATE_LIMITS.items():
+        sl = getattr(quad.STATE, key)
+        limits[sl] = [lim] * (sl.stop - sl.start)
+    if not offsets["o_B"] == offsets["o_A"] + sizes["A"] == offsets["o_f"] - sizes["B"]:
+        raise MetacalError("mpc_step: A, B and f must be contiguous in the work vector")
     src = BOXQP_C.format(prefix=prefix) + GLUE_C.format(
-        prefix=prefix, nu=NU, nv=nv, nxt=nxt, o_iwk=2 * nv,
+        prefix=prefix, nu=NU, nv=nv, nxt=nxt, o_iwk=2 * nv, nx=NX, nodes=nxt // NX,
+        q0=quad.STATE.q.start, qn_lo=repr(QUAT_NORM2_RANGE[0]), qn_hi=repr(QUAT_NORM2_RANGE[1]),
+        state_limits=", ".join(repr(float(v)) for v in limits),
+        n_abf=sizes["A"] + sizes["B"] + sizes["f"],
         n_in_sizes=", ".join(str(sh.nnz_in(i)) for i in range(6)),
         max_iter=BOXQP_MAX_ITER_PER_VAR * nv, tol=repr(BOXQP_TOL[precision]), **offsets, **sz)
     return src, GLUE_H.format(prefix=prefix, **sz)

@@ -78,6 +78,11 @@ MIN_THRUST_ACC = 1.0
 """Least upward thrust acceleration the outer loop commands, m/s^2: a quadrotor cannot pull
 down, and a request for less (e.g. ``d_hat_z = +g``) would leave the thrust direction
 undefined; clipped to this, ``z_des`` stays well defined."""
+MAX_THRUST_ACC = 1e4
+"""Largest entry of the thrust acceleration request, m/s^2 (far beyond any rotor's reach): a
+larger request is scaled down along its own direction, so its norm and the normalizations of
+the thrust direction stay within single-precision range (the request's vertical entry is at
+least ``MIN_THRUST_ACC + 9.81``, so the scale factor is defined)."""
 
 
 def _hover_command(params: QuadParams):
@@ -108,6 +113,8 @@ def build_dfbc_outer(params: QuadParams, gains: DFBCGains = DFBCGains(),
     a_thrust = a_des - (a_free - ca.DM(quad.GRAVITY_W)) - d_hat
     a_thrust = ca.vertcat(a_thrust[0], a_thrust[1],
                           ca.fmax(a_thrust[2], MIN_THRUST_ACC + quad.GRAVITY_W[2]))
+    # beyond MAX_THRUST_ACC the request keeps its direction (its norm stays in range)
+    a_thrust = a_thrust * ca.fmin(1.0, MAX_THRUST_ACC / ca.mmax(ca.fabs(a_thrust)))
     R_des, _, omega_ff = flat_attitude(a_thrust, yaw_ref, j_ref, yaw_rate_ref)
     R = rot.rotation_matrix_from_quaternion_wxyz(q)
     thrust = params.mass * ca.dot(a_thrust - ca.DM(quad.GRAVITY_W), R[:, 2])

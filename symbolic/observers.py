@@ -298,8 +298,13 @@ def build_estimator_step(name: str, params: QuadParams, dt: float, track: str, *
                                              + a_s * (v_hat - v_prev))
         e = v_hat_k - v
         ea = ca.exp(a_s * dt)
+        # -a_s e^{a_s h} / (e^{a_s h} - 1), whose limit at a_s = 0 is -1/h (no 0/0 at a
+        # run-time gain of 0)
+        denom = ea - 1
+        gain = ca.if_else(denom == 0, -1.0 / dt,
+                          -a_s * ea / ca.if_else(denom == 0, 1.0, denom))
         # no prediction error exists at the first sample or after a gap: sigma and d hold
-        sig_k = ca.if_else(b.has_prev, _clip(-a_s * ea / (ea - 1) * e), sig)
+        sig_k = ca.if_else(b.has_prev, _clip(gain * e), sig)
         d_k = ca.if_else(b.has_prev, _clip(d_lp + alpha * (sig_k - d_lp)), d_lp)
         for s, val in ((v_hat, v_hat_k), (sig, sig_k), (d_lp, d_k)):
             b.set_next(s, val)

@@ -159,11 +159,10 @@ def test_cortex_m4_build_is_single_precision_without_heap(tmp_path):
 
 def test_cortex_target_without_toolchain_is_one_line_error(tmp_path, monkeypatch, capsys):
     """Without arm-none-eabi-gcc, --target cortex-m4 fails before writing anything."""
-    import metacal.clib as clib
     from metacal.cli import main as cli_main
 
     real_which = shutil.which
-    monkeypatch.setattr(clib.shutil, "which",
+    monkeypatch.setattr(shutil, "which",
                         lambda name: None if name.startswith("arm-none-eabi") else real_which(name))
     out = tmp_path / "lib"
     assert cli_main(["codegen", "--estimator", "do", "--target", "cortex-m4",

@@ -38,7 +38,6 @@ def run(args) -> int:
     from metacal.clib import generate
     from metacal.io import check_output_dir
     from metacal.symbolic.estimators import build_estimator
-    from metacal.symbolic.gains import DEFAULT_PERIOD as LOOP_PERIOD  # the library's loop
 
     check_output_dir(args.out)
     if args.target != "host":
@@ -48,7 +47,7 @@ def run(args) -> int:
 
     params = load_vehicle(args.vehicle)
     est = build_estimator(args.estimator, params, args.sensing, load_gains(args.gains),
-                          args.model, args.drag_model, period=LOOP_PERIOD)
+                          args.model, args.drag_model)   # the gains' dt: the library's period
     mpc = None
     if args.controller == "mpc":
         from metacal.mpc.settings import MPCSettings

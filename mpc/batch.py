@@ -41,7 +41,9 @@ class BatchMPC:
     every step as a hot standby (so its integrators are current) and its rotor thrusts replace
     the MPC's in rollouts whose MPC status is ``fallback``. Without it the fallback is hover
     thrust. ``saturated`` means a rotor sits at a thrust limit (the MPC never exceeds them).
-    ``status`` (B,), ``qp_iter`` (B,), ``solve_time`` (B,) s describe the last step.
+    ``status`` (B,), ``qp_iter`` (B,), ``solve_time`` (B,) s describe the last step;
+    ``rejected`` (B,) counts the steps whose state or ``d_hat`` was not finite (answered by the
+    fallback chain of :mod:`metacal.mpc.rti` without a solve, like the DFBC's rejected steps).
     """
 
     name = "mpc"
@@ -75,6 +77,11 @@ class BatchMPC:
         self.solve_time = np.zeros(batch)
         if self.fallback is not None:
             self.fallback.reset(batch)
+
+    @property
+    def rejected(self) -> np.ndarray:
+        """(B,) steps per rollout whose inputs were not finite (class docstring)."""
+        return np.array([m.rejected for m in self._instances], dtype=int)
 
     def horizon_reference(self, t: float | np.ndarray,
                           traj: ReferenceTrajectory) -> list[HorizonReference]:

@@ -4,8 +4,10 @@ Each step shifts the previous solution by the elapsed time (linear interpolation
 nodes), evaluates the QP of :mod:`metacal.mpc.transcription` around it and solves it with the
 backend of :mod:`metacal.mpc.qp` chosen by ``MPCSettings.qp_solver``. A solve that fails is
 answered by the fallback chain: the shifted previous solution for at most ``max_shifted``
-consecutive steps, then the caller's fallback controller (hover thrust if none). No state
-constraints; the thrust limits are hard.
+consecutive steps, then the caller's fallback controller (hover thrust if none). A step whose
+state, ``d_hat`` or reference is not finite (a sensor dropout) is answered the same way
+without a solve and counted in ``MPC.rejected``; the first step with finite inputs solves
+again. No state constraints; the thrust limits are hard.
 """
 
 from __future__ import annotations
@@ -63,7 +65,11 @@ class MPC:
       the ``d_hat`` argument of :meth:`step` is ``theta`` and the disturbance is propagated
       along the predicted states.
     - ``fallback``: optional callable ``fallback(x (13,), ref, d_hat) -> u (4,)`` used after
-      ``max_shifted`` consecutive failures (or on a failure with no previous solution).
+      ``max_shifted`` consecutive failures (or on a failure with no previous solution); it
+      may see non-finite ``x`` or ``d_hat`` (a rejected step), and a non-finite command it
+      returns is replaced by the last command (hover thrust before the first).
+
+    ``rejected`` counts the steps whose inputs were not finite (module docstring).
     """
 
     def __init__(self, params: QuadParams, settings: MPCSettings | None = None, *,
@@ -101,6 +107,7 @@ class MPC:
         self.qp.reset_warm_start()
         self._failures = 0
         self.last = None
+        self.rejected = 0
 
     def cold_start(self, x: np.ndarray, ref: HorizonReference, d_hat: np.ndarray) -> None:
         """Linearization trajectory from the flat states of the reference (with ``d``
@@ -151,14 +158,16 @@ class MPC:
     # -- solve
     def _check(self, x: np.ndarray, ref: HorizonReference, d_hat: np.ndarray) -> tuple[np.ndarray,
                np.ndarray]:
+        """``(x, d)`` as float vectors; a wrong shape or type raises (a programming error),
+        non-finite values do not (the step is rejected instead)."""
         x = np.asarray(x, dtype=float).reshape(-1)
-        if x.shape != (NX,) or not np.all(np.isfinite(x)):
-            raise MetacalError(f"state must be 13 finite numbers, got shape {x.shape}")
+        if x.shape != (NX,):
+            raise MetacalError(f"state must be 13 numbers, got shape {x.shape}")
         if not isinstance(ref, HorizonReference) or ref.nodes != self.N + 1:
             raise MetacalError(f"reference must be a HorizonReference with {self.N + 1} nodes")
         d = np.asarray(d_hat, dtype=float).reshape(-1)
-        if d.shape != (self.problem.n_dpar,) or not np.all(np.isfinite(d)):
-            raise MetacalError(f"d_hat must be {self.problem.n_dpar} finite numbers, got {d.shape}")
+        if d.shape != (self.problem.n_dpar,):
+            raise MetacalError(f"d_hat must be {self.problem.n_dpar} numbers, got {d.shape}")
         return x, d
 
     def iterate(self, x: np.ndarray, ref: HorizonReference, d_hat: np.ndarray) -> MPCResult:
@@ -166,10 +175,15 @@ class MPC:
 
         x (13,) measured state; ref over the N+1 nodes; d_hat (3,) m/s^2 world (or theta).
         Returns the first input; on success the linearization trajectory becomes the new
-        iterate. On failure: shifted previous solution, then the fallback.
+        iterate. On failure, or when an input is not finite (counted in ``rejected``, no
+        solve): shifted previous solution, then the fallback.
         """
         t0 = time.perf_counter()
         x, d = self._check(x, ref, d_hat)
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(d))
+                and np.all(np.isfinite(ref.stacked()))):
+            self.rejected += 1
+            return self._failed(x, ref, d, QPSolution(False, None, 0, "non-finite input"), t0)
         if self.X is None:
             self.cold_start(x, ref, d)
         pb = self.problem
@@ -198,14 +212,22 @@ class MPC:
             self._failures = 0
             u, status = self.U[0].copy(), STATUS_OK
         else:
-            self._failures += 1
-            self.qp.reset_warm_start()
-            if self.last is not None and self._failures <= self.settings.max_shifted \
-                    and self.last.status != STATUS_FALLBACK:
-                u, status = self.U[0].copy(), STATUS_SHIFTED   # already shifted by step()
-            else:
-                u, status = self._fallback(x, ref, d), STATUS_FALLBACK
-                self.X = None                   # next success starts from the reference
+            return self._failed(x, ref, d, sol, t0)
+        self.last = MPCResult(u, status, sol.iterations, sol.status, time.perf_counter() - t0)
+        return self.last
+
+    def _failed(self, x: np.ndarray, ref: HorizonReference, d: np.ndarray, sol: QPSolution,
+                t0: float) -> MPCResult:
+        """The fallback chain of a failed or rejected step (module docstring)."""
+        self._failures += 1
+        self.qp.reset_warm_start()
+        if self.last is not None and self.X is not None and \
+                self._failures <= self.settings.max_shifted and \
+                self.last.status != STATUS_FALLBACK:
+            u, status = self.U[0].copy(), STATUS_SHIFTED   # already shifted by step()
+        else:
+            u, status = self._fallback(x, ref, d), STATUS_FALLBACK
+            self.X = None                   # next success starts from the reference
         self.last = MPCResult(u, status, sol.iterations, sol.status, time.perf_counter() - t0)
         return self.last
 
@@ -214,6 +236,8 @@ class MPC:
             u = np.asarray(self.fallback(x, ref, d), dtype=float).reshape(NU)
         else:
             u = quad.hover_input(self.params)
+        if not np.all(np.isfinite(u)):
+            u = self.last.u if self.last is not None else quad.hover_input(self.params)
         return np.clip(u, self.params.thrust_min, self.params.thrust_max)
 
     def step(self, x: np.ndarray, ref: HorizonReference, d_hat: np.ndarray,
@@ -237,6 +261,8 @@ class MPC:
         The initial guess is the current warm start, else the reference (cold start).
         """
         x, d = self._check(x, ref, d_hat)
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(d))):
+            raise MetacalError("solve_ipopt needs a finite state and d_hat")
         if X0 is None or U0 is None:
             saved = (self.X, self.U)
             if self.X is None:

@@ -193,8 +193,9 @@ def test_bad_input_raises_metacal_error():
         mpc.step(np.zeros(12), ref, np.zeros(3))
     with pytest.raises(MetacalError):
         mpc.step(quad.hover_state(), HorizonReference.hover(5), np.zeros(3))
-    with pytest.raises(MetacalError):
-        mpc.step(quad.hover_state(), ref, np.array([np.nan, 0, 0]))
+    # a non-finite d_hat is a rejected step (tests/test_mpc_dropout.py), not an error
+    r = mpc.step(quad.hover_state(), ref, np.array([np.nan, 0, 0]))
+    assert r.status == STATUS_FALLBACK and mpc.rejected == 1 and np.all(np.isfinite(r.u))
     with pytest.raises(MetacalError):
         MPCSettings(horizon=0)
     with pytest.raises(MetacalError):

@@ -19,6 +19,8 @@ no permission, disk full) is a one-line :class:`WriteError` (a :class:`metacal.M
 and an :class:`OSError`).
 
 :func:`check_allocation` refuses, before allocating, array sizes the machine cannot hold.
+The bounded readers of input files, :func:`read_toml` and :func:`read_npz`, live in
+:mod:`metacal.readers` and are re-exported here.
 """
 
 from __future__ import annotations
@@ -38,6 +40,11 @@ from pathlib import Path
 import numpy as np
 
 from metacal import MetacalError
+from metacal.readers import read_npz, read_toml
+
+__all__ = ["WriteError", "atomic_dir", "atomic_path", "available_memory", "check_allocation",
+           "check_output_dir", "clean_stale", "ensure_dir", "read_npz", "read_toml",
+           "save_json", "save_npz", "save_text", "save_toml"]
 
 _TMP_RE = re.compile(r"^\.(?P<name>.+)\.(?:tmp|old)-(?P<pid>\d+)-")
 
@@ -232,22 +239,6 @@ def atomic_dir(path: str | Path, drop: tuple[str, ...] = ()) -> Iterator[Path]:
             shutil.rmtree(tmp, ignore_errors=True)
 
 
-def read_toml(path: str | Path, what: str) -> dict:
-    """Parse a TOML file; a missing, unreadable or invalid file is a one-line MetacalError
-    naming ``what`` (e.g. "gains file")."""
-    import tomllib
-
-    path = Path(path)
-    try:
-        return tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise MetacalError(f"{what} not found: {path}") from None
-    except IsADirectoryError:
-        raise MetacalError(f"{what} is a directory: {path}") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise MetacalError(f"{path}: not valid TOML ({exc})") from None
-
-
 def save_npz(path: str | Path, **arrays) -> None:
     """Write arrays to an uncompressed ``.npz`` atomically (plain numeric arrays only:
     read back with ``allow_pickle=False``)."""
@@ -354,24 +345,3 @@ def check_output_dir(path: str | Path) -> Path:
                 raise MetacalError(f"cannot write {path}: {p} exists and is not a directory")
             break
     return path
-
-
-def read_npz(path: str | Path, what: str) -> dict[str, np.ndarray]:
-    """All arrays of an ``.npz`` file (``allow_pickle=False``: object arrays are refused).
-    A missing, empty, truncated or non-zip file is a one-line
-    :class:`~metacal.MetacalError` naming ``what`` (e.g. "flight log")."""
-    import zipfile
-
-    path = Path(path)
-    if not path.is_file():
-        raise MetacalError(f"{what} not found: {path}")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            if not hasattr(data, "files"):
-                raise MetacalError(f"{path}: not a readable .npz {what} (a bare .npy array)")
-            return {k: data[k] for k in data.files}
-    except MetacalError:
-        raise
-    except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
-        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:100]
-        raise MetacalError(f"{path}: not a readable .npz {what} ({first})") from None

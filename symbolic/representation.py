@@ -66,7 +66,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
@@ -76,7 +75,7 @@ import casadi as ca
 import numpy as np
 
 from metacal import MetacalError, __version__
-from metacal.io import atomic_dir, save_json
+from metacal.io import atomic_dir, read_npz, save_json
 from metacal.symbolic.types import Expr
 
 ARTIFACT_FORMAT = "metacal-model"
@@ -391,24 +390,18 @@ def _read_artifact(path: str | Path, kind: str):
                            f"integers, got {layers!r}")
     if not isinstance(arch.get("constant_feature", False), bool):
         raise MetacalError(f"{meta_path}: architecture constant_feature must be true or false")
-    try:
-        with np.load(w_path, allow_pickle=False) as f:
-            names = list(f.files)
-            unknown = [n for n in names if not (n in ("x_mean", "x_std", "theta0")
-                                                or (n[:1] in "Wb" and n[1:].isdigit()))]
-            if unknown:
-                raise MetacalError(f"{w_path}: unexpected array(s) {unknown[:3]}")
-            weights = {}
-            for k in names:
-                arr = f[k]
-                if arr.dtype.kind not in "fiu" or arr.size > MAX_PARAMETERS:
-                    raise MetacalError(f"{w_path}: array {k!r} must be real numbers "
-                                       f"(dtype {arr.dtype}, {arr.size} entries)")
-                weights[k] = np.asarray(arr, dtype=float)
-    except MetacalError:
-        raise
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError) as exc:
-        raise MetacalError(f"{w_path}: unreadable ({type(exc).__name__})") from None
+    # sizes checked from the headers before anything is decompressed (metacal.readers)
+    arrays = read_npz(w_path, "model weights", max_bytes=8 * MAX_PARAMETERS)
+    unknown = [n for n in arrays if not (n in ("x_mean", "x_std", "theta0")
+                                         or (n[:1] in "Wb" and n[1:].isdigit()))]
+    if unknown:
+        raise MetacalError(f"{w_path}: unexpected array(s) {unknown[:3]}")
+    weights = {}
+    for k, arr in arrays.items():
+        if arr.dtype.kind not in "fiu" or arr.size > MAX_PARAMETERS:
+            raise MetacalError(f"{w_path}: array {k!r} must be real numbers "
+                               f"(dtype {arr.dtype}, {arr.size} entries)")
+        weights[k] = np.asarray(arr, dtype=float)
     return path, meta, weights
 
 

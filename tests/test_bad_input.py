@@ -104,10 +104,10 @@ MODEL_TAMPER = {
     "weights-empty": (lambda d: (d / "weights.npz").write_bytes(b""), "does not match"),
     "weights-missing": (lambda d: (d / "weights.npz").unlink(), "no weights.npz"),
     "weights-garbage-rehashed": (lambda d: ((d / "weights.npz").write_bytes(b"PK\x03\x04junk"),
-                                            _rehash(d)), "unreadable"),
+                                            _rehash(d)), "not a readable .npz"),
     "weights-nan-rehashed": (lambda d: _edit_weights(d, lambda w: w["W0"].__setitem__(
         (0, 0), np.nan)), "not finite"),
-    "weights-object-rehashed": (_object_weights, "unreadable"),
+    "weights-object-rehashed": (_object_weights, "dtype object"),
     "weights-complex-rehashed": (lambda d: _edit_weights(d, lambda w: w.__setitem__(
         "W0", w["W0"] * (1 + 1j))), "real numbers"),
     "weights-extra-rehashed": (lambda d: _edit_weights(d, lambda w: w.__setitem__(

@@ -169,3 +169,35 @@ def test_cortex_target_without_toolchain_is_one_line_error(tmp_path, monkeypatch
                      "--out", str(out)]) == 2
     assert "arm-none-eabi-gcc not found" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_the_library_runs_at_the_period_of_its_gains(tmp_path):
+    """One owner of the sample time: the gains' dt. With dt = 0.01 s the header states it,
+    the MPC shifts its solution by it and the DFBC inner loop integrates over dt / 4."""
+    from metacal.clib import CFunction, build_shared
+    from metacal.mpc.codegen import build_mpc_shift
+    from metacal.mpc.dfbc import build_dfbc_inner
+    from metacal.mpc.settings import MPCSettings
+    from metacal.symbolic.gains import Gains
+
+    S = MPCSettings()
+    est = build_estimator("do", P, "imu", Gains(dt=0.01))
+    generate(est, P, tmp_path, mpc=S)
+    cfg = (tmp_path / "metacal_config.h").read_text()
+    assert "#define METACAL_DO_DT 0.01 " in cfg and "#define METACAL_DO_DT_INNER 0.0025 " in cfg
+    lib = build_shared(tmp_path, ("-O0",))
+    rng = np.random.default_rng(0)
+    N = S.horizon
+    X = np.tile(np.r_[0.0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0], (N + 1, 1)).T.copy()
+    X[0:6] += rng.normal(size=(6, N + 1))
+    args = (X[:, 0], X, rng.uniform(1, 5, (4, N)), rng.normal(size=(14, N + 1)),
+            np.zeros(3), 1.0)
+    _, (_, X_c, _) = CFunction(lib, "metacal_do_mpc_shift")(*args)
+    for dt, same in ((0.01, True), (0.02, False)):
+        X_py = np.array(build_mpc_shift(P, S, dt)(*args)[1])
+        assert np.allclose(X_c, X_py, atol=1e-12) == same, dt
+    ins = (X[:, 0], 9.0, np.eye(3), np.array([0.1, 0.2, 0.3]), np.ones(6), np.full(4, 2.0))
+    _, (_, cs_c, _, _) = CFunction(lib, "metacal_do_dfbc_inner")(*ins)
+    for dt_inner, same in ((0.0025, True), (0.005, False)):
+        cs_py = np.array(build_dfbc_inner(P, dt_inner)(*ins)[1])
+        assert np.allclose(cs_c, cs_py, atol=1e-12) == same, dt_inner

@@ -13,7 +13,8 @@ def add_arguments(p) -> None:
     p.add_argument("--estimator", default="meta-adapt-fc", help=f"one of {estimator_names()}")
     add_model_flags(p)
     p.add_argument("--gains", type=Path, default=None,
-                   help="estimator gains TOML (default: the built-in defaults)")
+                   help="estimator gains TOML; its dt is the sample time of the whole "
+                        "library (estimator, DFBC, MPC) (default: the built-in defaults)")
     p.add_argument("--sensing", choices=LOG_TRACKS, default="imu",
                    help="measurement track of the vehicle (default: imu)")
     p.add_argument("--vehicle", default="paper")
@@ -57,7 +58,7 @@ def run(args) -> int:
     from metacal.clib import default_prefix
 
     prefix = args.prefix if args.prefix is not None else default_prefix(args.estimator)
-    print(f"C library ({args.precision}) for '{args.estimator}' + DFBC"
+    print(f"C library ({args.precision}, dt = {est.gains.dt} s) for '{args.estimator}' + DFBC"
           f"{' + MPC' if mpc else ''} "
           f"(symbols {prefix}*) -> {args.out} "
           f"(metacal_gen.c/.h, metacal_config.h, example_main.c)")

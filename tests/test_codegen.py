@@ -201,3 +201,14 @@ def test_the_library_runs_at_the_period_of_its_gains(tmp_path):
     for dt_inner, same in ((0.0025, True), (0.005, False)):
         cs_py = np.array(build_dfbc_inner(P, dt_inner)(*ins)[1])
         assert np.allclose(cs_c, cs_py, atol=1e-12) == same, dt_inner
+
+
+def test_cli_codegen_takes_the_period_of_the_gains_file(tmp_path, capsys):
+    from metacal.cli import main as cli_main
+
+    g = tmp_path / "g.toml"
+    g.write_text("dt = 0.01\n")
+    out = tmp_path / "lib"
+    assert cli_main(["codegen", "--estimator", "do", "--gains", str(g), "--out", str(out)]) == 0
+    assert "dt = 0.01 s" in capsys.readouterr().out
+    assert "#define METACAL_DO_DT 0.01 " in (out / "metacal_config.h").read_text()

@@ -137,8 +137,7 @@ def test_rederive_at_another_period_reruns_the_certificate():
 
 @pytest.mark.parametrize("cmd", [
     ["simulate", "--scenario", "hover", "--estimator", "do", "--duration", "0.1"],
-    ["codegen", "--estimator", "do"],
-])
+])   # codegen writes a library at the gains' period (tests/test_codegen.py)
 def test_cli_refuses_gains_at_another_period(cmd, tmp_path):
     import subprocess
     import sys

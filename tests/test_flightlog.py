@@ -102,11 +102,14 @@ def test_nan_rows_and_stored_valid_become_invalid(tmp_path):
 def test_merge_sources_of_different_rates():
     t_fast = np.arange(0, 2, 0.004)       # 250 Hz
     t_slow = np.arange(0.01, 2, 0.1)      # 10 Hz, starts later
-    grid, arr, cov = fl.merge_sources({
+    grid, arr, cov, _ = fl.merge_sources({
         "imu": (t_fast, {"accel": np.stack([t_fast, 2 * t_fast, 0 * t_fast], 1)}),
         "pos": (t_slow, {"p": np.stack([t_slow, t_slow ** 0, -t_slow], 1)})}, rate=50.0)
     assert grid[0] == pytest.approx(0.01) and grid[-1] <= 1.91 + 1e-9
-    np.testing.assert_allclose(arr["accel"][:, 1], 2 * grid, atol=1e-12)
+    # the 250 Hz source is anti-alias filtered (zero phase: a ramp stays in time; the
+    # filter's start-up transient is below 1e-3 at the run's ends)
+    np.testing.assert_allclose(arr["accel"][:, 1], 2 * grid, atol=1e-3)
+    np.testing.assert_allclose(arr["accel"][5:-5, 1], 2 * grid[5:-5], atol=1e-6)
     np.testing.assert_allclose(arr["p"][:, 2], -grid, atol=1e-12)
     assert cov["p"].all() and cov["accel"].all()
 

@@ -87,9 +87,11 @@ def test_ulog_constructed_known_answers(tmp_path):
     np.testing.assert_allclose(log["p"][ok, 2], 3.0, atol=1e-6)                   # up
     np.testing.assert_allclose(log["v"][ok], np.tile([-0.5, 1.0, -0.25], (ok.sum(), 1)),
                                atol=1e-6)
-    # time alignment: north equals the source sample time, so p_y - t is one constant
+    # time alignment: north equals the source sample time, so p_y - t is one constant (to
+    # 0.1 ms: the zero-phase anti-alias filter's start-up transient; the offset tested
+    # below is 5 ms)
     off = log["p"][ok, 1] - log.t[ok]
-    assert np.ptp(off) < 1e-5
+    assert np.ptp(off) < 1e-4
     np.testing.assert_allclose(rot.euler_zyx_from_quaternion_wxyz(log["q"][ok]),
                                np.tile([ROLL, -PITCH, np.pi / 2 - YAW], (ok.sum(), 1)),
                                atol=1e-5)
@@ -118,7 +120,7 @@ def test_ulog_time_alignment_uses_timestamp_sample(tmp_path):
             ts = d.data.get("timestamp_sample", d.data["timestamp"]).astype(np.int64)
             starts.append((ts[0] - u.start_timestamp) * 1e-6)
     ok = log.valid
-    np.testing.assert_allclose(log["p"][ok, 1] - log.t[ok], max(starts), atol=1e-5)
+    np.testing.assert_allclose(log["p"][ok, 1] - log.t[ok], max(starts), atol=1e-4)
 
 
 @pytest.mark.parametrize("name", [EVENTS.name, TAGGED.name])
@@ -136,9 +138,8 @@ def test_ulog_px4_samples(tmp_path, name):
     assert np.median(f_world[:, 2]) == pytest.approx(GRAVITY, rel=0.05)
     if name == EVENTS.name:
         # PX4 flags the horizontal position invalid for the first 9.6 s (xy_valid = 0):
-        # those samples are invalid, the rest valid
-        t_valid = log.t[log.valid]
-        assert 9.5 < t_valid[0] < 9.8 and log.valid[log.t > 9.8][:-1].all()
+        # the import trims them (recorded in the provenance); the rest is valid
+        assert 9.5 < log.provenance["trimmed_s"][0] < 9.8 and log.valid[:-1].all()
         assert np.nanmax(log["p"][:, 2]) > 1.5         # takes off to about 2 m: up is +z
         assert "voltage" in log and len(log.events) > 0
         assert 0.2 < np.max(log["throttle"]) < 1.0
@@ -193,7 +194,9 @@ mass = 0.5
                  str(tmp_path / "map.toml"), "--out", str(out)]) == 0
     log = fl.load_flight_log(out)
     ok = log.valid
-    assert (~ok).sum() == 3
+    # the 3 dropped rows, and the row before them: the command held from it has no known
+    # end (its step runs into the gap)
+    assert (~ok).sum() == 4 and not ok[49:53].any()
     np.testing.assert_allclose(log["p"][ok][0], [2.0, 1.0, 3.0])
     np.testing.assert_allclose(log["v"][ok][0], [0.2, 0.1, -0.3])
     np.testing.assert_allclose(log["omega"][ok][0], [0.1, -0.2, -0.3])

@@ -22,8 +22,10 @@ and the quaternion order (``docs/formats.md``)::
     [vehicle]
     mass = 0.8                     # kg (or from --vehicle)
 
-Rows keep their time stamps (non-uniform allowed); empty or non-numeric cells become NaN and
-their rows invalid. The flight-log reader resamples and marks gaps.
+Empty or non-numeric cells become NaN. Each signal is resampled from its own rows (a table
+that merges topics at different rates, with empty cells between, keeps each one's rate)
+through :func:`metacal.formats.importing.build_log`, at ``rate`` (default: the nominal
+rate of the ``t`` column); gaps are invalid.
 """
 
 from __future__ import annotations
@@ -36,6 +38,8 @@ import numpy as np
 from metacal import MetacalError
 from metacal.formats import flightlog as fl
 from metacal.formats import ulog as ul
+from metacal.formats.importing import Source, build_log
+from metacal.formats.resampling import nominal_rate
 from metacal.io import read_toml
 from metacal.symbolic.params import GRAVITY
 
@@ -93,9 +97,11 @@ def _float(cell: str) -> float:
         return np.nan
 
 
-def read_csv(path: str | Path, column_map: dict, mass: float | None = None) -> dict:
-    """Flight-log arrays (frames ENU/FLU, wxyz, SI) from a CSV table and a column map;
-    ``mass`` (kg) overrides the map's."""
+def read_csv(path: str | Path, column_map: dict, mass: float | None = None,
+             rate: float | None = None) -> dict:
+    """Flight-log arrays (frames ENU/FLU, wxyz, SI) on a uniform grid from a CSV table and a
+    column map; ``mass`` (kg) overrides the map's; ``rate`` Hz (default: the nominal rate of
+    the rows)."""
     path = Path(path)
     if not path.is_file():
         raise MetacalError(f"CSV file not found: {path}")
@@ -152,6 +158,9 @@ def read_csv(path: str | Path, column_map: dict, mass: float | None = None) -> d
     mass = mass if mass is not None else column_map.get("mass")
     if mass is None:
         raise MetacalError("the vehicle mass is needed: [vehicle] mass in the map or --vehicle")
-    out["mass"] = np.array(float(mass))
-    out["source"] = f"csv:{path.name}"
-    return out
+    t = out.pop("t")
+    fields = {k: (", ".join(v) if isinstance(v, list) else v) for k, v in cols.items()}
+    source = Source("csv", t, out, fields)
+    if rate is None:
+        rate = nominal_rate(t)
+    return build_log("csv", path, [source], rate, float(mass), fl.THRUST_KEYS)

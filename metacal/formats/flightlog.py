@@ -27,6 +27,8 @@ key                shape        meaning
 ``vehicle``        ()           optional: vehicle parameters, JSON of ``QuadParams.to_dict()``
 ``vehicle_file``   ()           optional: path of a vehicle TOML (the parameters referenced)
 ``source``         ()           optional: where the log came from (free text)
+``in_air``         (T,)         optional: True where the vehicle flew (land detector or test)
+``provenance``     ()           optional: JSON: format, file, signals, native rates, in-air
 ``format``         ()           ``"metacal-flightlog"`` (absent in version-1 files)
 ``version``        ()           ``2`` (absent in version-1 files)
 =================  ===========  ===========================================================
@@ -40,9 +42,11 @@ Reading (:func:`load_flight_log`) always returns a log on a *uniform* grid:
 
 - if ``t`` is uniform (steps within 1e-6 relative) the arrays are kept as they are;
 - otherwise the log is resampled to ``rate`` (default: :func:`nominal_rate`) on
-  ``t0 + k / rate``: vectors (``p, v, omega, accel, d_true, p_ref``) linearly, quaternions
-  by SLERP, inputs (``thrust, rotor_thrust, throttle, voltage``) by zero-order hold (the
-  last command at or before the grid time);
+  ``t0 + k / rate`` by :func:`~metacal.formats.resampling.resample_signal`: vectors
+  (``p, v, omega, accel, d_true, p_ref``) linearly, quaternions by SLERP, inputs (``thrust,
+  rotor_thrust, throttle, voltage``) by zero-order hold (the last command at or before the
+  grid time), each averaged over the grid step instead when its source is faster than the
+  grid (anti-aliasing); ``in_air`` by the nearest earlier source sample;
 - a *gap* is a step of the source longer than ``GAP_FACTOR`` times its median step: grid
   samples inside a gap are invalid (not a rejected log);
 - ``valid`` (T,) is the stored mask, on the grid, and False wherever a measured signal
@@ -58,12 +62,13 @@ quaternion order with a one-line hint; the reader refuses an implausible log unl
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from metacal import MetacalError
+from metacal.formats import inair
+from metacal.formats.logdata import FlightLog as FlightLog
 
 # the checks, labels and resampling live in their own modules; their names are importable
 # from here too (this module is the flight-log format's one entry point)
@@ -75,7 +80,14 @@ from metacal.formats.loglabels import log_params as log_params
 from metacal.formats.loglabels import plausibility
 from metacal.formats.loglabels import reference_disturbance as reference_disturbance
 from metacal.formats.loglabels import scoring_reference as scoring_reference
-from metacal.formats.resampling import GAP_FACTOR, median_step, nominal_rate, resample, uniform_grid
+from metacal.formats.resampling import (
+    GAP_FACTOR,
+    median_step,
+    nominal_rate,
+    resample_signal,
+    uniform_grid,
+)
+from metacal.formats.resampling import resample as resample
 from metacal.io import read_npz, save_npz
 
 FLIGHTLOG_FORMAT = "metacal-flightlog"
@@ -87,7 +99,7 @@ INPUT_KEYS = {"thrust": 0, "rotor_thrust": 4, "throttle": 0, "voltage": 0}
 MEASURED = ("p", "v", "q", "omega")          # a sample missing one of these is invalid
 THRUST_KEYS = ("thrust", "rotor_thrust", "throttle")
 _META_KEYS = ("mass", "vehicle", "vehicle_file", "source", "format", "version", "valid",
-              "event_t", "event_name", "t")
+              "event_t", "event_name", "t", "in_air", "provenance")
 
 
 def _shape(key: str, T: int) -> tuple:
@@ -107,115 +119,39 @@ def method_of(key: str) -> str:
 
 def merge_sources(sources: dict[str, tuple[np.ndarray, dict]], rate: float,
                   t_start: float | None = None, t_end: float | None = None
-                  ) -> tuple[np.ndarray, dict, np.ndarray]:
+                  ) -> tuple[np.ndarray, dict, dict, dict]:
     """Merge multi-rate sources onto one uniform grid.
 
     sources: name -> (t (N,) s, {key: (N, ...) array}); each key is resampled with
     :func:`method_of` against its own source's time stamps and gaps. The grid runs from the
     latest source start to the earliest source end (or ``t_start``/``t_end``) at ``rate`` Hz.
-    Returns (t_grid (M,), arrays {key: (M, ...)}, covered {key: (M,) bool}).
+    Returns (t_grid (M,), arrays {key: (M, ...)}, covered {key: (M,) bool}, methods {key:
+    the resampling method used}).
     """
     starts = [float(np.nanmin(t)) for t, _ in sources.values()]
     ends = [float(np.nanmax(t)) for t, _ in sources.values()]
     t0 = max(starts) if t_start is None else t_start
     t1 = min(ends) if t_end is None else t_end
     grid = uniform_grid(t0, t1, rate)
-    arrays, covered = {}, {}
+    arrays, covered, methods = {}, {}, {}
     for t, arrs in sources.values():
         order = np.argsort(t, kind="stable")
         t = np.asarray(t, dtype=float)[order]
         keep = np.concatenate([[True], np.diff(t) > 0])       # drop repeated time stamps
         for key, x in arrs.items():
             x = np.asarray(x, dtype=float)[order][keep]
-            arrays[key], covered[key] = resample(t[keep], x, grid, method_of(key))
-    return grid, arrays, covered
-
-
-# ----------------------------------------------------------------------------- the log
-@dataclass
-class FlightLog:
-    """A loaded flight log on a uniform grid (module docstring).
-
-    ``arrays`` holds the per-sample arrays under the schema's keys (``t`` included);
-    ``valid`` (T,) bool; ``dt`` the sample time (s); ``mass`` (kg); ``vehicle`` the embedded
-    vehicle parameters (dict) or None; ``vehicle_file`` a referenced vehicle TOML or None;
-    ``events`` [(t s, name)]; ``info`` what the reader did (version, resampling, gaps).
-    """
-
-    arrays: dict
-    valid: np.ndarray
-    dt: float
-    mass: float
-    vehicle: dict | None = None
-    vehicle_file: str | None = None
-    events: list = field(default_factory=list)
-    info: dict = field(default_factory=dict)
-    path: str = ""
-
-    def __getitem__(self, key: str) -> np.ndarray:
-        return self.arrays[key]
-
-    def __contains__(self, key: str) -> bool:
-        return key in self.arrays
-
-    def get(self, key: str, default: np.ndarray | None = None) -> np.ndarray | None:
-        """The array of ``key`` (module docstring), or ``default`` when the log lacks it."""
-        return self.arrays.get(key, default)
-
-    @property
-    def t(self) -> np.ndarray:
-        """(T,) sample times on the uniform grid, s."""
-        return self.arrays["t"]
-
-    @property
-    def samples(self) -> int:
-        """Number of samples T."""
-        return int(self.arrays["t"].shape[0])
-
-    @property
-    def has_accel(self) -> bool:
-        """True when more than half the samples have a finite accelerometer reading."""
-        return "accel" in self.arrays and bool(np.isfinite(self.arrays["accel"]).all(1).mean()
-                                               > 0.5)
-
-    def collective_thrust(self) -> np.ndarray:
-        """(T,) collective thrust applied from each sample on, N (``thrust`` or the sum of
-        ``rotor_thrust``); a log with only ``throttle`` needs :func:`apply_thrust_map`."""
-        if "thrust" in self.arrays:
-            return self.arrays["thrust"]
-        if "rotor_thrust" in self.arrays:
-            return self.arrays["rotor_thrust"].sum(axis=1)
-        raise MetacalError(f"{self.path or 'log'}: has throttle but no thrust in N; run "
-                           "`metacal calibrate` and pass the calibrated vehicle")
-
-    def rotor_thrust(self) -> np.ndarray:
-        """(T, 4) per-rotor thrust, N (``thrust / 4`` per rotor when only the collective)."""
-        if "rotor_thrust" in self.arrays:
-            return self.arrays["rotor_thrust"]
-        return np.repeat(self.collective_thrust()[:, None] / 4, 4, axis=1)
-
-    def to_arrays(self) -> dict:
-        """The arrays to write back (:func:`save_flight_log`), valid mask included."""
-        out = dict(self.arrays)
-        out["valid"] = self.valid
-        out["mass"] = np.array(self.mass)
-        if self.vehicle is not None:
-            out["vehicle"] = self.vehicle
-        if self.vehicle_file is not None:
-            out["vehicle_file"] = self.vehicle_file
-        if self.events:
-            out["event_t"] = np.array([e[0] for e in self.events], dtype=float)
-            out["event_name"] = np.array([e[1] for e in self.events], dtype=str)
-        return out
+            arrays[key], covered[key], methods[key] = resample_signal(t[keep], x, grid,
+                                                                      method_of(key))
+    return grid, arrays, covered, methods
 
 
 def save_flight_log(path: str | Path, arrays: dict) -> None:
     """Write a flight log (atomic). ``arrays`` under the schema's keys; ``t`` may be
-    non-uniform and ``valid`` may mark missing samples; ``vehicle`` may be a dict (stored as
-    JSON). Adds ``format`` and ``version``; validates shapes first."""
+    non-uniform and ``valid`` may mark missing samples; ``vehicle`` and ``provenance`` may be
+    dicts (stored as JSON). Adds ``format`` and ``version``; validates shapes first."""
     out = {}
     for key, val in arrays.items():
-        if key == "vehicle" and isinstance(val, dict):
+        if key in ("vehicle", "provenance") and isinstance(val, dict):
             val = json.dumps(val)
         out[key] = np.asarray(val)
     _validate(out, str(path))
@@ -250,8 +186,9 @@ def _validate(log: dict, where: str) -> int:
     given = [k for k in THRUST_KEYS if k in log]
     if not any(np.isfinite(log[k]).any() for k in given):
         raise MetacalError(f"{where}: no finite thrust sample in {', '.join(given)}")
-    if "valid" in log and log["valid"].shape != (T,):
-        raise MetacalError(f"{where}: 'valid' has shape {log['valid'].shape}, expected {(T,)}")
+    for key in ("valid", "in_air"):
+        if key in log and log[key].shape != (T,):
+            raise MetacalError(f"{where}: '{key}' has shape {log[key].shape}, expected {(T,)}")
     mass = np.ravel(log["mass"])
     if mass.size < 1 or mass.dtype.kind not in "fiu" or not float(mass[0]) > 0 \
             or not np.isfinite(mass[0]):
@@ -313,16 +250,21 @@ def load_flight_log(path: str | Path, *, rate: float | None = None, check: bool 
         arrays = {"t": grid}
         valid = np.ones(grid.shape[0], dtype=bool)
         max_gap = GAP_FACTOR * median_step(t)
+        methods = {}
         for k in sig_keys:
             x = raw[k].copy()
             if k in MEASURED or k not in INPUT_KEYS:
                 x[~stored_valid] = np.nan       # stored-invalid rows do not interpolate
-            arrays[k], ok = resample(t, x, grid, method_of(k), max_gap)
+            arrays[k], ok, methods[k] = resample_signal(t, x, grid, method_of(k), max_gap)
             if k in MEASURED:
                 valid &= ok
+        info["methods"] = methods
         # a grid sample whose nearest source row was marked invalid stays invalid
         near = np.clip(np.searchsorted(t, grid), 0, t.shape[0] - 1)
         valid &= stored_valid[near]
+        if "in_air" in raw:
+            before = np.clip(np.searchsorted(t, grid, side="right") - 1, 0, t.shape[0] - 1)
+            raw["in_air"] = np.asarray(raw["in_air"], dtype=bool)[before]
         info["resampled"] = True
         info["rate"] = float(rate)
     meas = np.ones(arrays["t"].shape[0], dtype=bool)
@@ -353,9 +295,18 @@ def load_flight_log(path: str | Path, *, rate: float | None = None, check: bool 
     events = []
     if "event_t" in raw:
         events = [(float(a), str(b)) for a, b in zip(raw["event_t"], raw["event_name"])]
+    provenance = {}
+    if "provenance" in raw:
+        try:
+            provenance = json.loads(str(raw["provenance"]))
+        except json.JSONDecodeError:
+            raise MetacalError(f"{where}: 'provenance' is not valid JSON") from None
+        if not isinstance(provenance, dict):
+            raise MetacalError(f"{where}: 'provenance' must be a JSON object")
+    in_air = np.asarray(raw["in_air"], dtype=bool) if "in_air" in raw else None
     log = FlightLog(arrays, valid, dt, float(np.ravel(raw["mass"])[0]), vehicle,
                     str(raw["vehicle_file"]) if "vehicle_file" in raw else None, events,
-                    info, where)
+                    info, where, in_air, provenance)
     if check:
         problems = plausibility(log)
         if problems:
@@ -394,7 +345,12 @@ def summary(log: FlightLog) -> dict:
         ranges["rotor_thrust"] = [float(np.nanmin(log["rotor_thrust"])),
                                   float(np.nanmax(log["rotor_thrust"]))]
     thrust = [k for k in THRUST_KEYS if k in log]
-    return {"path": log.path, "version": log.info.get("version"),
+    in_air, in_air_source = log.in_air_detected()
+    prov = log.provenance
+    return {"path": log.path, "source": prov.get("format"), "file": prov.get("file"),
+            "signals": prov.get("signals", {}),
+            "in_air_s": inair.seconds(log.t, in_air & v), "in_air_source": in_air_source,
+            "methods": log.info.get("methods", {}), "version": log.info.get("version"),
             "duration_s": float(log.t[-1] - log.t[0]), "samples": log.samples,
             "rate_hz": 1.0 / log.dt, "resampled": log.info.get("resampled", False),
             "source_samples": log.info.get("source_samples"),

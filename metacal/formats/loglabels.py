@@ -19,7 +19,7 @@ from metacal.symbolic import rotations as rot
 from metacal.symbolic.params import GRAVITY, QuadParams
 
 if TYPE_CHECKING:
-    from metacal.formats.flightlog import FlightLog
+    from metacal.formats.logdata import FlightLog
 
 
 def _quat_kinematic_error(q: np.ndarray, omega: np.ndarray, dt: float) -> float:
@@ -32,20 +32,37 @@ def _quat_kinematic_error(q: np.ndarray, omega: np.ndarray, dt: float) -> float:
     return float(np.nanmedian(err))
 
 
+MAX_RATE = 35.0      # rad/s: 2000 deg/s, the largest full scale of common gyros
+
+
 def plausibility(log: FlightLog) -> list[str]:
     """Unit and convention checks; each failed check is one line with a hint (empty: all
-    pass). Checks: sample time in [0.5 ms, 0.5 s] (else ``t`` in ms or us); median collective
-    thrust within [0.3, 3] m g (gram-force or normalized throttle otherwise); median |accel|
-    within [0.3, 3] g (accel in g otherwise); quaternion order from the gravity direction
-    (the world thrust or specific-force direction must point up, z of R e3 > 0.5 on average)
-    and from the kinematics (consecutive quaternions must agree with ``omega``)."""
+    pass). The checks of :func:`plausibility_checks`."""
+    return [msg for _, msg in plausibility_checks(log)]
+
+
+def plausibility_checks(log: FlightLog) -> list[tuple[str, str]]:
+    """The failed checks as (what fixes it, one-line message with a hint). The first item
+    names the column-map setting an importer's hint points at (``units.t``,
+    ``units.thrust``, ``units.accel``, ``units.omega``, ``frames.quaternion``, ``frames``,
+    ``columns.throttle``, ``vehicle.mass``). Checks: sample time in [0.5 ms, 0.5 s] (else
+    ``t`` in ms or us); median collective thrust within [0.3, 3] m g (gram-force or
+    normalized throttle otherwise); median |accel| within [0.3, 3] g (accel in g otherwise);
+    body rates in rad/s: the 99th percentile of |omega| at most :data:`MAX_RATE`, and
+    consecutive quaternions of a turning attitude (median rate above 0.1 rad/s) must not
+    agree with ``omega`` read as deg/s much better than as rad/s; quaternion order from the
+    gravity direction (the world thrust or specific-force direction must point up, z of
+    R e3 > 0.5 on average) and from the kinematics (consecutive quaternions must agree with
+    ``omega``)."""
     out = []
     dt, v = log.dt, log.valid
     if dt > 0.5:
         unit = "us" if dt > 500 else "ms"
-        out.append(f"sample time {dt:g} s is implausible: 't' looks like {unit}; store seconds")
+        out.append(("units.t", f"sample time {dt:g} s is implausible: 't' looks like {unit}; "
+                    "store seconds"))
     elif dt < 5e-4:
-        out.append(f"sample time {dt:g} s is implausible (< 0.5 ms): check the units of 't'")
+        out.append(("units.t", f"sample time {dt:g} s is implausible (< 0.5 ms): check the "
+                    "units of 't'"))
     mg = log.mass * GRAVITY
     if "thrust" in log or "rotor_thrust" in log:
         thr = log.collective_thrust()[v]
@@ -53,16 +70,19 @@ def plausibility(log: FlightLog) -> list[str]:
         med = float(np.median(thr)) if thr.size else np.nan
         if thr.size and not 0.3 * mg <= med <= 3 * mg:
             if 30 <= med / mg <= 300:
+                key = "units.thrust"
                 hint = "thrust looks like gram-force; store newtons (x 0.00981)"
             elif med <= 1.5 and np.max(thr) <= 1.0 + 1e-9:
-                hint = "thrust looks like a normalized throttle; store it as 'throttle'"
+                key, hint = ("columns.throttle",
+                             "thrust looks like a normalized throttle; store it as 'throttle'")
             else:
-                hint = "check the thrust units (N) and the mass (kg)"
-            out.append(f"median thrust {med:.4g} N vs m g = {mg:.4g} N: {hint}")
+                key, hint = "vehicle.mass", "check the thrust units (N) and the mass (kg)"
+            out.append((key, f"median thrust {med:.4g} N vs m g = {mg:.4g} N: {hint}"))
     if "throttle" in log:
         thr = log["throttle"][v]
         if thr.size and (np.nanmin(thr) < -1e-6 or np.nanmax(thr) > 1 + 1e-6):
-            out.append("'throttle' outside [0, 1]: store a normalized command")
+            out.append(("columns.throttle", "'throttle' outside [0, 1]: store a normalized "
+                        "command"))
     if log.has_accel:
         a = log["accel"][v]
         a = a[np.isfinite(a).all(1)]
@@ -70,24 +90,39 @@ def plausibility(log: FlightLog) -> list[str]:
         if not 0.3 * GRAVITY <= med <= 3 * GRAVITY:
             hint = ("accel looks like g units; store m/s^2 (x 9.81)" if 0.3 <= med <= 3
                     else "check the accel units (m/s^2 specific force)")
-            out.append(f"median |accel| {med:.4g} m/s^2 vs g: {hint}")
+            out.append(("units.accel", f"median |accel| {med:.4g} m/s^2 vs g: {hint}"))
     q = log["q"]
     up = _up_z(log, q)
     up_alt = _up_z(log, q[:, [3, 0, 1, 2]])
-    kin = kin_alt = np.nan
-    if "omega" in log and np.nanstd(log["omega"][v]) > 0.05:
-        kin = _quat_kinematic_error(q, log["omega"], dt)
-        kin_alt = _quat_kinematic_error(q[:, [3, 0, 1, 2]], log["omega"], dt)
+    kin = kin_alt = kin_deg = turn = np.nan
+    w = log["omega"]
+    moving = np.nanstd(w[v]) > 0.05
+    if moving:
+        kin = _quat_kinematic_error(q, w, dt)
+        kin_alt = _quat_kinematic_error(q[:, [3, 0, 1, 2]], w, dt)
+        kin_deg = _quat_kinematic_error(q, w * np.pi / 180, dt)
+        turn = _quat_kinematic_error(q, 0 * w, dt)       # median rate of the attitude itself
+    rates = np.linalg.norm(w[v], axis=1)
+    rates = rates[np.isfinite(rates)]
+    p99 = float(np.percentile(rates, 99)) if rates.size else 0.0
+    deg_hint = "omega looks like deg/s; store rad/s (x pi/180)"
+    if p99 > MAX_RATE:
+        out.append(("units.omega", f"99th percentile of |omega| {p99:.4g} rad/s exceeds "
+                    f"{MAX_RATE:g} rad/s: {deg_hint}"))
+    elif np.isfinite(kin) and kin > 0.3 and turn > 0.1 and kin_deg < 0.3 * kin:
+        out.append(("units.omega", f"quaternion rates disagree with omega by {kin:.2f} rad/s "
+                    f"and agree with omega in degrees ({kin_deg:.2f}): {deg_hint}"))
     hint = "'q' looks like [x, y, z, w] order; store [w, x, y, z]"
     if np.isfinite(up) and up < 0.5:
         if np.isfinite(up_alt) and up_alt > 0.5:
-            out.append(f"gravity direction: the up-component of the thrust axis is {up:.2f}: "
-                       + hint)
+            out.append(("frames.quaternion", "gravity direction: the up-component of the "
+                        f"thrust axis is {up:.2f}: " + hint))
         else:
-            out.append(f"gravity direction: the up-component of the thrust axis is {up:.2f}: "
-                       "check the frames (world ENU, body FLU)")
+            out.append(("frames", "gravity direction: the up-component of the thrust axis "
+                        f"is {up:.2f}: check the frames (world ENU, body FLU)"))
     elif np.isfinite(kin) and kin > 0.3 and kin_alt < 0.3 * kin:
-        out.append(f"quaternion rates disagree with omega by {kin:.2f} rad/s: " + hint)
+        out.append(("frames.quaternion",
+                    f"quaternion rates disagree with omega by {kin:.2f} rad/s: " + hint))
     return out
 
 

@@ -1,8 +1,21 @@
 """Resampling of time series onto a uniform grid (the flight-log reader and the importers).
 
-Times in s, rates in Hz. ``linear`` interpolation per component, ``slerp`` for wxyz
-quaternions, ``hold`` (zero-order hold) for commands; a source step longer than
-:data:`GAP_FACTOR` times the median step is a gap (``docs/formats.md``).
+Times in s, rates in Hz. :func:`resample_signal` is the one entry point: a source at most
+:data:`ALIAS_FACTOR` times faster than the grid is interpolated directly (:func:`resample`:
+``linear`` per component, ``slerp`` for wxyz quaternions, ``hold`` (zero-order hold) for
+commands). A faster source is **anti-alias filtered** first (point samples of a 250 Hz IMU
+at 50 Hz would fold its vibration into the flight band):
+
+- vectors and quaternions: a Butterworth low-pass of order :data:`AA_ORDER` at
+  :data:`AA_CUTOFF` times the grid rate, applied forward and backward on the source samples
+  (``scipy.signal.sosfiltfilt``: no phase lag, so time alignment is kept), each run between
+  gaps separately, then interpolated as above; quaternions are sign-aligned before and
+  normalized after the filter;
+- commands (``hold``): the mean of the source samples in ``[t_k, t_k + dt)``, the step over
+  which the grid sample's command is applied (:func:`bin_mean`).
+
+A source step longer than :data:`GAP_FACTOR` times the median step is a gap: no grid sample
+in it is covered, whatever the method (``docs/formats.md``).
 """
 
 from __future__ import annotations
@@ -13,6 +26,10 @@ from metacal import MetacalError
 from metacal.symbolic import rotations as rot
 
 GAP_FACTOR = 2.5          # a source step longer than this many median steps is a gap
+ALIAS_FACTOR = 1.2        # a source faster than this many times the grid rate is filtered
+AA_ORDER = 4              # anti-alias Butterworth order (doubled by forward-backward)
+AA_CUTOFF = 0.4           # anti-alias cutoff, times the grid rate (0.8 of its Nyquist)
+AVERAGED = {"linear": "lowpass+linear", "slerp": "lowpass+slerp", "hold": "step mean"}
 
 
 def median_step(t: np.ndarray) -> float:
@@ -65,6 +82,90 @@ def resample(t_src: np.ndarray, x: np.ndarray, t_grid: np.ndarray, method: str,
     out[ok] = val[ok]
     return out, ok
 
+
+
+def bin_mean(t_src: np.ndarray, x: np.ndarray, t_grid: np.ndarray, lo: float, hi: float
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Mean of the finite rows of ``x`` (N, ...) at ``t_src`` inside ``[t_k + lo, t_k + hi)``
+    for every grid time ``t_k`` (M,); returns (means (M, ...), count > 0 (M,))."""
+    t_src = np.asarray(t_src, dtype=float)
+    x = np.asarray(x, dtype=float)
+    rows = np.isfinite(x.reshape(x.shape[0], -1)).all(axis=1) & np.isfinite(t_src)
+    t_src, x = t_src[rows], x[rows]
+    flat = x.reshape(x.shape[0], -1)
+    cs = np.vstack([np.zeros((1, flat.shape[1])), np.cumsum(flat, axis=0)])
+    a = np.searchsorted(t_src, t_grid + lo, side="left")
+    b = np.searchsorted(t_src, t_grid + hi, side="left")
+    n = b - a
+    out = np.full((t_grid.shape[0], flat.shape[1]), np.nan)
+    ok = n > 0
+    out[ok] = (cs[b[ok]] - cs[a[ok]]) / n[ok, None]
+    return out.reshape((t_grid.shape[0],) + x.shape[1:]), ok
+
+
+def _sign_continuous(q: np.ndarray) -> np.ndarray:
+    """Quaternions (N, 4) with signs flipped so consecutive ones lie in one hemisphere."""
+    if q.shape[0] < 2:
+        return q
+    flip = np.einsum("ij,ij->i", q[1:], q[:-1]) < 0
+    sign = np.concatenate([[1.0], np.cumprod(np.where(flip, -1.0, 1.0))])
+    return q * sign[:, None]
+
+
+def lowpass_runs(t_src: np.ndarray, x: np.ndarray, cutoff: float, max_gap: float
+                ) -> np.ndarray:
+    """``x`` (N, ...) low-passed at ``cutoff`` Hz (module docstring), each run of samples
+    between gaps (steps over ``max_gap`` s) separately; runs too short for the filter's
+    padding are kept as they are."""
+    from scipy import signal
+
+    out = np.array(x, dtype=float, copy=True)
+    fs = 1.0 / median_step(t_src)
+    if not 0 < cutoff < 0.5 * fs:
+        return out
+    sos = signal.butter(AA_ORDER, cutoff, fs=fs, output="sos")
+    pad = 3 * (2 * sos.shape[0] + 1)
+    cuts = np.concatenate([[0], np.flatnonzero(np.diff(t_src) > max_gap) + 1, [t_src.size]])
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        if b - a > pad:
+            out[a:b] = signal.sosfiltfilt(sos, out[a:b], axis=0, padlen=pad)
+    return out
+
+
+def resample_signal(t_src: np.ndarray, x: np.ndarray, t_grid: np.ndarray, method: str,
+                    max_gap: float | None = None) -> tuple[np.ndarray, np.ndarray, str]:
+    """Resample ``x`` (N, ...) at increasing ``t_src`` onto the uniform ``t_grid`` (M,) with
+    ``method`` (``linear``, ``slerp`` or ``hold``), anti-alias filtered first when the source
+    is faster than :data:`ALIAS_FACTOR` times the grid (module docstring). Returns (values,
+    covered (M,) bool, the method used: ``method`` or its filtered form in
+    :data:`AVERAGED`). Gaps (steps longer than ``max_gap``, default :data:`GAP_FACTOR`
+    median steps) are uncovered and NaN."""
+    t_src = np.asarray(t_src, dtype=float)
+    x = np.asarray(x, dtype=float)
+    fin = np.isfinite(x.reshape(x.shape[0], -1)).all(axis=1) & np.isfinite(t_src)
+    if fin.sum() < 2 or t_grid.shape[0] < 2:
+        val, covered = resample(t_src, x, t_grid, method, max_gap)
+        return val, covered, method
+    ts, xs = t_src[fin], x[fin]
+    gap = GAP_FACTOR * median_step(ts) if max_gap is None else max_gap
+    dt = float(np.median(np.diff(t_grid)))
+    if 1.0 / median_step(ts) <= ALIAS_FACTOR / dt:
+        val, covered = resample(ts, xs, t_grid, method, gap)
+        return val, covered, method
+    if method == "hold":
+        _, covered = resample(ts, xs, t_grid, "hold", gap)
+        mean, ok = bin_mean(ts, xs, t_grid, 0.0, dt)
+        ok &= covered
+        out = np.full_like(mean, np.nan)
+        out[ok] = mean[ok]
+        return out, ok, AVERAGED[method]
+    if method == "slerp":
+        xs = _sign_continuous(xs)
+    xs = lowpass_runs(ts, xs, AA_CUTOFF / dt, gap)
+    if method == "slerp":
+        xs = xs / np.maximum(np.linalg.norm(xs, axis=1, keepdims=True), 1e-12)
+    val, covered = resample(ts, xs, t_grid, method, gap)
+    return val, covered, AVERAGED[method]
 
 
 def nominal_rate(t: np.ndarray) -> float:

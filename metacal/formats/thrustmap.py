@@ -40,7 +40,7 @@ from metacal.io import read_toml, save_toml
 from metacal.symbolic.params import GRAVITY
 
 if TYPE_CHECKING:
-    from metacal.formats.flightlog import FlightLog
+    from metacal.formats.logdata import FlightLog
 
 MODELS = ("hover", "quadratic")
 
@@ -147,7 +147,7 @@ def fit_thrust_map(logs: list[FlightLog], mass: float, model: str = "quadratic",
     residual_rel (of m g), samples, throttle_span (5-95 % range of the command: below about
     0.15 a quadratic is poorly determined), delay_residual_rms, voltage_compensated}.
     """
-    from metacal.formats.flightlog import reference_disturbance
+    from metacal.formats.loglabels import reference_disturbance
     from metacal.symbolic import rotations as rot
 
     if model not in MODELS:

@@ -14,11 +14,14 @@ Topics (the first one present wins):
   ``actuator_motors`` ``control[0..n_rotors-1]``, else ``actuator_controls_0``
   ``control[3]`` (normalized throttle in [0, 1]);
 - battery: ``battery_status`` ``voltage_v`` (V), when present;
+- in air: ``vehicle_land_detected`` ``landed`` (false: in the air), when present, else the
+  thrust test of :mod:`metacal.formats.inair`;
 - events: the log's text messages (``event_name`` ``"LEVEL: text"``).
 
 Time: each topic's ``timestamp_sample`` (when it has one, the time the data was sampled),
 else ``timestamp``; microseconds since boot -> seconds since the first grid sample. Topics
-are merged on one uniform grid by :func:`metacal.formats.flightlog.merge_sources`.
+go through :func:`metacal.formats.importing.build_log` (one uniform grid, anti-aliasing,
+gaps, provenance).
 
 Frames (``docs/conventions.md``): world NED -> ENU is ``(x, y, z) -> (y, x, -z)``
 (``M = [[0,1,0],[1,0,0],[0,0,-1]]``, a half turn about ``(1, 1, 0)/sqrt 2``); body FRD ->
@@ -39,7 +42,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from metacal import MetacalError
-from metacal.formats import flightlog as fl
+from metacal.formats.importing import Source, build_log
 from metacal.symbolic import rotations as rot
 
 if TYPE_CHECKING:
@@ -111,7 +114,7 @@ def read_ulog(path: str | Path, mass: float, rate: float = 50.0, n_rotors: int =
     except Exception as exc:  # pyulog raises bare exceptions on corrupt files
         raise MetacalError(f"{path}: not a readable ULog file ({type(exc).__name__})") from None
     t0 = int(ulog.start_timestamp)
-    sources: dict[str, tuple[np.ndarray, dict]] = {}
+    sources: list[Source] = []
     lp = _topic(ulog, "vehicle_local_position")
     if lp is not None:
         p = ned_to_enu(_cols(lp, ("x", "y", "z")))
@@ -119,93 +122,85 @@ def read_ulog(path: str | Path, mass: float, rate: float = 50.0, n_rotors: int =
         for flag, arr in (("xy_valid", p), ("z_valid", p), ("v_xy_valid", v), ("v_z_valid", v)):
             if flag in lp and use_valid_flags:
                 arr[np.asarray(lp[flag]) == 0] = np.nan
-        sources["position"] = (_times(lp, t0), {"p": p, "v": v})
+        sources.append(Source("vehicle_local_position", _times(lp, t0), {"p": p, "v": v},
+                              {"p": "x, y, z", "v": "vx, vy, vz"}))
     else:
         cs = _topic(ulog, "control_state")
         if cs is None:
             raise MetacalError(f"{path}: no vehicle_local_position (or control_state) topic")
-        sources["position"] = (_times(cs, t0), {
+        sources.append(Source("control_state", _times(cs, t0), {
             "p": ned_to_enu(_cols(cs, ("x_pos", "y_pos", "z_pos"))),
-            "v": ned_to_enu(_cols(cs, ("x_vel", "y_vel", "z_vel")))})
+            "v": ned_to_enu(_cols(cs, ("x_vel", "y_vel", "z_vel")))},
+            {"p": "x_pos, y_pos, z_pos", "v": "x_vel, y_vel, z_vel"}))
     att = _topic(ulog, "vehicle_attitude")
     if att is None:
         raise MetacalError(f"{path}: no vehicle_attitude topic")
     q = rot.quat_normalize(_cols(att, [f"q[{i}]" for i in range(4)]))
-    sources["attitude"] = (_times(att, t0), {"q": quat_ned_frd_to_enu_flu(q)})
+    sources.append(Source("vehicle_attitude", _times(att, t0),
+                          {"q": quat_ned_frd_to_enu_flu(q)}, {"q": "q[0..3]"}))
     sc = _topic(ulog, "sensor_combined")
     av = _topic(ulog, "vehicle_angular_velocity")
     if av is not None:
-        sources["rate"] = (_times(av, t0), {"omega": frd_to_flu(_cols(av, [f"xyz[{i}]"
-                                                                      for i in range(3)]))})
+        sources.append(Source("vehicle_angular_velocity", _times(av, t0), {
+            "omega": frd_to_flu(_cols(av, [f"xyz[{i}]" for i in range(3)]))},
+            {"omega": "xyz[0..2]"}))
     elif sc is not None:
-        sources["rate"] = (_times(sc, t0), {"omega": frd_to_flu(_cols(sc, [f"gyro_rad[{i}]"
-                                                                      for i in range(3)]))})
+        sources.append(Source("sensor_combined.gyro", _times(sc, t0), {
+            "omega": frd_to_flu(_cols(sc, [f"gyro_rad[{i}]" for i in range(3)]))},
+            {"omega": "gyro_rad[0..2]"}))
     elif "rollspeed" in att:
-        sources["rate"] = (_times(att, t0), {"omega": frd_to_flu(_cols(
-            att, ("rollspeed", "pitchspeed", "yawspeed")))})
+        sources.append(Source("vehicle_attitude.rates", _times(att, t0), {
+            "omega": frd_to_flu(_cols(att, ("rollspeed", "pitchspeed", "yawspeed")))},
+            {"omega": "rollspeed, pitchspeed, yawspeed"}))
     else:
         raise MetacalError(f"{path}: no body-rate topic (vehicle_angular_velocity, "
                            "sensor_combined)")
     va = _topic(ulog, "vehicle_acceleration")
     if sc is not None and "accelerometer_m_s2[0]" in sc:
-        sources["accel"] = (_times(sc, t0, "accelerometer_timestamp_relative"), {
-            "accel": frd_to_flu(_cols(sc, [f"accelerometer_m_s2[{i}]" for i in range(3)]))})
+        sources.append(Source("sensor_combined.accel", _times(
+            sc, t0, "accelerometer_timestamp_relative"), {"accel": frd_to_flu(_cols(
+                sc, [f"accelerometer_m_s2[{i}]" for i in range(3)]))},
+            {"accel": "accelerometer_m_s2[0..2]"}))
     elif va is not None:
-        sources["accel"] = (_times(va, t0), {"accel": frd_to_flu(_cols(
-            va, [f"xyz[{i}]" for i in range(3)]))})
+        sources.append(Source("vehicle_acceleration", _times(va, t0), {
+            "accel": frd_to_flu(_cols(va, [f"xyz[{i}]" for i in range(3)]))},
+            {"accel": "xyz[0..2]"}))
     ts = _topic(ulog, "vehicle_thrust_setpoint")
     am = _topic(ulog, "actuator_motors")
     ac = _topic(ulog, "actuator_controls_0")
     if ts is not None:
-        throttle = -np.asarray(ts["xyz[2]"], dtype=float)
-        sources["command"] = (_times(ts, t0), {"throttle": throttle})
+        cmd = Source("vehicle_thrust_setpoint", _times(ts, t0),
+                     {"throttle": -np.asarray(ts["xyz[2]"], dtype=float)},
+                     {"throttle": "-xyz[2]"})
     elif am is not None:
         u = _cols(am, [f"control[{i}]" for i in range(n_rotors)])
-        sources["command"] = (_times(am, t0), {"throttle": np.mean(u, axis=1)})
+        cmd = Source("actuator_motors", _times(am, t0), {"throttle": np.mean(u, axis=1)},
+                     {"throttle": f"mean of control[0..{n_rotors - 1}]"})
     elif ac is not None:
-        throttle = np.asarray(ac["control[3]"], dtype=float)
-        sources["command"] = (_times(ac, t0), {"throttle": throttle})
+        cmd = Source("actuator_controls_0", _times(ac, t0),
+                     {"throttle": np.asarray(ac["control[3]"], dtype=float)},
+                     {"throttle": "control[3]"})
     else:
         raise MetacalError(f"{path}: no thrust command topic (vehicle_thrust_setpoint, "
                            "actuator_motors, actuator_controls_0)")
-    sources["command"][1]["throttle"] = np.clip(sources["command"][1]["throttle"], 0.0, 1.0)
+    cmd.arrays["throttle"] = np.clip(cmd.arrays["throttle"], 0.0, 1.0)
+    sources.append(cmd)
     bs = _topic(ulog, "battery_status")
-    optional = {}
     if bs is not None and "voltage_v" in bs:
         volt = np.asarray(bs["voltage_v"], dtype=float)
         volt[volt <= 0] = np.nan
         if np.isfinite(volt).sum() >= 2:
-            optional["battery"] = (_times(bs, t0), {"voltage": volt})
-    required = {k: sources[k] for k in ("position", "attitude", "rate", "command")}
-    t_start = max(float(np.nanmin(t)) for t, _ in required.values())
-    t_end = min(float(np.nanmax(t)) for t, _ in required.values())
-    if t_end - t_start < 2.0 / rate:
-        raise MetacalError(f"{path}: the required topics do not overlap in time")
-    grid, arrays, covered = fl.merge_sources({**sources, **optional}, rate, t_start, t_end)
-    out = {"t": grid - grid[0], "mass": np.array(float(mass)),
-           "source": f"ulog:{path.name}"}
-    for k in ("p", "v", "q", "omega", "throttle"):
-        out[k] = arrays[k]
-    if "accel" in arrays and covered["accel"].mean() > 0.5:
-        out["accel"] = arrays["accel"]
-    if "voltage" in arrays and covered["voltage"].mean() > 0.5:
-        out["voltage"] = arrays["voltage"]
-    valid = np.ones(grid.shape[0], dtype=bool)
-    for k in ("p", "v", "q", "omega", "throttle"):
-        valid &= covered[k] & np.isfinite(out[k].reshape(grid.shape[0], -1)).all(axis=1)
-    if not valid.any():
-        raise MetacalError(f"{path}: no sample with valid position, attitude, rate and command "
-                           "(PX4 flags the position invalid without a fix: --keep-flagged)")
-    out["valid"] = valid
-    out["throttle"] = np.where(np.isfinite(out["throttle"]), out["throttle"], 0.0)
+            sources.append(Source("battery_status", _times(bs, t0), {"voltage": volt},
+                                  {"voltage": "voltage_v"}))
+    land = None
+    ld = _topic(ulog, "vehicle_land_detected")
+    if ld is not None and "landed" in ld:
+        land = (_times(ld, t0), np.asarray(ld["landed"]) == 0, "vehicle_land_detected.landed")
+    msgs = [((m.timestamp - t0) * 1e-6, f"{m.log_level_str()}: {m.message}")
+            for m in getattr(ulog, "logged_messages", [])]
+    out = build_log("ulog", path, sources, rate, mass, ("throttle",), land, msgs)
     if thrust_map is not None:
         out["thrust"] = thrust_map.thrust(out["throttle"], out.get("voltage"))
-    msgs = [((m.timestamp - t0) * 1e-6 - grid[0], f"{m.log_level_str()}: {m.message}")
-            for m in getattr(ulog, "logged_messages", [])]
-    msgs = [(a, b) for a, b in msgs if 0 <= a <= out["t"][-1]]
-    if msgs:
-        out["event_t"] = np.array([a for a, _ in msgs])
-        out["event_name"] = np.array([b for _, b in msgs], dtype=str)
     if vehicle is not None:
         out["vehicle"] = vehicle
     return out

@@ -120,17 +120,18 @@ def build_log(fmt: str, path: str | Path, sources: list[Source], rate: float, ma
         x = x[keep]
         if k in required or covered[k][keep].mean() > 0.5:
             out[k] = x
+    thrust = out.get("thrust")
+    if thrust is None and "rotor_thrust" in out:
+        thrust = out["rotor_thrust"].sum(axis=1)
+    detector, det_name = None, ""
     if land is not None:
         lt = np.asarray(land[0], dtype=float)
         order = np.argsort(lt, kind="stable")
-        in_air = _hold_bool(lt[order], np.asarray(land[1])[order], grid)
-        air_src = land[2]
-    else:
-        thrust = out.get("thrust")
-        if thrust is None and "rotor_thrust" in out:
-            thrust = out["rotor_thrust"].sum(axis=1)
-        in_air, air_src = inair.detect_in_air(out["t"], out["p"][:, 2], thrust,
-                                              out.get("throttle"), mass)
+        detector = _hold_bool(lt[order], np.asarray(land[1])[order], grid)
+        det_name = land[2]
+    acc_z = out["accel"][:, 2] if "accel" in out else None
+    in_air, air_src = inair.detect_in_air(out["t"], out["p"][:, 2], thrust,
+                                          out.get("throttle"), mass, acc_z, detector, det_name)
     out["in_air"] = in_air
     for k in have_cmd:
         out[k] = np.where(np.isfinite(out[k]), out[k], 0.0)

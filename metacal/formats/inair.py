@@ -1,9 +1,11 @@
 """The in-air mask of a flight: which samples were flown, not spent on the ground.
 
-A flight controller's own land detector wins when the log has one (PX4
-``vehicle_land_detected``, ArduPilot's land/arm events; the importers store it as the
-flight-log key ``in_air``). Otherwise :func:`detect_in_air` applies the thrust test below to
-the log's arrays (times s, thrust N, throttle normalized, altitude m up):
+:func:`detect_in_air` works on a log's arrays (times s, thrust N or throttle normalized,
+altitude m up, body-z specific force m/s^2). The candidate samples are the flight
+controller's own land detector when the log has one (PX4 ``vehicle_land_detected``,
+ArduPilot's land/arm events), else the thrust test of steps 1-2; steps 3-5 apply to both
+(a land detector typically reports "in air" from the spool-up on the ground). The importers
+store the result as the flight-log key ``in_air``.
 
 1. **level**: the collective thrust over ``m g`` when the log has thrust in N; with only a
    throttle, the throttle over its flight level ``u_fly`` = the median of the throttle
@@ -11,8 +13,12 @@ the log's arrays (times s, thrust N, throttle normalized, altitude m up):
    A throttle whose 99th percentile is below :data:`MIN_FLY_THROTTLE` never flies.
 2. **hysteresis**: a sample enters the air when the level reaches :data:`ENTER` and stays
    in the air until the level drops below :data:`EXIT`.
-3. **sustained**: an in-air run shorter than :data:`MIN_RUN_S` seconds is ground.
-4. **climb**: a run that starts after the first sample must rise at least :data:`MIN_CLIMB_M`
+3. **ground contact**: with an accelerometer, a sample whose thrust level is below
+   :data:`CONTACT_LEVEL` while its body-z specific force is at least :data:`CONTACT_FORCE`
+   g (both averaged over :data:`SMOOTH_S` s) is on the ground: something other than the
+   rotors carries the weight (a flying vehicle at that thrust accelerates downwards);
+4. **sustained**: an in-air run shorter than :data:`MIN_RUN_S` seconds is ground.
+5. **climb**: a run that starts after the first sample must rise at least :data:`MIN_CLIMB_M`
    above its starting altitude (a vehicle spinning its motors on the ground does not); a run
    that starts with the log (recorded from the air) is kept without it.
 
@@ -31,6 +37,9 @@ EXIT = 0.3              # level below which it leaves the air again
 MIN_RUN_S = 1.0         # s: shorter in-air runs are ground
 MIN_CLIMB_M = 0.2       # m: a run from the ground must climb this much
 MIN_FLY_THROTTLE = 0.05  # a throttle that never exceeds this never flies
+CONTACT_LEVEL = 0.8     # a level below this ...
+CONTACT_FORCE = 0.95    # ... with a specific force of at least this many g is ground
+SMOOTH_S = 0.2          # s: averaging window of the contact test
 
 
 def runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -71,16 +80,38 @@ def flight_level(thrust: np.ndarray | None, throttle: np.ndarray | None,
     return u / u_fly, f"throttle / u_fly ({u_fly:.3f})"
 
 
+def _smooth(x: np.ndarray, n: int) -> np.ndarray:
+    if n <= 1:
+        return x
+    ok = np.isfinite(x)
+    k = np.ones(n)
+    num = np.convolve(np.where(ok, x, 0.0), k, mode="same")
+    den = np.convolve(ok.astype(float), k, mode="same")
+    return np.where(den > 0, num / np.maximum(den, 1), np.nan)
+
+
 def detect_in_air(t: np.ndarray, z: np.ndarray, thrust: np.ndarray | None = None,
-                  throttle: np.ndarray | None = None, mass: float | None = None
-                  ) -> tuple[np.ndarray, str]:
-    """(T,) bool in-air mask by the thrust test (module docstring) and a one-line
-    description of the method. ``t`` s, ``z`` altitude m (up), ``thrust`` N or
-    ``throttle`` in [0, 1], ``mass`` kg (needed with ``thrust``)."""
+                  throttle: np.ndarray | None = None, mass: float | None = None,
+                  accel_z: np.ndarray | None = None, detector: np.ndarray | None = None,
+                  detector_name: str = "land detector") -> tuple[np.ndarray, str]:
+    """(T,) bool in-air mask (module docstring) and a one-line description of the method.
+    ``t`` s (uniform), ``z`` altitude m (up), ``thrust`` N (with ``mass`` kg) or
+    ``throttle`` in [0, 1], ``accel_z`` body-z specific force m/s^2 (enables the contact
+    test), ``detector`` (T,) bool the flight controller's in-air flag."""
     t = np.asarray(t, dtype=float)
     z = np.asarray(z, dtype=float)
     level, how = flight_level(thrust, throttle, mass)
-    cand = hysteresis(level)
+    if detector is not None:
+        cand = np.asarray(detector, dtype=bool).copy()
+        how = detector_name
+    else:
+        cand = hysteresis(level)
+        how = f"thrust test on {how}"
+    if accel_z is not None and t.shape[0] > 1:
+        n = max(1, int(round(SMOOTH_S / np.mean(np.diff(t)))))
+        force = _smooth(np.asarray(accel_z, dtype=float), n) / GRAVITY
+        cand &= ~((_smooth(level, n) < CONTACT_LEVEL) & (force >= CONTACT_FORCE))
+        how += ", ground contact from the specific force"
     out = np.zeros_like(cand)
     for a, b in runs(cand):
         if t[b - 1] - t[a] < MIN_RUN_S:
@@ -90,7 +121,7 @@ def detect_in_air(t: np.ndarray, z: np.ndarray, thrust: np.ndarray | None = None
             if zr.size == 0 or np.max(zr) - zr[0] < MIN_CLIMB_M:
                 continue
         out[a:b] = True
-    return out, f"thrust test on {how}"
+    return out, how
 
 
 def seconds(t: np.ndarray, mask: np.ndarray) -> float:

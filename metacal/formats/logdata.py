@@ -93,7 +93,9 @@ class FlightLog:
         if "thrust" in self.arrays or "rotor_thrust" in self.arrays:
             thrust = self.collective_thrust()
         z = self.arrays["p"][:, 2]
-        return inair.detect_in_air(self.t, z, thrust, self.arrays.get("throttle"), self.mass)
+        acc_z = self.arrays["accel"][:, 2] if self.has_accel else None
+        return inair.detect_in_air(self.t, z, thrust, self.arrays.get("throttle"), self.mass,
+                                   acc_z)
 
     def in_air_mask(self) -> np.ndarray:
         """(T,) bool: the samples to fit and score on, ``valid & in_air``

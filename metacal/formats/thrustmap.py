@@ -23,7 +23,10 @@ File (TOML, beside the vehicle file; ``docs/formats.md``)::
     delay = 0.03                 # s
     [fit]                        # written by calibrate, informational
     residual_rms = 0.12          # N, collective thrust residual of the fit
+    forced = ["..."]             # the failed quality gates, when kept with --force
     ...
+
+The fit and its quality gates are :mod:`metacal.formats.thrustfit`.
 """
 
 from __future__ import annotations
@@ -130,94 +133,6 @@ class Calibration:
         except MetacalError as exc:
             msg = str(exc)
             raise MetacalError(msg if str(path) in msg else f"{path}: {msg}") from None
-
-
-def fit_thrust_map(logs: list[FlightLog], mass: float, model: str = "quadratic",
-                   use_voltage: bool = True,
-                   max_delay: float = 0.2, cutoff: float = 3.0) -> Calibration:
-    """Fit a :class:`ThrustMap` and the command delay to flight logs with ``throttle``.
-
-    Target: the collective thrust the motion implies, ``T_meas = m (R^T (a - g))_z`` from
-    the accelerometer (body-z specific force) when the log has one, otherwise
-    ``m ((a + g e3) . R e3)`` with ``a`` the central difference of the velocity. Target and
-    command are both zero-phase low-passed at ``cutoff`` Hz (the ``d_ref`` filter) so noise
-    does not bias the delay. For every delay on the grid ``0 .. max_delay`` (one sample
-    steps), the map is fitted by least squares over the valid samples of all logs; the
-    delay with the smallest residual wins. Returns the map with ``fit`` = {residual_rms (N),
-    residual_rel (of m g), samples, throttle_span (5-95 % range of the command: below about
-    0.15 a quadratic is poorly determined), delay_residual_rms, voltage_compensated}.
-    """
-    from metacal.formats.loglabels import reference_disturbance
-    from metacal.symbolic import rotations as rot
-
-    if model not in MODELS:
-        raise MetacalError(f"model must be one of {MODELS}")
-    rows = []
-    for log in logs:
-        if "throttle" not in log:
-            raise MetacalError(f"{log.path}: no 'throttle' to calibrate")
-        R = rot.rotation_matrix_from_quaternion_wxyz(np.where(log.valid[:, None], log["q"],
-                                                              [1.0, 0, 0, 0]))
-        if log.has_accel:
-            target = mass * log["accel"][:, 2]
-        else:
-            a = np.full((log.samples, 3), np.nan)
-            a[1:-1] = (log["v"][2:] - log["v"][:-2]) / (2 * log.dt)
-            target = mass * np.einsum("ti,ti->t", a + np.array([0, 0, GRAVITY]), R[:, :, 2])
-        target = reference_disturbance(target[:, None], log.dt, cutoff)[:, 0]
-        volt = log.get("voltage") if use_voltage else None
-        rows.append((log, target, volt))
-    vref = 0.0
-    if use_voltage and all(v is not None for _, _, v in rows):
-        allv = np.concatenate([v[np.isfinite(v)] for _, _, v in rows])
-        vref = float(np.median(allv)) if allv.size else 0.0
-    dt = logs[0].dt
-    delays = np.arange(0.0, max_delay + 1e-9, dt)
-    results = []
-    for delay in delays:
-        X, y = [], []
-        for log, target, volt in rows:
-            u = ThrustMap(voltage_ref=vref).effective(log["throttle"], volt)
-            u = np.interp(log.t - delay, log.t, u)
-            u = reference_disturbance(u[:, None], log.dt, cutoff)[:, 0]
-            ok = np.isfinite(target) & np.isfinite(u) & (log.t - delay >= log.t[0])
-            X.append(np.stack([u[ok], u[ok] ** 2], 1) if model == "quadratic" else u[ok, None])
-            y.append(target[ok])
-        X, y = np.concatenate(X), np.concatenate(y)
-        if y.size < 10:
-            raise MetacalError("too few valid samples to calibrate the thrust map")
-        coef, *_ = np.linalg.lstsq(X, y, rcond=None)
-        res = y - X @ coef
-        results.append((float(np.sqrt(np.mean(res ** 2))), coef, int(y.size)))
-    best = int(np.argmin([r[0] for r in results]))
-    rms, coef, n = results[best]
-    mg = mass * GRAVITY
-    if model == "hover":
-        if not coef[0] > 0:
-            raise MetacalError("thrust map fit failed: thrust does not grow with throttle")
-        u_hover = mg / coef[0]
-        tm = ThrustMap("hover", float(min(u_hover, 1.0)), mass, (), vref, float(delays[best]))
-    else:
-        c1, c2 = (float(c) for c in coef)
-        # hover throttle: the positive root of c2 u^2 + c1 u = m g
-        disc = c1 * c1 + 4 * c2 * mg
-        if abs(c2) < 1e-12:
-            u_hover = mg / c1 if c1 > 0 else np.nan
-        else:
-            u_hover = (-c1 + np.sqrt(max(disc, 0.0))) / (2 * c2)
-        if not (np.isfinite(u_hover) and 0 < u_hover <= 1):
-            raise MetacalError(f"thrust map fit failed: no hover throttle in (0, 1] "
-                               f"(c1 = {c1:.3g}, c2 = {c2:.3g})")
-        tm = ThrustMap("quadratic", float(u_hover), mass, (c1, c2), vref, float(delays[best]))
-    u_all = np.concatenate([log["throttle"][log.valid] for log in logs])
-    span = float(np.nanpercentile(u_all, 95) - np.nanpercentile(u_all, 5))
-    fit = {"residual_rms": rms, "residual_rel": rms / mg, "samples": n, "throttle_span": span,
-           "logs": [str(log.path) for log in logs], "voltage_compensated": vref > 0,
-           "delay_grid_s": [float(d) for d in delays],
-           "delay_residual_rms": [r[0] for r in results],
-           "target": "accelerometer" if all(log.has_accel for log in logs) else "velocity",
-           "cutoff_hz": cutoff}
-    return Calibration(tm, fit)
 
 
 def apply_calibration(log: FlightLog, calibration: Calibration | None) -> FlightLog:

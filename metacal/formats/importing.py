@@ -168,7 +168,14 @@ def check_hint(fmt: str, key: str, message: str) -> str:
     """The fix of a failed plausibility check (``key`` of
     :func:`~metacal.formats.loglabels.plausibility_checks`) for a file of format ``fmt``:
     the column-map / topic-map setting for ``csv`` and ``rosbag``, else ``--no-checks``."""
-    if fmt in ("csv", "rosbag"):
+    if fmt == "rosbag":
+        if key in ("frames", "frames.quaternion"):     # ROS names the quaternion's fields
+            return 'set [frames] convention = "NED/FRD" (or "ENU/FLU") in the topic map'
+        if key == "columns.throttle":
+            return 'set [command] kind = "throttle" in the topic map'
+        if key == "vehicle.mass":
+            return 'check [command] kind and [vehicle] mass (or --vehicle)'
+    if fmt == "csv":
         if key == "units.t":
             unit = "us" if "looks like us" in message else "ms"
             return f'set [units] t = "{unit}"'

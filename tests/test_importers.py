@@ -227,3 +227,100 @@ def test_ulog_old_topic_set_falls_back_to_sensor_combined(tmp_path):
     log = fl.load_flight_log(out)
     np.testing.assert_allclose(log["omega"][log.valid],
                                np.tile([-0.1, -0.05, -0.2], (log.valid.sum(), 1)), atol=1e-6)
+
+
+CSV_MAP = """
+[columns]
+t = "t"
+p = ["x", "y", "z"]
+v = ["vx", "vy", "vz"]
+q = ["qw", "qx", "qy", "qz"]
+omega = ["wx", "wy", "wz"]
+throttle = "u"
+accel = ["ax", "ay", "az"]
+[vehicle]
+mass = 0.8
+"""
+
+
+def _csv(tmp_path, t, omega=None, yaw_rate=0.0, columns=CSV_MAP, accel_x=None):
+    """A hovering (or yawing at ``yaw_rate`` rad/s) CSV log at the times ``t``."""
+    n = len(t)
+    yaw = yaw_rate * np.asarray(t)
+    omega = np.tile([0.0, 0.0, yaw_rate], (n, 1)) if omega is None else omega
+    ax = np.zeros(n) if accel_x is None else accel_x
+    rows = ["t,x,y,z,vx,vy,vz,qw,qx,qy,qz,wx,wy,wz,u,ax,ay,az"]
+    for k, tk in enumerate(t):
+        rows.append(",".join(str(float(x)) for x in (
+            tk, 0, 0, 1.0, 0, 0, 0, np.cos(yaw[k] / 2), 0, 0, np.sin(yaw[k] / 2),
+            *omega[k], 0.5, ax[k], 0, GRAVITY)))
+    (tmp_path / "f.csv").write_text("\n".join(rows) + "\n")
+    (tmp_path / "map.toml").write_text(columns)
+    return ["import", "csv", str(tmp_path / "f.csv"), "--columns", str(tmp_path / "map.toml"),
+            "--out", str(tmp_path / "log.npz")]
+
+
+def test_csv_sparse_source_is_refused_not_fabricated(tmp_path, capsys):
+    """Rows 100 s apart: refused (no 2.5 M samples interpolated between them)."""
+    args = _csv(tmp_path, np.arange(0, 1000, 100.0))
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "too sparse" in err and err.count("\n") == 1
+    assert not (tmp_path / "log.npz").exists()
+
+
+def test_csv_gap_is_invalid_and_output_bounded(tmp_path, capsys):
+    t = np.concatenate([np.arange(0, 10, 0.02), np.arange(15, 20, 0.02)])   # a 5 s hole
+    assert main(_csv(tmp_path, t)) == 0
+    log = fl.load_flight_log(tmp_path / "log.npz")
+    hole = (log.t > 10.0) & (log.t < 15.0)
+    assert hole.sum() > 240 and not log.valid[hole].any() and log.valid[~hole].mean() > 0.99
+    # a stray row at t = 1e6 s (a unit slip) would make 5e7 samples: refused
+    capsys.readouterr()
+    assert main(_csv(tmp_path, np.append(np.arange(0, 10, 0.02), 1e6))) == 2
+    assert "samples (more than" in capsys.readouterr().err
+
+
+def test_csv_downsampled_accel_is_anti_aliased(tmp_path):
+    """A 250 Hz table imported at 50 Hz: a 95 Hz vibration of 3 m/s^2 is filtered, not
+    folded onto 5 Hz (point samples would keep all of it)."""
+    t = np.arange(0, 6, 0.004)
+    args = _csv(tmp_path, t, accel_x=3.0 * np.sin(2 * np.pi * 95 * t)) + ["--rate", "50"]
+    assert main(args) == 0
+    log = fl.load_flight_log(tmp_path / "log.npz")
+    assert log.dt == pytest.approx(0.02)
+    assert np.max(np.abs(log["accel"][log.valid, 0])) < 0.15
+    assert log.provenance["signals"]["accel"]["method"] == "lowpass+linear"
+    assert log.provenance["signals"]["accel"]["rate_hz"] == pytest.approx(250)
+
+
+def test_csv_deg_per_s_refused_with_the_map_key(tmp_path, capsys):
+    """omega stored in deg/s while the map says rad/s: exit 2, nothing written, the hint
+    names the setting; with it set the import passes."""
+    t = np.arange(0, 8, 0.02)
+    deg = np.tile([0.0, 0.0, np.degrees(0.8)], (t.size, 1))
+    args = _csv(tmp_path, t, omega=deg, yaw_rate=0.8)
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert 'set [units] omega = "deg/s"' in err and err.count("\n") == 1
+    assert not (tmp_path / "log.npz").exists()
+    fixed = CSV_MAP.replace("[vehicle]", '[units]\nomega = "deg/s"\n[vehicle]')
+    assert main(_csv(tmp_path, t, omega=deg, yaw_rate=0.8, columns=fixed)) == 0
+    # time in ms declared as s: the hint names [units] t
+    assert main(_csv(tmp_path, t * 1000)) == 2
+    assert 'set [units] t = "ms"' in capsys.readouterr().err
+
+
+def test_log_info_shows_provenance(tmp_path, capsys):
+    assert main(_csv(tmp_path, np.arange(0, 8, 0.02))) == 0
+    capsys.readouterr()
+    assert main(["log", "info", str(tmp_path / "log.npz")]) == 0
+    text = capsys.readouterr().out
+    assert "from csv file" in text and "uniform source" not in text
+    assert "omega         csv (wx, wy, wz) at 50 Hz" in text and "in air" in text
+    assert main(["log", "info", str(tmp_path / "log.npz"), "--json"]) == 0
+    import json
+
+    s = json.loads(capsys.readouterr().out)
+    assert s["source"] == "csv" and s["signals"]["throttle"]["rate_hz"] == pytest.approx(50)
+    assert s["in_air_s"] == pytest.approx(8.0, abs=0.1)

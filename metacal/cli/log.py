@@ -1,5 +1,6 @@
-"""``metacal log info FILE``: duration, rates, gaps, ranges and plausibility of a flight log
-(``docs/formats.md``); ``--json`` prints the summary as JSON."""
+"""``metacal log info FILE``: where the log came from (format, file, every signal's topic,
+native rate and resampling), duration, rates, gaps, in-air time, ranges and plausibility of
+a flight log (``docs/formats.md``); ``--json`` prints the summary as JSON."""
 
 from __future__ import annotations
 
@@ -33,8 +34,10 @@ def run(args) -> int:
         return 0
     src = (f"resampled from {s['source_samples']} samples (median step "
            f"{1e3 * s['source_median_step_s']:.2f} ms, max {1e3 * s['source_max_step_s']:.1f} ms)"
-           if s["resampled"] else "uniform source")
-    lines = [f"{s['path']}: flight log v{s['version']}",
+           if s["resampled"] else "stored on a uniform grid")
+    origin = (f"  from {s['source']} file {s['file']}" if s["source"] else
+              "  from: not recorded (no provenance in the log)")
+    lines = [f"{s['path']}: flight log v{s['version']}", origin,
              f"  duration {s['duration_s']:.2f} s, {s['samples']} samples at "
              f"{s['rate_hz']:.2f} Hz ({src})",
              f"  invalid samples {s['invalid_samples']} in {len(s['gaps'])} gap(s)"
@@ -44,6 +47,10 @@ def run(args) -> int:
              f"  mass {s['mass_kg']:g} kg, thrust signal {s['thrust_signal']}, accel "
              f"{'yes' if s['accel'] else 'no'}, d_true {'yes' if s['d_true'] else 'no'}, "
              f"vehicle {s['vehicle'] or 'none'}, events {s['events']}"]
+    for k, sig in s["signals"].items():
+        lines.append(f"  {k:<13} {sig['source']} ({sig['fields']}) at {sig['rate_hz']:g} Hz, "
+                     f"{sig['method']}")
+    lines.append(f"  in air {s['in_air_s']:.1f} s ({s['in_air_source']})")
     lines += [f"  {k:<13} {_fmt_range(r)}" for k, r in s["ranges"].items()]
     if s["plausibility"]:
         lines += [f"  CHECK FAILED: {m}" for m in s["plausibility"]]

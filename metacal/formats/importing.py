@@ -88,10 +88,13 @@ def build_log(fmt: str, path: str | Path, sources: list[Source], rate: float, ma
         fin = np.isfinite(np.asarray(s.arrays[k], dtype=float).reshape(len(s.t), -1)).all(1)
         rates[k] = native_rate(np.asarray(s.t)[fin])
         if rates[k] < MIN_SOURCE_RATE:
-            raise MetacalError(f"{path}: {k} from {s.name} has a median step of "
-                               f"{1 / rates[k] if rates[k] else float('inf'):.3g} s "
+            step = 1 / rates[k] if rates[k] else float("inf")
+            unit = "looks like us" if step > 500 else "looks like ms"
+            hint = (f" (if 't' is not in seconds: {check_hint(fmt, 'units.t', unit)})"
+                    if fmt == "csv" else "")
+            raise MetacalError(f"{path}: {k} from {s.name} has a median step of {step:.3g} s "
                                f"({rates[k]:.3g} Hz, below {MIN_SOURCE_RATE:g} Hz): too sparse "
-                               "to resample without fabricating samples")
+                               f"to resample without fabricating samples{hint}")
     req_src = {id(by_key[k]): by_key[k] for k in required}.values()
     t_start = max(float(np.nanmin(s.t)) for s in req_src)
     t_end = min(float(np.nanmax(s.t)) for s in req_src)

@@ -22,7 +22,9 @@ COMMON = {"help", "verbose", "quiet", "config"}
 
 # Breaches of the conventions listed so that the test guards against new ones; delete an
 # entry once its module is fixed.
-KNOWN_VIOLATIONS: set[str] = set()
+# calibrate --force (keep a refused fit, issue 23) vs bench push --force FILE (a force profile):
+# two concepts under one name until the push flag is renamed
+KNOWN_VIOLATIONS: set[str] = {"--force type in calibrate"}
 
 # Commands that run the simulator: their --sensing offers every track (``ideal`` included);
 # every other command reads recorded logs or builds code for a real vehicle: imu | velocity.

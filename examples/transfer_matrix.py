@@ -77,7 +77,13 @@ def build(out: Path, rollouts: int, epochs: int, mujoco_preset: str, train_flags
         logs.append(path)
     cal = out / "logs" / "calibration.toml"   # the exported logs carry throttle, not thrust
     if not cal.exists():
-        _run("calibrate", "--logs", *logs, "--vehicle", "paper", "--out", cal)
+        from metacal.formats.thrustfit import MIN_IN_AIR_S
+
+        # logs shorter than calibrate's minimum in-air time (the smoke run) fail its
+        # quality gates: kept with --force
+        short = log_duration is not None and float(log_duration) < MIN_IN_AIR_S
+        _run("calibrate", "--logs", *logs, "--vehicle", "paper", "--out", cal,
+             *(["--force"] if short else []))
     matrix = {"query_mse": {}, "logs": {}}
     for src, rep in reps.items():
         matrix["query_mse"][src] = {}

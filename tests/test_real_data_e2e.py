@@ -31,7 +31,11 @@ def test_simulate_calibrate_train_tune_evaluate_loco(tmp_path):
     train = [p for c, ps in logs.items() if c != HELD_OUT for p in ps]
     test = logs[HELD_OUT]
     cal = tmp_path / "cal.toml"
-    assert main(["calibrate", "--logs", *train, "--vehicle", "paper", "--out", str(cal)]) == 0
+    # 6 s velocity-only circles do not identify the command delay (the delay-edge and curve
+    # gates refuse them): kept with --force, which this pipeline test is about
+    assert main(["calibrate", "--logs", *train, "--vehicle", "paper", "--out", str(cal)]) == 2
+    assert main(["calibrate", "--logs", *train, "--vehicle", "paper", "--out", str(cal),
+                 "--force"]) == 0
     common = ["--calibration", str(cal), "--sensing", "velocity"]
     model = tmp_path / "model"
     assert main(["train", "--logs", *train, "--out", str(model), "--epochs", "2",

@@ -17,7 +17,8 @@ store the result as the flight-log key ``in_air``.
    :data:`CONTACT_LEVEL` while its body-z specific force is at least :data:`CONTACT_FORCE`
    g (both averaged over :data:`SMOOTH_S` s) is on the ground: something other than the
    rotors carries the weight (a flying vehicle at that thrust accelerates downwards);
-4. **sustained**: an in-air run shorter than :data:`MIN_RUN_S` seconds is ground.
+4. **sustained**: an in-air run shorter than :data:`MIN_RUN_S` seconds is ground (unless it
+   is the whole log);
 5. **climb**: a run that starts after the first sample must rise at least :data:`MIN_CLIMB_M`
    above its starting altitude (a vehicle spinning its motors on the ground does not); a run
    that starts with the log (recorded from the air) is kept without it.
@@ -114,7 +115,7 @@ def detect_in_air(t: np.ndarray, z: np.ndarray, thrust: np.ndarray | None = None
         how += ", ground contact from the specific force"
     out = np.zeros_like(cand)
     for a, b in runs(cand):
-        if t[b - 1] - t[a] < MIN_RUN_S:
+        if t[b - 1] - t[a] < MIN_RUN_S and not (a == 0 and b == t.shape[0]):
             continue
         if a > 0:
             zr = z[a:b][np.isfinite(z[a:b])]

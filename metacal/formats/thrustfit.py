@@ -99,6 +99,8 @@ def fit_thrust_map(logs: list[FlightLog], mass: float, model: str = "quadratic",
 
     if model not in MODELS:
         raise MetacalError(f"model must be one of {MODELS}")
+    if not logs:
+        raise MetacalError("calibration needs at least one log")
     mg = mass * GRAVITY
     rows = []
     for log in logs:

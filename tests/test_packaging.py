@@ -250,7 +250,7 @@ def test_a_wrong_import_breaks_its_contract(wheel, tmp_path, module, line, contr
     ("backend.py", "import metacal.cli", "bench, backend and api never import"),
     ("api/logs.py", "import metacal.bench.tuning", "api never imports the benchmarks"),
     ("backend.py", "import metacal.bench.common", "Layers of metacal"),
-    ("clib.py", "import metacal.api.vehicles", "Layers of metacal"),
+    ("clib/generate.py", "import metacal.api.vehicles", "Layers of metacal"),
     ("bench/common.py", "import metacal.bench.report", "Inside bench"),
     ("api/vehicles.py", "import metacal.api.logs", "Inside api"),
 ])

@@ -51,7 +51,7 @@ def _read_messages(path: Path) -> dict[str, list[dict]]:
         from pymavlink import DFReader
     except ImportError:
         raise MetacalError("reading DataFlash needs the pymavlink package "
-                           "(pip install pymavlink)") from None
+                           "(pip install 'metacal[dataflash]')") from None
     try:
         reader = DFReader.DFReader_binary(str(path), zero_time_base=True)
     except Exception as exc:  # DFReader raises bare exceptions on corrupt files

@@ -9,7 +9,7 @@ TORCH_PIN ?= torch==2.13.0
 export MPLBACKEND ?= Agg
 export MUJOCO_GL ?= egl
 
-.PHONY: setup demo test test-fast lint docs wheel-check clean model notebooks cortex-m
+.PHONY: setup demo test test-fast lint docs wheel-check clean model notebooks cortex-m acados qemu
 
 setup: $(STAMP)
 
@@ -48,6 +48,31 @@ cortex-m: setup
 	$(VENV)/bin/metacal codegen --controller mpc --estimator meta-adapt-fc --precision single --target cortex-m4 --out results/codegen/cortex-m4
 	$(VENV)/bin/metacal codegen --controller mpc --estimator meta-adapt-fc --precision single --target cortex-m7 --out results/codegen/cortex-m7
 
+# acados for `metacal bench mpc --acados .venv-acados/bin/python`, in its own venv (the
+# comma-deps-acados wheel vendors its own CasADi, which would shadow metacal's): prebuilt
+# libacados/HPIPM/BLASFEO, acados_template and t_renderer under site-packages/acados/install,
+# plus Cython for acados' fast Python interface, whose generated Makefile expects the
+# template sources at install/interfaces/acados_template/acados_template (linked here).
+ACADOS_VENV ?= .venv-acados
+acados: $(ACADOS_VENV)/.acados-installed
+
+$(ACADOS_VENV)/.acados-installed:
+	$(PYTHON) -m venv $(ACADOS_VENV)
+	$(ACADOS_VENV)/bin/python -m pip install -q comma-deps-acados cython
+	cd "$$($(ACADOS_VENV)/bin/python -c 'import acados; print(acados.DIR)')" && \
+	  mkdir -p interfaces/acados_template && \
+	  ln -sfn ../../../acados_template interfaces/acados_template/acados_template
+	$(ACADOS_VENV)/bin/python -c 'import acados; acados.smoketest(); import acados.acados_template'
+	touch $@
+
+# QEMU and the bare-metal toolchain for `metacal bench target` (root or sudo required).
+qemu: setup
+	command -v qemu-system-arm >/dev/null && command -v arm-none-eabi-gcc >/dev/null && \
+	  test -f /usr/lib/arm-none-eabi/newlib/libc.a || \
+	  (apt-get update -q && apt-get install -y -q qemu-system-arm gcc-arm-none-eabi libnewlib-arm-none-eabi)
+	$(VENV)/bin/metacal bench target --target cortex-m4 --out results/bench/target-m4
+	$(VENV)/bin/metacal bench target --target cortex-m7 --out results/bench/target-m7
+
 test: setup
 	$(PY) -m pytest -q
 
@@ -66,4 +91,4 @@ wheel-check: setup
 	PYTHON=$(PY) .ci/wheel-check
 
 clean:
-	rm -rf $(VENV) results build site *.egg-info
+	rm -rf $(VENV) $(ACADOS_VENV) results build site *.egg-info

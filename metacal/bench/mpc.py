@@ -49,6 +49,9 @@ def add_arguments(p) -> None:
     p.add_argument("--c-step", action="store_true",
                    help="also time the generated C MPC step (metacal.mpc.codegen), double and "
                         "single precision, in the loop -> c_step.json")
+    from metacal.bench import mpc_acados as acados
+
+    acados.add_arguments(p)
 
 
 def available_solvers() -> list[str]:
@@ -224,6 +227,9 @@ def run(args) -> int:
         "mpc": base.to_dict(), "vehicle": params.to_dict(),
         "machine": platform.machine(), "python": platform.python_version(),
     }
+    from metacal.bench import mpc_acados as acados
+
+    result["acados"] = acados.run_from_args(args)
     save_results(args.out / "results.json", result)
     if args.c_step:
         cs = {p: c_step_timing(params, sc, cfg, precision=p) for p in ("double", "single")}

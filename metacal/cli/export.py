@@ -4,8 +4,11 @@ for other MPC stacks.
 Writes ``DIR/dynamics.casadi`` (the CasADi Function ``f(x, u, p) -> x_dot`` of
 :mod:`metacal.mpc.export`), ``DIR/<target>_model.py`` (a loader that builds an
 ``AcadosModel`` or a ``do_mpc.model.Model`` from it) and ``DIR/model.json`` (layout, units,
-vehicle). With ``--model`` the parameter is ``[z, theta]`` and ``d = Phi(z) theta`` uses the
-learned features of that representation artifact. Files are written atomically.
+vehicle). For acados also the whole MPC problem with the default ``MPCSettings`` in a form any
+CasADi 3.x loads (``*.graph.json``, ``ocp.json``; :func:`metacal.mpc.export.write_acados`),
+from which the loader's ``ocp()`` builds an ``AcadosOcp``. With ``--model`` the parameter is
+``[z, theta]`` and ``d = Phi(z) theta`` uses the learned features of that representation
+artifact. Files are written atomically.
 """
 
 from __future__ import annotations
@@ -38,8 +41,13 @@ def run(args) -> int:
     fn = export.dynamics_function(params, rep)
     with atomic_path(args.out / "dynamics.casadi") as tmp:
         fn.save(str(tmp))
-    loader = args.out / f"{args.target.replace('-', '_')}_model.py"
-    save_text(loader, export.loader_source(args.target, fn, rep))
+    if args.target == "acados":
+        from metacal.mpc.settings import MPCSettings
+
+        loader = export.write_acados(args.out, params, MPCSettings(), rep)
+    else:
+        loader = args.out / f"{args.target.replace('-', '_')}_model.py"
+        save_text(loader, export.loader_source(args.target, fn, rep))
     p_layout = (["d (3) m/s^2 world"] if rep is None else
                 [f"z ({rep.n_z}) window of {', '.join(rep.signals)}",
                  f"theta ({rep.n_theta}) m/s^2"])

@@ -94,3 +94,57 @@ def test_cli_export_bad_target_is_exit_2(tmp_path, capsys):
         cli_main(["export", "simulink", "--out", str(tmp_path)])
     assert exc.value.code == 2
     assert not list(tmp_path.iterdir())
+
+
+def test_acados_export_graphs_replay_to_the_mpc_problem(tmp_path):
+    """The version-neutral graphs, replayed by the shipped loader with plain CasADi
+    operations, evaluate to metacal's own problem pieces; ocp.json has its numbers."""
+    import json
+
+    from metacal.mpc.ocp import OCP, stage_residual
+    from metacal.mpc.settings import MPCSettings
+
+    settings = MPCSettings()
+    export.write_acados(tmp_path, P, settings)
+    am = _load(tmp_path / "acados_model.py")
+    fns = export.ocp_functions(P, settings)
+    F = quad.build_discrete_dynamics(P, settings.dt)
+    f = quad.build_dynamics(P)
+    x_, u_, r_ = ca.SX.sym("x", 13), ca.SX.sym("u", 4), ca.SX.sym("r", 14)
+    d_ = ca.SX.sym("d", 3)
+    res = ca.Function("res", [x_, u_, r_, d_],
+                      [stage_residual(x_, u_, r_, d_, P, False),
+                       stage_residual(x_, u_, r_, d_, P, True)])
+    for x, u, d in _points(3):
+        ref = RNG.normal(size=14)
+        p_ocp = np.r_[d, ref]
+        r, rN = (np.array(v).ravel() for v in res(x, u, ref, d))
+        got = {n: am.load_graph(tmp_path / f"{n}.graph.json") for n in fns}
+        np.testing.assert_allclose(np.array(got["stage_residual"](x, u, p_ocp)).ravel(), r,
+                                   rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(np.array(got["terminal_residual"](x, p_ocp)).ravel(), rN,
+                                   rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(np.array(got["discrete"](x, u, d)).ravel(),
+                                   np.array(F(x, u, d)).ravel(), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(np.array(got["dynamics"](x, u, d)).ravel(),
+                                   np.array(f(x, u, d)).ravel(), rtol=1e-12, atol=1e-12)
+        assert np.max(np.abs(r)) > 0.1                       # a non-trivial point
+    pb = json.loads((tmp_path / "ocp.json").read_text())
+    assert pb["N"] == settings.horizon and pb["dt"] == settings.dt
+    np.testing.assert_allclose(pb["W"], settings.stage_weights)
+    np.testing.assert_allclose(pb["P"], OCP(P, settings, None, None).P_terminal)
+    assert (pb["thrust_min"], pb["thrust_max"]) == (P.thrust_min, P.thrust_max)
+
+
+def test_graph_loader_rejects_unknown_operations(tmp_path):
+    import json
+
+    from metacal.mpc.settings import MPCSettings
+
+    export.write_acados(tmp_path, P, MPCSettings())
+    g = json.loads((tmp_path / "dynamics.graph.json").read_text())
+    g["code"][5][0] = "system"
+    (tmp_path / "bad.graph.json").write_text(json.dumps(g))
+    am = _load(tmp_path / "acados_model.py")
+    with pytest.raises(ValueError, match="unknown operation 'system'"):
+        am.load_graph(tmp_path / "bad.graph.json")

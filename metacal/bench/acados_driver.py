@@ -180,7 +180,11 @@ def check(export_dir, build_dir, name, cases, out):
 
 def main(argv):
     _env()
-    cmd, export_dir, build_dir = argv[0], argv[1], argv[2]
+    cmd = argv[0]
+    export_dir, build_dir = (str(Path(a).resolve()) for a in argv[1:3])
+    argv = [cmd, export_dir, build_dir,
+            *(str(Path(a).resolve()) if cmd != "build" and i != 0 else a
+              for i, a in enumerate(argv[3:]))]
     if cmd == "build":
         for spec in argv[3:]:
             name, qp_solver, cond_n, integrator = spec.split(":")

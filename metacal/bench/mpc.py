@@ -170,6 +170,10 @@ def c_step_timing(params, sc, cfg, steps: int | None = None,
 
 @saves_config()
 def run(args) -> int:
+    from metacal.bench import mpc_acados as acados
+
+    if args.acados:
+        args.acados = acados.check_interpreter(args.acados)   # fail before any work
     names = available_solvers()
     if args.solvers:
         wanted = [n.strip() for n in args.solvers.split(",") if n.strip()]
@@ -227,8 +231,6 @@ def run(args) -> int:
         "mpc": base.to_dict(), "vehicle": params.to_dict(),
         "machine": platform.machine(), "python": platform.python_version(),
     }
-    from metacal.bench import mpc_acados as acados
-
     result["acados"] = acados.run_from_args(args)
     save_results(args.out / "results.json", result)
     if args.c_step:

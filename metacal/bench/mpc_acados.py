@@ -218,7 +218,7 @@ def compare(python: str, out: Path, rounds: int = 3, steps: int = 750,
     python = check_interpreter(python)
     params, settings, control_dt = preset("paper"), MPCSettings(), RunConfig().dt
     sc = scenarios.build_scenario("lemniscate", params, "none")
-    work = Path(out) / "acados"
+    work = Path(out).resolve() / "acados"
     export_dir, build_dir, case_dir, tmp = (work / n for n in ("export", "build", "case", "tmp"))
     for p in (build_dir, tmp):
         shutil.rmtree(p, ignore_errors=True)

@@ -12,4 +12,5 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "datagen": ("metacal.bench.datagen", "data-generation speed"),
     "train": ("metacal.bench.train", "training ablation (M, N) and Fig. 2"),
     "scenarios": ("metacal.bench.scenarios", "estimators on the MuJoCo scenes S1/S2 (push)"),
+    "target": ("metacal.bench.target", "the C library on an emulated Cortex-M (QEMU)"),
 }

@@ -193,19 +193,24 @@ def _build_image(gcc: str, target: str, lib_single: Path, build: Path) -> Path:
 
 
 def _run_qemu(qemu: str, target: str, elf: Path, timeout: float) -> str:
+    """Run the image; the semihosting console goes to a file beside it (its text)."""
     machine, cpu = BOARDS[target]
+    console = elf.with_name("semihosting.txt")
     cmd = [qemu, "-machine", machine, "-cpu", cpu, "-nographic", "-monitor", "none",
-           "-serial", "none", "-semihosting-config", "enable=on,target=native",
+           "-serial", "none", "-chardev", f"file,id=sh0,path={console}",
+           "-semihosting-config", "enable=on,target=native,chardev=sh0",
            "-icount", f"shift={ICOUNT_SHIFT},align=off,sleep=off", "-kernel", str(elf)]
     try:
-        res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout,
+                             stdin=subprocess.DEVNULL)
     except subprocess.TimeoutExpired as exc:
         raise MetacalError(f"QEMU did not finish within {timeout:.0f} s") from exc
-    if res.returncode != 0 or "FAULT" in res.stdout:
-        tail = (res.stdout + res.stderr).strip().splitlines()[-1:] or ["no output"]
+    text = console.read_text() if console.exists() else ""
+    if res.returncode != 0 or "FAULT" in text:
+        tail = (text + res.stderr).strip().splitlines()[-1:] or ["no output"]
         raise MetacalError(f"the {target} image failed in QEMU (exit {res.returncode}): "
                            f"{tail[0]}")
-    return res.stdout
+    return text
 
 
 def _parse(text: str, steps: int) -> dict:
@@ -371,7 +376,6 @@ def run_target(target: str, out: Path, steps: int = 750, cpi: float | None = Non
         print(f"{target}: image built ({time.perf_counter() - t0:.0f} s); running "
               f"{steps} steps in QEMU {BOARDS[target][0]}", flush=True)
         text = _run_qemu(qemu, target, elf, timeout)
-        (build / "qemu_output.txt").write_text(text)
         result = _summary(target, rec, _parse(text, steps), cpi, _elf_sizes(elf))
         result["host_estimator_step"] = host_step_timing(est.spec.step, double, build, prefix)
         save_results(tmp / "results.json", result)

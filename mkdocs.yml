@@ -19,6 +19,7 @@ nav:
   - "Real-like data: findings": science.md
   - Simulation: simulation.md
   - MPC: mpc.md
+  - Cortex-M in QEMU: target.md
   - Reliability: reliability.md
   - The paper: paper.md
   - Results: results.md

@@ -89,7 +89,14 @@ PROSE: dict[str, str] = {
         "noise-amplification limit and writes them."),
     "bench sim": "Simulator speed (rollout-steps per second) and the DFBC lemniscate figures.",
     "bench estimators": "The cost of one step of every estimator.",
-    "bench mpc": "RTI-MPC step time and its tracking against a fully converged ipopt solution.",
+    "bench mpc": (
+        "RTI-MPC step time and its tracking against a fully converged ipopt solution; with "
+        "`--acados PYTHON`, side by side with acados on the same problem "
+        "([MPC](mpc.md#against-acados-in-the-same-run))."),
+    "bench target": (
+        "The single-precision C library (estimator, MPC step, DFBC) in a closed loop on an "
+        "emulated Cortex-M4/M7 (QEMU), against the host double build, with instruction "
+        "counts per entry point ([Cortex-M in QEMU](target.md))."),
     "bench table1": (
         "The paper's Table I scenario under the [fair protocol](protocol.md): every method, "
         "estimation run and control run, on `--seeds` evaluation seeds, gains tuned on "

@@ -51,3 +51,10 @@ def test_unknown_target_is_exit_2(tmp_path):
     with pytest.raises(SystemExit) as exc:
         cli_main(["bench", "target", "--target", "cortex-m9", "--out", str(tmp_path / "t")])
     assert exc.value.code == 2
+
+
+def test_host_target_is_refused_with_one_line(tmp_path, capsys):
+    assert cli_main(["bench", "target", "--target", "host", "--out", str(tmp_path / "t")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "choose cortex-m4 or cortex-m7" in err[0]
+    assert not (tmp_path / "t").exists()

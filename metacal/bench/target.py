@@ -348,7 +348,8 @@ def run_target(target: str, out: Path, steps: int = 750, cpi: float | None = Non
     from metacal.symbolic.params import preset
 
     if target not in BOARDS:
-        raise MetacalError(f"--target must be one of {', '.join(BOARDS)}, got {target!r}")
+        raise MetacalError(f"--target {target}: bench target runs the library on an emulated "
+                           f"Cortex-M; choose {' or '.join(BOARDS)}")
     if steps < 1:
         raise MetacalError(f"--steps must be >= 1, got {steps}")
     cpi = DEFAULT_CPI[target] if cpi is None else float(cpi)
@@ -407,7 +408,9 @@ def add_arguments(p) -> None:
     """Arguments of ``metacal bench target``."""
     from metacal.cli.common import positive_int
 
-    p.add_argument("--target", choices=tuple(BOARDS), default="cortex-m4")
+    p.add_argument("--target", choices=("host", *BOARDS), default="cortex-m4",
+                   help="the emulated core (the choices of `metacal codegen --target`; host has "
+                        "nothing to emulate and is refused)")
     p.add_argument("--out", type=Path, default=Path("results/bench/target"))
     p.add_argument("--steps", type=positive_int, default=750,
                    help="control steps of the recorded closed loop [750]")

@@ -152,10 +152,17 @@ def c_step_timing(params, sc, cfg, steps: int | None = None,
 
 
 def bench_mpc(*, solvers: list[str] | None = None, repeat: int = 1, ipopt: bool = True,
-              c_step: bool = False, out: Path) -> dict:
+              c_step: bool = False, acados: str | None = None, acados_rounds: int = 3,
+              acados_steps: int = 750, out: Path) -> dict:
     """Run the benchmark of the module docstring (``solvers``: default every available one;
-    ``ipopt``: also the ipopt closed loop; ``c_step``: also the generated C step); writes
-    ``out/results.json`` and returns its content."""
+    ``ipopt``: also the ipopt closed loop; ``c_step``: also the generated C step; ``acados``:
+    an interpreter with ``acados_template`` for the side-by-side comparison of
+    :mod:`metacal.bench.mpc_acados`, else a skip record); writes ``out/results.json`` and
+    returns its content."""
+    from metacal.bench import mpc_acados
+
+    if acados:
+        acados = mpc_acados.check_interpreter(acados)   # fail before any work
     names = available_solvers()
     if solvers:
         wanted = list(solvers)
@@ -213,6 +220,7 @@ def bench_mpc(*, solvers: list[str] | None = None, repeat: int = 1, ipopt: bool 
         "mpc": base.to_dict(), "vehicle": params.to_dict(),
         "machine": platform.machine(), "python": platform.python_version(),
     }
+    result["acados"] = mpc_acados.run(acados, out, acados_rounds, acados_steps)
     save_results(out / "results.json", result)
     if c_step:
         cs = {p: c_step_timing(params, sc, cfg, precision=p) for p in ("double", "single")}

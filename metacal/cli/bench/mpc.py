@@ -16,11 +16,20 @@ def add_arguments(p) -> None:
     p.add_argument("--c-step", action="store_true",
                    help="also time the generated C MPC step (metacal.mpc.codegen), double and "
                         "single precision, in the loop -> c_step.json")
+    p.add_argument("--acados", metavar="PYTHON", default=None,
+                   help="also compare with acados run by PYTHON (an interpreter with "
+                        "acados_template; `make acados` creates .venv-acados) -> the 'acados' "
+                        "entry of results.json")
+    p.add_argument("--acados-rounds", type=positive_int, default=3,
+                   help="interleaved rounds of the acados comparison [3]")
+    p.add_argument("--acados-steps", type=positive_int, default=750,
+                   help="control steps per closed loop of the acados comparison [750]")
 
 
 @saves_config()
 def run(args) -> int:
     solvers = [n.strip() for n in args.solvers.split(",") if n.strip()] if args.solvers else None
     bench.bench_mpc(solvers=solvers, repeat=args.repeat, ipopt=not args.no_ipopt,
-                    c_step=args.c_step, out=args.out)
+                    c_step=args.c_step, acados=args.acados, acados_rounds=args.acados_rounds,
+                    acados_steps=args.acados_steps, out=args.out)
     return 0

@@ -1,21 +1,30 @@
-"""Leave-one-condition-out on realistic simulated logs, with the real-data commands only.
+"""Held-out-condition splits on realistic simulated logs, with the real-data commands only.
 
-Flights: the lemniscate in four wind conditions (``metacal.sim.logexport.WIND_CONDITIONS``),
-three flights each, velocity-only sensing, exported with the defects of real logs (time
-jitter, dropouts, 20 ms motion-capture latency, 30 ms motor lag, throttle instead of thrust).
-For each held-out condition: ``metacal calibrate`` and ``metacal train --logs`` and
-``metacal tune --logs`` on the other three conditions, ``metacal evaluate --logs`` on the
-held-out one, against ``d_ref`` (what a user without truth has) and ``d_true``.
+Two sets of simulated flights (``--set``), exported with the defects of real logs (time
+jitter, dropouts, 20 ms motion-capture latency, motor lag, throttle instead of thrust),
+velocity-only sensing:
 
-    python examples/real_logs_loco.py OUT [--signals S] [--k K] [--history M] [--support N]
-        [--epochs E] [--horizon H] [--lam L] [--[no-]constant-feature] [--[no-]per-axis]
-        [--[no-]prior] [--loss l1] [--labels d_ref] [--vehicle paper|crazyflie] [--logs-dir DIR]
+- ``wind``: the lemniscate in four wind conditions (``metacal.sim.logexport.WIND_CONDITIONS``);
+- ``tunnel``: a slow figure-eight in a wind tunnel at 0, 3.5, 7, 10 m/s and a sinusoidal
+  7 m/s (``metacal.sim.windtunnel``: body drag and rotor drag / H-force on the airspeed,
+  motion capture only, 50 Hz), by default on the 3.2 kg ``tunnel`` vehicle.
 
-Architecture flags that are not given are left to ``metacal train --logs``, whose defaults are
-the recipe that held up here (docs/science.md): a per-axis encoder of ``v, thrust_acc,
-d_meas_prev`` over M = 10 with a learned prior, k = 10 with the constant feature.
+Splits (``--split``): ``loco`` holds out each condition in turn (train on the others);
+``extrapolate`` trains on the calmest conditions (``--train``, default
+``wind0,wind3p5`` for the tunnel set) and tests on each of the others, so every test wind is
+stronger than any in training. Per fold: ``metacal calibrate``, ``metacal train --logs`` and
+``metacal tune --logs`` on the training conditions, ``metacal evaluate --logs`` on each
+held-out condition, against ``d_ref`` (what a user without truth has) and ``d_true``.
 
-Prints, per held-out condition and over all, each method's RMSE ratio to the tuned ``do``.
+    python examples/real_logs_loco.py OUT [--set wind|tunnel] [--split loco|extrapolate]
+        [--train C1,C2] [--signals S] [--k K] [--history M] [--support N] [--epochs E]
+        [--horizon H] [--lam L] [--[no-]constant-feature] [--[no-]per-axis] [--[no-]prior]
+        [--loss l1] [--labels d_ref] [--vehicle paper|crazyflie|tunnel] [--logs-dir DIR]
+        [--existing]
+
+Architecture flags that are not given are left to ``metacal train --logs`` (its recipe).
+Prints, per held-out condition, each method's RMSE and its paired ratio to the tuned ``do``
+with the 95 % interval, and writes ``OUT/summary.json``.
 """
 
 from __future__ import annotations
@@ -29,24 +38,46 @@ import numpy as np
 from metacal.cli import main as metacal
 from metacal.formats.flightlog import save_flight_log
 from metacal.sim.logexport import WIND_CONDITIONS, export_log, simulate_condition
-from metacal.symbolic.params import preset
+from metacal.sim.windtunnel import (
+    EXTRAPOLATION_SPLIT,
+    TUNNEL_CONDITIONS,
+    simulate_tunnel,
+    tunnel_vehicle,
+)
 
 METHODS = "hold,mean-n,do,l1,meta-ls-fc,meta-adapt-fc,meta-ls-window"
+ARCH_FLAGS = ("signals", "k", "history", "support", "epochs", "horizon", "lam")
+BOOL_FLAGS = ("constant_feature", "per_axis", "prior")
 
 
-def make_logs(out: Path, flights: int, duration: float, vehicle: str = "paper"
+def make_logs(out: Path, flights: int, duration: float, vehicle: str, kind: str
               ) -> dict[str, list[str]]:
-    params = preset(vehicle)
+    """Simulate (or reuse) ``flights`` logs per condition of the set ``kind``."""
+    params = tunnel_vehicle(vehicle)
+    conditions = TUNNEL_CONDITIONS if kind == "tunnel" else WIND_CONDITIONS
+    out.mkdir(parents=True, exist_ok=True)
     logs = {}
-    for ci, cond in enumerate(WIND_CONDITIONS):
+    for ci, cond in enumerate(conditions):
         seeds = [100 * ci + s for s in range(flights)]
-        for seed, sim in zip(seeds, simulate_condition(params, cond, seeds, duration)):
-            path = out / f"{cond}-{seed}.npz"
-            if not path.is_file():
+        paths = [out / f"{cond}-{seed}.npz" for seed in seeds]
+        if not all(p.is_file() for p in paths):
+            sims = (simulate_tunnel(params, cond, seeds, duration) if kind == "tunnel"
+                    else simulate_condition(params, cond, seeds, duration))
+            for seed, path, sim in zip(seeds, paths, sims):
                 arrays, _ = export_log(sim, params, seed=seed, source=f"sim:{cond}")
                 save_flight_log(path, arrays)
-            logs.setdefault(cond, []).append(str(path))
+        logs[cond] = [str(p) for p in paths]
     return logs
+
+
+def folds(logs: dict, split: str, train: list[str] | None) -> list[tuple[str, list, list]]:
+    """(fold name, training conditions, held-out conditions) of the split."""
+    if split == "loco":
+        return [(f"holdout-{c}", [o for o in logs if o != c], [c]) for c in logs]
+    unknown = [c for c in train if c not in logs]
+    if unknown or not train or len(train) == len(logs):
+        raise SystemExit(f"--train {','.join(train)}: need some, not all, of {', '.join(logs)}")
+    return [("extrapolate", list(train), [c for c in logs if c not in train])]
 
 
 def run(cmd: list[str]) -> None:
@@ -55,27 +86,61 @@ def run(cmd: list[str]) -> None:
         raise SystemExit(f"failed: metacal {' '.join(cmd)}")
 
 
+def train_flags(a) -> list[str]:
+    extra = []
+    for flag in ARCH_FLAGS:
+        if getattr(a, flag) is not None:
+            extra += [f"--{flag}", getattr(a, flag)]
+    for flag in BOOL_FLAGS:
+        if getattr(a, flag) is not None:
+            extra.append(("--" if getattr(a, flag) else "--no-") + flag.replace("_", "-"))
+    return extra
+
+
+def print_summary(summary: dict) -> None:
+    for ref, conds in summary.items():
+        print(f"\nagainst {ref}: RMSE m/s^2, ratio to the tuned do [95 % interval], "
+              "per held-out condition")
+        methods = list(next(iter(conds.values())))
+        print("method".ljust(15) + "".join(c.rjust(30) for c in conds) + "mean ratio".rjust(12))
+        for m in methods:
+            cells = "".join(
+                (f"{conds[c][m]['rmse']:.4f} ({conds[c][m]['ratio']:.3f} "
+                 f"[{conds[c][m]['ci95'][0]:.3f}, {conds[c][m]['ci95'][1]:.3f}])").rjust(30)
+                for c in conds)
+            mean = np.mean([conds[c][m]["ratio"] for c in conds])
+            print(m.ljust(15) + cells + f"{mean:12.3f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("out", type=Path)
-    # architecture flags: not given -> `metacal train --logs` decides (its recipe)
-    for flag in ("--signals", "--k", "--history", "--support", "--epochs", "--horizon", "--lam"):
-        ap.add_argument(flag, default=None, help=f"train {flag} (default: train's)")
-    for flag in ("--constant-feature", "--per-axis", "--prior"):
-        ap.add_argument(flag, action=argparse.BooleanOptionalAction, default=None,
-                        help=f"train {flag} (default: train's)")
+    for flag in ARCH_FLAGS:   # not given -> `metacal train --logs` decides (its recipe)
+        ap.add_argument(f"--{flag}", default=None, help=f"train --{flag} (default: train's)")
+    for flag in BOOL_FLAGS:
+        ap.add_argument("--" + flag.replace("_", "-"), action=argparse.BooleanOptionalAction,
+                        default=None, help="train's flag (default: train's)")
+    ap.add_argument("--set", default="wind", choices=("wind", "tunnel"))
+    ap.add_argument("--split", default="loco", choices=("loco", "extrapolate"))
+    ap.add_argument("--train", default=None,
+                    help="extrapolate: training conditions, comma-separated (default: "
+                         f"{','.join(EXTRAPOLATION_SPLIT[0])} for the tunnel set)")
     ap.add_argument("--labels", default="d_ref")
     ap.add_argument("--loss", default="l1", choices=("l1", "mse"))
-    ap.add_argument("--vehicle", default="paper", help="preset of the simulated vehicle")
+    ap.add_argument("--vehicle", default=None,
+                    help="simulated vehicle: paper, crazyflie or tunnel (default: tunnel for "
+                         "the tunnel set, else paper); with --existing a preset or TOML")
     ap.add_argument("--logs-dir", type=Path, default=None,
                     help="where the simulated logs are (re)used (default OUT/logs)")
     ap.add_argument("--existing", action="store_true",
                     help="use the logs already in --logs-dir, named CONDITION-N.npz (one "
                          "condition per name prefix), instead of simulating them")
     ap.add_argument("--flights", type=int, default=3)
-    ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--duration", type=float, default=None,
+                    help="s per simulated flight (default 30 tunnel, 20 wind)")
     ap.add_argument("--methods", default=METHODS)
     a = ap.parse_args()
+    vehicle = a.vehicle or ("tunnel" if a.set == "tunnel" else "paper")
     if a.existing:
         if a.logs_dir is None:
             raise SystemExit("--existing needs --logs-dir")
@@ -85,42 +150,38 @@ def main() -> None:
         if len(logs) < 2:
             raise SystemExit(f"--existing: need logs of at least 2 conditions in {a.logs_dir}")
     else:
-        logs = make_logs(a.logs_dir or a.out / "logs", a.flights, a.duration, a.vehicle)
+        duration = a.duration or (30.0 if a.set == "tunnel" else 20.0)
+        logs = make_logs(a.logs_dir or a.out / "logs", a.flights, duration, vehicle, a.set)
+    if vehicle == "tunnel":   # not a preset: the commands get it as a vehicle file
+        a.out.mkdir(parents=True, exist_ok=True)
+        tunnel_vehicle("tunnel").save_toml(a.out / "tunnel.toml")
+        vehicle = str(a.out / "tunnel.toml")
+    train = (a.train.split(",") if a.train else
+             list(EXTRAPOLATION_SPLIT[0]) if a.set == "tunnel" else [])
     summary = {}
-    for held in logs:
-        fold = a.out / f"holdout-{held}"
-        train = [p for c, ps in logs.items() if c != held for p in ps]
+    for name, train_conds, test_conds in folds(logs, a.split, train):
+        fold = a.out / name
+        train_logs = [p for c in train_conds for p in logs[c]]
         cal = fold / "cal.toml"
-        run(["calibrate", "--logs", *train, "--vehicle", a.vehicle, "--out", str(cal)])
+        run(["calibrate", "--logs", *train_logs, "--vehicle", vehicle, "--out", str(cal)])
         common = ["--calibration", str(cal), "--sensing", "velocity"]
         model = fold / "model"
-        extra = []
-        for flag in ("signals", "k", "history", "support", "epochs", "horizon", "lam"):
-            if getattr(a, flag) is not None:
-                extra += [f"--{flag}", getattr(a, flag)]
-        for flag in ("constant_feature", "per_axis", "prior"):
-            if getattr(a, flag) is not None:
-                extra.append(("--" if getattr(a, flag) else "--no-") + flag.replace("_", "-"))
-        run(["train", "--logs", *train, "--out", str(model), "--loss", a.loss,
-             "--labels", a.labels, "--no-progress", *extra, *common])
-        run(["tune", "--logs", *train, "--estimators", a.methods, "--model", str(model),
+        run(["train", "--logs", *train_logs, "--out", str(model), "--loss", a.loss,
+             "--labels", a.labels, "--no-progress", *train_flags(a), *common])
+        run(["tune", "--logs", *train_logs, "--estimators", a.methods, "--model", str(model),
              "--reference", "d_ref", "--out", str(fold / "tune"), *common])
-        for ref in ("d_ref", "d_true"):
-            run(["evaluate", "--logs", *logs[held], "--model", str(model), "--gains-dir",
-                 str(fold / "tune"), "--estimators", a.methods, "--reference", ref, "--out",
-                 str(fold / f"eval-{ref}"), *common])
-            res = json.loads((fold / f"eval-{ref}" / "results.json").read_text())
-            summary.setdefault(ref, {})[held] = {
-                m: (e["estimation_rmse"]["mean"], e["paired_vs_do"]["mean"])
-                for m, e in res["methods"].items()}
-    for ref, folds in summary.items():
-        print(f"\nagainst {ref}: RMSE m/s^2 (ratio to tuned do) per held-out condition")
-        methods = list(next(iter(folds.values())))
-        print("method".ljust(15) + "".join(c.rjust(18) for c in folds) + "mean ratio".rjust(12))
-        for m in methods:
-            cells = "".join(f"{folds[c][m][0]:8.4f} ({folds[c][m][1]:.3f})".rjust(18)
-                            for c in folds)
-            print(m.ljust(15) + cells + f"{np.mean([folds[c][m][1] for c in folds]):12.3f}")
+        for held in test_conds:
+            for ref in ("d_ref", "d_true"):
+                ev = fold / f"eval-{held}-{ref}"
+                run(["evaluate", "--logs", *logs[held], "--model", str(model), "--gains-dir",
+                     str(fold / "tune"), "--estimators", a.methods, "--reference", ref,
+                     "--out", str(ev), *common])
+                res = json.loads((ev / "results.json").read_text())
+                summary.setdefault(ref, {})[held] = {
+                    m: {"rmse": e["estimation_rmse"]["mean"],
+                        "ratio": e["paired_vs_do"]["mean"], "ci95": e["paired_vs_do"]["ci95"]}
+                    for m, e in res["methods"].items()}
+    print_summary(summary)
     args = {k: str(v) for k, v in vars(a).items()}
     (a.out / "summary.json").write_text(json.dumps({"args": args, "summary": summary}, indent=2))
 

@@ -18,9 +18,9 @@ held-out condition, against ``d_ref`` (what a user without truth has) and ``d_tr
 
     python examples/real_logs_loco.py OUT [--set wind|tunnel] [--split loco|extrapolate]
         [--train C1,C2] [--signals S] [--k K] [--history M] [--support N] [--epochs E]
-        [--horizon H] [--lam L] [--[no-]constant-feature] [--[no-]per-axis] [--[no-]prior]
-        [--loss l1] [--labels d_ref] [--vehicle paper|crazyflie|tunnel] [--logs-dir DIR]
-        [--existing]
+        [--horizon H] [--lam L] [--linear N] [--[no-]constant-feature] [--[no-]per-axis]
+        [--[no-]prior] [--loss l1] [--labels d_ref] [--vehicle paper|crazyflie|tunnel]
+        [--logs-dir DIR] [--existing]
 
 Architecture flags that are not given are left to ``metacal train --logs`` (its recipe).
 Prints, per held-out condition, each method's RMSE and its paired ratio to the tuned ``do``
@@ -46,7 +46,7 @@ from metacal.sim.windtunnel import (
 )
 
 METHODS = "hold,mean-n,do,l1,meta-ls-fc,meta-adapt-fc,meta-ls-window"
-ARCH_FLAGS = ("signals", "k", "history", "support", "epochs", "horizon", "lam")
+ARCH_FLAGS = ("signals", "k", "history", "support", "epochs", "horizon", "lam", "linear")
 BOOL_FLAGS = ("constant_feature", "per_axis", "prior")
 
 
@@ -164,7 +164,7 @@ def main() -> None:
         train_logs = [p for c in train_conds for p in logs[c]]
         cal = fold / "cal.toml"
         run(["calibrate", "--logs", *train_logs, "--vehicle", vehicle, "--out", str(cal)])
-        common = ["--calibration", str(cal), "--sensing", "velocity"]
+        common = ["--calibration", str(cal), "--sensing", "velocity", "--vehicle", vehicle]
         model = fold / "model"
         run(["train", "--logs", *train_logs, "--out", str(model), "--loss", a.loss,
              "--labels", a.labels, "--no-progress", *train_flags(a), *common])

@@ -40,6 +40,12 @@ signal, normalized with the full window's ``x_mean``/``x_std``), and the basis i
 so one learned filter serves the three axes (three times the data per weight) while theta,
 still fitted per axis over all k features, can weight them per axis.
 
+Linear block (``linear`` in the architecture, ``L0`` (n_lin, n_in) in ``weights.npz``):
+``n_lin`` features linear in the normalized window, after the network's and before the
+constant, ``[...; L0 h^x; L0 h^y; L0 h^z]`` per axis (``[...; L0 h]`` shared). Unlike the
+tanh features they grow with the signals, so ``Phi theta`` extrapolates beyond the range of
+the training data (a learned causal linear filter of the window).
+
 Prior ``theta0`` (optional array of ``weights.npz``, (3k,) axis-major like theta; zero when
 absent): the base learner and the online laws regularize toward it instead of toward 0
 (ridge ``argmin ||Phi theta - d||^2 + lam ||theta - theta0||^2``; the adaptive laws start at
@@ -184,18 +190,23 @@ def build_phi(weights: dict, *, activation: str = "tanh", output_activation: str
               name: str = "phi") -> ca.Function:
     """``phi(z (n_z,)) -> phi (k,)`` from the weights (module docstring); ``z`` raw, unnormalized.
     With ``constant_feature`` the network's outputs are followed by a constant 1; with
-    ``axes`` (:func:`axis_indices`) the network is the per-axis encoder ``psi``."""
+    ``axes`` (:func:`axis_indices`) the network is the per-axis encoder ``psi``; an ``L0``
+    in the weights adds the linear block (module docstring)."""
     n_z = np.asarray(weights["x_mean"]).shape[0]
     k = np.asarray(weights[f"W{n_layers(weights) - 1}"]).shape[0]
     z = ca.MX.sym("z", n_z)
     h = (z - ca.DM(weights["x_mean"])) / ca.DM(weights["x_std"])
+    L0 = weights.get("L0")
     if axes is None:
         check_weights(weights, n_z, k)
         out = _mlp(h, weights, activation, output_activation)
+        lin = [] if L0 is None else [ca.mtimes(ca.DM(L0), h)]
     else:
         check_weights(weights, len(axes[0]), k, n_norm=n_z)
         out = ca.vertcat(*[_mlp(h[idx], weights, activation, output_activation)
                            for idx in axes])
+        lin = [] if L0 is None else [ca.mtimes(ca.DM(L0), h[idx]) for idx in axes]
+    out = ca.vertcat(out, *lin)
     if constant_feature:
         out = ca.vertcat(out, 1)
     return ca.Function(name, [z], [out], ["z"], ["phi"])
@@ -394,7 +405,7 @@ def _read_artifact(path: str | Path, kind: str):
     try:
         with np.load(w_path, allow_pickle=False) as f:
             names = list(f.files)
-            unknown = [n for n in names if not (n in ("x_mean", "x_std", "theta0")
+            unknown = [n for n in names if not (n in ("x_mean", "x_std", "theta0", "L0")
                                                 or (n[:1] in "Wb" and n[1:].isdigit()))]
             if unknown:
                 raise MetacalError(f"{w_path}: unexpected array(s) {unknown[:3]}")
@@ -436,6 +447,10 @@ def load_representation(path: str | Path) -> Representation:
     if theta0 is not None and (theta0.shape != (3 * k,) or not np.all(np.isfinite(theta0))):
         raise MetacalError(f"{path}: theta0 must be {3 * k} finite numbers, got shape "
                            f"{theta0.shape}")
+    n_lin = arch.get("linear", 0)
+    if isinstance(n_lin, bool) or not isinstance(n_lin, int) or n_lin < 0:
+        raise MetacalError(f"{where}: architecture linear must be an integer >= 0")
+    L0 = weights.pop("L0", None)
     axes = None
     try:
         if per_axis:
@@ -443,9 +458,14 @@ def load_representation(path: str | Path) -> Representation:
             if (k - constant) % 3:
                 raise MetacalError(f"per-axis basis size k - constant = {k - constant} is not "
                                    "a multiple of 3")
-            sizes = check_weights(weights, len(axes[0]), (k - constant) // 3, n_norm=n_z)
+            sizes = check_weights(weights, len(axes[0]), (k - constant) // 3 - n_lin,
+                                  n_norm=n_z)
         else:
-            sizes = check_weights(weights, n_z, k - constant)
+            sizes = check_weights(weights, n_z, k - constant - n_lin)
+        if (L0 is None) != (n_lin == 0) or (L0 is not None and L0.shape != (n_lin, sizes[0])):
+            raise MetacalError(f"linear block L0 must have shape ({n_lin}, {sizes[0]})")
+        if L0 is not None:
+            weights["L0"] = L0
     except MetacalError as exc:
         raise MetacalError(f"{path}: weights do not match meta.json ({exc})") from None
     if list(arch.get("layers", sizes)) != sizes:

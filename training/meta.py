@@ -23,16 +23,20 @@ class MLP(nn.Module):
     to the output (the basis then has n_out + 1 features); ``axes`` (three index lists into
     the window, :func:`metacal.symbolic.representation.axis_indices`) makes it the per-axis
     encoder (one network applied to each axis' sub-window, outputs stacked x, y, z: 3 n_out
-    features); ``prior`` adds a learned ``theta0`` (k, 3) the ridge base learner pulls
-    toward."""
+    features); ``linear`` adds that many features ``L h`` linear in the normalized window
+    ``h`` (per axis with ``axes``; no bias, no activation), after the network's; ``prior``
+    adds a learned ``theta0`` (k, 3) the ridge base learner pulls toward."""
 
     def __init__(self, sizes: Sequence[int], x_mean: np.ndarray, x_std: np.ndarray,
                  output_activation: str = "tanh", constant_feature: bool = False,
-                 axes: Sequence[Sequence[int]] | None = None, prior: bool = False):
+                 axes: Sequence[Sequence[int]] | None = None, prior: bool = False,
+                 linear: int = 0):
         super().__init__()
         self.constant_feature = constant_feature
         self.axes = None if axes is None else torch.as_tensor(np.asarray(axes), dtype=torch.long)
-        n_feat = sizes[-1] * (3 if axes is not None else 1) + int(constant_feature)
+        n_feat = (sizes[-1] + linear) * (3 if axes is not None else 1) + int(constant_feature)
+        self.linear = (nn.Linear(sizes[0], linear, bias=False, dtype=torch.float64) if linear
+                       else None)
         self.theta0 = (nn.Parameter(torch.zeros(n_feat, 3, dtype=torch.float64)) if prior
                        else None)
         # with a prior, how strongly the base learner pulls toward it is learned too
@@ -54,12 +58,16 @@ class MLP(nn.Module):
         h = (z - self.x_mean) / self.x_std
         if self.axes is not None:
             h = h[..., self.axes]                       # (..., 3, n_in): one row per axis
+        lin = None if self.linear is None else self.linear(h)
         for i, layer in enumerate(self.layers):
             h = layer(h)
             if i < len(self.layers) - 1 or self.output_activation == "tanh":
                 h = torch.tanh(h)
         if self.axes is not None:
             h = h.reshape(h.shape[:-2] + (-1,))          # [psi(z^x); psi(z^y); psi(z^z)]
+        if lin is not None:                              # [...; L h^x; L h^y; L h^z]
+            h = torch.cat([h, lin.reshape(lin.shape[:-2] + (-1,)) if self.axes is not None
+                           else lin], dim=-1)
         if self.constant_feature:
             h = torch.cat([h, torch.ones(h.shape[:-1] + (1,), dtype=h.dtype)], dim=-1)
         return h
@@ -70,6 +78,8 @@ class MLP(nn.Module):
         for i, layer in enumerate(self.layers):
             out[f"W{i}"] = layer.weight.detach().cpu().double().numpy().copy()
             out[f"b{i}"] = layer.bias.detach().cpu().double().numpy().copy()
+        if self.linear is not None:
+            out["L0"] = self.linear.weight.detach().cpu().double().numpy().copy()
         out["x_mean"] = self.x_mean.cpu().numpy().copy()
         out["x_std"] = self.x_std.cpu().numpy().copy()
         if self.theta0 is not None:                    # (k, 3) -> (3k,) axis-major
@@ -77,9 +87,12 @@ class MLP(nn.Module):
         return out
 
     def penalty(self, norm: str) -> torch.Tensor:
-        """Sum over weight matrices of ``||W||_1`` (``l1``, the paper's) or ``||W||_F^2``."""
-        terms = [layer.weight.abs().sum() if norm == "l1" else (layer.weight ** 2).sum()
-                 for layer in self.layers]
+        """Sum over weight matrices (the linear block's too) of ``||W||_1`` (``l1``, the
+        paper's) or ``||W||_F^2``."""
+        mats = [layer.weight for layer in self.layers]
+        if self.linear is not None:
+            mats.append(self.linear.weight)
+        terms = [w.abs().sum() if norm == "l1" else (w ** 2).sum() for w in mats]
         return torch.stack(terms).sum()
 
 

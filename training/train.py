@@ -47,6 +47,7 @@ class TrainConfig:
     k: int = 3                   # basis size (including the constant feature, if any)
     constant_feature: bool = False
     per_axis: bool = False       # one encoder shared by the axes (representation docstring)
+    linear: int = 0              # linear-block features (per axis with per_axis), within k
     prior: bool = False          # learn the prior theta0 the base learner pulls toward
     lam: float = 0.01            # ridge lambda of the base learner
     loss: str = "l1"
@@ -70,13 +71,19 @@ class TrainConfig:
             raise MetacalError("need lam > 0, lr > 0, penalty >= 0, batch_size >= 1")
         if not 0 < self.val_fraction < 1:
             raise MetacalError("val_fraction must be in (0, 1)")
+        n = self.k - self.constant_feature
+        if self.linear < 0:
+            raise MetacalError(f"linear must be >= 0, got {self.linear}")
         if self.per_axis:
             rep.axis_indices(self.signals, self.history)
-            n = self.k - self.constant_feature
-            if n < 3 or n % 3:
+            if n < 3 or n % 3 or n // 3 <= self.linear:
                 raise MetacalError(f"the per-axis encoder needs k{' - 1' * self.constant_feature}"
-                                   f" to be a positive multiple of 3 (features per axis), "
+                                   f" to be a positive multiple of 3 (features per axis) with "
+                                   f"more than {self.linear} linear feature(s) per axis, "
                                    f"got k = {self.k}")
+        elif n <= self.linear:
+            raise MetacalError(f"k = {self.k} leaves no network feature beside {self.linear} "
+                               "linear one(s)")
 
     @property
     def spec(self) -> ds.SegmentSpec:
@@ -222,11 +229,12 @@ def train(cfg: TrainConfig, data_path: str | Path, val_path: str | Path | None =
     n_z = rep.signal_dim(cfg.signals) * (cfg.history + 1)
     axes = rep.axis_indices(cfg.signals, cfg.history) if cfg.per_axis else None
     n_out = cfg.k - cfg.constant_feature
-    sizes = ([len(axes[0]), *cfg.hidden, n_out // 3] if axes else [n_z, *cfg.hidden, n_out])
+    sizes = ([len(axes[0]), *cfg.hidden, n_out // 3 - cfg.linear] if axes
+             else [n_z, *cfg.hidden, n_out - cfg.linear])
 
     def make_net() -> MLP:
         return MLP(sizes, x_mean, x_std, "tanh", constant_feature=cfg.constant_feature,
-                   axes=axes, prior=cfg.prior)
+                   axes=axes, prior=cfg.prior, linear=cfg.linear)
 
     net = make_net()
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
@@ -304,7 +312,8 @@ def train(cfg: TrainConfig, data_path: str | Path, val_path: str | Path | None =
         "history": cfg.history, "k": cfg.k, "n_theta": 3 * cfg.k,
         "window": rep.WINDOW_CONVENTION, "theta_order": rep.THETA_ORDER,
         "architecture": {"layers": sizes, "activation": "tanh", "output_activation": "tanh",
-                         "constant_feature": cfg.constant_feature, "per_axis": cfg.per_axis},
+                         "constant_feature": cfg.constant_feature, "per_axis": cfg.per_axis,
+                         "linear": cfg.linear},
         "normalization": "phi sees (z - x_mean) / x_std (weights.npz), baked into phi",
         "base_learner": {"type": "ridge", "lambda": float(torch.as_tensor(
                              net.base_lambda(cfg.lam)).detach()),

@@ -8,6 +8,7 @@ from argparse import BooleanOptionalAction
 from pathlib import Path
 
 from metacal.cli.common import LOG_TRACKS, nonneg_int, positive_float, saves_config, show_progress
+from metacal.training.logs import LOG_RECIPE  # the defaults of `train --logs`
 
 
 def _ints(text: str) -> tuple:
@@ -21,12 +22,6 @@ def _ints(text: str) -> tuple:
     return vals
 
 
-# The recipe `train --logs` defaults to (docs/science.md: what held up on realistic logs held
-# out by flight condition); each entry can be overridden by its flag. `--data` keeps the
-# paper's configuration (TrainConfig's defaults).
-LOG_RECIPE = {"signals": ("v", "thrust_acc", "d_meas_prev"), "history": 10, "k": 10,
-              "constant_feature": True, "per_axis": True, "prior": True, "lam": 1.0,
-              "epochs": 200}
 
 
 def add_arguments(p) -> None:
@@ -70,6 +65,10 @@ def add_arguments(p) -> None:
                    help="one encoder shared by the three axes, fed each axis' window "
                         "(per-axis world signals only: p, v, thrust_acc, d_meas_prev; "
                         "k - constant a multiple of 3; default off; with --logs on)")
+    p.add_argument("--linear", type=nonneg_int, default=None,
+                   help="features linear in the normalized window beside the network's, per "
+                        "axis with --per-axis, counted in --k (default 0; with --logs "
+                        f"{LOG_RECIPE.get('linear', 0)})")
     p.add_argument("--prior", action=BooleanOptionalAction, default=None,
                    help="learn a prior theta0 that the base learner and the online laws pull "
                         "toward, instead of 0 (default off; with --logs on)")
@@ -124,7 +123,7 @@ def run(args) -> int:
     recipe = LOG_RECIPE if args.logs is not None else {}
     arch = {key: recipe.get(key) if getattr(args, key) is None else getattr(args, key)
             for key in ("signals", "history", "k", "constant_feature", "per_axis", "prior",
-                        "lam", "epochs")}
+                        "lam", "epochs", "linear")}
     if args.signals is not None:
         arch["signals"] = tuple(s.strip() for s in args.signals.split(",") if s.strip())
     arch = {key: val for key, val in arch.items() if val is not None}

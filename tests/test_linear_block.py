@@ -1,0 +1,115 @@
+"""The linear block of the representation (``L0``: features linear in the normalized window)
+and the wind-tunnel flights (metacal.sim.windtunnel)."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from metacal import MetacalError
+from metacal.symbolic import representation as rep
+from metacal.training.meta import MLP
+
+torch.set_num_threads(1)
+SIGNALS, M = ("v", "thrust_acc"), 2           # n_z = 18, per axis 6
+
+
+def _net(per_axis: bool, seed: int = 0) -> tuple[MLP, list | None]:
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    axes = rep.axis_indices(SIGNALS, M) if per_axis else None
+    n_z = rep.signal_dim(SIGNALS) * (M + 1)
+    n_in = len(axes[0]) if axes else n_z
+    net = MLP([n_in, 8, 2], rng.normal(size=n_z), rng.uniform(0.5, 2, n_z), "tanh",
+              constant_feature=True, axes=axes, prior=True, linear=1)
+    return net, axes
+
+
+@pytest.mark.parametrize("per_axis", [True, False])
+def test_linear_block_torch_equals_casadi_far_outside_the_training_range(per_axis):
+    net, axes = _net(per_axis)
+    w = net.weights()
+    fn = rep.build_phi(w, constant_feature=True, axes=axes)
+    z = np.random.default_rng(1).normal(scale=50, size=(300, 18))   # far beyond x_std
+    with torch.no_grad():
+        ref = net(torch.from_numpy(z)).numpy()
+    out = np.asarray(fn.map(300)(z.T)).T
+    k = 3 * (2 + 1) + 1 if per_axis else 2 + 1 + 1
+    assert out.shape == (300, k)
+    np.testing.assert_allclose(out, ref, atol=1e-9, rtol=1e-12)
+
+
+def test_linear_features_are_linear_in_the_normalized_window_per_axis():
+    net, axes = _net(True)
+    w = net.weights()
+    fn = rep.build_phi(w, constant_feature=True, axes=axes)
+    h = np.random.default_rng(2).normal(size=18)
+    z1 = w["x_mean"] + w["x_std"] * h
+    z2 = w["x_mean"] + w["x_std"] * 7.0 * h
+    f1, f2 = (np.asarray(fn(z)).ravel() for z in (z1, z2))
+    # features 6, 7, 8 are L0 h^x, L0 h^y, L0 h^z: they scale by 7; the tanh ones are bounded
+    np.testing.assert_allclose(f2[6:9], 7.0 * f1[6:9], rtol=1e-12)
+    np.testing.assert_allclose(f1[6:9], [w["L0"][0] @ h[idx] for idx in axes], rtol=1e-12)
+    assert np.all(np.abs(f2[:6]) <= 1) and f2[9] == 1
+
+
+def test_artifact_with_a_linear_block_round_trips_and_a_wrong_L0_is_refused(tmp_path):
+    net, axes = _net(True)
+    w = net.weights()
+    meta = {"kind": "phi", "signals": list(SIGNALS), "history": M, "k": 10,
+            "architecture": {"layers": [6, 8, 2], "activation": "tanh",
+                             "output_activation": "tanh", "constant_feature": True,
+                             "per_axis": True, "linear": 1}}
+    rep.save_artifact(tmp_path / "m", w, meta)
+    r = rep.load_representation(tmp_path / "m")
+    z = np.random.default_rng(3).normal(scale=5, size=(20, 18))
+    with torch.no_grad():
+        np.testing.assert_allclose(r.features(z), net(torch.from_numpy(z)).numpy(), atol=1e-9)
+    rep.save_artifact(tmp_path / "bad", {**w, "L0": w["L0"][:, :5]}, meta)
+    with pytest.raises(MetacalError, match="L0"):
+        rep.load_representation(tmp_path / "bad")
+    no_block = {k: v for k, v in w.items() if k != "L0"}
+    rep.save_artifact(tmp_path / "missing", no_block, meta)
+    with pytest.raises(MetacalError, match="L0"):
+        rep.load_representation(tmp_path / "missing")
+    meta_bad = json.loads(json.dumps(meta))
+    meta_bad["architecture"]["linear"] = -1
+    rep.save_artifact(tmp_path / "neg", w, meta_bad)
+    with pytest.raises(MetacalError, match="linear"):
+        rep.load_representation(tmp_path / "neg")
+
+
+def test_aero_force_is_rotor_and_body_drag_on_the_airspeed():
+    from metacal.sim.windtunnel import RHO, aero_force
+
+    x = np.zeros((2, 13))
+    x[:, 6] = 1.0                                   # level
+    x[1, 3] = 2.0                                   # moving at 2 m/s along x
+    wind = np.array([[5.0, 0, 0], [5.0, 0, 0]])
+    T = np.array([30.0, 15.0])
+    cda, k_r = (0.04, 0.05, 0.06), 0.02
+    f = aero_force(x, T, wind, cda, k_r)
+    va = np.array([-5.0, -3.0])
+    body = -0.5 * RHO * cda[0] * np.abs(va) * va
+    np.testing.assert_allclose(f[:, 0], body - k_r * T * va, rtol=1e-12)
+    np.testing.assert_allclose(f[:, 1:], 0, atol=1e-12)
+    # tilted 90 deg about y: body z along world x, so the x airspeed is axial (no H-force)
+    # and meets the vertical drag area
+    x2 = x[:1].copy()
+    x2[0, 6:10] = [np.cos(np.pi / 4), 0, np.sin(np.pi / 4), 0]
+    f2 = aero_force(x2, T[:1], wind[:1], cda, k_r)
+    np.testing.assert_allclose(f2[0], [0.5 * RHO * cda[2] * 25, 0, 0], atol=1e-9)
+
+
+def test_tunnel_flights_push_downstream_harder_in_stronger_wind():
+    from metacal.sim.windtunnel import TUNNEL_VEHICLE, simulate_tunnel
+
+    means = []
+    for cond in ("wind0", "wind7"):
+        log = simulate_tunnel(TUNNEL_VEHICLE, cond, [0], duration=6.0)[0]
+        assert "accel" not in log or log["accel"] is None
+        means.append(log["d_true"][200:, 0].mean())
+    assert abs(means[0]) < 0.2 and means[1] > 1.0
+    with pytest.raises(MetacalError, match="unknown tunnel condition"):
+        simulate_tunnel(TUNNEL_VEHICLE, "hurricane", [0])

@@ -44,7 +44,9 @@ Linear block (``linear`` in the architecture, ``L0`` (n_lin, n_in) in ``weights.
 ``n_lin`` features linear in the normalized window, after the network's and before the
 constant, ``[...; L0 h^x; L0 h^y; L0 h^z]`` per axis (``[...; L0 h]`` shared). Unlike the
 tanh features they grow with the signals, so ``Phi theta`` extrapolates beyond the range of
-the training data (a learned causal linear filter of the window).
+the training data (a learned causal linear filter of the window). With ``centered`` the
+network (not the linear block) sees the window minus its time mean per signal component:
+the tanh features see the window's shape, its level enters only linearly.
 
 Prior ``theta0`` (optional array of ``weights.npz``, (3k,) axis-major like theta; zero when
 absent): the base learner and the online laws regularize toward it instead of toward 0
@@ -185,26 +187,36 @@ def check_weights(weights: dict, n_in: int, n_out: int, n_norm: int | None = Non
     return sizes
 
 
+def _centered(h: ca.MX, length: int) -> ca.MX:
+    """A flat time-major window (n length,) minus its time mean per component."""
+    H = ca.reshape(h, h.shape[0] // length, length)          # column j: sample j
+    return ca.reshape(H - ca.repmat(ca.sum2(H) / length, 1, length), h.shape[0], 1)
+
+
 def build_phi(weights: dict, *, activation: str = "tanh", output_activation: str = "tanh",
               constant_feature: bool = False, axes: list[list[int]] | None = None,
-              name: str = "phi") -> ca.Function:
+              center: int = 0, name: str = "phi") -> ca.Function:
     """``phi(z (n_z,)) -> phi (k,)`` from the weights (module docstring); ``z`` raw, unnormalized.
     With ``constant_feature`` the network's outputs are followed by a constant 1; with
     ``axes`` (:func:`axis_indices`) the network is the per-axis encoder ``psi``; an ``L0``
-    in the weights adds the linear block (module docstring)."""
+    in the weights adds the linear block; ``center`` (M + 1, or 0) centers the network's
+    windows (module docstring)."""
     n_z = np.asarray(weights["x_mean"]).shape[0]
     k = np.asarray(weights[f"W{n_layers(weights) - 1}"]).shape[0]
     z = ca.MX.sym("z", n_z)
     h = (z - ca.DM(weights["x_mean"])) / ca.DM(weights["x_std"])
     L0 = weights.get("L0")
+    def net(x: ca.MX) -> ca.MX:
+        return _mlp(_centered(x, center) if center else x, weights, activation,
+                    output_activation)
+
     if axes is None:
         check_weights(weights, n_z, k)
-        out = _mlp(h, weights, activation, output_activation)
+        out = net(h)
         lin = [] if L0 is None else [ca.mtimes(ca.DM(L0), h)]
     else:
         check_weights(weights, len(axes[0]), k, n_norm=n_z)
-        out = ca.vertcat(*[_mlp(h[idx], weights, activation, output_activation)
-                           for idx in axes])
+        out = ca.vertcat(*[net(h[idx]) for idx in axes])
         lin = [] if L0 is None else [ca.mtimes(ca.DM(L0), h[idx]) for idx in axes]
     out = ca.vertcat(out, *lin)
     if constant_feature:
@@ -451,6 +463,9 @@ def load_representation(path: str | Path) -> Representation:
     if isinstance(n_lin, bool) or not isinstance(n_lin, int) or n_lin < 0:
         raise MetacalError(f"{where}: architecture linear must be an integer >= 0")
     L0 = weights.pop("L0", None)
+    centered = arch.get("centered", False)
+    if not isinstance(centered, bool):
+        raise MetacalError(f"{where}: architecture centered must be true or false")
     axes = None
     try:
         if per_axis:
@@ -471,7 +486,7 @@ def load_representation(path: str | Path) -> Representation:
     if list(arch.get("layers", sizes)) != sizes:
         raise MetacalError(f"{path}: layer sizes {sizes} differ from meta.json {arch['layers']}")
     fn = build_phi(weights, activation=act, output_activation=out_act,
-                   constant_feature=constant, axes=axes)
+                   constant_feature=constant, axes=axes, center=(history + 1) * centered)
     return Representation(fn, history, signals, n_s, k, meta, theta0, per_axis)
 
 

@@ -113,3 +113,49 @@ def test_tunnel_flights_push_downstream_harder_in_stronger_wind():
     assert abs(means[0]) < 0.2 and means[1] > 1.0
     with pytest.raises(MetacalError, match="unknown tunnel condition"):
         simulate_tunnel(TUNNEL_VEHICLE, "hurricane", [0])
+
+
+@pytest.mark.parametrize("per_axis", [True, False])
+def test_centered_network_sees_only_the_window_shape_torch_equals_casadi(per_axis):
+    torch.manual_seed(4)
+    rng = np.random.default_rng(4)
+    axes = rep.axis_indices(SIGNALS, M) if per_axis else None
+    n_in = len(axes[0]) if axes else 18
+    net = MLP([n_in, 8, 2], rng.normal(size=18), rng.uniform(0.5, 2, 18), "tanh",
+              constant_feature=True, axes=axes, prior=True, linear=1, center=M + 1)
+    w = net.weights()
+    fn = rep.build_phi(w, constant_feature=True, axes=axes, center=M + 1)
+    z = rng.normal(scale=20, size=(200, 18))
+    with torch.no_grad():
+        ref = net(torch.from_numpy(z)).numpy()
+    out = np.asarray(fn.map(200)(z.T)).T
+    np.testing.assert_allclose(out, ref, atol=1e-9, rtol=1e-12)
+    # a constant added to every sample of one signal component (a level) changes only the
+    # linear block, never the network's features
+    shift = np.zeros(18)
+    shift[0::6] = 3.0 * w["x_std"][0::6]          # v_x in each of the M + 1 samples
+    out2 = np.asarray(fn.map(200)((z + shift).T)).T
+    n_net = 6 if per_axis else 2
+    np.testing.assert_allclose(out2[:, :n_net], out[:, :n_net], atol=1e-12)
+    assert np.max(np.abs(out2[:, n_net:-1] - out[:, n_net:-1])) > 1e-3
+
+
+def test_centered_artifact_round_trips(tmp_path):
+    torch.manual_seed(5)
+    rng = np.random.default_rng(5)
+    axes = rep.axis_indices(SIGNALS, M)
+    net = MLP([6, 8, 2], rng.normal(size=18), rng.uniform(0.5, 2, 18), "tanh",
+              constant_feature=True, axes=axes, prior=True, linear=1, center=M + 1)
+    meta = {"kind": "phi", "signals": list(SIGNALS), "history": M, "k": 10,
+            "architecture": {"layers": [6, 8, 2], "activation": "tanh",
+                             "output_activation": "tanh", "constant_feature": True,
+                             "per_axis": True, "linear": 1, "centered": True}}
+    rep.save_artifact(tmp_path / "m", net.weights(), meta)
+    z = rng.normal(scale=5, size=(30, 18))
+    with torch.no_grad():
+        np.testing.assert_allclose(rep.load_representation(tmp_path / "m").features(z),
+                                   net(torch.from_numpy(z)).numpy(), atol=1e-9)
+    meta["architecture"]["centered"] = "yes"
+    rep.save_artifact(tmp_path / "bad", net.weights(), meta)
+    with pytest.raises(MetacalError, match="centered"):
+        rep.load_representation(tmp_path / "bad")

@@ -24,14 +24,17 @@ class MLP(nn.Module):
     the window, :func:`metacal.symbolic.representation.axis_indices`) makes it the per-axis
     encoder (one network applied to each axis' sub-window, outputs stacked x, y, z: 3 n_out
     features); ``linear`` adds that many features ``L h`` linear in the normalized window
-    ``h`` (per axis with ``axes``; no bias, no activation), after the network's; ``prior``
+    ``h`` (per axis with ``axes``; no bias, no activation), after the network's; ``center``
+    (the window length M + 1, or 0) feeds the network the window minus its time mean per
+    signal component (the linear block keeps the window itself); ``prior``
     adds a learned ``theta0`` (k, 3) the ridge base learner pulls toward."""
 
     def __init__(self, sizes: Sequence[int], x_mean: np.ndarray, x_std: np.ndarray,
                  output_activation: str = "tanh", constant_feature: bool = False,
                  axes: Sequence[Sequence[int]] | None = None, prior: bool = False,
-                 linear: int = 0):
+                 linear: int = 0, center: int = 0):
         super().__init__()
+        self.center = center
         self.constant_feature = constant_feature
         self.axes = None if axes is None else torch.as_tensor(np.asarray(axes), dtype=torch.long)
         n_feat = (sizes[-1] + linear) * (3 if axes is not None else 1) + int(constant_feature)
@@ -59,6 +62,9 @@ class MLP(nn.Module):
         if self.axes is not None:
             h = h[..., self.axes]                       # (..., 3, n_in): one row per axis
         lin = None if self.linear is None else self.linear(h)
+        if self.center:                                  # the window's shape, not its level
+            w = h.reshape(h.shape[:-1] + (self.center, -1))
+            h = (w - w.mean(dim=-2, keepdim=True)).reshape(h.shape)
         for i, layer in enumerate(self.layers):
             h = layer(h)
             if i < len(self.layers) - 1 or self.output_activation == "tanh":

@@ -48,6 +48,7 @@ class TrainConfig:
     constant_feature: bool = False
     per_axis: bool = False       # one encoder shared by the axes (representation docstring)
     linear: int = 0              # linear-block features (per axis with per_axis), within k
+    centered: bool = False       # the network sees the window minus its time mean
     prior: bool = False          # learn the prior theta0 the base learner pulls toward
     lam: float = 0.01            # ridge lambda of the base learner
     loss: str = "l1"
@@ -234,7 +235,8 @@ def train(cfg: TrainConfig, data_path: str | Path, val_path: str | Path | None =
 
     def make_net() -> MLP:
         return MLP(sizes, x_mean, x_std, "tanh", constant_feature=cfg.constant_feature,
-                   axes=axes, prior=cfg.prior, linear=cfg.linear)
+                   axes=axes, prior=cfg.prior, linear=cfg.linear,
+                   center=(cfg.history + 1) * cfg.centered)
 
     net = make_net()
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
@@ -305,7 +307,8 @@ def train(cfg: TrainConfig, data_path: str | Path, val_path: str | Path | None =
     net.eval()
     val = evaluate_segments(_torch_predictor(net, cfg), va_seg, spec)
     weights = net.weights()
-    fn = rep.build_phi(weights, constant_feature=cfg.constant_feature, axes=axes)
+    fn = rep.build_phi(weights, constant_feature=cfg.constant_feature, axes=axes,
+                       center=(cfg.history + 1) * cfg.centered)
     check = _export_check(net, fn, va_seg, rng)
     meta = {
         "kind": "phi", "signals": list(cfg.signals), "signal_dim": rep.signal_dim(cfg.signals),
@@ -313,7 +316,7 @@ def train(cfg: TrainConfig, data_path: str | Path, val_path: str | Path | None =
         "window": rep.WINDOW_CONVENTION, "theta_order": rep.THETA_ORDER,
         "architecture": {"layers": sizes, "activation": "tanh", "output_activation": "tanh",
                          "constant_feature": cfg.constant_feature, "per_axis": cfg.per_axis,
-                         "linear": cfg.linear},
+                         "linear": cfg.linear, "centered": cfg.centered},
         "normalization": "phi sees (z - x_mean) / x_std (weights.npz), baked into phi",
         "base_learner": {"type": "ridge", "lambda": float(torch.as_tensor(
                              net.base_lambda(cfg.lam)).detach()),

@@ -159,3 +159,29 @@ def test_centered_artifact_round_trips(tmp_path):
     rep.save_artifact(tmp_path / "bad", net.weights(), meta)
     with pytest.raises(MetacalError, match="centered"):
         rep.load_representation(tmp_path / "bad")
+
+
+def test_offset_augmentation_is_the_same_motion_under_an_extra_constant_force():
+    from metacal.training.train import TrainConfig, offset_shift
+
+    cfg = TrainConfig(signals=("v", "thrust_acc", "d_meas_prev"), history=2, offset=1.0)
+    rng = np.random.default_rng(6)
+    z, y_s, y_q = rng.normal(size=(50, 12, 27)), rng.normal(size=(50, 10, 3)), \
+        rng.normal(size=(50, 3, 3))
+    scale = np.array([0.5, 1.0, 2.0])
+    z2, y_s2, y_q2 = offset_shift(cfg, scale, np.random.default_rng(7), z, y_s, y_q)
+    c = (y_s2 - y_s)[:, :1]                                   # one offset per segment, axis
+    np.testing.assert_allclose(y_s2 - y_s, np.broadcast_to(c, y_s.shape), atol=1e-12)
+    np.testing.assert_allclose(y_q2 - y_q, np.broadcast_to(c, y_q.shape), atol=1e-12)
+    w, w2 = z.reshape(50, 12, 3, 3, 3), z2.reshape(50, 12, 3, 3, 3)   # sample, signal, axis
+    np.testing.assert_allclose(w2[:, :, :, 0], w[:, :, :, 0])         # v unchanged
+    np.testing.assert_allclose(w2[:, :, :, 1] - w[:, :, :, 1],        # thrust_acc - c
+                               -np.broadcast_to(c[:, :, None], w[:, :, :, 1].shape), atol=1e-12)
+    np.testing.assert_allclose(w2[:, :, :, 2] - w[:, :, :, 2],        # d_meas_prev + c
+                               np.broadcast_to(c[:, :, None], w[:, :, :, 2].shape), atol=1e-12)
+    # the measurement identity d_meas = v_dot - g - thrust_acc is kept: their sum is unchanged
+    np.testing.assert_allclose(w2[:, :, :, 1] + w2[:, :, :, 2], w[:, :, :, 1] + w[:, :, :, 2],
+                               atol=1e-12)
+    assert 0.3 < np.std(c[..., 0]) / 0.5 < 3 and np.std(c[..., 2]) > np.std(c[..., 0])
+    off = TrainConfig(signals=cfg.signals, history=2)
+    assert offset_shift(off, scale, rng, z, y_s, y_q)[0] is z

@@ -35,7 +35,7 @@ def test_simulate_calibrate_train_tune_evaluate_loco(tmp_path):
     common = ["--calibration", str(cal), "--sensing", "velocity"]
     model = tmp_path / "model"
     assert main(["train", "--logs", *train, "--out", str(model), "--epochs", "2",
-                 "--support", "10", "--k", "4", "--history", "2", "--labels", "d_ref",
+                 "--support", "10", "--k", "7", "--history", "2", "--labels", "d_ref",
                  "--chunk", "100",
                  "--no-progress", *common]) == 0
     assert (tmp_path / "model.data" / "val.npz").is_file()
@@ -45,7 +45,10 @@ def test_simulate_calibrate_train_tune_evaluate_loco(tmp_path):
     # the --logs recipe: per-axis encoder of v, thrust_acc, d_meas_prev with a learned prior
     assert meta["signals"] == ["v", "thrust_acc", "d_meas_prev"]
     assert meta["architecture"]["per_axis"] and meta["architecture"]["constant_feature"]
-    assert np.load(model / "weights.npz")["theta0"].shape == (12,)
+    # ... with one linear feature per axis beside the network's, trained with offsets
+    assert meta["architecture"]["linear"] == 1 and meta["training"]["offset"] == 1.0
+    with np.load(model / "weights.npz") as w:
+        assert w["theta0"].shape == (21,) and w["L0"].shape == (1, 9)
     estimators = "do,hold,mean-n,meta-ls-fc"
     assert main(["tune", "--logs", *train, "--estimators", estimators, "--model", str(model),
                  "--grid", "coarse", "--reference", "d_ref", "--out", str(tmp_path / "tune"),

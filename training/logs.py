@@ -26,9 +26,9 @@ from metacal import MetacalError
 from metacal.formats import flightlog as fl
 from metacal.formats.dataset import DATASET_FORMAT, DATASET_VERSION, save_dataset
 
-LOG_RECIPE = {"signals": ("v", "thrust_acc", "d_meas_prev"), "history": 10, "k": 10,
-              "constant_feature": True, "per_axis": True, "prior": True, "lam": 1.0,
-              "epochs": 200}
+LOG_RECIPE = {"signals": ("v", "thrust_acc", "d_meas_prev"), "history": 10, "k": 13,
+              "constant_feature": True, "per_axis": True, "linear": 1, "offset": 1.0,
+              "prior": True, "lam": 1.0, "epochs": 200}
 """The training configuration ``metacal train --logs`` defaults to (docs/science.md: what
 held up on realistic logs held out by flight condition); each entry can be overridden by its
 flag (:class:`metacal.training.train.TrainConfig` fields)."""

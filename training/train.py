@@ -49,6 +49,7 @@ class TrainConfig:
     per_axis: bool = False       # one encoder shared by the axes (representation docstring)
     linear: int = 0              # linear-block features (per axis with per_axis), within k
     centered: bool = False       # the network sees the window minus its time mean
+    offset: float = 0.0          # random constant offsets per training segment (see shift)
     prior: bool = False          # learn the prior theta0 the base learner pulls toward
     lam: float = 0.01            # ridge lambda of the base learner
     loss: str = "l1"
@@ -70,6 +71,8 @@ class TrainConfig:
             raise MetacalError("k and hidden sizes must be >= 1, epochs >= 0")
         if not (self.lam > 0 and self.lr > 0 and self.penalty >= 0 and self.batch_size >= 1):
             raise MetacalError("need lam > 0, lr > 0, penalty >= 0, batch_size >= 1")
+        if not (0 <= self.offset < 1e3):
+            raise MetacalError(f"offset must be in [0, 1000), got {self.offset}")
         if not 0 < self.val_fraction < 1:
             raise MetacalError("val_fraction must be in (0, 1)")
         n = self.k - self.constant_feature
@@ -131,6 +134,30 @@ def normalization(seg: Segments, data: Dataset, cfg: TrainConfig, rollouts: np.n
     mean, std = s[valid].mean(axis=0), s[valid].std(axis=0)
     std = np.where(std > 1e-6, std, 1.0)
     return np.tile(mean, cfg.history + 1), np.tile(std, cfg.history + 1)
+
+
+def offset_shift(cfg: TrainConfig, scale: np.ndarray, rng: np.random.Generator,
+                 z: np.ndarray, y_s: np.ndarray, y_q: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Training augmentation ``cfg.offset``: the same motion under an extra constant force.
+    Since ``d_meas = v_dot - g - thrust_acc``, flying the same velocities under ``d + c``
+    takes the thrust acceleration ``thrust_acc - c``: per segment and axis, ``c`` normal
+    with standard deviation ``cfg.offset * scale`` (scale (3,): the training labels' RMS per
+    axis) is added to the support and query labels and to every ``d_meas_prev`` sample of
+    the windows and subtracted from every ``thrust_acc`` sample (``v`` is unchanged; other
+    signals are left as they are). Unchanged when 0."""
+    if cfg.offset == 0:
+        return z, y_s, y_q
+    c = rng.normal(size=(z.shape[0], 1, 3)) * cfg.offset * scale
+    z = z.copy()
+    n_s = rep.signal_dim(cfg.signals)
+    for name, sign in (("d_meas_prev", 1.0), ("thrust_acc", -1.0)):
+        if name in cfg.signals:
+            i = cfg.signals.index(name)
+            at = rep.signal_dim(cfg.signals[:i]) if i else 0
+            for j in range(cfg.history + 1):
+                z[..., j * n_s + at:j * n_s + at + 3] += sign * c
+    return z, y_s + c, y_q + c
 
 
 def evaluate_segments(predict_fn: Callable[[np.ndarray, np.ndarray], np.ndarray], seg: Segments,
@@ -227,6 +254,7 @@ def train(cfg: TrainConfig, data_path: str | Path, val_path: str | Path | None =
     tr_seg = build_segments(data, cfg, train_roll)
     va_seg = build_segments(val_data, cfg, val_roll, stride=max(cfg.stride, cfg.support))
     x_mean, x_std = normalization(tr_seg, data, cfg, train_roll)
+    label_rms = np.sqrt(np.mean(tr_seg.d_true ** 2, axis=(0, 1)))
     n_z = rep.signal_dim(cfg.signals) * (cfg.history + 1)
     axes = rep.axis_indices(cfg.signals, cfg.history) if cfg.per_axis else None
     n_out = cfg.k - cfg.constant_feature
@@ -275,7 +303,8 @@ def train(cfg: TrainConfig, data_path: str | Path, val_path: str | Path | None =
         perm = rng.permutation(S)
         total = 0.0
         for i in range(0, S, cfg.batch_size):
-            z, y_s, y_q = tr_seg.batch(perm[i:i + cfg.batch_size], spec)
+            z, y_s, y_q = offset_shift(cfg, label_rms, rng,
+                                       *tr_seg.batch(perm[i:i + cfg.batch_size], spec))
             pred = meta_predict(net, torch.from_numpy(z), torch.from_numpy(y_s), cfg.support,
                                 cfg.lam)
             loss = outer_loss(pred, torch.from_numpy(y_q), cfg.loss)

@@ -73,6 +73,10 @@ def add_arguments(p) -> None:
                    help="feed the network the window minus its time mean (the linear block "
                         "keeps the level; default off; with --logs "
                         f"{'on' if LOG_RECIPE.get('centered') else 'off'})")
+    p.add_argument("--offset", type=float, default=None,
+                   help="training augmentation: a random constant force per task, standard "
+                        "deviation this times the labels' RMS (default 0; with --logs "
+                        f"{LOG_RECIPE.get('offset', 0)})")
     p.add_argument("--prior", action=BooleanOptionalAction, default=None,
                    help="learn a prior theta0 that the base learner and the online laws pull "
                         "toward, instead of 0 (default off; with --logs on)")
@@ -127,7 +131,7 @@ def run(args) -> int:
     recipe = LOG_RECIPE if args.logs is not None else {}
     arch = {key: recipe.get(key) if getattr(args, key) is None else getattr(args, key)
             for key in ("signals", "history", "k", "constant_feature", "per_axis", "prior",
-                        "lam", "epochs", "linear", "centered")}
+                        "lam", "epochs", "linear", "centered", "offset")}
     if args.signals is not None:
         arch["signals"] = tuple(s.strip() for s in args.signals.split(",") if s.strip())
     arch = {key: val for key, val in arch.items() if val is not None}

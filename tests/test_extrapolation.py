@@ -1,5 +1,6 @@
-"""The linear block of the representation (``L0``: features linear in the normalized window)
-and the wind-tunnel flights (metacal.sim.windtunnel)."""
+"""What the extrapolation recipe is made of: the linear block of the representation (``L0``:
+features linear in the normalized window), the centered network input, the offset
+augmentation, the wind-tunnel flights (metacal.sim.windtunnel) and the driver's splits."""
 
 import json
 
@@ -185,3 +186,22 @@ def test_offset_augmentation_is_the_same_motion_under_an_extra_constant_force():
     assert 0.3 < np.std(c[..., 0]) / 0.5 < 3 and np.std(c[..., 2]) > np.std(c[..., 0])
     off = TrainConfig(signals=cfg.signals, history=2)
     assert offset_shift(off, scale, rng, z, y_s, y_q)[0] is z
+
+
+def test_driver_splits_hold_out_each_condition_or_the_stronger_ones():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "real_logs_loco.py"
+    spec = importlib.util.spec_from_file_location("real_logs_loco", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    logs = {c: [f"{c}-0.npz"] for c in ("wind0", "wind3p5", "wind7", "wind10")}
+    loco = mod.folds(logs, "loco", [])
+    assert [(n, te) for n, _, te in loco] == [(f"holdout-{c}", [c]) for c in logs]
+    assert all(c not in tr for _, tr, te in loco for c in te)
+    assert mod.folds(logs, "extrapolate", ["wind0", "wind3p5"]) == [
+        ("extrapolate", ["wind0", "wind3p5"], ["wind7", "wind10"])]
+    for bad in (["gale"], [], list(logs)):
+        with pytest.raises(SystemExit, match="--train"):
+            mod.folds(logs, "extrapolate", bad)

@@ -47,6 +47,9 @@ class TrainConfig:
     k: int = 3                   # basis size (including the constant feature, if any)
     constant_feature: bool = False
     per_axis: bool = False       # one encoder shared by the axes (representation docstring)
+    linear: int = 0              # linear-block features (per axis with per_axis), within k
+    centered: bool = False       # the network sees the window minus its time mean
+    offset: float = 0.0          # random constant offsets per training segment (see shift)
     prior: bool = False          # learn the prior theta0 the base learner pulls toward
     lam: float = 0.01            # ridge lambda of the base learner
     loss: str = "l1"
@@ -68,15 +71,23 @@ class TrainConfig:
             raise MetacalError("k and hidden sizes must be >= 1, epochs >= 0")
         if not (self.lam > 0 and self.lr > 0 and self.penalty >= 0 and self.batch_size >= 1):
             raise MetacalError("need lam > 0, lr > 0, penalty >= 0, batch_size >= 1")
+        if not (0 <= self.offset < 1e3):
+            raise MetacalError(f"offset must be in [0, 1000), got {self.offset}")
         if not 0 < self.val_fraction < 1:
             raise MetacalError("val_fraction must be in (0, 1)")
+        n = self.k - self.constant_feature
+        if self.linear < 0:
+            raise MetacalError(f"linear must be >= 0, got {self.linear}")
         if self.per_axis:
             rep.axis_indices(self.signals, self.history)
-            n = self.k - self.constant_feature
-            if n < 3 or n % 3:
+            if n < 3 or n % 3 or n // 3 <= self.linear:
                 raise MetacalError(f"the per-axis encoder needs k{' - 1' * self.constant_feature}"
-                                   f" to be a positive multiple of 3 (features per axis), "
+                                   f" to be a positive multiple of 3 (features per axis) with "
+                                   f"more than {self.linear} linear feature(s) per axis, "
                                    f"got k = {self.k}")
+        elif n <= self.linear:
+            raise MetacalError(f"k = {self.k} leaves no network feature beside {self.linear} "
+                               "linear one(s)")
 
     @property
     def spec(self) -> ds.SegmentSpec:
@@ -123,6 +134,30 @@ def normalization(seg: Segments, data: Dataset, cfg: TrainConfig, rollouts: np.n
     mean, std = s[valid].mean(axis=0), s[valid].std(axis=0)
     std = np.where(std > 1e-6, std, 1.0)
     return np.tile(mean, cfg.history + 1), np.tile(std, cfg.history + 1)
+
+
+def offset_shift(cfg: TrainConfig, scale: np.ndarray, rng: np.random.Generator,
+                 z: np.ndarray, y_s: np.ndarray, y_q: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Training augmentation ``cfg.offset``: the same motion under an extra constant force.
+    Since ``d_meas = v_dot - g - thrust_acc``, flying the same velocities under ``d + c``
+    takes the thrust acceleration ``thrust_acc - c``: per segment and axis, ``c`` normal
+    with standard deviation ``cfg.offset * scale`` (scale (3,): the training labels' RMS per
+    axis) is added to the support and query labels and to every ``d_meas_prev`` sample of
+    the windows and subtracted from every ``thrust_acc`` sample (``v`` is unchanged; other
+    signals are left as they are). Unchanged when 0."""
+    if cfg.offset == 0:
+        return z, y_s, y_q
+    c = rng.normal(size=(z.shape[0], 1, 3)) * cfg.offset * scale
+    z = z.copy()
+    n_s = rep.signal_dim(cfg.signals)
+    for name, sign in (("d_meas_prev", 1.0), ("thrust_acc", -1.0)):
+        if name in cfg.signals:
+            i = cfg.signals.index(name)
+            at = rep.signal_dim(cfg.signals[:i]) if i else 0
+            for j in range(cfg.history + 1):
+                z[..., j * n_s + at:j * n_s + at + 3] += sign * c
+    return z, y_s + c, y_q + c
 
 
 def evaluate_segments(predict_fn: Callable[[np.ndarray, np.ndarray], np.ndarray], seg: Segments,
@@ -219,14 +254,17 @@ def train(cfg: TrainConfig, data_path: str | Path, val_path: str | Path | None =
     tr_seg = build_segments(data, cfg, train_roll)
     va_seg = build_segments(val_data, cfg, val_roll, stride=max(cfg.stride, cfg.support))
     x_mean, x_std = normalization(tr_seg, data, cfg, train_roll)
+    label_rms = np.sqrt(np.mean(tr_seg.d_true ** 2, axis=(0, 1)))
     n_z = rep.signal_dim(cfg.signals) * (cfg.history + 1)
     axes = rep.axis_indices(cfg.signals, cfg.history) if cfg.per_axis else None
     n_out = cfg.k - cfg.constant_feature
-    sizes = ([len(axes[0]), *cfg.hidden, n_out // 3] if axes else [n_z, *cfg.hidden, n_out])
+    sizes = ([len(axes[0]), *cfg.hidden, n_out // 3 - cfg.linear] if axes
+             else [n_z, *cfg.hidden, n_out - cfg.linear])
 
     def make_net() -> MLP:
         return MLP(sizes, x_mean, x_std, "tanh", constant_feature=cfg.constant_feature,
-                   axes=axes, prior=cfg.prior)
+                   axes=axes, prior=cfg.prior, linear=cfg.linear,
+                   center=(cfg.history + 1) * cfg.centered)
 
     net = make_net()
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
@@ -265,7 +303,8 @@ def train(cfg: TrainConfig, data_path: str | Path, val_path: str | Path | None =
         perm = rng.permutation(S)
         total = 0.0
         for i in range(0, S, cfg.batch_size):
-            z, y_s, y_q = tr_seg.batch(perm[i:i + cfg.batch_size], spec)
+            z, y_s, y_q = offset_shift(cfg, label_rms, rng,
+                                       *tr_seg.batch(perm[i:i + cfg.batch_size], spec))
             pred = meta_predict(net, torch.from_numpy(z), torch.from_numpy(y_s), cfg.support,
                                 cfg.lam)
             loss = outer_loss(pred, torch.from_numpy(y_q), cfg.loss)
@@ -297,14 +336,16 @@ def train(cfg: TrainConfig, data_path: str | Path, val_path: str | Path | None =
     net.eval()
     val = evaluate_segments(_torch_predictor(net, cfg), va_seg, spec)
     weights = net.weights()
-    fn = rep.build_phi(weights, constant_feature=cfg.constant_feature, axes=axes)
+    fn = rep.build_phi(weights, constant_feature=cfg.constant_feature, axes=axes,
+                       center=(cfg.history + 1) * cfg.centered)
     check = _export_check(net, fn, va_seg, rng)
     meta = {
         "kind": "phi", "signals": list(cfg.signals), "signal_dim": rep.signal_dim(cfg.signals),
         "history": cfg.history, "k": cfg.k, "n_theta": 3 * cfg.k,
         "window": rep.WINDOW_CONVENTION, "theta_order": rep.THETA_ORDER,
         "architecture": {"layers": sizes, "activation": "tanh", "output_activation": "tanh",
-                         "constant_feature": cfg.constant_feature, "per_axis": cfg.per_axis},
+                         "constant_feature": cfg.constant_feature, "per_axis": cfg.per_axis,
+                         "linear": cfg.linear, "centered": cfg.centered},
         "normalization": "phi sees (z - x_mean) / x_std (weights.npz), baked into phi",
         "base_learner": {"type": "ridge", "lambda": float(torch.as_tensor(
                              net.base_lambda(cfg.lam)).detach()),

@@ -15,6 +15,7 @@ from metacal.cli.common import (
     saves_config,
     show_progress,
 )
+from metacal.training.logs import LOG_RECIPE  # the defaults of `train --logs`
 
 
 def _ints(text: str) -> tuple:
@@ -28,12 +29,6 @@ def _ints(text: str) -> tuple:
     return vals
 
 
-# The recipe `train --logs` defaults to (docs/science.md: what held up on realistic logs held
-# out by flight condition); each entry can be overridden by its flag. `--data` keeps the
-# paper's configuration (TrainConfig's defaults).
-LOG_RECIPE = {"signals": ("v", "thrust_acc", "d_meas_prev"), "history": 10, "k": 10,
-              "constant_feature": True, "per_axis": True, "prior": True, "lam": 1.0,
-              "epochs": 200}
 
 
 def add_arguments(p) -> None:
@@ -77,6 +72,18 @@ def add_arguments(p) -> None:
                    help="one encoder shared by the three axes, fed each axis' window "
                         "(per-axis world signals only: p, v, thrust_acc, d_meas_prev; "
                         "k - constant a multiple of 3; default off; with --logs on)")
+    p.add_argument("--linear", type=nonneg_int, default=None,
+                   help="features linear in the normalized window beside the network's, per "
+                        "axis with --per-axis, counted in --k (default 0; with --logs "
+                        f"{LOG_RECIPE.get('linear', 0)})")
+    p.add_argument("--centered", action=BooleanOptionalAction, default=None,
+                   help="feed the network the window minus its time mean (the linear block "
+                        "keeps the level; default off; with --logs "
+                        f"{'on' if LOG_RECIPE.get('centered') else 'off'})")
+    p.add_argument("--offset", type=float, default=None,
+                   help="training augmentation: a random constant force per task, standard "
+                        "deviation this times the labels' RMS (default 0; with --logs "
+                        f"{LOG_RECIPE.get('offset', 0)})")
     p.add_argument("--prior", action=BooleanOptionalAction, default=None,
                    help="learn a prior theta0 that the base learner and the online laws pull "
                         "toward, instead of 0 (default off; with --logs on)")
@@ -132,7 +139,7 @@ def run(args) -> int:
     recipe = LOG_RECIPE if args.logs is not None else {}
     arch = {key: recipe.get(key) if getattr(args, key) is None else getattr(args, key)
             for key in ("signals", "history", "k", "constant_feature", "per_axis", "prior",
-                        "lam", "epochs")}
+                        "lam", "epochs", "linear", "centered", "offset")}
     if args.signals is not None:
         arch["signals"] = tuple(s.strip() for s in args.signals.split(",") if s.strip())
     arch = {key: val for key, val in arch.items() if val is not None}

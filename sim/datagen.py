@@ -27,7 +27,11 @@ stronger, faster gusts), on the CasADi batch plant; ``payload`` and ``wind`` (20
 each) on the MuJoCo scenes of :mod:`metacal.sim.mujoco_scenarios` (``plant = "mujoco"``):
 the same trajectories, mismatch and Fourier forces, with the payload body on its cable or
 the fan/turbulence wind field, and motor lag, instead of the pendulum and gust force models.
-The plant is recorded in ``config``.
+The plant is recorded in ``config``. ``broad`` (1000 rollouts) is a mixture
+(:mod:`metacal.sim.datamix`) of the meta-learn ranges on the batch plant with the ``paper``,
+``crazyflie`` and ``large`` vehicles (forces scaled by mass) and on both scenes with the
+``paper`` vehicle, each on both sensing tracks: 10 components of 100 rollouts, a per-rollout
+``mass`` and ``track = "mixed"``.
 
 The measured disturbance (the label an estimator regresses on online) is stored as ``d_meas``:
 IMU track ``d_meas_k = from_imu(q_k, accel_k, thrust_{k-1}, m)``, velocity track
@@ -130,6 +134,9 @@ class DatagenConfig:
     gust_cutoff: tuple = (0.2, 1.0)                    # Hz
     plant: str = "casadi"                              # casadi | mujoco
     scene: str = ""                                    # MuJoCo scene (mujoco plant only)
+    # a mixture (metacal.sim.datamix): "vehicle:scene:track" per component, scene "batch"
+    # for the CasADi plant; empty for a single distribution
+    mix: tuple = ()
     # IMU realism (metacal.sim.sensors.IMU_REALISM; off by default)
     gyro_bias_walk: float = 0.0                        # rad/s/sqrt(s)
     accel_bias_walk: float = 0.0                       # m/s^2/sqrt(s)
@@ -137,13 +144,17 @@ class DatagenConfig:
     vibration_freq: float = 180.0                      # Hz
 
     def __post_init__(self):
+        if self.mix:
+            from metacal.sim.datamix import check_mix
+
+            check_mix(self)
+        elif self.track not in TRACKS:
+            raise MetacalError(f"unknown sensing track {self.track!r}; choose from {TRACKS}")
         if self.plant not in ("casadi", "mujoco"):
             raise MetacalError(f"unknown plant {self.plant!r}; choose from casadi, mujoco")
         if (self.plant == "mujoco") != bool(self.scene):
             raise MetacalError(f"preset {self.preset!r} needs --plant "
                                f"{'mujoco' if self.scene else 'casadi'}")
-        if self.track not in TRACKS:
-            raise MetacalError(f"unknown sensing track {self.track!r}; choose from {TRACKS}")
         if int(self.rollouts) != self.rollouts or self.rollouts < 1:
             raise MetacalError(f"rollouts must be a positive integer, got {self.rollouts}")
         if len(self.fourier_bounds) != len(self.fourier_freqs) + 1:
@@ -160,7 +171,8 @@ class DatagenConfig:
 
     def sensor_config(self) -> SensorConfig:
         """The sensors of the rollouts: the track and the IMU realism settings."""
-        return SensorConfig(track=self.track, **{k: getattr(self, k) for k in IMU_REALISM})
+        track = "imu" if self.mix else self.track   # a mixture: validates the IMU settings
+        return SensorConfig(track=track, **{k: getattr(self, k) for k in IMU_REALISM})
 
     def to_dict(self) -> dict:
         """The configuration as a plain mapping (saved beside the data set)."""
@@ -186,6 +198,13 @@ PRESETS: dict[str, dict] = {
     # wind a field acting through the aerodynamics, instead of the force models; motor lag on
     "payload": dict(rollouts=200, plant="mujoco", scene="payload", p_payload=0.0, p_gust=0.0),
     "wind": dict(rollouts=200, plant="mujoco", scene="wind", p_payload=0.0, p_gust=0.0),
+    # broad randomization (metacal.sim.datamix): the meta-learn ranges on three vehicle sizes
+    # (forces scaled by mass), the batch plant and both MuJoCo scenes, both sensing tracks
+    # (the scenes are sized for the paper vehicle)
+    "broad": dict(rollouts=1000, track="mixed", mix=tuple(
+        f"{v}:{s}:{t}" for v, s in (("paper", "batch"), ("crazyflie", "batch"),
+                                    ("large", "batch"), ("paper", "payload"), ("paper", "wind"))
+        for t in ("imu", "velocity"))),
 }
 
 
@@ -244,7 +263,12 @@ def _randomize(rng: np.random.Generator, params: QuadParams, cfg: DatagenConfig,
 def generate(cfg: DatagenConfig,
              progress: Callable[[Iterable[int]], Iterable[int]] | None = None) -> dict:
     """Run the preset; returns the dataset dict (module docstring). Deterministic in
-    ``cfg.seed``."""
+    ``cfg.seed``. A mixture (``cfg.mix``) runs its components one after the other
+    (:func:`metacal.sim.datamix.generate_mix`)."""
+    if cfg.mix:
+        from metacal.sim.datamix import generate_mix
+
+        return generate_mix(cfg, progress)
     params = preset(cfg.vehicle)
     rng = np.random.default_rng(cfg.seed)
     B = cfg.rollouts
@@ -332,17 +356,9 @@ def merge_shards(cfg: DatagenConfig, parts: list[dict]) -> dict:
     lies beyond every rollout's ``length``); ``config`` is ``cfg`` plus the shard seeds."""
     if len(parts) == 1:
         return parts[0]
-    T = max(p["t"].shape[0] for p in parts)
-    out = dict(parts[0])
-    for key, val in parts[0].items():
-        if key == "t":
-            out[key] = np.arange(T) * float(parts[0]["dt"])
-        elif val.ndim >= 2 and val.shape[1] == parts[0]["t"].shape[0]:
-            out[key] = np.concatenate([np.pad(p[key], [(0, 0), (0, T - p[key].shape[1])]
-                                              + [(0, 0)] * (p[key].ndim - 2), mode="edge")
-                                       for p in parts])
-        elif val.ndim >= 1:
-            out[key] = np.concatenate([p[key] for p in parts])
+    from metacal.sim.datamix import concat_rollouts
+
+    out = concat_rollouts(parts)
     seeds = [int(p["seed"]) for p in parts]
     out["config"] = np.array(json.dumps({**cfg.to_dict(), "shards": len(parts),
                                          "shard_seeds": seeds}))

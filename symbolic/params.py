@@ -136,6 +136,9 @@ PRESETS: dict[str, QuadParams] = {
     "crazyflie": QuadParams(name="crazyflie", mass=0.032, inertia=(1.66e-5, 1.66e-5, 2.93e-5),
                             arm_length=0.046, yaw_coeff=0.006, thrust_min=0.0,
                             thrust_max=0.15, motor_tau=0.03),
+    # a few-kg multirotor (thrust-to-weight about 2.9, slower motors)
+    "large": QuadParams(name="large", mass=2.5, inertia=(0.02, 0.02, 0.035), arm_length=0.25,
+                        yaw_coeff=0.016, thrust_min=0.0, thrust_max=18.0, motor_tau=0.05),
 }
 
 

@@ -2,8 +2,8 @@
 
 Arrays are ``[rollout, time, ...]``: ``p, v, q, omega, accel, thrust, thrust_prev, x_true,
 d_true, d_meas`` per sample, ``t (T,)``, ``length (B,)`` valid samples per rollout, scalars
-``dt`` (s), ``mass`` (nominal, kg), ``track``, and ``config`` (JSON of the generating
-config and seed). See ``docs/formats.md``.
+``dt`` (s), ``mass`` (nominal, kg; one per rollout, ``(B,)``, in a mixture of vehicles),
+``track``, and ``config`` (JSON of the generating config and seed). See ``docs/formats.md``.
 """
 
 from __future__ import annotations
@@ -56,7 +56,9 @@ class Dataset:
 
     @property
     def mass(self) -> float:
-        """Nominal vehicle mass, kg."""
+        """Nominal vehicle mass, kg (a mixture of vehicles has none: a one-line error)."""
+        if np.ndim(self.arrays["mass"]):
+            raise MetacalError(f"{self.path}: a mixture of vehicles has one mass per rollout")
         return float(self.arrays["mass"])
 
 
@@ -64,8 +66,9 @@ def add_derived_signals(arrays: dict) -> dict:
     """Signals computed from stored arrays: ``thrust_acc`` = ``(T_{k-1}/m) R(q_k) e3``;
     ``d_meas_prev`` (B, T, 3) = ``d_meas_{k-1}`` of the same rollout (sample 0 repeats
     ``d_meas_0``: a rollout's first sample has no stored predecessor)."""
+    mass = np.asarray(arrays["mass"], dtype=float)
     arrays["thrust_acc"] = dmeas.thrust_acceleration(arrays["q"], arrays["thrust_prev"],
-                                                     float(arrays["mass"]))
+                                                     mass[:, None] if mass.ndim else float(mass))
     d = np.asarray(arrays["d_meas"], dtype=float)
     arrays["d_meas_prev"] = np.concatenate([d[:, :1], d[:, :-1]], axis=1)
     return arrays
@@ -92,6 +95,10 @@ def load_dataset(path: str | Path) -> Dataset:
                                f"expected {(B, T) + tail}")
     if length.ndim != 1 or B < 1 or np.any(length < 1) or np.any(length > T):
         raise MetacalError(f"{path}: length must be (B,) with 1 <= length <= {T}")
+    mass = arrays["mass"]
+    if (mass.shape not in ((), (B,)) or mass.dtype.kind not in "fiu"
+            or not np.all(np.isfinite(mass)) or np.any(mass <= 0)):
+        raise MetacalError(f"{path}: mass must be a positive number or one per rollout ({B},)")
     valid = np.arange(T)[None] < length[:, None]
     for key in ("v", "q", "d_true", "d_meas", "x_true"):
         if not np.all(np.isfinite(arrays[key][valid])):

@@ -23,16 +23,22 @@ $(STAMP): pyproject.toml setup.py
 demo: setup
 	$(VENV)/bin/metacal demo --out results/demo
 
-# The shipped models (metacal/models/default: velocity + thrust-acceleration window, constant
-# feature, used by every meta-* estimator on both tracks; metacal/models/drag: the vanilla-nn
-# drag model), trained from freshly generated data (~3 min, 2 cores).
+# The shipped models, trained from freshly generated data (seeded: `make model` reproduces
+# the shipped weights; their meta.json records data SHA-256s, presets, seeds and every
+# training setting). metacal/models/default: the real-log recipe (per-axis encoder of velocity,
+# thrust acceleration and the previous disturbance measurement, M = 10, k = 10 with a constant,
+# learned prior theta0) on broad randomization (datagen --preset broad: three vehicle sizes,
+# the batch plant and both MuJoCo scenes, both sensing tracks), used by every meta-* estimator
+# on both tracks; metacal/models/drag: the vanilla-nn drag model, on the meta-learn preset.
+# About 12 min on 2 shared cores (datagen 1 min, training 10 min).
 MODEL_DATA ?= results/model-data
 model: setup
+	$(VENV)/bin/metacal datagen --preset broad --seed 0 --out $(MODEL_DATA)/broad-train.npz
+	$(VENV)/bin/metacal datagen --preset broad --rollouts 200 --seed 1 --out $(MODEL_DATA)/broad-val.npz
+	$(VENV)/bin/metacal train --data $(MODEL_DATA)/broad-train.npz --val $(MODEL_DATA)/broad-val.npz --signals v,thrust_acc,d_meas_prev --history 10 --k 10 --constant-feature --per-axis --prior --lam 1 --support 10 --stride 5 --epochs 40 --seed 0 --no-progress --out metacal/models/default
 	$(VENV)/bin/metacal datagen --preset meta-learn --seed 0 --out $(MODEL_DATA)/train.npz
-	$(VENV)/bin/metacal datagen --preset meta-learn --rollouts 100 --seed 1 --out $(MODEL_DATA)/val.npz
-	$(VENV)/bin/metacal train --data $(MODEL_DATA)/train.npz --val $(MODEL_DATA)/val.npz --signals v,thrust_acc --k 8 --constant-feature --support 25 --epochs 30 --no-progress --out metacal/models/default
 	$(VENV)/bin/metacal train --data $(MODEL_DATA)/train.npz --drag --no-progress --out metacal/models/drag
-	rm -f metacal/models/default/checkpoint.pt
+	rm -f metacal/models/default/checkpoint.pt metacal/models/drag/checkpoint.pt
 
 # The notebooks: examples/verify_*.ipynb (gain verification) and
 # examples/mpc_compare_estimators.ipynb (plain Jupyter, no outputs) are generated from their

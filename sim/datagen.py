@@ -30,8 +30,8 @@ the fan/turbulence wind field, and motor lag, instead of the pendulum and gust f
 The plant is recorded in ``config``. ``broad`` (1000 rollouts) is a mixture
 (:mod:`metacal.sim.datamix`) of the meta-learn ranges on the batch plant with the ``paper``,
 ``crazyflie`` and ``large`` vehicles (forces scaled by mass) and on both scenes with the
-``paper`` vehicle, each on both sensing tracks: 10 components of 100 rollouts, a per-rollout
-``mass`` and ``track = "mixed"``.
+``paper`` vehicle, each on both sensing tracks: 10 components, 166 rollouts each on the IMU
+track and 34 on the velocity track, a per-rollout ``mass`` and ``track = "mixed"``.
 
 The measured disturbance (the label an estimator regresses on online) is stored as ``d_meas``:
 IMU track ``d_meas_k = from_imu(q_k, accel_k, thrust_{k-1}, m)``, velocity track
@@ -199,12 +199,12 @@ PRESETS: dict[str, dict] = {
     "payload": dict(rollouts=200, plant="mujoco", scene="payload", p_payload=0.0, p_gust=0.0),
     "wind": dict(rollouts=200, plant="mujoco", scene="wind", p_payload=0.0, p_gust=0.0),
     # broad randomization (metacal.sim.datamix): the meta-learn ranges on three vehicle sizes
-    # (forces scaled by mass), the batch plant and both MuJoCo scenes, both sensing tracks
-    # (the scenes are sized for the paper vehicle)
+    # (forces scaled by mass) on the batch plant, and on both MuJoCo scenes (sized for the
+    # paper vehicle); each on both tracks, the velocity track with a fifth of the IMU's weight
     "broad": dict(rollouts=1000, track="mixed", mix=tuple(
-        f"{v}:{s}:{t}" for v, s in (("paper", "batch"), ("crazyflie", "batch"),
-                                    ("large", "batch"), ("paper", "payload"), ("paper", "wind"))
-        for t in ("imu", "velocity"))),
+        f"{v}:{s}:{t}" for t in ("imu", "velocity:0.2")
+        for v, s in (("paper", "batch"), ("crazyflie", "batch"), ("large", "batch"),
+                     ("paper", "payload"), ("paper", "wind")))),
 }
 
 

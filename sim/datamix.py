@@ -2,14 +2,15 @@
 sensing tracks (``metacal datagen --preset broad``; docs/formats.md).
 
 A mixture is a :class:`~metacal.sim.datagen.DatagenConfig` whose ``mix`` lists its components
-as ``"vehicle:scene:track"`` strings: ``vehicle`` a preset of :mod:`metacal.symbolic.params`,
-``scene`` either ``batch`` (the CasADi batch plant with the force models) or a MuJoCo scene
-of :mod:`metacal.sim.mujoco_scenarios` (``payload``, ``wind``: as the presets of the same
-name, no pendulum or gust force model), ``track`` a sensing track. Its ``track`` is
-``"mixed"``. Each component is the mixture's own randomization (ranges, IMU realism) with
+as ``"vehicle:scene:track[:weight]"`` strings: ``vehicle`` a preset of
+:mod:`metacal.symbolic.params`, ``scene`` either ``batch`` (the CasADi batch plant with the
+force models) or a MuJoCo scene of :mod:`metacal.sim.mujoco_scenarios` (``payload``, ``wind``:
+as the presets of the same name, no pendulum or gust force model), ``track`` a sensing track,
+``weight`` a positive share of the rollouts (default 1). Its ``track`` is ``"mixed"``. Each
+component is the mixture's own randomization (ranges, IMU realism) with
 
-- ``rollouts``: the mixture's rollouts split as evenly as possible (the first components
-  take one more when they do not divide);
+- ``rollouts``: one per component, the others in proportion to the weights
+  (:func:`rollout_counts`);
 - the external forces scaled to the vehicle: ``fourier_bounds``, ``gust_std`` and
   ``payload_mass`` (given for the 0.83 kg ``paper`` vehicle) times ``mass / 0.83``, so every
   vehicle sees disturbance *accelerations* of the same size;
@@ -45,12 +46,19 @@ MIX_TAG = 0x6D6978          # "mix": keeps component seeds apart from shard seed
 REFERENCE_MASS = 0.83       # kg: the vehicle the force ranges of the presets are given for
 
 
-def parse_component(entry: str) -> tuple[str, str, str]:
-    """``"vehicle:scene:track"`` -> (vehicle, scene, track), or a one-line error."""
+def parse_component(entry: str) -> tuple[str, str, str, float]:
+    """``"vehicle:scene:track[:weight]"`` -> (vehicle, scene, track, weight), or a one-line
+    error."""
     parts = entry.split(":") if isinstance(entry, str) else []
-    if len(parts) != 3:
-        raise MetacalError(f"mixture component {entry!r} must be 'vehicle:scene:track'")
-    vehicle, scene, track = parts
+    if len(parts) not in (3, 4):
+        raise MetacalError(f"mixture component {entry!r} must be 'vehicle:scene:track[:weight]'")
+    vehicle, scene, track = parts[:3]
+    try:
+        weight = float(parts[3]) if len(parts) == 4 else 1.0
+    except ValueError:
+        weight = float("nan")
+    if not weight > 0 or not np.isfinite(weight):
+        raise MetacalError(f"mixture component {entry!r}: the weight must be a positive number")
     if vehicle not in VEHICLES:
         raise MetacalError(f"mixture component {entry!r}: unknown vehicle {vehicle!r}; choose "
                            f"from {', '.join(VEHICLES)}")
@@ -60,7 +68,19 @@ def parse_component(entry: str) -> tuple[str, str, str]:
     if track not in TRACKS:
         raise MetacalError(f"mixture component {entry!r}: unknown track {track!r}; choose "
                            f"from {', '.join(TRACKS)}")
-    return vehicle, scene, track
+    return vehicle, scene, track, weight
+
+
+def rollout_counts(weights: list[float], total: int) -> np.ndarray:
+    """``total`` (>= len(weights)) rollouts by weight: one each, then the other
+    ``total - len(weights)`` in proportion to ``weights`` (integer parts, the rest to the
+    largest remainders, ties to the first)."""
+    w = np.asarray(weights, dtype=float)
+    share = (total - len(w)) * w / w.sum()
+    counts = 1 + np.floor(share).astype(int)
+    order = sorted(range(len(w)), key=lambda i: (-(share[i] - np.floor(share[i])), i))
+    counts[order[:total - int(counts.sum())]] += 1
+    return counts
 
 
 def check_mix(cfg: DatagenConfig) -> None:
@@ -80,12 +100,10 @@ def check_mix(cfg: DatagenConfig) -> None:
 
 def component_configs(cfg: DatagenConfig) -> list[DatagenConfig]:
     """The resolved single-distribution configs of a mixture (module docstring)."""
-    n = len(cfg.mix)
-    counts = np.full(n, cfg.rollouts // n)
-    counts[:cfg.rollouts % n] += 1
+    parts = [parse_component(entry) for entry in cfg.mix]
+    counts = rollout_counts([p[3] for p in parts], cfg.rollouts)
     out = []
-    for i, entry in enumerate(cfg.mix):
-        vehicle, scene, track = parse_component(entry)
+    for i, (entry, (vehicle, scene, track, _)) in enumerate(zip(cfg.mix, parts)):
         scale = VEHICLES[vehicle].mass / REFERENCE_MASS
         seed = int(np.random.SeedSequence([cfg.seed, MIX_TAG, i]).generate_state(1)[0])
         values = dict(

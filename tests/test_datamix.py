@@ -27,12 +27,26 @@ def mixed(tmp_path_factory):
 def test_broad_preset_covers_vehicles_plants_and_both_tracks():
     cfg = preset_config("broad")
     parts = [datamix.parse_component(c) for c in cfg.mix]
-    assert {v for v, _, _ in parts} == {"paper", "crazyflie", "large"}
-    assert {s for _, s, _ in parts} == {"batch", "payload", "wind"}
-    assert {t for _, _, t in parts} == {"imu", "velocity"}
+    assert {p[0] for p in parts} == {"paper", "crazyflie", "large"}
+    assert {p[1] for p in parts} == {"batch", "payload", "wind"}
+    # every vehicle and scene on both tracks
+    assert {p[2] for p in parts} == {"imu", "velocity"}
+    assert {p[:2] for p in parts if p[2] == "imu"} == {p[:2] for p in parts if p[2] != "imu"}
     comps = datamix.component_configs(cfg)
     assert sum(c.rollouts for c in comps) == cfg.rollouts
     assert len({c.seed for c in comps}) == len(comps)      # one seed per component
+    # weight 0.2 against 1: a sixth of the rollouts on the velocity track
+    assert [c.rollouts for c in comps if c.track == "imu"] == [166] * 5
+    assert [c.rollouts for c in comps if c.track == "velocity"] == [34] * 5
+
+
+def test_rollout_counts_follow_the_weights():
+    assert list(datamix.rollout_counts([1, 1, 1], 7)) == [3, 2, 2]
+    assert list(datamix.rollout_counts([1, 0.2], 14)) == [11, 3]   # 1 + 10, 1 + 2
+    assert list(datamix.rollout_counts([5, 1e-6], 3)) == [2, 1]   # at least one each
+    for w, n in (([0.3, 2.0, 1.1], 17), ([1] * 5, 5), ([0.2] * 4 + [1], 101)):
+        c = datamix.rollout_counts(w, n)
+        assert c.sum() == n and c.min() >= 1
 
 
 def test_component_forces_scale_with_vehicle_mass():
@@ -86,7 +100,9 @@ def test_mixture_is_deterministic_and_components_equal_their_own_runs(mixed):
     (dict(track="imu"), "sets the sensing track per component"),
     (dict(plant="mujoco"), "sets the plant per component"),
     (dict(rollouts=2), "at least one rollout per component"),
-    (dict(mix=("paper:batch",)), "must be 'vehicle:scene:track'"),
+    (dict(mix=("paper:batch",)), "must be 'vehicle:scene:track"),
+    (dict(mix=("paper:batch:imu:0",)), "the weight must be a positive number"),
+    (dict(mix=("paper:batch:imu:x",)), "the weight must be a positive number"),
     (dict(mix=("heavy:batch:imu",)), "unknown vehicle 'heavy'"),
     (dict(mix=("paper:push:imu",)), "unknown scene 'push'"),
     (dict(mix=("paper:batch:gps",)), "unknown track 'gps'"),

@@ -323,18 +323,25 @@ def test_build_estimator_with_shipped_models(name):
 def test_online_window_matches_offline_signals():
     """The estimator's z window (inside the CasADi state) equals the window built offline from
     the logged signals with the training convention (time-major, newest last), including the
-    derived ``thrust_acc`` signal."""
+    derived ``thrust_acc`` and ``d_meas_prev`` signals."""
+    from metacal.symbolic import dmeas, window
+    from metacal.symbolic import quadrotor as quad
     from metacal.symbolic import representation as rp
-    from metacal.symbolic import window
 
     rep = rp.load_representation(rp.default_model_dir())
-    assert "thrust_acc" in rep.signals
+    assert {"thrust_acc", "d_meas_prev"} <= set(rep.signals)
     sc = scenarios.build_scenario("lemniscate", P, "paper")
     cfg = RunConfig(duration=1.0, feedforward=True)
     est = Estimator("meta-adapt-fc", P, SAFE_GAINS, "imu", representation=rep)
     log = run_closed_loop(P, sc.trajectory, DFBC(P, cfg.dt_inner), est, x0=sc.x0, config=cfg,
                           mismatch=sc.mismatch, force=sc.force)
     fl = log.flight_log(0)
+    # d_meas_prev_k = d_meas_{k-1} of the IMU track (thrust applied over [t_{k-1}, t_k)),
+    # zero at the first sample
+    hover = float(quad.mixer_matrix(P)[0] @ quad.hover_input(P))
+    thrust_prev = np.concatenate([[hover], fl["thrust"][:-1]])
+    d_meas = dmeas.from_imu(fl["q"], fl["accel"], thrust_prev, P, fl["v"])
+    fl["d_meas_prev"] = np.concatenate([np.zeros((1, 3)), d_meas[:-1]])
     s = rep.sample(fl)
     z_offline = np.concatenate([s[-1 - lag] for lag in range(rep.history, -1, -1)])
     np.testing.assert_allclose(est.state[0, est.spec.state_slices["z"]], z_offline, atol=1e-12)

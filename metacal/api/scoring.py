@@ -11,7 +11,6 @@ import numpy as np
 
 from metacal import MetacalError
 from metacal.api import logs as lg
-from metacal.api.vehicles import vehicle
 from metacal.formats.flightlog import FlightLog, scoring_reference
 
 if TYPE_CHECKING:
@@ -47,16 +46,16 @@ def scored(d_hat: np.ndarray, ref: np.ndarray) -> float:
     return float(np.sqrt(np.mean(e ** 2)))
 
 
-def scored_logs(paths: Sequence[lg.PathLike], vehicle_spec: lg.PathLike = "paper", *,
+def scored_logs(paths: Sequence[lg.PathLike], vehicle_spec: lg.PathLike | None = None, *,
                 track: str | None = None, reference: str = "auto",
                 calibration: lg.PathLike | None = None, rate: float | None = None,
                 check: bool = True
                 ) -> tuple[list[FlightLog], QuadParams, str, str, list[np.ndarray]]:
-    """Flight logs ready for scoring: (logs, vehicle with the logs' mass, track, reference
-    name, [reference (T, 3)] per log); see :func:`metacal.api.logs.load_logs` and
+    """Flight logs ready for scoring: (logs, their vehicle, track, reference name,
+    [reference (T, 3)] per log); see :func:`metacal.api.logs.load_logs`,
+    :func:`metacal.api.logs.log_vehicle` (``vehicle_spec``, else the logs' own) and
     :func:`metacal.formats.flightlog.scoring_reference`."""
-    logs = lg.load_logs(paths, calibration, rate, check)
-    params = vehicle(vehicle_spec).replace(mass=logs[0].mass)
+    logs, params = lg.log_vehicle(lg.load_logs(paths, calibration, rate, check), vehicle_spec)
     track = lg.log_track(logs, track)
     refs = [scoring_reference(log, reference) for log in logs]
     names = {name for name, _ in refs}
@@ -66,16 +65,11 @@ def scored_logs(paths: Sequence[lg.PathLike], vehicle_spec: lg.PathLike = "paper
 
 
 def paired_ratio(r: np.ndarray, r_do: np.ndarray) -> dict:
-    """Per-log ratios ``r / r_do``: mean and 95 % Student-t interval of the mean."""
-    from scipy import stats
+    """Per-log ratios ``r / r_do`` with their 95 % interval on the log scale
+    (:func:`metacal.api.intervals.ratio_interval`)."""
+    from metacal.api.intervals import ratio_interval
 
-    ratio = np.asarray(r, dtype=float) / np.asarray(r_do, dtype=float)
-    m = float(np.mean(ratio))
-    if ratio.size < 2:
-        return {"mean": m, "ci95": [m, m]}
-    half = float(stats.t.ppf(0.975, ratio.size - 1) * np.std(ratio, ddof=1)
-                 / np.sqrt(ratio.size))
-    return {"mean": m, "ci95": [m - half, m + half]}
+    return ratio_interval(r, r_do)
 
 
 def score_methods_on_logs(methods: Sequence[str], logs: Sequence[FlightLog], params: QuadParams,

@@ -13,17 +13,23 @@ from __future__ import annotations
 
 import numpy as np
 
-from metacal.api.logs import basis_size, run_estimator_on_log
+from metacal.api.logs import basis_size, run_estimator_on_log, run_estimator_on_logs
 from metacal.api.scoring import scored
 from metacal.bench import tuning
 
 
 def tune_on_logs(method: str, logs, refs, params, track: str, model, grid: str = "full",
                  drag_model=None, *, backend: str = "local", workers: int = 1,
-                 address: str | None = None) -> tuning.TuningResult:
+                 address: str | None = None, batched: bool = True,
+                 search: str = "refine", on_stage=None) -> tuning.TuningResult:
     """:func:`metacal.bench.tuning.tune` with each log as one tuning seed (module docstring);
     ``backend``, ``workers``, ``address`` (:mod:`metacal.backend`) shard the logs' scoring
-    (local with one worker: in this process; the same scores either way)."""
+    (local with one worker: in this process; the same scores either way). ``batched``: every
+    candidate of a group on every log as one batch
+    (:func:`metacal.api.logs.run_estimator_on_logs`); false: one log at a time (the
+    reference path of ``metacal bench tune``; the same scores). ``search``
+    (:data:`metacal.bench.tuning.SEARCHES`): ``refine`` (:func:`metacal.bench.tuning.tune_refined`,
+    ``on_stage`` told each stage) or the exhaustive ``grid`` (at the ``grid`` level)."""
     from metacal.backend import distributed
     from metacal.symbolic.estimators import build_estimator
     from metacal.symbolic.gains import DEFAULT_GAINS
@@ -42,7 +48,11 @@ def tune_on_logs(method: str, logs, refs, params, track: str, model, grid: str =
 
             score = score_logs(method, params, track, model, drag_model, gains_list, seeds,
                                logs, refs, backend=backend, workers=workers, address=address)
-        for s in () if sharded else np.unique(seeds):
+        if not sharded and batched:
+            d_hat = run_estimator_on_logs(est, logs, params, seeds, list(gains_list))
+            score = np.array([scored(d[:logs[s].samples], refs[s])
+                              for d, s in zip(d_hat, seeds, strict=True)])
+        for s in () if sharded or batched else np.unique(seeds):
             idx = np.flatnonzero(seeds == s)
             d_hat = run_estimator_on_log(est, logs[s], params,
                                          gains=[gains_list[i] for i in idx])
@@ -50,5 +60,8 @@ def tune_on_logs(method: str, logs, refs, params, track: str, model, grid: str =
         # tuning.tune scores rmse(d_hat - d_true) per entry: hand it the per-log RMSE itself
         return {"d_hat": score[:, None, None], "d_true": np.zeros((len(score), 1, 1))}
 
+    if search == "refine":
+        return tuning.tune_refined(method, make, run_batch, range(len(logs)), base,
+                                   basis_size(method, model), on_stage=on_stage)
     return tuning.tune(method, make, run_batch, range(len(logs)), base, grid,
                        basis_size(method, model))

@@ -6,7 +6,6 @@ figures and the reproduction table are in :mod:`metacal.bench.paper`, the figure
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
@@ -24,34 +23,31 @@ CONFIDENCE = 0.95
 
 
 def paired_difference(a, b, level: float = CONFIDENCE) -> dict:
-    """Paired difference ``a - b`` over shared seeds with a Student-t confidence interval.
+    """Paired difference ``a - b`` over shared seeds with the Student-t interval of
+    :func:`metacal.api.intervals.difference_interval`.
 
     a, b: per-seed values of two methods on the same seeds (same length n). Returns ``mean``
-    (of ``a_s - b_s``), ``low``/``high`` (the two-sided ``level`` interval
-    ``mean -+ t_{(1+level)/2, n-1} sd / sqrt(n)``, sd the sample std), ``relative`` (``mean``
-    over the mean of ``b``), ``n`` and ``tie``: True when the interval contains 0 (the
-    difference is inside the seed-to-seed noise), False when it does not, None when it cannot
-    be decided (fewer than 2 finite pairs; an interval of zero width that is not at 0 is not a
-    tie). Pairs with a non-finite value are dropped.
+    (of ``a_s - b_s``), ``low``/``high`` (the two-sided ``level`` interval; None with fewer
+    than 2 finite pairs), ``relative`` (``mean`` over the mean of ``b``), ``n`` and ``tie``:
+    True when the interval contains 0 (the difference is inside the seed-to-seed noise),
+    False when it does not, None when it cannot be decided (fewer than 2 finite pairs; an
+    interval of zero width that is not at 0 is not a tie). Pairs with a non-finite value are
+    dropped.
     """
-    from scipy import stats
+    from metacal.api.intervals import difference_interval
 
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     if a.shape != b.shape or a.ndim != 1:
         raise ValueError(f"paired values need equal 1-D shapes, got {a.shape} and {b.shape}")
     ok = np.isfinite(a) & np.isfinite(b)
-    d, n = a[ok] - b[ok], int(ok.sum())
-    out = {"mean": None, "low": None, "high": None, "relative": None, "n": n, "tie": None,
-           "level": level}
-    if n == 0:
+    out = difference_interval(a, b, level)
+    out.update(relative=None, tie=None)
+    if out["mean"] is None:
         return out
-    mean = float(np.mean(d))
     ref = float(np.mean(b[ok]))
-    out.update(mean=mean, relative=mean / ref if ref else None)
-    if n < 2:
-        return out
-    half = float(stats.t.ppf(0.5 + level / 2, n - 1) * np.std(d, ddof=1) / math.sqrt(n))
-    out.update(low=mean - half, high=mean + half, tie=bool(mean - half <= 0 <= mean + half))
+    out["relative"] = out["mean"] / ref if ref else None
+    if out["low"] is not None:
+        out["tie"] = bool(out["low"] <= 0 <= out["high"])
     return out
 
 

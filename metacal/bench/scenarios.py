@@ -85,13 +85,12 @@ class SceneRunner:
 
 
 def _ci95(diff: np.ndarray) -> list:
-    from scipy import stats
+    """The 95 % interval of the mean difference (:func:`metacal.api.intervals.mean_interval`;
+    [None, None] with fewer than two seeds)."""
+    from metacal.api.intervals import mean_interval
 
-    n = diff.shape[0]
-    if n < 2:
-        return [None, None]
-    half = stats.t.ppf(0.975, n - 1) * np.std(diff, ddof=1) / np.sqrt(n)
-    return [float(np.mean(diff) - half), float(np.mean(diff) + half)]
+    r = mean_interval(diff)
+    return [r["low"], r["high"]]
 
 
 def paired_differences(methods: dict) -> dict:
@@ -179,9 +178,10 @@ def run_scenario(name, params, *, models, methods, out, track, controller, seeds
     for m in report.THETA_METHODS:
         e = pr.get(m, {}).get("estimation_rmse")
         if e:
+            lo, hi = e["ci95"]
+            ci = "n < 2" if lo is None else f"[{lo:+.3f}, {hi:+.3f}]"
             print(f"  {m:14s} / {pr['baseline']}: estimation RMSE x{e['ratio_of_means']:.2f}"
-                  f" (paired diff {e['mean_difference']:+.3f}, 95% CI "
-                  f"[{e['ci95'][0]:+.3f}, {e['ci95'][1]:+.3f}] m/s^2)")
+                  f" (paired diff {e['mean_difference']:+.3f}, 95% CI {ci} m/s^2)")
     print(f"-> {out} ({res['wall_time_s']:.1f} s)")
     runner.plant.close()
     return res

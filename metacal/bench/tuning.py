@@ -24,6 +24,14 @@ Procedure (the same for every method and benchmark):
 Methods without gains (``none``, ``hold``) have a single candidate. ``grid="coarse"`` keeps
 every other grid value (used by ``metacal demo --quick``).
 
+``search="refine"`` (what ``metacal tune`` uses; :func:`tune_refined`) evaluates only
+certified candidates: the coarse grid first, then the full-grid neighbours of the best until
+it stops moving, then, while the best value of a gain is at an end of its range, one more
+step beyond that end (the ratio of the grid's last two values) -- until the step leaves the
+certified region (or the gain's admissible values), or after :data:`MAX_EXTEND` steps. Each
+gain where that happened is reported in ``bounds`` with the reason, so no tuned gain stops at
+a grid edge unsaid.
+
 :data:`PAPER_GAINS` holds the authors' settings (docs/paper.md section 4) for the
 reproduction mode.
 """
@@ -88,14 +96,16 @@ class TuningResult:
     table: list = field(default_factory=list)   # [{"values": {...}, "score": float}]
     at_edge: tuple = ()                          # tuned gains whose best value is a grid end
     score: str = "estimation"                    # one of SCORES
+    bounds: dict = field(default_factory=dict)   # gain -> why the search stopped at its best
+    search: str = "grid"                         # one of SEARCHES
 
     def to_dict(self) -> dict:
         return {"method": self.method, "best": self.best_values, "best_score": self.best_score,
                 "seeds": list(self.seeds), "score": ("mean estimation RMSE (m/s^2) over seeds"
                                                   if self.score == "estimation" else
                                                   "mean tracking RMSE (m) over seeds"),
-                "at_grid_edge": list(self.at_edge),
-                "candidates": self.table}
+                "at_grid_edge": list(self.at_edge), "search": self.search,
+                "bounds_reached": dict(self.bounds), "candidates": self.table}
 
 
 SCORES = ("estimation", "tracking")
@@ -165,3 +175,120 @@ def tune(method: str, make_estimator, run_batch, seeds, base: Gains = DEFAULT_GA
                  if len(spec[k]) > 1 and v in (spec[k][0], spec[k][-1]))
     return TuningResult(method, cands[best][0], cands[best][1], float(scores[best]), seeds,
                         table, edge, score)
+
+
+SEARCHES = ("grid", "refine")
+"""Tuning searches: the exhaustive grid, or the refinement of the module docstring."""
+MAX_EXTEND = 4
+"""Steps the refinement may take beyond either end of a gain's grid."""
+
+
+def _beyond(vals: list, up: bool):
+    """The next value past the end of the sorted ``vals`` (same ratio as the last step);
+    None when it cannot be formed."""
+    a, b = (vals[-2], vals[-1]) if up else (vals[1], vals[0])
+    if a == 0 or len(vals) < 2:
+        return None
+    nxt = b * (b / a)
+    if isinstance(b, int):
+        nxt = int(round(nxt))
+        if nxt == b or nxt < 1:
+            return None
+    return nxt
+
+
+def tune_refined(method: str, make_estimator, run_batch, seeds, base: Gains = DEFAULT_GAINS,
+                 k: int | None = None, score: str = "estimation",
+                 on_stage=None) -> TuningResult:
+    """The ``refine`` search of the module docstring (the arguments of :func:`tune`);
+    ``on_stage(text)`` is told each stage (progress)."""
+    seeds = tuple(int(s) for s in seeds)
+    if method not in GRIDS:
+        raise MetacalError(f"no tuning grid for method {method!r}")
+    spec = {key: sorted(v) for key, v in GRIDS[method].items()}
+    keys = list(spec)
+    axes = {key: list(v) for key, v in spec.items()}
+    seen: dict[tuple, tuple] = {}      # values -> (score, certified)
+    bounds: dict[str, str] = {}
+
+    def gains_of(vals: tuple):
+        try:
+            g = apply(base, **dict(zip(keys, vals)))
+            return g if certified(method, g, k) else "uncertified"
+        except (MetacalError, ValueError):
+            return "invalid"
+
+    def evaluate(combos) -> None:
+        todo, groups = [], {}
+        for c in combos:
+            if c in seen:
+                continue
+            g = gains_of(c)
+            if isinstance(g, str):
+                seen[c] = (np.inf, False)
+                continue
+            todo.append((c, g))
+            groups.setdefault(g.adaptive.n_c, []).append(len(todo) - 1)
+        for idx in groups.values():
+            est = make_estimator(method, todo[idx[0]][1])
+            gl = [todo[i][1] for i in idx for _ in seeds]
+            sl = [s for _ in idx for s in seeds]
+            sc = _group_scores(est, run_batch, gl, sl, len(idx), score)
+            for i, v in zip(idx, sc, strict=True):
+                seen[todo[i][0]] = (float(v) if np.isfinite(v) else np.inf, True)
+
+    def best() -> tuple | None:
+        ok = [(v[0], c) for c, v in seen.items() if v[1]]
+        return min(ok, key=lambda x: x[0])[1] if ok else None
+
+    coarse = [v[::2] + ([v[-1]] if len(v) % 2 == 0 else []) for v in (axes[q] for q in keys)]
+    if on_stage:
+        on_stage("coarse grid")
+    evaluate(list(itertools.product(*coarse)))
+    if best() is None:       # nothing certified on the coarse grid: the full grid
+        evaluate(list(itertools.product(*(axes[q] for q in keys))))
+    if best() is None:
+        raise MetacalError(f"{method}: no candidate of the tuning grid is certified")
+    steps = {q: [0, 0] for q in keys}
+    while True:                        # pattern search on the (extended) grid
+        b = best()
+        todo = []
+        for j, q in enumerate(keys):
+            vals, i = axes[q], axes[q].index(b[j])
+            for up, nb in ((False, i - 1), (True, i + 1)):
+                if 0 <= nb < len(vals):
+                    todo.append(b[:j] + (vals[nb],) + b[j + 1:])
+                    continue
+                if len(vals) < 2:
+                    continue
+                side = "above" if up else "below"
+                nxt = _beyond(vals, up)
+                if nxt is None or steps[q][up] >= MAX_EXTEND:
+                    bounds[q] = (f"search limit {side} {b[j]:g}" if nxt is not None
+                                 else f"no admissible value {side} {b[j]:g}")
+                    continue
+                cand = b[:j] + (nxt,) + b[j + 1:]
+                why = gains_of(cand)
+                if isinstance(why, str):
+                    bounds[q] = (f"uncertified {side} {b[j]:g} (certified region bound)"
+                                 if why == "uncertified" else f"invalid {side} {b[j]:g}")
+                    seen[cand] = (np.inf, False)
+                    continue
+                steps[q][up] += 1
+                axes[q] = vals + [nxt] if up else [nxt] + vals
+                todo.append(cand)
+        todo = [c for c in dict.fromkeys(todo) if c not in seen]
+        if not todo:
+            break
+        if on_stage:
+            on_stage(f"{len(todo)} candidate(s) around {dict(zip(keys, b))}")
+        evaluate(todo)
+        if best() == b:
+            break
+    b = best()
+    vals = dict(zip(keys, b))
+    table = [{"values": dict(zip(keys, c)), "score": v[0] if np.isfinite(v[0]) else None,
+              "certified": v[1]} for c, v in seen.items()]
+    bounds = {q: why for q, why in bounds.items() if vals[q] in (axes[q][0], axes[q][-1])}
+    return TuningResult(method, vals, apply(base, **vals), seen[b][0], seeds, table,
+                        tuple(bounds), score, bounds, "refine")

@@ -102,9 +102,10 @@ def plot_tracking(t: np.ndarray, p: np.ndarray, p_ref: np.ndarray, path: str | P
 
 def plot_estimates(t: np.ndarray, series: dict, d_true: np.ndarray | None, path: str | Path,
                    title: str = "",
-                   force: np.ndarray | None = None) -> None:
-    """Per-axis estimates against the truth. series: name -> (T,3) m/s^2; d_true (T,3); with
-    ``force`` (T,3) N the applied external force in a panel on top. Legend beside the axes."""
+                   force: np.ndarray | None = None, ref_label: str = "true") -> None:
+    """Per-axis estimates against the reference ``d_true`` (T,3) (legend ``ref_label``).
+    series: name -> (T,3) m/s^2; with ``force`` (T,3) N the applied external force in a panel
+    on top. Legend beside the axes."""
     top = force is not None
     fig = new_figure(11, 8.5 if top else 7)
     axes = fig.subplots(3 + top, 1, sharex=True)
@@ -115,7 +116,7 @@ def plot_estimates(t: np.ndarray, series: dict, d_true: np.ndarray | None, path:
         axes[0].legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
         axes[0].grid(alpha=0.3)
     for i, ax in enumerate(axes[top:]):
-        ax.plot(t, d_true[:, i], "k", lw=2, label="true")
+        ax.plot(t, d_true[:, i], "k", lw=2, label=ref_label)
         for name, d in series.items():
             ax.plot(t, d[:, i], lw=0.8, color=method_color(name), label=name)
         ax.set_ylabel(f"d_{'xyz'[i]} (m/s²)")
@@ -132,7 +133,8 @@ def plot_error_traces(t: np.ndarray, errors: dict, path: str | Path, title: str 
     """Small multiples: one panel per method of its error over time, the three axes as thin
     lines, a common y scale, the RMSE in each panel's title.
 
-    t (T,) s; errors: name -> (T,3) in the unit of ``ylabel``. The common scale is the
+    t (T,) s, or a dict name -> (T_n,) s of each panel's own times (e.g. one panel per
+    log); errors: name -> (T,3) in the unit of ``ylabel``. The common scale is the
     ``clip_quantile`` of ``|e|`` over the methods whose errors stay within 10x the median
     method's; a method with more than 0.5 % of its samples beyond it is drawn clipped and says
     so in its title.
@@ -140,16 +142,16 @@ def plot_error_traces(t: np.ndarray, errors: dict, path: str | Path, title: str 
     names = list(errors)
     if not names:
         return
-    t = np.asarray(t)
+    ts = {n: np.asarray(t[n] if isinstance(t, dict) else t) for n in names}
     errs = {n: np.asarray(errors[n], dtype=float) for n in names}
     lim = 1.05 * common_scale(errs, clip_quantile)
     rows = len(names)
     fig = new_figure(10, 0.4 + 1.25 * rows)
-    axes = np.atleast_1d(fig.subplots(rows, 1, sharex=True, sharey=True))
+    axes = np.atleast_1d(fig.subplots(rows, 1, sharex=not isinstance(t, dict), sharey=True))
     for ax, n in zip(axes, names):
         e = errs[n]
         for i in range(3):
-            ax.plot(t, np.clip(e[:, i], -lim, lim), lw=0.7, color=AXIS_COLORS[i],
+            ax.plot(ts[n], np.clip(e[:, i], -lim, lim), lw=0.7, color=AXIS_COLORS[i],
                     label=f"{'xyz'[i]}")
         clipped = bool(np.mean(np.abs(e) > lim) > 0.005)
         ax.set_title(f"{n}: RMSE {_rms(e):.3g}" + (" (clipped: exceeds the scale)"

@@ -18,13 +18,17 @@ interval at the centre.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import numpy as np
+
+Values = Iterable[float] | np.ndarray
 
 LEVEL = 0.95
 """The confidence level of every reported interval."""
 
 
-def mean_interval(values, level: float = LEVEL) -> dict:
+def mean_interval(values: Values, level: float = LEVEL) -> dict:
     """``{"mean", "low", "high", "n", "level"}`` of the finite ``values`` (module
     docstring); ``low``/``high`` None when fewer than two values are finite."""
     from scipy import stats
@@ -47,21 +51,21 @@ def mean_interval(values, level: float = LEVEL) -> dict:
     return out
 
 
-def _pairs(a, b) -> tuple[np.ndarray, np.ndarray]:
+def _pairs(a: Values, b: Values) -> tuple[np.ndarray, np.ndarray]:
     a, b = np.asarray(a, dtype=float).ravel(), np.asarray(b, dtype=float).ravel()
     if a.shape != b.shape:
         raise ValueError(f"paired values need equal lengths, got {a.size} and {b.size}")
     return a, b
 
 
-def difference_interval(a, b, level: float = LEVEL) -> dict:
+def difference_interval(a: Values, b: Values, level: float = LEVEL) -> dict:
     """:func:`mean_interval` of the paired differences ``a - b``."""
     a, b = _pairs(a, b)
     ok = np.isfinite(a) & np.isfinite(b)
     return mean_interval(a[ok] - b[ok], level)
 
 
-def ratio_interval(a, b, level: float = LEVEL) -> dict:
+def ratio_interval(a: Values, b: Values, level: float = LEVEL) -> dict:
     """Paired ratios ``a / b`` on the log scale (module docstring): ``mean`` the geometric
     mean of the ratios, ``low``/``high`` the exponentiated interval of the mean log ratio
     (positive), ``n`` the pairs used."""

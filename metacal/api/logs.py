@@ -3,7 +3,7 @@ what ``metacal estimate``, ``tune``, ``evaluate --logs`` and ``train --logs`` sh
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -63,7 +63,7 @@ def run_estimator_on_logs(est: Estimator, logs: Sequence[FlightLog], params: Qua
     T = max(log.samples for log in logs)
     imu = est.track == "imu"
 
-    def stacked(key_or_fn) -> np.ndarray:
+    def stacked(key_or_fn: str | Callable[[FlightLog], np.ndarray]) -> np.ndarray:
         rows = []
         for log in logs:
             x = key_or_fn(log) if callable(key_or_fn) else log[key_or_fn]
@@ -121,19 +121,20 @@ def gains_at_rate(gains: Gains | None, dt: float, method: str, k: int | None,
 
 
 RATE_TOLERANCE = 0.01
-"""Relative tolerance (1 %) within which the sample times of several logs count as one
-rate (time-stamp jitter): :func:`load_logs` resamples them to their median rate."""
+"""Relative tolerance (1 %): logs whose longest and shortest sample times differ by at most
+this fraction of the shortest count as one rate (time-stamp jitter), and :func:`load_logs`
+resamples them to their median rate."""
 
 
 def common_rate(dts: Sequence[float]) -> tuple[float, str]:
     """The rate (Hz) logs with sample times ``dts`` (s) are read at and the note to say on
     stderr (empty when they already share one sample time): within :data:`RATE_TOLERANCE`
-    of their median, the median rate; otherwise the lowest rate (no log is upsampled)."""
+    of each other, the median rate; otherwise the lowest rate (no log is upsampled)."""
     dts = np.asarray(dts, dtype=float)
     med = float(np.median(dts))
     if np.ptp(dts) <= 1e-9 * med:
         return 1.0 / med, ""
-    if np.max(np.abs(dts - med)) <= RATE_TOLERANCE * med:
+    if np.ptp(dts) <= RATE_TOLERANCE * float(dts.min()):
         return 1.0 / med, (f"the logs' sample times {dts.min():.6g}..{dts.max():.6g} s agree "
                            f"within {RATE_TOLERANCE:.0%}: resampled to one rate, "
                            f"{1 / med:.6g} Hz")

@@ -72,31 +72,67 @@ def paired_ratio(r: np.ndarray, r_do: np.ndarray) -> dict:
     return ratio_interval(r, r_do)
 
 
+def gains_file(gains_dir: lg.PathLike, method: str) -> Path:
+    """The gains file of ``method`` in ``gains_dir``: the output directory of ``metacal
+    tune`` (``DIR/gains/<method>.toml``) or its ``gains/`` folder (``DIR/<method>.toml``).
+    None of them is an error naming the method and the directory (never a silent default)."""
+    d = Path(gains_dir)
+    if not d.is_dir():
+        raise MetacalError(f"--gains-dir {d}: no such directory")
+    for path in (d / "gains" / f"{method}.toml", d / f"{method}.toml"):
+        if path.is_file():
+            return path
+    raise MetacalError(f"no gains file for {method} in {d} (looked for gains/{method}.toml "
+                       f"and {method}.toml): tune it with `metacal tune --estimators {method}` "
+                       "or leave it out (--estimators)")
+
+
+def condition_of(path: lg.PathLike) -> str:
+    """The flight condition of a log named ``CONDITION-N.npz`` (the name up to its last
+    ``-``); the whole name without one."""
+    return Path(path).stem.rsplit("-", 1)[0]
+
+
+def per_condition(keys: Sequence[str], r: np.ndarray, r_do: np.ndarray) -> dict:
+    """``{condition: ratio_interval}`` of the per-log ratios ``r / r_do`` grouped by
+    :func:`condition_of` the log names ``keys``."""
+    from metacal.api.intervals import ratio_interval
+
+    groups: dict[str, list[int]] = {}
+    for i, k in enumerate(keys):
+        groups.setdefault(condition_of(k), []).append(i)
+    return {c: ratio_interval(np.asarray(r)[idx], np.asarray(r_do)[idx])
+            for c, idx in groups.items()}
+
+
 def score_methods_on_logs(methods: Sequence[str], logs: Sequence[FlightLog], params: QuadParams,
                           track: str, refs: Sequence[np.ndarray],
                           gains_dir: lg.PathLike | None = None,
                           model: lg.PathLike | None = None,
                           drag_model: lg.PathLike | None = None) -> tuple[dict, dict, dict]:
-    """Each method run over every log with the gains ``gains_dir/gains/<method>.toml`` of
-    ``metacal tune`` (else the defaults; re-derived at the logs' sample time,
-    :func:`metacal.api.logs.gains_at_rate`). Returns (method -> per-log RMSE array,
-    method -> where its gains came from, method -> d_hat (T, 3) on the first log)."""
+    """Each method run over every log (all logs as one batch) with its gains file of
+    ``gains_dir`` (:func:`gains_file`; methods without tunable gains need none), else the
+    defaults; re-derived at the logs' sample time (:func:`metacal.api.logs.gains_at_rate`).
+    Returns (method -> per-log RMSE array, method -> the gains file used (or ``defaults``,
+    ``none to tune``) and any re-derivation note, method -> [d_hat (T, 3) per log])."""
+    from metacal.api.progress import progress
     from metacal.api.vehicles import gains as load_gains
+    from metacal.symbolic import registry
     from metacal.symbolic.estimators import build_estimator
 
-    per, gains_used, first = {}, {}, {}
-    for m in methods:
-        path = Path(gains_dir) / "gains" / f"{m}.toml" if gains_dir else None
-        found = path is not None and path.is_file()
-        g, note = lg.gains_at_rate(load_gains(path) if found else None, logs[0].dt, m,
+    per, gains_used, estimates = {}, {}, {}
+    tunable = {m: bool(registry.info(m).grid) for m in methods}
+    files = {m: gains_file(gains_dir, m) if gains_dir is not None and tunable[m] else None
+             for m in methods}                  # every file found before anything runs
+    for i, m in enumerate(methods):
+        progress(f"evaluate {m} ({i + 1}/{len(methods)}) on {len(logs)} log(s)")
+        path = files[m]
+        g, note = lg.gains_at_rate(load_gains(path), logs[0].dt, m,
                                    lg.basis_size(m, model), f"{path}: " if path else "")
-        gains_used[m] = (str(path) if found else "defaults") + (f" ({note})" if note else "")
+        gains_used[m] = ((str(path) if path else "defaults" if tunable[m] else "none to tune")
+                         + (f" ({note})" if note else ""))
         est = build_estimator(m, params, track, g, model, drag_model)
-        r = []
-        for i, (log, ref) in enumerate(zip(logs, refs, strict=True)):
-            d_hat = lg.run_estimator_on_log(est, log, params)
-            r.append(scored(d_hat, ref))
-            if i == 0:
-                first[m] = d_hat
-        per[m] = np.array(r)
-    return per, gains_used, first
+        d_hat = lg.run_estimator_on_logs(est, logs, params, range(len(logs)), [g] * len(logs))
+        estimates[m] = [d[:log.samples] for d, log in zip(d_hat, logs, strict=True)]
+        per[m] = np.array([scored(d, ref) for d, ref in zip(estimates[m], refs, strict=True)])
+    return per, gains_used, estimates

@@ -24,11 +24,11 @@ from metacal.api.logs import (
     gains_at_rate,
     load_logs,
     log_track,
+    log_vehicle,
     run_estimator_on_log,
 )
 from metacal.api.progress import progress
 from metacal.api.vehicles import gains as load_gains
-from metacal.api.vehicles import vehicle
 from metacal.cli.common import (
     LOG_TRACKS,
     add_log_arguments,
@@ -49,7 +49,9 @@ def add_arguments(p) -> None:
     add_model_flags(p)
     p.add_argument("--gains", type=Path, default=None,
                    help="estimator gains TOML (default: the built-in defaults)")
-    p.add_argument("--vehicle", default="paper", help="preset or vehicle TOML (mass from log)")
+    p.add_argument("--vehicle", default=None,
+                   help="preset or vehicle TOML (mass from the log; default: the log's "
+                        "embedded vehicle, else paper; a conflict with it is an error)")
     p.add_argument("--track", choices=LOG_TRACKS, default=None,
                    help="measurement track (default: imu when the log has accel, else velocity)")
     p.add_argument("--reference", choices=REFERENCES, default="auto",
@@ -61,8 +63,9 @@ def add_arguments(p) -> None:
 
 @saves_config()
 def run(args) -> int:
-    log = load_logs([args.log], args.calibration, args.rate, not args.no_checks)[0]
-    params = vehicle(args.vehicle).replace(mass=log.mass)
+    logs, params = log_vehicle(load_logs([args.log], args.calibration, args.rate,
+                                         not args.no_checks), args.vehicle)
+    log = logs[0]
     track = log_track([log], args.track)
     gains, note = gains_at_rate(load_gains(args.gains), log.dt, args.estimator,
                                 basis_size(args.estimator, args.model))

@@ -1,5 +1,11 @@
 """``metacal train``: meta-learn the representation (or, with ``--drag``, the vanilla-nn drag
-model) from a dataset and write the artifact directory (docs/formats.md)."""
+model) from a dataset and write the artifact directory (docs/formats.md).
+
+With ``--logs`` the datasets cut from the logs are written to ``OUT/data/{train,val}.npz``
+(everything under ``--out``), the labels use ``--vehicle`` (else the logs' embedded vehicle,
+:func:`metacal.api.logs.log_vehicle`), and the model's validation query MSE against ``hold``
+and ``mean-n`` is printed and recorded in ``OUT/validation.json``, with a warning line on
+stderr when the model loses to either."""
 
 from __future__ import annotations
 
@@ -44,7 +50,9 @@ def add_arguments(p) -> None:
     p.add_argument("--val-logs", type=Path, nargs="+", default=None,
                    help="validation flight logs (default: every fifth of --logs)")
     p.add_argument("--vehicle", default=None,
-                   help="vehicle preset or TOML (logs: mass check; default: none)")
+                   help="logs: vehicle preset or TOML of the labels (mass from the logs; "
+                        "default: the logs' embedded vehicle, else paper; a conflict with it "
+                        "is an error)")
     p.add_argument("--track", choices=LOG_TRACKS, default=None,
                    help="logs: support-label track (default imu when every log has accel)")
     p.add_argument("--labels", choices=("auto", "d_true", "d_ref"), default="auto",
@@ -113,9 +121,9 @@ def run(args) -> int:
         from metacal.api.logs import log_datasets
 
         args.data, args.val = log_datasets(
-            args.logs, args.val_logs, args.out, track=args.track, labels=args.labels,
+            args.logs, args.val_logs, args.out / "data", track=args.track, labels=args.labels,
             chunk=args.chunk, calibration=args.calibration, rate=args.rate,
-            check=not args.no_checks)
+            check=not args.no_checks, vehicle=args.vehicle)
     set_threads(1)
     opt = {k: v for k, v in (("epochs", args.epochs), ("hidden", args.hidden), ("lr", args.lr))
            if v is not None}
@@ -145,4 +153,28 @@ def run(args) -> int:
           f"{t['best_epoch']}/{t['epochs_run']} in {res['seconds']:.1f} s; validation query MSE "
           f"model {m['model_mse']:.4f}, hold {m['hold_mse']:.4f}, mean-N {m['mean_n_mse']:.4f} "
           f"-> {args.out}")
+    if args.logs is not None:
+        _validation(args.out, m)
     return 0
+
+
+def _validation(out: Path, m: dict) -> None:
+    """Record the validation query MSE against the trivial predictors (``OUT/validation.json``)
+    and warn when the model loses to one of them."""
+    import logging
+
+    from metacal.io import save_json
+
+    lost = [name for name, key in (("hold", "hold_mse"), ("mean-n", "mean_n_mse"))
+            if not m["model_mse"] < m[key]]
+    save_json(out / "validation.json", {
+        "query_mse": {"model": m["model_mse"], "hold": m["hold_mse"],
+                      "mean-n": m["mean_n_mse"]},
+        "beats": {"hold": "hold" not in lost, "mean-n": "mean-n" not in lost},
+        "data": "the validation logs (OUT/data/val.npz)"})
+    if lost:
+        worst = min(m["hold_mse"] if n == "hold" else m["mean_n_mse"] for n in lost)
+        logging.getLogger("metacal").warning(
+            f"warning: the model loses to {' and '.join(lost)} on the validation logs (query "
+            f"MSE {m['model_mse']:.4g} vs {worst:.4g}, x{m['model_mse'] / worst:.3g}): check "
+            "the labels, the vehicle and the logs before using it")

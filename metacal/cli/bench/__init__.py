@@ -15,4 +15,5 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "train": ("metacal.cli.bench.train", "training ablation (M, N) and Fig. 2"),
     "scenarios": ("metacal.cli.bench.scenarios",
                   "estimators on the MuJoCo scenes S1/S2 (push)"),
+    "tune": ("metacal.cli.bench.tune", "time of `metacal tune --logs` (12 logs x 50 s)"),
 }

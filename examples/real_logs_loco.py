@@ -35,8 +35,9 @@ from pathlib import Path
 
 import numpy as np
 
+from metacal.api.intervals import format_interval
 from metacal.cli import main as metacal
-from metacal.formats.flightlog import save_flight_log
+from metacal.formats.flightlog import load_flight_log, save_flight_log
 from metacal.sim.logexport import WIND_CONDITIONS, export_log, simulate_condition
 from metacal.sim.windtunnel import (
     EXTRAPOLATION_SPLIT,
@@ -105,10 +106,9 @@ def print_summary(summary: dict) -> None:
         print("method".ljust(15) + "".join(c.rjust(30) for c in conds) + "mean ratio".rjust(12))
         for m in methods:
             cells = "".join(
-                (f"{conds[c][m]['rmse']:.4f} ({conds[c][m]['ratio']:.3f} "
-                 f"[{conds[c][m]['ci95'][0]:.3f}, {conds[c][m]['ci95'][1]:.3f}])").rjust(30)
+                f"{conds[c][m]['rmse']:.4f} ({format_interval(conds[c][m]['ratio'])})".rjust(30)
                 for c in conds)
-            mean = np.mean([conds[c][m]["ratio"] for c in conds])
+            mean = np.mean([conds[c][m]["ratio"]["mean"] for c in conds])
             print(m.ljust(15) + cells + f"{mean:12.3f}")
 
 
@@ -139,6 +139,9 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=None,
                     help="s per simulated flight (default 30 tunnel, 20 wind)")
     ap.add_argument("--methods", default=METHODS)
+    ap.add_argument("--track", default=None, choices=("imu", "velocity"),
+                    help="measurement track (default: velocity for the simulated sets; with "
+                         "--existing, imu when the logs have an accelerometer)")
     a = ap.parse_args()
     vehicle = a.vehicle or ("tunnel" if a.set == "tunnel" else "paper")
     if a.existing:
@@ -156,6 +159,11 @@ def main() -> None:
         a.out.mkdir(parents=True, exist_ok=True)
         tunnel_vehicle("tunnel").save_toml(a.out / "tunnel.toml")
         vehicle = str(a.out / "tunnel.toml")
+    # what the logs hold decides the track and the references (real logs have no d_true)
+    first = load_flight_log(next(iter(logs.values()))[0], check=False)
+    track = a.track or ("imu" if a.existing and first.has_accel else "velocity")
+    refs = ("d_ref", "d_true") if "d_true" in first else ("d_ref",)
+    print(f"track {track}; scored against {', '.join(refs)}", flush=True)
     train = (a.train.split(",") if a.train else
              list(EXTRAPOLATION_SPLIT[0]) if a.set == "tunnel" else [])
     summary = {}
@@ -164,14 +172,14 @@ def main() -> None:
         train_logs = [p for c in train_conds for p in logs[c]]
         cal = fold / "cal.toml"
         run(["calibrate", "--logs", *train_logs, "--vehicle", vehicle, "--out", str(cal)])
-        common = ["--calibration", str(cal), "--track", "velocity", "--vehicle", vehicle]
+        common = ["--calibration", str(cal), "--track", track, "--vehicle", vehicle]
         model = fold / "model"
         run(["train", "--logs", *train_logs, "--out", str(model), "--loss", a.loss,
              "--labels", a.labels, "--no-progress", *train_flags(a), *common])
         run(["tune", "--logs", *train_logs, "--estimators", a.methods, "--model", str(model),
              "--reference", "d_ref", "--out", str(fold / "tune"), *common])
         for held in test_conds:
-            for ref in ("d_ref", "d_true"):
+            for ref in refs:
                 ev = fold / f"eval-{held}-{ref}"
                 run(["evaluate", "--logs", *logs[held], "--model", str(model), "--gains-dir",
                      str(fold / "tune"), "--estimators", a.methods, "--reference", ref,
@@ -179,7 +187,7 @@ def main() -> None:
                 res = json.loads((ev / "results.json").read_text())
                 summary.setdefault(ref, {})[held] = {
                     m: {"rmse": e["estimation_rmse"]["mean"],
-                        "ratio": e["paired_vs_do"]["mean"], "ci95": e["paired_vs_do"]["ci95"]}
+                        "ratio": e["paired_vs_do"]}
                     for m, e in res["methods"].items()}
     print_summary(summary)
     args = {k: str(v) for k, v in vars(a).items()}

@@ -11,7 +11,6 @@ import numpy as np
 
 from metacal import MetacalError
 from metacal.api import logs as lg
-from metacal.api.vehicles import vehicle
 from metacal.formats.flightlog import FlightLog, scoring_reference
 
 if TYPE_CHECKING:
@@ -47,16 +46,16 @@ def scored(d_hat: np.ndarray, ref: np.ndarray) -> float:
     return float(np.sqrt(np.mean(e ** 2)))
 
 
-def scored_logs(paths: Sequence[lg.PathLike], vehicle_spec: lg.PathLike = "paper", *,
+def scored_logs(paths: Sequence[lg.PathLike], vehicle_spec: lg.PathLike | None = None, *,
                 track: str | None = None, reference: str = "auto",
                 calibration: lg.PathLike | None = None, rate: float | None = None,
                 check: bool = True
                 ) -> tuple[list[FlightLog], QuadParams, str, str, list[np.ndarray]]:
-    """Flight logs ready for scoring: (logs, vehicle with the logs' mass, track, reference
-    name, [reference (T, 3)] per log); see :func:`metacal.api.logs.load_logs` and
+    """Flight logs ready for scoring: (logs, their vehicle, track, reference name,
+    [reference (T, 3)] per log); see :func:`metacal.api.logs.load_logs`,
+    :func:`metacal.api.logs.log_vehicle` (``vehicle_spec``, else the logs' own) and
     :func:`metacal.formats.flightlog.scoring_reference`."""
-    logs = lg.load_logs(paths, calibration, rate, check)
-    params = vehicle(vehicle_spec).replace(mass=logs[0].mass)
+    logs, params = lg.log_vehicle(lg.load_logs(paths, calibration, rate, check), vehicle_spec)
     track = lg.log_track(logs, track)
     refs = [scoring_reference(log, reference) for log in logs]
     names = {name for name, _ in refs}
@@ -66,16 +65,44 @@ def scored_logs(paths: Sequence[lg.PathLike], vehicle_spec: lg.PathLike = "paper
 
 
 def paired_ratio(r: np.ndarray, r_do: np.ndarray) -> dict:
-    """Per-log ratios ``r / r_do``: mean and 95 % Student-t interval of the mean."""
-    from scipy import stats
+    """Per-log ratios ``r / r_do`` with their 95 % interval on the log scale
+    (:func:`metacal.api.intervals.ratio_interval`)."""
+    from metacal.api.intervals import ratio_interval
 
-    ratio = np.asarray(r, dtype=float) / np.asarray(r_do, dtype=float)
-    m = float(np.mean(ratio))
-    if ratio.size < 2:
-        return {"mean": m, "ci95": [m, m]}
-    half = float(stats.t.ppf(0.975, ratio.size - 1) * np.std(ratio, ddof=1)
-                 / np.sqrt(ratio.size))
-    return {"mean": m, "ci95": [m - half, m + half]}
+    return ratio_interval(r, r_do)
+
+
+def gains_file(gains_dir: lg.PathLike, method: str) -> Path:
+    """The gains file of ``method`` in ``gains_dir``: the output directory of ``metacal
+    tune`` (``DIR/gains/<method>.toml``) or its ``gains/`` folder (``DIR/<method>.toml``).
+    None of them is an error naming the method and the directory (never a silent default)."""
+    d = Path(gains_dir)
+    if not d.is_dir():
+        raise MetacalError(f"--gains-dir {d}: no such directory")
+    for path in (d / "gains" / f"{method}.toml", d / f"{method}.toml"):
+        if path.is_file():
+            return path
+    raise MetacalError(f"no gains file for {method} in {d} (looked for gains/{method}.toml "
+                       f"and {method}.toml): tune it with `metacal tune --estimators {method}` "
+                       "or leave it out (--estimators)")
+
+
+def condition_of(path: lg.PathLike) -> str:
+    """The flight condition of a log named ``CONDITION-N.npz`` (the name up to its last
+    ``-``); the whole name without one."""
+    return Path(path).stem.rsplit("-", 1)[0]
+
+
+def per_condition(keys: Sequence[str], r: np.ndarray, r_do: np.ndarray) -> dict:
+    """``{condition: ratio_interval}`` of the per-log ratios ``r / r_do`` grouped by
+    :func:`condition_of` the log names ``keys``."""
+    from metacal.api.intervals import ratio_interval
+
+    groups: dict[str, list[int]] = {}
+    for i, k in enumerate(keys):
+        groups.setdefault(condition_of(k), []).append(i)
+    return {c: ratio_interval(np.asarray(r)[idx], np.asarray(r_do)[idx])
+            for c, idx in groups.items()}
 
 
 def score_methods_on_logs(methods: Sequence[str], logs: Sequence[FlightLog], params: QuadParams,
@@ -83,26 +110,29 @@ def score_methods_on_logs(methods: Sequence[str], logs: Sequence[FlightLog], par
                           gains_dir: lg.PathLike | None = None,
                           model: lg.PathLike | None = None,
                           drag_model: lg.PathLike | None = None) -> tuple[dict, dict, dict]:
-    """Each method run over every log with the gains ``gains_dir/gains/<method>.toml`` of
-    ``metacal tune`` (else the defaults; re-derived at the logs' sample time,
-    :func:`metacal.api.logs.gains_at_rate`). Returns (method -> per-log RMSE array,
-    method -> where its gains came from, method -> d_hat (T, 3) on the first log)."""
+    """Each method run over every log (all logs as one batch) with its gains file of
+    ``gains_dir`` (:func:`gains_file`; methods without tunable gains need none), else the
+    defaults; re-derived at the logs' sample time (:func:`metacal.api.logs.gains_at_rate`).
+    Returns (method -> per-log RMSE array, method -> the gains file used (or ``defaults``,
+    ``none to tune``) and any re-derivation note, method -> [d_hat (T, 3) per log])."""
+    from metacal.api.progress import progress
     from metacal.api.vehicles import gains as load_gains
+    from metacal.symbolic import registry
     from metacal.symbolic.estimators import build_estimator
 
-    per, gains_used, first = {}, {}, {}
-    for m in methods:
-        path = Path(gains_dir) / "gains" / f"{m}.toml" if gains_dir else None
-        found = path is not None and path.is_file()
-        g, note = lg.gains_at_rate(load_gains(path) if found else None, logs[0].dt, m,
+    per, gains_used, estimates = {}, {}, {}
+    tunable = {m: bool(registry.info(m).grid) for m in methods}
+    files = {m: gains_file(gains_dir, m) if gains_dir is not None and tunable[m] else None
+             for m in methods}                  # every file found before anything runs
+    for i, m in enumerate(methods):
+        progress(f"evaluate {m} ({i + 1}/{len(methods)}) on {len(logs)} log(s)")
+        path = files[m]
+        g, note = lg.gains_at_rate(load_gains(path), logs[0].dt, m,
                                    lg.basis_size(m, model), f"{path}: " if path else "")
-        gains_used[m] = (str(path) if found else "defaults") + (f" ({note})" if note else "")
+        gains_used[m] = ((str(path) if path else "defaults" if tunable[m] else "none to tune")
+                         + (f" ({note})" if note else ""))
         est = build_estimator(m, params, track, g, model, drag_model)
-        r = []
-        for i, (log, ref) in enumerate(zip(logs, refs, strict=True)):
-            d_hat = lg.run_estimator_on_log(est, log, params)
-            r.append(scored(d_hat, ref))
-            if i == 0:
-                first[m] = d_hat
-        per[m] = np.array(r)
-    return per, gains_used, first
+        d_hat = lg.run_estimator_on_logs(est, logs, params, range(len(logs)), [g] * len(logs))
+        estimates[m] = [d[:log.samples] for d, log in zip(d_hat, logs, strict=True)]
+        per[m] = np.array([scored(d, ref) for d, ref in zip(estimates[m], refs, strict=True)])
+    return per, gains_used, estimates

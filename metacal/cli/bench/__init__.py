@@ -16,4 +16,5 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "scenarios": ("metacal.cli.bench.scenarios",
                   "estimators on the MuJoCo scenes S1/S2 (push)"),
     "target": ("metacal.cli.bench.target", "the C library on an emulated Cortex-M (QEMU)"),
+    "tune": ("metacal.cli.bench.tune", "time of `metacal tune --logs` (12 logs x 50 s)"),
 }

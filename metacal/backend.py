@@ -9,7 +9,13 @@ where or in which order they run: ``--backend ray`` gives results identical to
   runs in this process);
 - ``ray``: ``ray.init(address=ADDR)`` (``None``: start a local Ray with ``workers`` CPUs;
   ``"auto"`` or ``"ray://host:10001"``: join a running cluster), one remote task per shard.
-  Ray is imported only here (``pip install metacal[ray]``).
+  Ray is imported only here (``pip install metacal[ray]``). A cluster address
+  (``HOST:PORT`` or ``ray://HOST:PORT``) is first reached over TCP within
+  :data:`RAY_CONNECT_TIMEOUT` seconds (``METACAL_RAY_TIMEOUT`` overrides), so an address
+  where nothing listens is refused in one line instead of hanging; a Ray that fails to start
+  or connect is refused with its reason.
+
+``workers`` is at most :data:`MAX_WORKERS`.
 
 A command that maps many times (a benchmark: one map per tuning batch and per evaluation
 run) opens one :func:`session` around its work, so the process pool or the Ray connection
@@ -27,6 +33,10 @@ from typing import Any
 from metacal import MetacalError
 
 BACKENDS = ("local", "ray")
+MAX_WORKERS = 256
+"""Largest ``workers`` accepted (processes of a local pool or CPUs of a local Ray)."""
+RAY_CONNECT_TIMEOUT = 10.0
+"""Seconds to reach a Ray cluster's address before the run is refused."""
 _SESSION: dict = {}   # the open session: backend, workers, address, pool (local)
 
 
@@ -35,8 +45,8 @@ def check(backend: str, workers: int, address: str | None) -> None:
     without ``ray``."""
     if backend not in BACKENDS:
         raise MetacalError(f"unknown backend {backend!r}; choose from {', '.join(BACKENDS)}")
-    if int(workers) != workers or workers < 1:
-        raise MetacalError(f"workers must be a positive integer, got {workers}")
+    if int(workers) != workers or not 1 <= workers <= MAX_WORKERS:
+        raise MetacalError(f"workers must be an integer in [1, {MAX_WORKERS}], got {workers}")
     if address is not None and backend != "ray":
         raise MetacalError("--address needs --backend ray")
 
@@ -110,14 +120,59 @@ def _ray_start(workers: int, address: str | None) -> bool:
         raise MetacalError("--backend ray needs Ray: pip install 'metacal[ray]'") from None
     if ray.is_initialized():
         return False
+    if address is not None:
+        probe_address(address)
     try:
         if address is None:
             ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
         else:
             ray.init(address=address, log_to_driver=False)
-    except (ConnectionError, RuntimeError, ValueError) as exc:
-        raise MetacalError(f"cannot start or reach Ray ({exc})".splitlines()[0]) from None
+    except Exception as exc:   # noqa: BLE001 -- ray.init raises bare Exception (start timeout)
+        why = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:200]
+        raise MetacalError(f"cannot start or reach Ray ({why})") from None
     return True
+
+
+def connect_timeout() -> float:
+    """:data:`RAY_CONNECT_TIMEOUT`, or ``METACAL_RAY_TIMEOUT`` (seconds) when set."""
+    import os
+
+    text = os.environ.get("METACAL_RAY_TIMEOUT")
+    if not text:
+        return RAY_CONNECT_TIMEOUT
+    try:
+        val = float(text)
+    except ValueError:
+        val = -1.0
+    if not 0 < val < 1e6:
+        raise MetacalError(f"METACAL_RAY_TIMEOUT must be a positive number of seconds, "
+                           f"got {text!r}")
+    return val
+
+
+def probe_address(address: str) -> None:
+    """Refuse (one line) a Ray address that is malformed or where nothing accepts a TCP
+    connection within :func:`connect_timeout` seconds. ``auto`` (found by Ray itself from
+    ``RAY_ADDRESS`` or the local session) is not probed."""
+    import socket
+
+    if address == "auto":
+        return
+    target = address.removeprefix("ray://")
+    host, sep, port = target.rpartition(":")
+    host = host.strip("[]")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise MetacalError(f"--address {address!r}: expected auto, HOST:PORT or "
+                           f"ray://HOST:PORT")
+    timeout = connect_timeout()
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout).close()
+    except TimeoutError:
+        raise MetacalError(f"cannot reach Ray at {address}: no answer within {timeout:g} s "
+                           f"(METACAL_RAY_TIMEOUT)") from None
+    except OSError as exc:
+        raise MetacalError(f"cannot reach Ray at {address}: "
+                           f"{exc.strerror or type(exc).__name__}") from None
 
 
 def _ray_map(fn: Callable, shards: list, workers: int, address: str | None) -> list:

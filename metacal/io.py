@@ -26,6 +26,7 @@ from __future__ import annotations
 import ctypes
 import errno
 import json
+import math
 import os
 import re
 import shutil
@@ -335,10 +336,16 @@ def _fmt_bytes(n: float) -> str:
 
 def check_allocation(n_bytes: float, what: str) -> None:
     """Refuse (one-line :class:`~metacal.MetacalError`) an allocation of ``n_bytes`` for
-    ``what`` (e.g. "the simulation log (B=4, T=5e10)") that exceeds the available memory."""
-    if not np.isfinite(n_bytes) or n_bytes < 0:
-        raise MetacalError(f"{what}: size is not a finite number of bytes ({n_bytes})")
+    ``what`` (e.g. "the simulation log (B=4, T=5e10)") that exceeds the limit, the available
+    memory (:func:`available_memory`, ``METACAL_MAX_BYTES`` overrides). Every size a user
+    gives (a flag, a config key, a file's declared shape) is checked here before the
+    allocation; ``n_bytes = inf`` (a size beyond a float) is refused the same way."""
+    if np.isnan(n_bytes) or n_bytes < 0:
+        raise MetacalError(f"{what}: size is not a number of bytes ({n_bytes})")
     limit = available_memory()
+    if math.isinf(n_bytes):
+        raise MetacalError(f"{what} would need more memory than any machine has (more than "
+                           f"the {_fmt_bytes(limit)} available): reduce the size")
     if n_bytes > limit:
         raise MetacalError(f"{what} would need {_fmt_bytes(n_bytes)} of memory, more than the "
                            f"{_fmt_bytes(limit)} available: reduce the size")

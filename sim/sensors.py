@@ -52,6 +52,12 @@ IMU_REALISM: dict[str, str] = {
 }
 """The IMU realism settings of :class:`SensorConfig` (off by default) and their meaning."""
 
+NOISE_MAX = 1e3
+"""Largest noise, bias, bias-walk or vibration amplitude a :class:`SensorConfig` accepts (SI
+units of each field): far beyond any real sensor, below what overflows a float."""
+VIBRATION_FREQ_RANGE = (1e-3, 1e5)
+"""Accepted ``vibration_freq``, Hz (a positive frequency; the sampling aliases it)."""
+
 
 @dataclass(frozen=True)
 class SensorConfig:
@@ -82,6 +88,12 @@ class SensorConfig:
             v = getattr(self, k)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
                 raise MetacalError(f"sensor {k} must be a finite number >= 0, got {v!r}")
+            if k != "vibration_freq" and v > NOISE_MAX:
+                raise MetacalError(f"sensor {k} must be at most {NOISE_MAX:g}, got {v!r}")
+        lo, hi = VIBRATION_FREQ_RANGE
+        if not lo <= self.vibration_freq <= hi:
+            raise MetacalError(f"sensor vibration_freq must be in [{lo:g}, {hi:g}] Hz, "
+                               f"got {self.vibration_freq!r}")
         if self.latency_steps < 0:
             raise MetacalError("latency_steps must be >= 0")
 

@@ -58,6 +58,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from metacal import MetacalError
+from metacal.io import check_allocation
 from metacal.symbolic.certificate import Certificate
 from metacal.symbolic.contraction import certify_discrete_map, impulse_sum
 from metacal.symbolic.gains import AdaptiveGains, Gains
@@ -137,6 +138,18 @@ def joint_vertices(K: np.ndarray, Pm: np.ndarray, sigma: float, h: float, phi_ba
     return out
 
 
+def certificate_bytes(k: int, joint_lmi: bool = True) -> float:
+    """Memory (bytes) :func:`certify_adaptive` needs for a basis of ``k`` features: the dense
+    ``3k`` square gain and error matrices and, with the joint LMI, its vertices (``2^k`` sign
+    corners per Gram level, two levels, ``3 (1 + k)`` square each); ``inf`` when ``2^k``
+    exceeds a float."""
+    dense = 4 * 8.0 * (3.0 * k) ** 2
+    if not joint_lmi:
+        return dense
+    corners = math.inf if k > 1000 else 2.0 ** k
+    return dense + 2 * corners * 8.0 * (3.0 * (1 + k)) ** 2
+
+
 def certify_adaptive(gains: Gains, assumptions: AdaptiveAssumptions, *, h: float | None = None,
                      joint_lmi: bool = True) -> Certificate:
     """Theorem 2 at sample time ``h`` (default ``gains.dt``): FC observer + concurrent learning.
@@ -149,6 +162,8 @@ def certify_adaptive(gains: Gains, assumptions: AdaptiveAssumptions, *, h: float
     a = assumptions
     phi_bar = np.atleast_1d(np.asarray(a.phi_bar, dtype=float))
     k = phi_bar.size
+    check_allocation(certificate_bytes(k, joint_lmi),
+                     f"the adaptive certificate of a basis of {k} features")
     n = 3 * k
     Pm = ad.P_matrix(n)
     pd = np.diag(Pm)

@@ -190,3 +190,15 @@ def representation_fit(rep, log, b: int = 0) -> dict:
             "reference_v_constant_residual_rmse": resid(np.hstack([fl["v"], ones])),
             "d_true_rms": float(np.sqrt(np.mean(d**2))),
             "note": "one least-squares theta per run on the true disturbance (oracle)"}
+
+
+def check_batch_sizes(seeds: int, tuning_seeds: int, duration: float) -> None:
+    """Refuse (one line, :func:`metacal.io.check_allocation`) evaluation or tuning seed counts
+    whose batch logs of ``duration`` s would not fit in memory."""
+    from metacal.io import check_allocation
+    from metacal.sim.runner import RunConfig, log_bytes
+
+    n_steps = RunConfig(duration=duration).n_steps
+    for flag, count in (("--seeds", seeds), ("--tuning-seeds", tuning_seeds)):
+        check_allocation(log_bytes(count, n_steps), f"{flag} {count}: the batch of "
+                         f"{count} rollouts x {n_steps} steps")

@@ -45,5 +45,5 @@ def bench_datagen(*, preset: str = "meta-learn", rollouts: int | None = None, co
     save_results(out / "results.json", res)
     print(f"datagen {cfg.preset}: {cfg.rollouts} rollouts, {steps} valid steps "
           f"({sim_steps} simulated): {times[1]:.2f} s warm, {times[0]:.2f} s first "
-          f"({'cold compile' if cold else 'cached native code'}) -> {out}")
+          f"({'cold compile' if cold else 'cached native code'})")
     return res

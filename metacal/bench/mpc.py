@@ -222,5 +222,4 @@ def bench_mpc(*, solvers: list[str] | None = None, repeat: int = 1, ipopt: bool 
                   f"{c['c_step_p99_ms']:.3f}  rmse {c['tracking_rmse']:.6f} m  work "
                   f"{c['work_bytes']} B  failed {c['failed']}")
     print(f"default {default}: median {result['rti_median_ms']:.3f} ms")
-    print(f"-> {out / 'results.json'}")
     return result

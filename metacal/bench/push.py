@@ -101,6 +101,7 @@ def run_push(params, *, force_file=None, force_dt: float | None = None, seeds=10
     gains_source = gains_source or ("paper" if track == "ideal" else "tuned")
     if gains_source == "tuned" and tuning_seeds < 1:
         raise MetacalError("--tuning-seeds must be >= 1 for tuned gains")
+    common.check_batch_sizes(seeds, tuning_seeds, duration or DEFAULT_DURATION)
     force_dt = force_dt or RunConfig().dt
     recorded = RecordedForce.load(force_file, force_dt) if force_file else None
     models = models or common.Models.load(params)

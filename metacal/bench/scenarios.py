@@ -182,6 +182,6 @@ def run_scenario(name, params, *, models, methods, out, track, controller, seeds
             print(f"  {m:14s} / {pr['baseline']}: estimation RMSE x{e['ratio_of_means']:.2f}"
                   f" (paired diff {e['mean_difference']:+.3f}, 95% CI "
                   f"[{e['ci95'][0]:+.3f}, {e['ci95'][1]:+.3f}] m/s^2)")
-    print(f"-> {out} ({res['wall_time_s']:.1f} s)")
+    print(f"{name}: {res['wall_time_s']:.1f} s")
     runner.plant.close()
     return res

@@ -159,11 +159,33 @@ def _run_mujoco(*, batch, duration, estimator, threads, repeat, processes, out) 
     return res_all
 
 
+def _check(plant, duration, batch, estimator, threads, repeat, processes) -> None:
+    from metacal import MetacalError
+    from metacal.io import check_allocation
+    from metacal.sim.runner import log_bytes
+    from metacal.symbolic import registry
+
+    if plant not in ("casadi", "mujoco"):
+        raise MetacalError(f"unknown plant {plant!r}; choose casadi or mujoco")
+    if estimator not in registry.NAMES:
+        raise MetacalError(f"unknown estimator {estimator!r}; choose from "
+                           f"{', '.join(registry.NAMES)}")
+    for name, v in (("--batch", batch), ("--threads", threads), ("--repeat", repeat),
+                    ("--processes", processes)):
+        if int(v) != v or v < 1:
+            raise MetacalError(f"{name} must be an integer >= 1, got {v}")
+    cfg = RunConfig(duration=duration or (2.0 if plant == "mujoco" else 7.5))
+    logs = 3 if plant == "mujoco" else 1      # mujoco: one log per plant kept for comparison
+    check_allocation(logs * log_bytes(batch, cfg.n_steps),
+                     f"--batch {batch} x {cfg.n_steps} steps: the simulation logs")
+
+
 def bench_sim(*, plant: str = "casadi", duration: float | None = None, batch: int = 500,
               estimator: str = "do", threads: int = 2, repeat: int = 3, processes: int = 2,
               out: Path) -> dict:
     """Run the benchmark of the module docstring; writes ``out/results.json`` and returns
-    its content."""
+    its content. Bad sizes and names are refused (one line) before anything is built."""
+    _check(plant, duration, batch, estimator, threads, repeat, processes)
     if plant == "mujoco":
         return _run_mujoco(batch=batch, duration=duration, estimator=estimator,
                            threads=threads, repeat=repeat, processes=processes, out=out)

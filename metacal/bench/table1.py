@@ -126,6 +126,7 @@ def run_table1(params, *, track="imu", seeds=10, tuning_seeds=2, duration=DEFAUL
     gains_source = gains_source or ("paper" if track == "ideal" else "tuned")
     if gains_source == "tuned" and tuning_seeds < 1:
         raise MetacalError("--tuning-seeds must be >= 1 for tuned gains")
+    common.check_batch_sizes(seeds, tuning_seeds, duration or DEFAULT_DURATION)
     models = models or common.Models.load(params)
     out = Path(out)
     t_start = time.perf_counter()

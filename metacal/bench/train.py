@@ -29,7 +29,8 @@ SETS = {"train": ("meta-learn", 0, 500), "val": ("meta-learn", 1, 100),
 
 def _ensure(path: Path, preset: str, seed: int, rollouts: int, log) -> None:
     from metacal import MetacalError
-    from metacal.formats.dataset import load_dataset, preset_config, run_datagen
+    from metacal.formats.dataset import load_dataset
+    from metacal.sim.datagen import preset_config, run_datagen
 
     cfg = preset_config(preset, seed=seed, rollouts=rollouts)
     if path.is_file():
@@ -70,9 +71,11 @@ def _figure(rows, histories, supports, path: Path) -> None:
 
 
 def bench_train(*, epochs: int = 8, histories=HISTORIES, supports=SUPPORTS,
-                train_rollouts: int = 500, out: Path) -> dict:
+                train_rollouts: int = 500, eval_rollouts: int | None = None, out: Path) -> dict:
     """Run the ablation of the module docstring over windows ``histories`` and supports
-    ``supports``; writes ``out/results.json`` and ``fig2.png``, returns the results."""
+    ``supports``; writes ``out/results.json`` and ``fig2.png``, returns the results.
+    ``eval_rollouts`` replaces the rollouts of the validation and held-out sets (default:
+    100 and 200)."""
     from metacal.formats.dataset import load_dataset
     from metacal.symbolic import representation as rep
     from metacal.training.evaluate import evaluate
@@ -85,7 +88,7 @@ def bench_train(*, epochs: int = 8, histories=HISTORIES, supports=SUPPORTS,
     t_start = time.perf_counter()
     paths = {}
     for name, (preset, seed, n) in SETS.items():
-        n = train_rollouts if name == "train" else n
+        n = train_rollouts if name == "train" else (eval_rollouts or n)
         paths[name] = out / "data" / f"{name}.npz"
         _ensure(paths[name], preset, seed, n, progress)
     tests = {s: load_dataset(paths[s]) for s in ("meta-learn", "shifted")}
@@ -113,12 +116,13 @@ def bench_train(*, epochs: int = 8, histories=HISTORIES, supports=SUPPORTS,
     result = {"rows": rows, "seconds": seconds,
               "config": {"epochs": epochs, "histories": histories, "supports": supports,
                          "sets": {k: {"preset": p, "seed": s,
-                                      "rollouts": train_rollouts if k == "train" else n}
+                                      "rollouts": train_rollouts if k == "train"
+                                      else (eval_rollouts or n)}
                                   for k, (p, s, n) in SETS.items()},
                          "encoder": TrainConfig().to_dict(),
                          "note": "epochs bounded for run time; query labels true, support "
                                  "labels measured (IMU track), H = 0"}}
     save_results(out / "results.json", result)
     _figure(rows, histories, supports, out / "fig2.png")
-    print(f"bench train: {len(rows) // 2} models in {seconds:.0f} s -> {out}")
+    print(f"bench train: {len(rows) // 2} models in {seconds:.0f} s")
     return result

@@ -233,6 +233,8 @@ def save_config(args: argparse.Namespace, out_dir: str | Path,
 
     data = {k: plain(v) for k, v in sorted(vars(args).items())
             if k not in _NOT_SETTINGS and not k.startswith("_") and v is not None}
+    if "_out_final" in vars(args):   # built aside by cli.common.build_out: the final --out
+        data["out"] = str(args._out_final)
     path = Path(out_dir) / name
     save_toml(path, data)
     return path
@@ -272,11 +274,14 @@ def main(argv: list[str] | None = None) -> int:
             if getattr(args, "target", "") is None:
                 parser.exit(2, f"metacal {args.command}: error: choose a target\n")
             _setup_logging(args)
+            run = importlib.import_module(args._module).run
             if hasattr(args, "_out_default"):   # declared by cli.common.add_out_flags
-                from metacal.cli.common import check_out
+                from metacal.cli.common import build_out, check_out
 
                 check_out(args)
-            code = int(importlib.import_module(args._module).run(args) or 0)
+                code = int(build_out(args, run) or 0)
+            else:
+                code = int(run(args) or 0)
             sys.stdout.flush()
             return code
         except MetacalError as exc:

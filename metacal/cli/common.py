@@ -117,27 +117,54 @@ def add_backend_flags(p: argparse.ArgumentParser, what: str = "the shards") -> N
 
 def add_out_flags(p: argparse.ArgumentParser, default: str, what: str = "output directory"
                   ) -> None:
-    """``--out DIR`` (default ``default``) and ``--force``: a default output directory that
-    already holds results is refused unless ``--force`` is given (:func:`check_out`)."""
+    """``--out DIR`` (default ``default``) and ``--force``: an output directory (the default or
+    one given) that already holds results is refused unless ``--force`` is given
+    (:func:`check_out`); the command's files are built aside and swapped in whole
+    (:func:`build_out`)."""
     p.add_argument("--out", type=Path, default=None,
                    help=f"{what} (default: {default}; if it holds results already, the run "
                         "is refused without --force)")
     p.add_argument("--force", action="store_true",
-                   help="replace the results of an earlier run in the default --out")
+                   help="replace the results of an earlier run in --out")
     p.set_defaults(_out_default=default)
 
 
 def check_out(args: argparse.Namespace) -> Path:
-    """Resolve ``--out`` of :func:`add_out_flags`: the default when not given, refused (one
-    line) when that default directory already holds results and ``--force`` is not given."""
+    """Resolve ``--out`` of :func:`add_out_flags`: the default when not given; refused (one
+    line) when it is not a possible directory, or already holds results (a non-empty
+    directory) and ``--force`` is not given."""
     from metacal.io import check_output_dir
 
     if args.out is None:
         args.out = Path(args._out_default)
-        if args.out.is_dir() and any(args.out.iterdir()) and not args.force:
-            raise MetacalError(f"{args.out} holds the results of an earlier run: pass --force "
-                               f"to replace them, or --out DIR")
-    return check_output_dir(args.out)
+    check_output_dir(args.out)
+    if args.out.is_dir() and any(args.out.iterdir()) and not args.force:
+        raise MetacalError(f"{args.out} holds the results of an earlier run: pass --force "
+                           f"to replace them, or --out DIR")
+    return args.out
+
+
+def build_out(args: argparse.Namespace, run: Callable[[argparse.Namespace], int]) -> int:
+    """Run ``run(args)`` with ``args.out`` pointing at a new directory beside the resolved
+    ``--out`` (:func:`metacal.io.atomic_dir`), swapped in whole when ``run`` returns; an
+    exception (bad input found late, a failed write) or a kill leaves ``--out`` as it was.
+    During the run :func:`final_out` is the path the results will have."""
+    from metacal.io import atomic_dir
+
+    final = Path(args.out)
+    with atomic_dir(final) as tmp:
+        args.out, args._out_final = tmp, final
+        try:
+            return run(args)
+        finally:
+            args.out = final
+            del args._out_final
+
+
+def final_out(args: argparse.Namespace) -> Path:
+    """Where a command's ``--out`` directory is once the run ends (for messages and saved
+    settings; ``args.out`` is the directory being built during :func:`build_out`)."""
+    return Path(getattr(args, "_out_final", args.out))
 
 
 def add_log_arguments(p) -> None:

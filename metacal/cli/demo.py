@@ -21,7 +21,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from metacal.bench.demo import run_demo
-from metacal.cli.common import add_out_flags, saves_config
+from metacal.cli.common import add_out_flags, final_out, saves_config
 
 
 def add_arguments(p) -> None:
@@ -40,5 +40,5 @@ def run(args) -> int:
     print()
     print(report.table1_markdown(res["table1"]))
     print(report.push_markdown(res["push"]))
-    print(f"report -> {args.out / 'report.md'} ({res['wall_time_s']:.0f} s)")
+    print(f"report -> {final_out(args) / 'report.md'} ({res['wall_time_s']:.0f} s)")
     return 0

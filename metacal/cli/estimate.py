@@ -35,6 +35,7 @@ from metacal.cli.common import (
     add_model_flags,
     add_out_flags,
     estimator_names,
+    final_out,
     saves_config,
 )
 from metacal.formats.flightlog import REFERENCES, scoring_reference
@@ -84,5 +85,5 @@ def run(args) -> int:
         msg += f": estimation RMSE {result['estimation_rmse']:.4f} m/s^2 against {ref_name}"
     save_npz(args.out / "estimates.npz", t=log.t, d_hat=d_hat, valid=log.valid)
     save_json(args.out / "metrics.json", result)
-    print(msg + f" -> {args.out}")
+    print(msg + f" -> {final_out(args)}")
     return 0

@@ -35,6 +35,7 @@ from metacal.cli.common import (
     add_model_flags,
     add_out_flags,
     estimator_names,
+    final_out,
     nonneg_int,
     saves_config,
 )
@@ -105,7 +106,7 @@ def _evaluate_logs(args) -> int:
     except (ImportError, TypeError, ValueError):    # figures are optional
         pass
     print("\n".join(lines[2:]))
-    print(f"-> {args.out}")
+    print(f"-> {final_out(args)}")
     return 0
 
 
@@ -140,5 +141,5 @@ def run(args) -> int:
                      "signals": list(model.signals), "k": model.k}
     save_results(args.out / "results.json", res)
     print(f"evaluate {args.model} on {args.data} (N={res['support']}, H={res['horizon']}, "
-          f"{res['segments']} segments): {_fmt(res)} -> {args.out}")
+          f"{res['segments']} segments): {_fmt(res)} -> {final_out(args)}")
     return 0

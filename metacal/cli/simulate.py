@@ -13,6 +13,7 @@ from metacal.cli.common import (
     add_model_flags,
     add_out_flags,
     estimator_names,
+    final_out,
     nonneg_int,
     positive_float,
     saves_config,
@@ -65,8 +66,23 @@ def imu_options(args) -> dict:
     return {k: getattr(args, k) for k in IMU_REALISM if getattr(args, k, None) is not None}
 
 
+def check_export_path(path: Path | None) -> None:
+    """Refuse (one line) an ``--export-log`` that cannot be written, before anything is."""
+    from metacal import MetacalError
+    from metacal.io import check_output_dir
+
+    if path is None:
+        return
+    if path.suffix != ".npz":
+        raise MetacalError(f"--export-log must be a .npz file, got {path}")
+    if path.is_dir():
+        raise MetacalError(f"--export-log {path} is an existing directory")
+    check_output_dir(path.parent)
+
+
 @saves_config()
 def run(args) -> int:
+    check_export_path(args.export_log)
     flight = fly(args.scenario, args.estimator, vehicle=args.vehicle, mismatch=args.mismatch,
                  track=args.track, controller=args.controller, plant=args.plant,
                  feedforward=args.feedforward, seed=args.seed, duration=args.duration,
@@ -84,21 +100,21 @@ def run(args) -> int:
     fl = flight.log.flight_log(0)
     out: Path = args.out
     save_npz(out / "log.npz", **fl)
-    if args.export_log is not None:
-        from metacal.sim.logexport import save_exported_log
-
-        save_exported_log(args.export_log, fl, params, seed=args.seed,
-                          source=f"simulate:{args.scenario}:{args.mismatch}")
     save_json(out / "metrics.json", result)
     from metacal.sim.plots import plot_tracking
 
     plot_tracking(fl["t"], fl["x_true"][:, 0:3], fl["p_ref"], out / "trajectory.png",
                   f"{args.scenario} / {args.controller} / {args.estimator} "
                   f"(mismatch {args.mismatch})")
+    if args.export_log is not None:
+        from metacal.sim.logexport import save_exported_log
+
+        save_exported_log(args.export_log, fl, params, seed=args.seed,
+                          source=f"simulate:{args.scenario}:{args.mismatch}")
     est = (f"estimation RMSE {result['estimation_rmse']:.3f} m/s^2 "
            f"({'fed forward' if feedforward else 'observed only, not fed forward'}), "
            if "estimation_rmse" in result else "")
     print(f"{args.scenario}: {est}tracking RMSE {result['tracking_rmse']:.4f} m "
           f"(paper metric {result['tracking_rmse_paper']:.4f}), "
-          f"saturated {100 * result['saturation_fraction']:.1f}% -> {out}")
+          f"saturated {100 * result['saturation_fraction']:.1f}% -> {final_out(args)}")
     return 0

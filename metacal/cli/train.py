@@ -97,6 +97,21 @@ def add_arguments(p) -> None:
     add_log_arguments(p)
 
 
+BYTES_PER_WEIGHT = 16   # float32 weight, gradient and the two Adam moments
+MAX_LAYER_INPUTS = 256  # bound on a first layer's inputs and a last layer's outputs
+
+
+def check_network_size(hidden) -> None:
+    """Refuse (one line, :func:`metacal.io.check_allocation`) hidden sizes whose network and
+    optimizer state would not fit in memory, before building it."""
+    from metacal.io import check_allocation
+
+    sizes = [MAX_LAYER_INPUTS, *hidden, MAX_LAYER_INPUTS]
+    weights = sum(float(a) * float(b) for a, b in zip(sizes, sizes[1:]))
+    check_allocation(BYTES_PER_WEIGHT * weights, f"--hidden {','.join(map(str, hidden))}: "
+                     f"the network")
+
+
 @saves_config()
 def run(args) -> int:
     from metacal.io import check_output_dir
@@ -119,6 +134,8 @@ def run(args) -> int:
     set_threads(1)
     opt = {k: v for k, v in (("epochs", args.epochs), ("hidden", args.hidden), ("lr", args.lr))
            if v is not None}
+    if args.hidden is not None:
+        check_network_size(args.hidden)
     if args.drag:
         if args.lam is not None or args.prior or args.per_axis:
             raise MetacalError("--lam, --prior and --per-axis are options of the representation, "

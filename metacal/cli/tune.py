@@ -17,6 +17,7 @@ from metacal.cli.common import (
     add_model_flags,
     add_out_flags,
     estimator_names,
+    final_out,
     saves_config,
 )
 
@@ -63,5 +64,5 @@ def run(args) -> int:
         print(f"{m:15s} {res.best_score:.4f} m/s^2 with {res.best_values}{edge}")
     save_json(args.out / "tuning.json", out)
     print(f"tuned {len(methods)} method(s) on {len(logs)} log(s) against {out['reference']} "
-          f"({track} track, dt {logs[0].dt:g} s) -> {args.out}")
+          f"({track} track, dt {logs[0].dt:g} s) -> {final_out(args)}")
     return 0

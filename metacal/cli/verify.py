@@ -70,6 +70,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="noise-amplification limit ||K|| = ||h L|| (and h P s_max) [0.5]")
 
 
+MAX_DT = 1.0
+"""Largest ``--dt`` accepted, s: a disturbance estimator sampled slower than 1 Hz is outside
+what the certificates model (the loop of a quadrotor runs at tens to hundreds of Hz)."""
+
+
 def _check_nonneg(args) -> None:
     for name in ("gamma_dot", "noise", "gamma_bar", "theta_dot", "phi_bar", "phi_rate",
                  "input_rate", "excitation"):
@@ -80,12 +85,17 @@ def _check_nonneg(args) -> None:
         raise MetacalError(f"--basis must be >= 1, got {args.basis}")
     if args.s_max is not None and not (math.isfinite(args.s_max) and args.s_max >= args.excitation):
         raise MetacalError("--s-max must be finite and >= --excitation")
-    if args.dt is not None and not (math.isfinite(args.dt) and args.dt > 0):
-        raise MetacalError(f"--dt must be positive, got {args.dt}")
+    if args.dt is not None and not (math.isfinite(args.dt) and 0 < args.dt <= MAX_DT):
+        raise MetacalError(f"--dt must be a sample time in (0, {MAX_DT:g}] s, got {args.dt}")
     for name in ("kp", "kv"):
         if not all(math.isfinite(v) and v > 0 for v in getattr(args, name)):
             raise MetacalError(f"--{name} must be 3 finite positive gains, "
                                f"got {getattr(args, name)}")
+
+
+MAX_FEATURE_RATE = 1e12
+"""Largest feature-rate bound (1/s) of a model that is certified: beyond it the LMI's numbers
+are not representable (the bound of a network with weights scaled by 1e300 is infinite)."""
 
 
 def load_model_bounds(model_dir: str | Path, signal_rate: float) -> NetworkBounds:
@@ -116,6 +126,11 @@ def load_model_bounds(model_dir: str | Path, signal_rate: float) -> NetworkBound
     phi_bar = np.tile(nb.phi_bar, 3) if rep.per_axis else nb.phi_bar
     if arch.get("constant_feature", False):
         phi_bar = np.append(phi_bar, 1.0)
+    if not (np.all(np.isfinite(phi_bar)) and np.isfinite(nb.lipschitz)
+            and np.isfinite(nb.phi_rate_bar) and nb.phi_rate_bar < MAX_FEATURE_RATE):
+        raise MetacalError(f"--model: the weights give no finite feature-rate bound (Lipschitz "
+                           f"{nb.lipschitz:.3g}, rate {nb.phi_rate_bar:.3g} 1/s, limit "
+                           f"{MAX_FEATURE_RATE:g}): the network cannot be certified")
     if phi_bar.size != rep.k:
         raise MetacalError(f"--model: feature bounds for {phi_bar.size} features, the basis "
                            f"has {rep.k}")

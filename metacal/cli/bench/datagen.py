@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from metacal.bench import datagen as bench
-from metacal.cli.common import add_out_flags, positive_int, saves_config
+from metacal.cli.common import add_out_flags, final_out, positive_int, saves_config
 
 
 def add_arguments(p) -> None:
@@ -22,4 +22,5 @@ def add_arguments(p) -> None:
 def run(args) -> int:
     bench.bench_datagen(preset=args.preset, rollouts=args.rollouts, cold=args.cold,
                         out=args.out)
+    print(f"-> {final_out(args)}")
     return 0

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from metacal.bench import estimators as bench
-from metacal.cli.common import add_out_flags, positive_int, saves_config
+from metacal.cli.common import add_out_flags, final_out, positive_int, saves_config
 
 
 def add_arguments(p) -> None:
@@ -15,4 +15,5 @@ def add_arguments(p) -> None:
 @saves_config()
 def run(args) -> int:
     bench.bench_estimators(repeat=args.repeat, out=args.out)
+    print(f"-> {final_out(args)}")
     return 0

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from metacal.bench import mpc as bench
-from metacal.cli.common import add_out_flags, positive_int, saves_config
+from metacal.cli.common import add_out_flags, final_out, positive_int, saves_config
 from metacal.mpc.settings import QP_SOLVERS
 
 
@@ -23,4 +23,5 @@ def run(args) -> int:
     solvers = [n.strip() for n in args.solvers.split(",") if n.strip()] if args.solvers else None
     bench.bench_mpc(solvers=solvers, repeat=args.repeat, ipopt=not args.no_ipopt,
                     c_step=args.c_step, out=args.out)
+    print(f"-> {final_out(args)}")
     return 0

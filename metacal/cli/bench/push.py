@@ -9,7 +9,7 @@ from metacal.bench import common, report
 from metacal.bench.distributed import sharding
 from metacal.bench.push import DEFAULT_DURATION, run_push
 from metacal.cli.bench.common import add_monte_carlo_flags, finish, setup
-from metacal.cli.common import positive_float, saves_config
+from metacal.cli.common import final_out, positive_float, saves_config
 from metacal.sim.sensors import TRACKS
 
 
@@ -34,4 +34,4 @@ def run(args) -> int:
                        track=args.track, gains_source=args.gains_source, grid=args.grid,
                        methods=methods, models=models, out=args.out,
                        shard=sharding(models, args.backend, args.workers, args.address))
-    return finish(report.push_markdown(res), args.out, res)
+    return finish(report.push_markdown(res), final_out(args), res)

@@ -8,7 +8,7 @@ from metacal.bench.common import Models, parse_methods
 from metacal.bench.distributed import sharding
 from metacal.bench.scenarios import run_scenarios, scenario_names
 from metacal.cli.bench.common import add_monte_carlo_flags
-from metacal.cli.common import nonneg_int, saves_config
+from metacal.cli.common import final_out, nonneg_int, saves_config
 from metacal.sim.sensors import TRACKS
 
 
@@ -36,4 +36,5 @@ def run(args) -> int:
                       threads=args.threads, render=not args.no_render,
                       shard=sharding(models, args.backend, args.workers, args.address),
                       backend={"backend": args.backend, "workers": args.workers})
+    print(f"-> {final_out(args)}")
     return 0

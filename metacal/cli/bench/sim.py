@@ -6,7 +6,7 @@ from metacal.bench import sim as bench
 from metacal.cli.common import (
     add_out_flags,
     estimator_names,
-    nonneg_int,
+    final_out,
     positive_float,
     positive_int,
     saves_config,
@@ -20,11 +20,11 @@ def add_arguments(p) -> None:
     p.add_argument("--plant", default="casadi", choices=("casadi", "mujoco"))
     p.add_argument("--estimator", default="do",
                    help=f"estimator in the loop (mujoco): one of {estimator_names()}")
-    p.add_argument("--threads", type=nonneg_int, default=2, help="MuJoCo rollout threads")
+    p.add_argument("--threads", type=positive_int, default=2, help="MuJoCo rollout threads")
     p.add_argument("--repeat", type=positive_int, default=3, help="timed runs (default 3)")
-    p.add_argument("--processes", type=nonneg_int, default=2,
+    p.add_argument("--processes", type=positive_int, default=2,
                    help="mujoco: also the batch split by seed over this many processes "
-                        "(1 rollout thread each; 0 or 1: not measured; default 2)")
+                        "(1 rollout thread each; 1: not measured; default 2)")
     add_out_flags(p, "results/bench/sim")
 
 
@@ -33,4 +33,5 @@ def run(args) -> int:
     bench.bench_sim(plant=args.plant, duration=args.duration, batch=args.batch,
                     estimator=args.estimator, threads=args.threads, repeat=args.repeat,
                     processes=args.processes, out=args.out)
+    print(f"-> {final_out(args)}")
     return 0

@@ -8,7 +8,7 @@ from metacal.bench import common, report
 from metacal.bench.distributed import sharding
 from metacal.bench.table1 import DEFAULT_DURATION, run_table1
 from metacal.cli.bench.common import add_monte_carlo_flags, finish, setup
-from metacal.cli.common import saves_config
+from metacal.cli.common import final_out, saves_config
 from metacal.sim.sensors import TRACKS
 
 
@@ -34,4 +34,4 @@ def run(args) -> int:
                          grid=args.grid, methods=methods, models=models, out=args.out,
                          shard=sharding(models, args.backend, args.workers, args.address),
                          tuning_score=args.tuning_score)
-    return finish(report.table1_markdown(res), args.out, res)
+    return finish(report.table1_markdown(res), final_out(args), res)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from metacal.bench import train as bench
-from metacal.cli.common import add_out_flags, nonneg_int, saves_config
+from metacal.cli.common import add_out_flags, final_out, nonneg_int, positive_int, saves_config
 
 
 def add_arguments(p) -> None:
@@ -11,7 +11,9 @@ def add_arguments(p) -> None:
                    help="epochs per model (default 8; bounded run time)")
     p.add_argument("--histories", default=",".join(map(str, bench.HISTORIES)))
     p.add_argument("--supports", default=",".join(map(str, bench.SUPPORTS)))
-    p.add_argument("--train-rollouts", type=nonneg_int, default=500)
+    p.add_argument("--train-rollouts", type=positive_int, default=500)
+    p.add_argument("--eval-rollouts", type=positive_int, default=None,
+                   help="rollouts of the validation and held-out sets (default: 100 and 200)")
     add_out_flags(p, "results/bench/train")
 
 
@@ -19,7 +21,9 @@ def add_arguments(p) -> None:
 def run(args) -> int:
     bench.bench_train(epochs=args.epochs, histories=_ints(args.histories),
                       supports=_ints(args.supports), train_rollouts=args.train_rollouts,
+                      eval_rollouts=args.eval_rollouts,
                       out=args.out)
+    print(f"-> {final_out(args)}")
     return 0
 
 

@@ -21,6 +21,10 @@ if TYPE_CHECKING:
 
 PathLike = str | Path
 
+MIN_LOG_SAMPLES = 10
+"""Fewest samples (on the log's grid) a flight log needs to be run and scored: below it no
+estimator leaves its start-up and no error statistic means anything."""
+
 
 def run_estimator_on_log(est: Estimator, log: FlightLog, params: QuadParams,
                          rotor: np.ndarray | None = None,
@@ -90,6 +94,10 @@ def load_logs(paths: Sequence[PathLike], calibration: PathLike | None = None,
     ``check`` is false; all must share one sample time."""
     cal = load_calibration(calibration)
     logs = [apply_calibration(load_flight_log(p, rate=rate, check=check), cal) for p in paths]
+    for path, log in zip(paths, logs):
+        if len(log.t) < MIN_LOG_SAMPLES:
+            raise MetacalError(f"{path}: {len(log.t)} samples, fewer than the "
+                               f"{MIN_LOG_SAMPLES} a log needs to be scored")
     dts = sorted({round(log.dt, 9) for log in logs})
     if len(dts) > 1:
         raise MetacalError(f"logs have different sample times {dts} s: pass --rate")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from metacal.cli.common import saves_config
+from metacal.cli.common import add_out_flags, final_out, saves_config
 
 
 def add_arguments(p) -> None:
@@ -20,7 +20,7 @@ def add_arguments(p) -> None:
     p.add_argument("--prefix", default=None,
                    help="prefix of every exported C symbol (default metacal_<estimator>_), so "
                         "libraries of several estimators link into one program")
-    p.add_argument("--out", type=Path, default=Path("results/codegen"))
+    add_out_flags(p, "results/codegen")
     p.add_argument("--controller", choices=("dfbc", "mpc"), default="dfbc",
                    help="mpc: add the RTI-NMPC step (metacal.mpc.codegen) beside the DFBC")
     p.add_argument("--precision", choices=("double", "single"), default="double",
@@ -37,11 +37,9 @@ def run(args) -> int:
     from metacal.api.vehicles import gains as load_gains
     from metacal.api.vehicles import vehicle as load_vehicle
     from metacal.clib import generate
-    from metacal.io import check_output_dir
     from metacal.symbolic.estimators import build_estimator
     from metacal.symbolic.gains import DEFAULT_PERIOD as LOOP_PERIOD  # the library's loop
 
-    check_output_dir(args.out)
     if args.target != "host":
         from metacal.clib import cross_tool
 
@@ -61,7 +59,7 @@ def run(args) -> int:
     prefix = args.prefix if args.prefix is not None else default_prefix(args.estimator)
     print(f"C library ({args.precision}) for '{args.estimator}' + DFBC"
           f"{' + MPC' if mpc else ''} "
-          f"(symbols {prefix}*) -> {args.out} "
+          f"(symbols {prefix}*) -> {final_out(args)} "
           f"(metacal_gen.c/.h, metacal_config.h, example_main.c)")
     if args.target != "host":
         from metacal.clib import cortex_m_report
@@ -77,5 +75,5 @@ def run(args) -> int:
         for name, e in rep["entry_points"].items():
             print(f"  {name}: stack {e['stack_bytes']} B, code {e['code_bytes']} B, "
                   f"work {e['work_bytes']} B")
-        print(f"-> {args.out / (args.target + '.json')}")
+        print(f"-> {final_out(args) / (args.target + '.json')}")
     return 0

@@ -23,12 +23,17 @@ and the quaternion order (``docs/formats.md``)::
     mass = 0.8                     # kg (or from --vehicle)
 
 Rows keep their time stamps (non-uniform allowed); empty or non-numeric cells become NaN and
-their rows invalid. The flight-log reader resamples and marks gaps.
+their rows invalid. The flight-log reader resamples and marks gaps. Rows out of time order are
+sorted, rows without a time stamp and rows repeating an earlier stamp are dropped (the first
+kept), and each of these is said in one warning on stderr (the ``metacal`` logger) with its
+count.
 """
 
 from __future__ import annotations
 
 import csv
+import logging
+import math
 from pathlib import Path
 
 import numpy as np
@@ -83,6 +88,10 @@ def load_column_map(path: str | Path) -> dict:
     veh = data.get("vehicle", {})
     if set(veh) - {"mass"}:
         raise MetacalError(f"{path}: [vehicle] takes only mass (or use --vehicle)")
+    m = veh.get("mass")
+    if m is not None and (isinstance(m, bool) or not isinstance(m, (int, float))
+                          or not math.isfinite(m) or m <= 0):
+        raise MetacalError(f"{path}: [vehicle] mass must be a positive number of kg, got {m!r}")
     return {"columns": cols, "units": units, "frames": frames, "mass": veh.get("mass")}
 
 
@@ -91,6 +100,20 @@ def _float(cell: str) -> float:
         return float(cell)
     except ValueError:
         return np.nan
+
+
+def _report_reordering(path: Path, t: np.ndarray, no_time: int, duplicates: int) -> None:
+    """Say on the ``metacal`` logger (stderr) what :func:`read_csv` did to the rows: rows out
+    of time order sorted, rows without a time stamp dropped, duplicate stamps dropped (the
+    first row of each kept)."""
+    finite = t[np.isfinite(t)]
+    backwards = int(np.count_nonzero(np.diff(finite) < 0))
+    done = [f"{n} {text}" for n, text in (
+        (backwards, "time steps backwards: rows sorted by time"),
+        (no_time, "rows without a time stamp dropped"),
+        (duplicates, "rows with a duplicate time stamp dropped (the first kept)")) if n]
+    if done:
+        logging.getLogger("metacal").warning(f"{path}: " + "; ".join(done))
 
 
 def read_csv(path: str | Path, column_map: dict, mass: float | None = None) -> dict:
@@ -124,6 +147,7 @@ def read_csv(path: str | Path, column_map: dict, mass: float | None = None) -> d
     order = order[keep]
     keep2 = np.concatenate([[True], np.diff(t[order]) > 0])
     order = order[keep2]
+    _report_reordering(path, t, int(np.count_nonzero(~keep)), int(np.count_nonzero(~keep2)))
     out = {k: v[order] for k, v in out.items()}
     out["t"] = t[order]
     for key in ("thrust", "rotor_thrust"):

@@ -205,6 +205,27 @@ def files(tmp_path_factory):
         edit(d)
         f[f"model_{name}"] = str(d)
     f["missing"] = str(root / "does-not-exist")
+    # weights scaled by 1e300 (finite, rehashed): no finite feature bound
+    big = root / "model_weights-1e300"
+    shutil.copytree(clean, big)
+    _edit_weights(big, lambda w: [w.__setitem__(k, w[k] * 1e300) for k in list(w)
+                                  if k.startswith("W")])
+    f["model_big"] = str(big)
+    # logs: version stored as text, two samples only
+    variant("version_text", version=np.array("2"))
+    np.savez(root / "log_2.npz", **{k: (v[:2] if v.ndim and v.shape[0] == T else v)
+                                     for k, v in log.items()})
+    f["log_2"] = str(root / "log_2.npz")
+    # an output directory holding the results of an earlier run
+    old = root / "old"
+    shutil.copytree(sim, old)
+    f["old"] = str(old)
+    f["old_snapshot"] = _snapshot(old)
+    # settings files with sizes too large to allocate
+    for name, body in {"seeds": 'seeds = 1000000000\nmethods = "do"\ngains_source = "paper"\n',
+                       "hidden": 'hidden = "100000,100000"\n'}.items():
+        (root / f"cfg_{name}.toml").write_text(body)
+        f[f"cfg_{name}"] = str(root / f"cfg_{name}.toml")
     # a CSV flight record, its column map and broken variants
     names = {"p": ["x", "y", "z"], "v": ["vx", "vy", "vz"], "q": ["qw", "qx", "qy", "qz"],
              "omega": ["wx", "wy", "wz"]}
@@ -222,10 +243,24 @@ def files(tmp_path_factory):
                        "absent": f'[columns]\nt = "time"\n{cols}\nthrust = "T_total"\n',
                        "unit": f'[columns]\nt = "time"\n{cols}\nthrust = "thrust"\n'
                                '[units]\nt = "minutes"\n',
-                       "toml": "[columns\n"}.items():
+                       "toml": "[columns\n",
+                       "mass": f'[columns]\nt = "time"\n{cols}\nthrust = "thrust"\n'
+                               '[vehicle]\nmass = "heavy"\n'}.items():
         (root / f"cols_{name}.toml").write_text(body)
         f[f"cols_{name}"] = str(root / f"cols_{name}.toml")
     return f
+
+
+def _snapshot(directory) -> dict:
+    """name -> bytes of every file under ``directory`` (what a refused run must not touch)."""
+    d = Path(directory)
+    return {str(p.relative_to(d)): p.read_bytes() for p in sorted(d.rglob("*")) if p.is_file()}
+
+
+def _old_intact(f):
+    assert _snapshot(f["old"]) == f["old_snapshot"], "a refused run changed --out"
+    assert not [p for p in Path(f["old"]).parent.iterdir() if p.name.startswith(".old.")], \
+        "a refused run left a temporary beside --out"
 
 
 def _out(name):
@@ -423,6 +458,93 @@ def _cases() -> list[Case]:
           Case("import-csv-vehicle-bad", ["import", "csv", "{csv}", "--columns", "{cols_good}",
                                           "--vehicle", "{veh_inertia_ragged}", "--out",
                                           "{tmp}/imp.npz"], 2, "inertia")]
+    # ---------------------------------------------------------------- issue 21, items 6-13
+    ray = ["--backend", "ray", "--address", "127.0.0.1:1"]
+    t1 = ["bench", "table1", "--methods", "do", "--seeds", "1", "--gains-source", "paper",
+          "--duration", "0.2"]
+    c += [  # sizes from flags and settings files, estimated before allocating
+          Case("bench-sim-batch-1e9", ["bench", "sim", "--batch", "1000000000", "--out",
+                                       _out("b")], 2, "memory"),
+          Case("bench-sim-mujoco-batch-1e9", ["bench", "sim", "--plant", "mujoco", "--batch",
+                                              "1000000000", "--out", _out("b")], 2, "memory"),
+          Case("verify-basis-1e6", ["verify", "--basis", "1000000"], 2, "memory"),
+          Case("bench-table1-config-seeds-1e9", ["bench", "table1", "--config", "{cfg_seeds}",
+                                                 "--out", _out("t1")], 2, "memory"),
+          Case("bench-push-seeds-1e9", ["bench", "push", "--methods", "do", "--seeds",
+                                        "1000000000", "--out", _out("p")], 2, "memory"),
+          Case("train-hidden-huge", [*train, "--hidden", "100000,100000", "--out", _out("tr")],
+               2, "memory"),
+          Case("train-config-hidden-huge", [*train[:-3], "--no-progress", "--config",
+                                            "{cfg_hidden}", "--out", _out("tr")], 2, "memory"),
+          # Ray: an address where nothing listens, a malformed one, a bad timeout
+          Case("datagen-ray-unused-port", ["datagen", "--preset", "meta-learn", "--rollouts",
+                                           "1", *ray, "--out", "{tmp}/r.npz"], 2,
+               "cannot reach Ray"),
+          Case("tune-ray-unused-port", [*tune, "{log}", *ray, "--out", _out("tu")], 2,
+               "cannot reach Ray"),
+          Case("bench-table1-ray-unused-port", [*t1, *ray, "--out", _out("t1")], 2,
+               "cannot reach Ray"),
+          Case("datagen-ray-address-malformed", ["datagen", "--preset", "meta-learn",
+                                                 "--rollouts", "1", "--backend", "ray",
+                                                 "--address", "no-port", "--out",
+                                                 "{tmp}/r.npz"], 2, "expected auto"),
+          Case("datagen-ray-timeout-bad", ["datagen", "--preset", "meta-learn", "--rollouts",
+                                           "1", *ray, "--out", "{tmp}/r.npz"], 2,
+               "METACAL_RAY_TIMEOUT", env={"METACAL_RAY_TIMEOUT": "soon"}),
+          # tracebacks
+          Case("import-csv-vehicle-mass-text", ["import", "csv", "{csv}", "--columns",
+                                                "{cols_mass}", "--out", "{tmp}/imp.npz"], 2,
+               "mass must be a positive number"),
+          Case("verify-model-weights-1e300", ["verify", "--model", "{model_big}"], 2,
+               "feature-rate bound"),
+          # silently accepted before
+          Case("estimate-log-2-samples", [*EST, "{log_2}", "--out", _out("e")], 2,
+               "fewer than"),
+          Case("tune-log-2-samples", [*tune, "{log_2}", "--out", _out("tu")], 2, "fewer than"),
+          Case("estimate-log-version-text", [*EST, "{log_version_text}", "--out", _out("e")],
+               2, "'version' must be an integer"),
+          Case("log-version-text", ["log", "info", "{log_version_text}"], 2,
+               "'version' must be an integer"),
+          Case("simulate-accel-vibration-1e308", [*SIM, "--accel-vibration", "1e308", "--out",
+                                                  _out("s")], 2, "accel_vibration"),
+          Case("simulate-vibration-freq-0", [*SIM, "--vibration-freq", "0", "--out",
+                                             _out("s")], 2, "vibration_freq"),
+          Case("datagen-vibration-freq-0", ["datagen", "--preset", "meta-learn", "--rollouts",
+                                            "1", "--vibration-freq", "0", "--out",
+                                            "{tmp}/v.npz"], 2, "vibration_freq"),
+          Case("datagen-workers-1e5", ["datagen", "--preset", "meta-learn", "--rollouts", "1",
+                                       "--workers", "100000", "--out", "{tmp}/w.npz"], 2,
+               "workers"),
+          Case("verify-dt-1e9", ["verify", "--dt", "1e9"], 2, "--dt"),
+          Case("bench-sim-estimator-bogus", ["bench", "sim", "--estimator", "bogus", "--out",
+                                             _out("b")], 2, "unknown estimator"),
+          Case("bench-sim-threads-0", ["bench", "sim", "--threads", "0", "--out", _out("b")],
+               2, "--threads"),
+          Case("bench-sim-processes-0", ["bench", "sim", "--processes", "0", "--out",
+                                         _out("b")], 2, "--processes"),
+          # outputs: every check before the first write; results are never overwritten
+          Case("simulate-export-log-directory-force", [*SIM, "--export-log", "{adir_npz}",
+                                                       "--out", "{old}", "--force"], 2,
+               "--export-log", check=_old_intact),
+          Case("simulate-export-log-below-file-force", [*SIM, "--export-log", "{afile}/l.npz",
+                                                        "--out", "{old}", "--force"], 2,
+               "not a directory", check=_old_intact),
+          Case("simulate-out-holds-results", [*SIM, "--out", "{old}"], 2, "--force",
+               check=_old_intact),
+          Case("estimate-out-holds-results", [*EST, "{log}", "--out", "{old}"], 2, "--force",
+               check=_old_intact),
+          Case("codegen-out-holds-results", ["codegen", "--estimator", "do", "--out", "{old}"],
+               2, "--force", check=_old_intact),
+          Case("bench-estimators-out-holds-results", ["bench", "estimators", "--repeat", "1",
+                                                      "--out", "{old}"], 2, "--force",
+               check=_old_intact),
+          Case("export-out-holds-results", ["export", "acados", "--out", "{old}"], 2,
+               "--force", check=_old_intact),
+          Case("tune-out-holds-results", [*tune, "{log}", "--out", "{old}"], 2, "--force",
+               check=_old_intact),
+          Case("simulate-bad-vehicle-force-keeps-out", [*SIM, "--vehicle", "{veh_drag_nan}",
+                                                        "--out", "{old}", "--force"], 2,
+               "drag", check=_old_intact)]
     return c
 
 

@@ -268,13 +268,11 @@ def read_arrays(path: str | Path) -> dict:
     log = read_npz(path, "flight log")
     if "format" in log and str(log["format"]) != FLIGHTLOG_FORMAT:
         raise MetacalError(f"{path}: not a metacal flight log (format {log['format']})")
-    version = 1
-    if "format" in log and "version" in log:
-        v = log["version"]
-        if v.shape != () or v.dtype.kind not in "iu":
-            raise MetacalError(f"{path}: 'version' must be an integer scalar, got "
-                               f"{v.dtype.str} shape {v.shape}")
-        version = int(v)
+    v = log.get("version")
+    if v is not None and (v.shape != () or v.dtype.kind not in "iu"):
+        raise MetacalError(f"{path}: 'version' must be an integer scalar, got "
+                           f"{v.dtype.str} shape {v.shape}")
+    version = int(v) if "format" in log and v is not None else 1
     if version not in (1, FLIGHTLOG_VERSION):
         raise MetacalError(f"{path}: flight-log version {version} unsupported "
                            f"(expected 1 or {FLIGHTLOG_VERSION})")

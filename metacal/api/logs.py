@@ -21,6 +21,10 @@ if TYPE_CHECKING:
 
 PathLike = str | Path
 
+MIN_LOG_SAMPLES = 10
+"""Fewest samples (on the log's grid) a flight log needs to be run and scored: below it no
+estimator leaves its start-up and no error statistic means anything."""
+
 
 def run_estimator_on_log(est: Estimator, log: FlightLog, params: QuadParams,
                          rotor: np.ndarray | None = None,
@@ -161,6 +165,10 @@ def load_logs(paths: Sequence[PathLike], calibration: PathLike | None = None,
             logs = [log if abs(log.dt * common - 1) <= 1e-9
                     else load_flight_log(p, rate=common, check=check)
                     for p, log in zip(paths, logs, strict=True)]
+    for path, log in zip(paths, logs, strict=True):
+        if len(log.t) < MIN_LOG_SAMPLES:
+            raise MetacalError(f"{path}: {len(log.t)} samples, fewer than the "
+                               f"{MIN_LOG_SAMPLES} a log needs to be scored")
     return [apply_calibration(log, cal) for log in logs]
 
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from metacal.bench import mpc as bench
-from metacal.cli.common import add_out_flags, positive_int, saves_config
+from metacal.cli.common import add_out_flags, final_out, positive_int, saves_config
 from metacal.mpc.settings import QP_SOLVERS
 
 
@@ -32,4 +32,5 @@ def run(args) -> int:
     bench.bench_mpc(solvers=solvers, repeat=args.repeat, ipopt=not args.no_ipopt,
                     c_step=args.c_step, acados=args.acados, acados_rounds=args.acados_rounds,
                     acados_steps=args.acados_steps, out=args.out)
+    print(f"-> {final_out(args)}")
     return 0

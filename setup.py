@@ -9,6 +9,7 @@ be left out of the wheel (``tests/test_packaging.py`` checks the built wheel).
 from pathlib import Path
 
 from setuptools import setup
+from setuptools.command.build_py import build_py
 
 PACKAGE_DIRS = {
     "metacal": "metacal",
@@ -30,5 +31,23 @@ def find_packages_mapped(root: Path = Path(__file__).parent) -> list[str]:
     return sorted(names)
 
 
+class BuildWithDocs(build_py):
+    """Also puts the documentation pages (``docs/*.md`` and ``docs/img/``) into the build as
+    ``metacal/docs/``, so that ``metacal docs`` finds them in a wheel; an editable install
+    reads the checkout's ``docs/``."""
+
+    def run(self) -> None:
+        super().run()
+        if getattr(self, "editable_mode", False):
+            return
+        src = Path(__file__).parent / "docs"
+        dst = Path(self.build_lib) / "metacal" / "docs"
+        for page in [*src.glob("*.md"), *src.glob("img/*")]:
+            target = dst / page.relative_to(src)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            self.copy_file(str(page), str(target))
+
+
 if __name__ == "__main__":
-    setup(package_dir=PACKAGE_DIRS, packages=find_packages_mapped())
+    setup(package_dir=PACKAGE_DIRS, packages=find_packages_mapped(),
+          cmdclass={"build_py": BuildWithDocs})

@@ -49,6 +49,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "import": ("metacal.cli.import_", "convert a ULog or CSV flight record to a flight log"),
     "calibrate": ("metacal.cli.calibrate", "fit the thrust map and command delay from logs"),
     "tune": ("metacal.cli.tune", "tune estimator gains on flight logs (certified only)"),
+    "docs": ("metacal.cli.docs", "the documentation pages of this install (list, print)"),
 }
 
 # optional dependency (top-level module) -> the extra of pyproject.toml that installs it
@@ -144,7 +145,7 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
 def _build(argv: list[str]) -> tuple[argparse.ArgumentParser, argparse.ArgumentParser | None]:
     parser = _Parser(prog="metacal", formatter_class=HelpFormatter,
                      description="Learn, verify and deploy disturbance estimators and trackers "
-                                 "for quadrotors (reference: docs/cli.md).",
+                                 "for quadrotors (reference: `metacal docs cli`).",
                      epilog="Every command takes -q/-v and --config FILE.toml; "
                             "`metacal COMMAND --help` lists its flags and their defaults.")
     parser.add_argument("--version", action="version", version=f"metacal {__version__}")

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from metacal.bench import provenance, report
+from metacal.bench import figures, provenance, report
 from metacal.sim import metrics, plots
 
 
@@ -34,7 +34,7 @@ def test_paired_difference_calls_a_tie_a_tie():
     assert p["mean"] == pytest.approx(0.0, abs=1e-12)
     assert p["low"] < 0 < p["high"]
     assert p["tie"] is True
-    assert "**tie**" in report._delta_cell(p)
+    assert "**tie**" in report.delta_cell(p)
     # d = [1.0, -0.5, 0.8, -0.9]: mean +0.1 but sd 0.92, so the interval contains 0: a tie
     q = report.paired_difference([2.0, 2.5, 3.8, 3.1], [1.0, 3.0, 3.0, 4.0])
     assert q["mean"] == pytest.approx(0.1, abs=1e-12) and q["tie"] is True
@@ -57,7 +57,7 @@ def test_pairing_separates_a_consistent_difference_from_noise():
 
 
 def _push_res(methods: dict, grid="full") -> dict:
-    cfg = {"force": "synthetic", "sensing": "imu", "duration": 42.0, "seeds": [0, 1, 2, 3],
+    cfg = {"force": "synthetic", "track": "imu", "duration": 42.0, "seeds": [0, 1, 2, 3],
            "gains_source": "tuned", "grid": grid}
     return {"methods": methods, "config": cfg}
 
@@ -105,7 +105,7 @@ def test_per_seed_rmse_from_pooled_error_norms_matches_the_metric():
     rng = np.random.default_rng(3)
     e = rng.normal(size=(4, 50, 3)) * np.array([1.0, 2.0, 3.0, 4.0])[:, None, None]
     pooled = np.linalg.norm(e, axis=-1).ravel()
-    np.testing.assert_allclose(report.seeds_from_series(pooled, 50), metrics.rmse(e),
+    np.testing.assert_allclose(figures.seeds_from_series(pooled, 50), metrics.rmse(e),
                                rtol=1e-12)
 
 

@@ -21,7 +21,7 @@ $(STAMP): pyproject.toml setup.py
 	touch $(STAMP)
 
 demo: setup
-	$(VENV)/bin/metacal demo --out results/demo
+	$(VENV)/bin/metacal demo --out results/demo --force --docs docs
 
 # The shipped models (metacal/models/default: velocity + thrust-acceleration window, constant
 # feature, used by every meta-* estimator on both tracks; metacal/models/drag: the vanilla-nn

@@ -259,16 +259,49 @@ def test_bench_cli_rejects_bad_input(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_demo_quick_end_to_end(tmp_path, capsys):
-    out = tmp_path / "demo"
-    assert cli_main(["demo", "--quick", "--out", str(out)]) == 0
+    """The quick demo runs, its report comes from its results files alone, and --docs
+    publishes a page (with its data and figures) that the staleness check accepts."""
+    from metacal.bench import demo_page
+    from metacal.bench.demo import QUICK
+
+    out, docs = tmp_path / "demo", tmp_path / "docs"
+    docs.mkdir()
+    (docs / "index.md").write_text("# index\n")
+    assert cli_main(["demo", "--quick", "--out", str(out), "--docs", str(docs)]) == 0
     printed = capsys.readouterr().out
     assert "| meta-adapt-fc |" in printed
     report_md = (out / "report.md").read_text()
     assert "## Table I" in report_md and "## Push-rod forces" in report_md
+    assert "## MPC against DFBC" in report_md
+    assert report_md == demo_page.report_markdown(*_demo_parts(out))
     for sub in ("table1", "push"):
         res = json.loads((out / sub / "results.json").read_text())
         assert set(res["methods"]) == set(common.METHODS)
         _check_schema(res, ("estimation_rmse",))
+    page = (docs / "results.md").read_text()
+    assert all(f"| {m} |" in page for m in common.METHODS)
+    models = {"representation": common.Models.load(preset("paper")).model_dir}
+    assert demo_page.stale(docs, models, QUICK) == []
+    # the check can fail: a number changed in the data, a figure gone, other settings
+    data = docs / demo_page.DATA / "table1" / "results.json"
+    original = data.read_text()
+    res = json.loads(original)
+    res["methods"]["meta-adapt-fc"]["estimation_rmse"]["mean"] += 0.5
+    data.write_text(json.dumps(res))
+    assert demo_page.stale(docs, models, QUICK) == [
+        "docs/results.md differs from the page its data renders to"]
+    data.write_text(original)
+    assert "the data came from other demo settings (quick mode)" in demo_page.stale(
+        docs, models, {**QUICK, "push": {}})
+    next((docs / demo_page.IMAGES).rglob("*.png")).unlink()
+    assert any("is missing" in w for w in demo_page.stale(docs, models, QUICK))
+
+
+def _demo_parts(out):
+    from metacal.bench import demo_page
+
+    summary, parts = demo_page.load(out)
+    return summary, parts["table1"], parts["push"], parts["reproduction"]
 
 
 @pytest.mark.parametrize("cmd, names", [

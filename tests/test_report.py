@@ -162,5 +162,5 @@ def test_provenance_records_version_commit_and_dependencies(tmp_path):
 def test_report_paths_are_relative_to_the_output_dir(tmp_path):
     out = tmp_path / "results" / "demo"
     model = tmp_path / "models" / "default"
-    assert report.relative_path(model, out) == str(Path("..") / ".." / "models" / "default")
+    assert provenance.relative_path(model, out) == str(Path("..") / ".." / "models" / "default")
     assert report.relative_path(None, out) == "none"

@@ -7,14 +7,12 @@ figures and the reproduction table are in :mod:`metacal.bench.paper`, the figure
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 
 from metacal.bench.cells import delta_cell, fmt, mean_of, pm
 from metacal.bench.common import UNAVAILABLE
 from metacal.bench.paper import PAPER_PUSH, reproduction_markdown
-from metacal.bench.provenance import relative_path
 from metacal.symbolic import registry
 
 # ------------------------------------------------------------------- paired differences
@@ -336,28 +334,6 @@ def push_report(res: dict, figures: bool = True, prefix: str = "",
 
 
 # ----------------------------------------------------------------------------------- demo
-
-
-def demo_report(out: Path, table1: dict, push: dict, reproduction: dict | None, models,
-                quick: bool, wall_time_s: float, extra: str = "") -> str:
-    """The markdown of ``metacal demo``'s ``report.md``: header (mode, wall time, models with
-    paths relative to ``out``), the Table I, push-rod and reproduction sections, ``extra``."""
-    rep_state = "loaded" if models.representation is not None else "not available"
-    drag_state = "loaded" if models.drag_model is not None else "not available"
-    text = ["# metacal demo report\n",
-            f"Mode: {'quick' if quick else 'full'}; wall time {wall_time_s:.0f} s. Model: "
-            f"{relative_path(models.model_dir, out)} ({rep_state}); drag model "
-            f"{relative_path(models.drag_dir, out)} ({drag_state}). Paths are relative to this "
-            f"report's directory; provenance (version, commit, dependencies) in results.json.\n",
-            table1_report(table1, prefix="table1/"),
-            push_report(push, prefix="push/", seed_figure=True)]
-    if reproduction is not None:
-        text.append(table1_report(reproduction, prefix="reproduction/").replace(
-            "## Table I (ideal track)", "## Reproduction mode: Table I on the ideal track and "
-            "the paper's gains"))
-    if extra:
-        text.append(extra)
-    return "\n".join(text)
 
 
 def paired_summary(res: dict) -> dict:

@@ -23,7 +23,7 @@ from pathlib import Path
 
 from metacal import __version__
 
-DEPENDENCIES = ("casadi", "numpy", "scipy", "osqp", "matplotlib", "cvxpy", "torch", "mujoco",
+DEPENDENCIES = ("casadi", "numpy", "scipy", "osqp", "matplotlib", "clarabel", "torch", "mujoco",
                 "tqdm", "tomli-w")
 """Distributions whose versions are recorded (the runtime dependencies of the package)."""
 

@@ -21,7 +21,7 @@ $(STAMP): pyproject.toml setup.py
 	touch $(STAMP)
 
 demo: setup
-	$(VENV)/bin/metacal demo --out results/demo
+	$(VENV)/bin/metacal demo --out results/demo --force --docs docs
 
 # The shipped models, trained from freshly generated data (seeded: `make model` reproduces
 # the shipped weights; their meta.json records data SHA-256s, presets, seeds and every

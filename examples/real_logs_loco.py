@@ -112,6 +112,17 @@ def print_summary(summary: dict) -> None:
             print(m.ljust(15) + cells + f"{mean:12.3f}")
 
 
+def track_and_references(log_path: str, existing: bool, track: str | None = None
+                         ) -> tuple[str, tuple[str, ...]]:
+    """What the logs hold decides the track and the references: ``track`` when given, else
+    the IMU track for existing logs with an accelerometer (velocity for the simulated sets,
+    which are exported velocity-only); ``d_true`` only where the logs have it (real logs
+    never do)."""
+    first = load_flight_log(log_path, check=False)
+    track = track or ("imu" if existing and first.has_accel else "velocity")
+    return track, (("d_ref", "d_true") if "d_true" in first else ("d_ref",))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("out", type=Path)
@@ -159,10 +170,7 @@ def main() -> None:
         a.out.mkdir(parents=True, exist_ok=True)
         tunnel_vehicle("tunnel").save_toml(a.out / "tunnel.toml")
         vehicle = str(a.out / "tunnel.toml")
-    # what the logs hold decides the track and the references (real logs have no d_true)
-    first = load_flight_log(next(iter(logs.values()))[0], check=False)
-    track = a.track or ("imu" if a.existing and first.has_accel else "velocity")
-    refs = ("d_ref", "d_true") if "d_true" in first else ("d_ref",)
+    track, refs = track_and_references(next(iter(logs.values()))[0], a.existing, a.track)
     print(f"track {track}; scored against {', '.join(refs)}", flush=True)
     train = (a.train.split(",") if a.train else
              list(EXTRAPOLATION_SPLIT[0]) if a.set == "tunnel" else [])

@@ -291,3 +291,25 @@ def test_bad_search_value_is_usage_error(tmp_path, capsys):
     assert exc.value.code == 2
     with pytest.raises(MetacalError):
         lg.log_vehicle(lg.load_logs(paths), "no-such-vehicle")
+
+
+def test_loco_example_takes_track_and_references_from_existing_logs(tmp_path):
+    """examples/real_logs_loco.py --existing: a real log (IMU, no d_true) is scored on the IMU
+    track against d_ref only; a simulated export (d_true) also against d_true."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "real_logs_loco.py"
+    spec = importlib.util.spec_from_file_location("real_logs_loco", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    src = _logs(tmp_path, n=1)[0]
+    arrays = read_arrays(src)
+    assert np.isfinite(arrays["accel"]).all()
+    real = {k: v for k, v in arrays.items() if k not in ("_version", "d_true")}
+    save_flight_log(tmp_path / "real.npz", real)
+    assert mod.track_and_references(str(tmp_path / "real.npz"), True) == ("imu", ("d_ref",))
+    assert mod.track_and_references(str(tmp_path / "real.npz"), True, "velocity")[0] == "velocity"
+    sim = dict(real, d_true=np.zeros_like(arrays["accel"]))
+    save_flight_log(tmp_path / "sim.npz", sim)
+    assert mod.track_and_references(str(tmp_path / "sim.npz"), False) == (
+        "velocity", ("d_ref", "d_true"))

@@ -274,7 +274,7 @@ def test_cli_bench_sim_mujoco_schema(tmp_path):
     from metacal.cli import main
 
     assert main(["bench", "sim", "--plant", "mujoco", "--batch", "2", "--duration", "0.1",
-                 "--repeat", "1", "--processes", "0", "--out", str(tmp_path)]) == 0
+                 "--repeat", "1", "--processes", "1", "--out", str(tmp_path)]) == 0
     res = json.loads((tmp_path / "results.json").read_text())
     for scene in ("payload", "wind"):
         r = res[scene]

@@ -159,7 +159,7 @@ def test_cli_bad_vehicle_file(tmp_path):
     bad = tmp_path / "v.toml"
     bad.write_text("[vehicle]\nmass = 0.0\n")
     res = subprocess.run([sys.executable, "-m", "metacal", "simulate", "--scenario", "hover",
-                          "--vehicle", str(bad), "--out", str(tmp_path)],
+                          "--vehicle", str(bad), "--out", str(tmp_path / "out")],
                          capture_output=True, text=True)
     assert res.returncode == 2 and "mass must be positive" in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1

@@ -57,7 +57,9 @@ def test_default_out_with_results_is_refused_without_force(tmp_path, monkeypatch
     assert len(err) == 1 and "--force" in err[0] and "results/export" in err[0]
     assert {p.name: p.read_bytes() for p in default.iterdir() if p.is_file()} == before
     assert main([*argv, "--force"]) == 0
-    assert main([*argv, "--out", str(default)]) == 0   # named explicitly: the user's choice
+    # named explicitly it is refused the same way: only --force replaces earlier results
+    assert main([*argv, "--out", str(default)]) == 2
+    assert main([*argv, "--out", str(default), "--force"]) == 0
 
 
 def test_figures_never_drop_a_method_the_registry_lacks():

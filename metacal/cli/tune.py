@@ -63,6 +63,11 @@ def run(args) -> int:
            "score": "mean over logs of the estimation RMSE (m/s^2) against the reference",
            "methods": {}}
     out["search"] = args.search
+    from metacal.symbolic import registry
+    from metacal.symbolic.representation import default_model_dir, load_representation
+
+    if any(registry.needs(m, registry.REPRESENTATION) for m in methods):
+        load_representation(args.model or default_model_dir())   # refused before any work
     results = []
     with session(args.backend, args.workers, args.address):
         for i, m in enumerate(methods):

@@ -8,7 +8,7 @@ from metacal.bench.common import Models, parse_methods
 from metacal.bench.distributed import sharding
 from metacal.bench.scenarios import run_scenarios, scenario_names
 from metacal.cli.bench.common import add_monte_carlo_flags
-from metacal.cli.common import final_out, nonneg_int, saves_config
+from metacal.cli.common import final_out, positive_int, saves_config
 from metacal.sim.sensors import TRACKS
 
 
@@ -19,7 +19,7 @@ def add_arguments(p) -> None:
     p.add_argument("--track", default="imu", choices=TRACKS, help="measurement track")
     add_monte_carlo_flags(p, "results/bench/scenarios", None,
                           "s (default: the scenario's, 10 s; push 20 s)")
-    p.add_argument("--threads", type=nonneg_int, default=2, help="MuJoCo rollout threads")
+    p.add_argument("--threads", type=positive_int, default=2, help="MuJoCo rollout threads")
     p.add_argument("--no-render", action="store_true", help="skip the MuJoCo image strip")
 
 

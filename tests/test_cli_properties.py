@@ -13,6 +13,7 @@ about a minute on 2 shared cores), more for a longer search.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import signal
@@ -157,7 +158,8 @@ def invocation(draw, files) -> tuple[str, list[str], str | None]:
         argv += [name, *(draw(pool) for _ in range(n))]
     out = None
     if out_kind is not None:
-        out = str(root / f"out{draw(st.integers(0, 10**9))}")
+        # a fresh name for every example (hypothesis replays draws while it shrinks)
+        out = str(root / f"out{draw(st.integers(0, 10**9))}-{next(_FRESH)}")
         out += "" if out_kind == "dir" else out_kind
         argv += ["--out", out]
         if out_kind == "dir" and draw(st.booleans()):   # an earlier run's results
@@ -165,6 +167,9 @@ def invocation(draw, files) -> tuple[str, list[str], str | None]:
             (Path(out) / "results.json").write_text('{"old": true}\n')
             argv.append("--force")
     return command, argv, out
+
+
+_FRESH = itertools.count()
 
 
 def _snapshot(path: str | None) -> dict | None:

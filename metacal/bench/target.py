@@ -65,7 +65,7 @@ def check_tools() -> tuple[str, str]:
 
 
 def _build_image(gcc: str, target: str, lib_single: Path, build: Path) -> Path:
-    from metacal.clib import CORTEX_M_TARGETS, CROSS_FLAGS
+    from metacal.clib.cortex import CORTEX_M_TARGETS, CROSS_FLAGS
 
     for f in FIRMWARE.iterdir():
         if f.suffix in (".c", ".h", ".ld"):

@@ -108,7 +108,11 @@ def add_arguments(p) -> None:
                    help="train the state->disturbance drag model (vanilla-nn) instead")
     p.add_argument("--no-progress", action="store_true",
                    help="no progress bar on stderr (also off with -q)")
-    p.add_argument("--out", type=Path, required=True, help="artifact directory")
+    p.add_argument("--out", type=Path, required=True,
+                   help="artifact directory (if it holds a model already, the run is refused "
+                        "without --force or --resume)")
+    p.add_argument("--force", action="store_true",
+                   help="replace the model of an earlier run in --out")
     add_log_arguments(p)
 
 
@@ -133,6 +137,11 @@ def run(args) -> int:
 
     check_output_dir(args.out)
     from metacal import MetacalError
+
+    if (args.out.is_dir() and any(args.out.iterdir()) and not args.force
+            and not args.resume):
+        raise MetacalError(f"{args.out} holds the model of an earlier run: pass --force to "
+                           "replace it, --resume to continue it, or --out DIR")
     from metacal.training.drag import DragConfig, train_drag
     from metacal.training.runtime import set_threads
     from metacal.training.train import TrainConfig, train

@@ -76,7 +76,7 @@ def test_shipped_models_are_package_data():
     assert rp.default_model_dir() == pkg / "models" / "default"
     assert rp.default_drag_dir() == pkg / "models" / "drag"
     rep = rp.load_representation(rp.default_model_dir())
-    assert (rep.history, rep.signals, rep.k) == (10, ("v", "thrust_acc", "d_meas_prev"), 10)
+    assert (rep.history, rep.signals, rep.k) == (10, ("v", "thrust_acc", "d_meas_prev"), 13)
     assert not (ROOT / "models").exists()
 
 

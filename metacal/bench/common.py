@@ -165,12 +165,15 @@ def representation_fit(rep, log, b: int = 0) -> dict:
     """Oracle diagnostic: how well can ``d = Phi(z) theta`` with ONE theta per run explain the
     true disturbance of rollout ``b`` of ``log``? Least squares of ``d_true`` on the features
     of the measured windows (built as the estimators build them: filled with the first
-    sample, newest last), per axis; compared with a reference basis ``[v, 1]`` (linear in
-    velocity plus a constant). Residual RMSE in m/s^2 (per-axis RMSE). Uses the truth, so it
+    sample, newest last; ``d_meas_prev`` from ``d_true``), per axis; compared with a
+    reference basis ``[v, 1]`` (linear in velocity plus a constant). Residual RMSE in m/s^2 (per-axis RMSE). Uses the truth, so it
     is a diagnostic of the representation, not an estimator."""
     from metacal.symbolic import window
 
     fl = log.flight_log(b)
+    if "d_meas_prev" in rep.signals and "d_meas_prev" not in fl:
+        # the ideal measurement of the previous sample (the diagnostic uses the truth)
+        fl["d_meas_prev"] = np.concatenate([fl["d_true"][:1], fl["d_true"][:-1]])
     s = rep.sample(fl)                                   # (T, signal_dim)
     z = window.fill(s[0], rep.window_length)
     Z = []

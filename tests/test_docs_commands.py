@@ -109,18 +109,22 @@ def test_the_check_catches_a_wrong_flag_and_a_wrong_choice():
 # Flags appended (when the command takes them and the line does not set them) so that a
 # documented command runs in seconds; the command itself is the one the page shows.
 SMALL = {"--duration": "2", "--seeds": "1", "--tuning-seeds": "1", "--rollouts": "6",
-         "--epochs": "1", "--grid": "coarse", "--repeat": "1", "--batch": "4"}
-# What a page's placeholder files are in the sandbox (see _sandbox).
-NEEDS_CROSS = "--target"          # cross-compilation: needs arm-none-eabi-gcc
+         "--epochs": "1", "--grid": "coarse", "--repeat": "1", "--batch": "4",
+         "--quick": None}
+# Lines left to their own tests (they take minutes, not seconds): cross-compilation and the
+# emulated Cortex-M (tests/test_codegen.py, tests/test_bench_target.py), the acados comparison
+# (tests/test_bench_acados.py), the MPC timing benchmark (tests/test_bench.py).
+OWN_TESTS = ("--target", "--acados")
+OWN_TEST_COMMANDS = (("bench", "target"), ("bench", "mpc"))
 ROOT = Path(__file__).resolve().parents[1]
-PX4_SAMPLE = ROOT / "tests" / "data" / "px4" / "sample_logging_tagged_and_default_params.ulg"
+PX4_SAMPLE = ROOT / "tests" / "data" / "px4" / "sample_px4_events.ulg"   # a log that flew
 
 
 def _shrunk(words: list[str], leaf: argparse.ArgumentParser) -> list[str]:
     out = list(words)
     for flag, value in SMALL.items():
         if flag in leaf._option_string_actions and flag not in out:
-            out += [flag, value]
+            out += [flag] if value is None else [flag, value]
     return out
 
 
@@ -157,6 +161,13 @@ def _sandbox(folder: Path) -> None:
         (folder / repo_path).parent.mkdir(parents=True, exist_ok=True)
         (folder / repo_path).symlink_to(ROOT / repo_path)
     _csv_flight(folder)
+    from test_import_dataflash import _flight as dataflash_flight
+    from test_import_rosbag import _map as topic_map
+    from test_import_rosbag import write_bag
+
+    dataflash_flight(folder / "flight.bin")
+    write_bag(folder / "flight_bag", "sqlite3")
+    topic_map(folder)
     preset("paper").save_toml(folder / "my-quad.toml")
     for split, seeds in (("train", (0, 1)), ("test", (2, 7))):
         (folder / "logs" / split).mkdir(parents=True, exist_ok=True)
@@ -183,8 +194,8 @@ def _expanded(words: list[str], cwd: Path) -> list[str]:
 @pytest.mark.slow
 def test_every_documented_command_runs(tmp_path, monkeypatch):
     """Each concrete command line of README.md and docs/ runs to exit 0 in a sandbox that
-    holds the files the pages name, with the sizes of :data:`SMALL`; only a cross-compilation
-    without the Arm toolchain is left out."""
+    holds the files the pages name, with the sizes of :data:`SMALL`; the lines of
+    :data:`OWN_TESTS` and :data:`OWN_TEST_COMMANDS` are left to their own tests."""
     from metacal.cli import main
 
     monkeypatch.chdir(tmp_path)
@@ -192,8 +203,13 @@ def test_every_documented_command_runs(tmp_path, monkeypatch):
     failures, ran = [], 0
     for cmd in concrete_commands():
         words = _expanded(cmd.words, tmp_path)
-        if NEEDS_CROSS in words and shutil.which("arm-none-eabi-gcc") is None:
+        if (any(w in words for w in OWN_TESTS)
+                or any(tuple(words[:2]) == c for c in OWN_TEST_COMMANDS)):
             continue
+        if words[0] == "import":   # the page's alternatives name one output: the first keeps it
+            i = words.index("--out") + 1
+            if (tmp_path / words[i]).exists():
+                words[i] = str(Path(words[i]).with_name(f"import-{ran}.npz"))
         words = _shrunk(words, _build(words)[1])
         code = main(words)
         ran += 1

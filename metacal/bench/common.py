@@ -166,8 +166,9 @@ def representation_fit(rep, log, b: int = 0) -> dict:
     true disturbance of rollout ``b`` of ``log``? Least squares of ``d_true`` on the features
     of the measured windows (built as the estimators build them: filled with the first
     sample, newest last; ``d_meas_prev`` from ``d_true``), per axis; compared with a
-    reference basis ``[v, 1]`` (linear in velocity plus a constant). Residual RMSE in m/s^2 (per-axis RMSE). Uses the truth, so it
-    is a diagnostic of the representation, not an estimator."""
+    reference basis ``[v, 1]`` (linear in velocity plus a constant). Residual RMSE in m/s^2
+    (per-axis RMSE). Uses the truth, so it is a diagnostic of the representation, not an
+    estimator."""
     from metacal.symbolic import window
 
     fl = log.flight_log(b)

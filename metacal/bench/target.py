@@ -228,8 +228,9 @@ def _elf_sizes(elf: Path) -> dict:
 
 
 def run_target(target: str, out: Path, steps: int = 750, cpi: float | None = None,
-               timeout: float = 1800) -> dict:
-    """The bench of the module docstring; writes ``out/results.json`` and returns it."""
+               timeout: float = 1800, model=None) -> dict:
+    """The bench of the module docstring; writes ``out/results.json`` and returns it.
+    ``model``: the representation's artifact directory (default: the shipped model)."""
     from metacal.bench.provenance import save_results
     from metacal.clib import build_shared, default_prefix, generate
     from metacal.io import atomic_dir
@@ -248,7 +249,7 @@ def run_target(target: str, out: Path, steps: int = 750, cpi: float | None = Non
         raise MetacalError(f"--cpi must be a positive number, got {cpi}")
     qemu, gcc = check_tools()
     params, settings = preset("paper"), MPCSettings()
-    est = build_estimator("meta-adapt-fc", params, "imu", period=DEFAULT_PERIOD)
+    est = build_estimator("meta-adapt-fc", params, "imu", model_dir=model, period=DEFAULT_PERIOD)
     prefix = default_prefix("meta-adapt-fc")
     t0 = time.perf_counter()
     with atomic_dir(out) as tmp:

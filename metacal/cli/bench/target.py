@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from metacal.bench import target as bench
 from metacal.cli.common import add_out_flags, positive_int, saves_config
 
@@ -16,9 +18,12 @@ def add_arguments(p) -> None:
     p.add_argument("--cpi", type=float, default=None,
                    help="assumed cycles per instruction for the implied times [1.5 on the "
                         "M4, 1.0 on the M7]")
+    p.add_argument("--model", type=Path, default=None,
+                   help="representation artifact dir of meta-adapt-fc (default: the shipped "
+                        "model)")
 
 
 @saves_config()
 def run(args) -> int:
-    bench.run_target(args.target, args.out, args.steps, args.cpi)
+    bench.run_target(args.target, args.out, args.steps, args.cpi, model=args.model)
     return 0

@@ -151,7 +151,6 @@ def _csv_flight(folder: Path) -> None:
 def _sandbox(folder: Path) -> None:
     """The files the pages' commands read: a PX4 ULog, a CSV record and its map, a vehicle
     file, simulated flight logs for training and testing, and their thrust calibration."""
-    import shutil
 
     from metacal.cli import main
     from metacal.symbolic.params import preset

@@ -293,4 +293,3 @@ def _print(r: dict, out: Path) -> None:
     h = r["host_estimator_step"]
     print(f"host estimator step (-O2, double): {h['step']['ns_median']:.0f} ns, the MX-wrapped "
           f"form {h['ref_step']['ns_median']:.0f} ns (ratio {h['ratio_step_to_ref_step']:.2f})")
-    print(f"-> {Path(out) / 'results.json'}")

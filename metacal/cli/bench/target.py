@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from metacal.bench import target as bench
-from metacal.cli.common import add_out_flags, positive_int, saves_config
+from metacal.cli.common import add_out_flags, final_out, positive_int, saves_config
 
 
 def add_arguments(p) -> None:
@@ -26,4 +26,5 @@ def add_arguments(p) -> None:
 @saves_config()
 def run(args) -> int:
     bench.run_target(args.target, args.out, args.steps, args.cpi, model=args.model)
+    print(f"-> {final_out(args) / 'results.json'}")
     return 0

@@ -79,8 +79,10 @@ qemu: setup
 	$(VENV)/bin/metacal bench target --target cortex-m4 --out results/bench/target-m4
 	$(VENV)/bin/metacal bench target --target cortex-m7 --out results/bench/target-m7
 
+# Two workers (the suite's modules spread over both cores; a module's tests stay together so its
+# fixtures are built once).
 test: setup
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2 --dist loadfile
 
 test-fast: setup
 	$(PY) -m pytest -q -m "not slow"

@@ -113,9 +113,9 @@ SMALL = {"--duration": "2", "--seeds": "1", "--tuning-seeds": "1", "--rollouts":
          "--quick": None}
 # Lines left to their own tests (they take minutes, not seconds): cross-compilation and the
 # emulated Cortex-M (tests/test_codegen.py, tests/test_bench_target.py), the acados comparison
-# (tests/test_bench_acados.py), the MPC timing benchmark (tests/test_bench.py).
+# (tests/test_bench_acados.py), the MPC timing benchmark and the demo (tests/test_bench.py).
 OWN_TESTS = ("--target", "--acados")
-OWN_TEST_COMMANDS = (("bench", "target"), ("bench", "mpc"))
+OWN_TEST_COMMANDS = (("bench", "target"), ("bench", "mpc"), ("demo",))
 ROOT = Path(__file__).resolve().parents[1]
 PX4_SAMPLE = ROOT / "tests" / "data" / "px4" / "sample_px4_events.ulg"   # a log that flew
 
@@ -203,7 +203,7 @@ def test_every_documented_command_runs(tmp_path, monkeypatch):
     for cmd in concrete_commands():
         words = _expanded(cmd.words, tmp_path)
         if (any(w in words for w in OWN_TESTS)
-                or any(tuple(words[:2]) == c for c in OWN_TEST_COMMANDS)):
+                or any(tuple(words[:len(c)]) == c for c in OWN_TEST_COMMANDS)):
             continue
         if words[0] == "import":   # the page's alternatives name one output: the first keeps it
             i = words.index("--out") + 1

@@ -193,7 +193,7 @@ def test_sinusoidal_force_lag_reported(name, record_property):
                          np.zeros((1, 3, 1)))
     log = _hover_run(name, force, duration=10.0, rep=SyntheticRep(), gains=SAFE_GAINS)
     lag = _lag(log.t, log["d_hat"][0, 100:, 0], log["d_true"][0, 100:, 0])
-    record_property("lag_s", lag)
+    record_property("lag_s", float(lag))
     print(f"{name}: lag {lag:.3f} s under a 0.5 Hz sinusoidal force")
     assert lag < 0.6  # any estimator following a 0.5 Hz force at all lags less than this
 

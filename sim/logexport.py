@@ -144,7 +144,7 @@ WIND_CONDITIONS: dict[str, tuple[float, float, float]] = {
 
 
 def simulate_condition(params: QuadParams, condition: str, seeds: Seeds, duration: float = 20.0,
-                       sensing: str = "velocity", drag: Sequence[float] = (0.4, 0.4, 0.15),
+                       track: str = "velocity", drag: Sequence[float] = (0.4, 0.4, 0.15),
                        mass_ratio: float = 1.1) -> list[dict]:
     """Simulated flights of one wind condition (:data:`WIND_CONDITIONS`), one per seed:
     the lemniscate under DFBC without disturbance feed-forward, the true plant with body drag
@@ -177,7 +177,7 @@ def simulate_condition(params: QuadParams, condition: str, seeds: Seeds, duratio
     traj = tr.lemniscate(B)
     cfg = RunConfig(duration=duration, feedforward=False)
     log = run_closed_loop(params, traj, DFBC(params, cfg.dt_inner),
-                          build_estimator("none", params, sensing), x0=initial_states(traj),
+                          build_estimator("none", params, track), x0=initial_states(traj),
                           config=cfg, mismatch=mm, force=force,
-                          sensors=Sensors(SensorConfig(track=sensing)), seeds=np.array(seeds))
+                          sensors=Sensors(SensorConfig(track=track)), seeds=np.array(seeds))
     return [log.flight_log(b) for b in range(B)]

@@ -9,7 +9,7 @@ TORCH_PIN ?= torch==2.13.0
 export MPLBACKEND ?= Agg
 export MUJOCO_GL ?= egl
 
-.PHONY: setup demo test test-fast lint docs wheel-check clean model notebooks cortex-m acados qemu
+.PHONY: setup demo test test-fast lint docs wheel-check clean model model-broad notebooks cortex-m acados qemu
 
 setup: $(STAMP)
 
@@ -33,12 +33,19 @@ demo: setup
 # About 12 min on 2 shared cores (datagen 1 min, training 10 min).
 MODEL_DATA ?= results/model-data
 model: setup
-	$(VENV)/bin/metacal datagen --preset broad --seed 0 --out $(MODEL_DATA)/broad-train.npz
-	$(VENV)/bin/metacal datagen --preset broad --rollouts 200 --seed 1 --out $(MODEL_DATA)/broad-val.npz
-	$(VENV)/bin/metacal train --data $(MODEL_DATA)/broad-train.npz --val $(MODEL_DATA)/broad-val.npz --signals v,thrust_acc,d_meas_prev --history 10 --k 13 --linear 1 --offset 1 --constant-feature --per-axis --prior --lam 1 --support 10 --stride 5 --epochs 40 --seed 0 --no-progress --force --out metacal/models/default
 	$(VENV)/bin/metacal datagen --preset meta-learn --seed 0 --out $(MODEL_DATA)/train.npz
+	$(VENV)/bin/metacal datagen --preset meta-learn --rollouts 100 --seed 1 --out $(MODEL_DATA)/val.npz
+	$(VENV)/bin/metacal train --data $(MODEL_DATA)/train.npz --val $(MODEL_DATA)/val.npz --signals v,thrust_acc --k 8 --constant-feature --support 25 --epochs 30 --no-progress --force --out metacal/models/default
 	$(VENV)/bin/metacal train --data $(MODEL_DATA)/train.npz --drag --no-progress --force --out metacal/models/drag
 	rm -f metacal/models/default/checkpoint.pt metacal/models/drag/checkpoint.pt
+
+# The broad-randomization candidate (metacal/models/broad; docs/science.md): not the default,
+# because the default adaptive gain P = 1 is not stable with it (use tuned gains, P <= 0.3).
+model-broad: setup
+	$(VENV)/bin/metacal datagen --preset broad --seed 0 --out $(MODEL_DATA)/broad-train.npz
+	$(VENV)/bin/metacal datagen --preset broad --rollouts 200 --seed 1 --out $(MODEL_DATA)/broad-val.npz
+	$(VENV)/bin/metacal train --data $(MODEL_DATA)/broad-train.npz --val $(MODEL_DATA)/broad-val.npz --signals v,thrust_acc,d_meas_prev --history 10 --k 13 --linear 1 --offset 1 --constant-feature --per-axis --prior --lam 1 --support 10 --stride 5 --epochs 40 --seed 0 --no-progress --force --out metacal/models/broad
+	rm -f metacal/models/broad/checkpoint.pt
 
 # The notebooks: examples/verify_*.ipynb (gain verification) and
 # examples/mpc_compare_estimators.ipynb (plain Jupyter, no outputs) are generated from their

@@ -42,7 +42,9 @@ class BuildWithDocs(build_py):
             return
         src = Path(__file__).parent / "docs"
         dst = Path(self.build_lib) / "metacal" / "docs"
-        for page in [*src.glob("*.md"), *src.glob("img/*")]:
+        # the pages and their top-level figures (the demo's figures, docs/img/demo/, stay in
+        # the repository: the results page is text)
+        for page in [*src.glob("*.md"), *(p for p in src.glob("img/*") if p.is_file())]:
             target = dst / page.relative_to(src)
             target.parent.mkdir(parents=True, exist_ok=True)
             self.copy_file(str(page), str(target))

@@ -328,7 +328,7 @@ def test_online_window_matches_offline_signals():
     from metacal.symbolic import quadrotor as quad
     from metacal.symbolic import representation as rp
 
-    rep = rp.load_representation(rp.default_model_dir())
+    rep = rp.load_representation(rp.default_model_dir().parent / "broad")
     assert {"thrust_acc", "d_meas_prev"} <= set(rep.signals)
     sc = scenarios.build_scenario("lemniscate", P, "paper")
     cfg = RunConfig(duration=1.0, feedforward=True)

@@ -76,7 +76,9 @@ def test_shipped_models_are_package_data():
     assert rp.default_model_dir() == pkg / "models" / "default"
     assert rp.default_drag_dir() == pkg / "models" / "drag"
     rep = rp.load_representation(rp.default_model_dir())
-    assert (rep.history, rep.signals, rep.k) == (10, ("v", "thrust_acc", "d_meas_prev"), 13)
+    assert (rep.history, rep.signals, rep.k) == (3, ("v", "thrust_acc"), 8)
+    broad = rp.load_representation(pkg / "models" / "broad")
+    assert (broad.history, broad.signals, broad.k) == (10, ("v", "thrust_acc", "d_meas_prev"), 13)
     assert not (ROOT / "models").exists()
 
 

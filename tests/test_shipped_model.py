@@ -1,5 +1,6 @@
-"""The shipped representation (metacal/models/default, `make model`): how it was trained, and
-that it beats the trivial predictors offline on held-out shifted data on both tracks."""
+"""The broad-randomization representation shipped beside the default (metacal/models/broad,
+`make model-broad`): how it was trained, and how it does offline on held-out shifted data on
+both tracks."""
 
 import numpy as np
 import pytest
@@ -9,13 +10,13 @@ from metacal.sim.datagen import generate, preset_config
 from metacal.symbolic import representation as rp
 from metacal.training.evaluate import evaluate
 
-# a seed of the shifted preset that no training set of `make model` uses (broad 0 and 1)
+# a seed of the shifted preset that no training set of `make model-broad` uses (broad 0, 1)
 SHIFTED_SEED = 3
 
 
 @pytest.fixture(scope="module")
 def model():
-    return rp.load_representation(rp.default_model_dir())
+    return rp.load_representation(rp.default_model_dir().parent / "broad")
 
 
 def test_meta_records_the_recipe_and_the_broad_training_data(model):
@@ -50,12 +51,12 @@ def test_beats_mean_n_on_unseen_shifted_data(shifted):
 
 # On the IMU track the accelerometer gives the disturbance almost directly every sample, and
 # holding the last measurement is a strong one-step predictor of the shifted set's fast forces:
-# the shipped model beats hold on the velocity track but not on the IMU track (query MSE 0.048
+# the broad model beats hold on the velocity track but not on the IMU track (query MSE 0.048
 # vs 0.042 on 200 rollouts of seed 3). A strict expected failure, so that a model that wins
 # turns it into a pass to be recorded.
 def test_beats_hold_on_unseen_shifted_data(shifted, request):
     track, r = shifted
     if track == "imu":
-        request.applymarker(pytest.mark.xfail(strict=True, reason="the shipped model loses "
+        request.applymarker(pytest.mark.xfail(strict=True, reason="the broad model loses "
                                               "to hold on the IMU track of the shifted set"))
     assert r["model_mse"] < r["hold_mse"], (track, r)

@@ -389,6 +389,7 @@ def _cases() -> list[Case]:
           Case("tune-model-tampered", [*tune, "{log}", "--estimators", "meta-adapt-fc",
                                        "--model", "{model_meta-sha}", "--out", _out("tu")], 2,
                "does not match"),
+          Case("docs-unknown-page", ["docs", "nosuchpage"], 2, "no page"),
           Case("log-missing", ["log", "info", "{missing}"], 2, "not found"),
           Case("log-empty-npz", ["log", "info", "{empty_npz}"], 2, "not a readable"),
           Case("log-q-all-nan", ["log", "info", "{log_nan_q}"], 2, "'q'"),

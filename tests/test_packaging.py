@@ -107,7 +107,7 @@ def test_wheel_holds_every_package_and_the_models(wheel):
         assert dotted.replace(".", "/") + "/__init__.py" in names, dotted
     models = sorted((ROOT / "metacal" / "models").rglob("*"))
     data = [m.relative_to(ROOT).as_posix() for m in models if m.is_file()]
-    assert set(data) == {f"metacal/models/{m}/{f}" for m in ("default", "drag")
+    assert set(data) == {f"metacal/models/{m}/{f}" for m in ("default", "drag", "broad")
                          for f in ("meta.json", "weights.npz")}
     assert not set(data) - names
     meta = next(n for n in names if n.endswith(".dist-info/METADATA"))

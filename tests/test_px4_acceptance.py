@@ -64,3 +64,14 @@ def test_px4_sample_import_info_calibrate_estimate(tmp_path, capsys, name):
                      str(cal), "--out", str(est)]) == 0
         metrics = json.loads((est / "metrics.json").read_text())
         assert metrics["samples"] == info["samples"]
+
+
+def test_px4_log_without_a_position_fix_names_keep_flagged(tmp_path, capsys):
+    """PX4 flags every position sample invalid without a fix: import says so and names the
+    flag that imports the log anyway, and writes nothing."""
+    log = tmp_path / "log.npz"
+    path = _path("sample_logging_tagged_and_default_params.ulg")
+    assert main(["import", "ulog", str(path), "--vehicle", "paper", "--out", str(log)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "0 valid sample(s)" in err[0] and "--keep-flagged" in err[0], err
+    assert not log.exists()

@@ -87,6 +87,11 @@ def build_log(fmt: str, path: str | Path, sources: list[Source], rate: float, ma
         s = by_key[k]
         fin = np.isfinite(np.asarray(s.arrays[k], dtype=float).reshape(len(s.t), -1)).all(1)
         rates[k] = native_rate(np.asarray(s.t)[fin])
+        if fin.sum() < 2:
+            hint = (" (PX4 flags it invalid without a position fix: --keep-flagged imports it "
+                    "anyway)" if fmt == "ulog" else "")
+            raise MetacalError(f"{path}: {k} from {s.name} has {int(fin.sum())} valid "
+                               f"sample(s) of {len(fin)}{hint}")
         if rates[k] < MIN_SOURCE_RATE:
             step = 1 / rates[k] if rates[k] else float("inf")
             unit = "looks like us" if step > 500 else "looks like ms"

@@ -135,19 +135,10 @@ def _ray_start(workers: int, address: str | None) -> bool:
 
 def connect_timeout() -> float:
     """:data:`RAY_CONNECT_TIMEOUT`, or ``METACAL_RAY_TIMEOUT`` (seconds) when set."""
-    import os
+    from metacal.env import env_number
 
-    text = os.environ.get("METACAL_RAY_TIMEOUT")
-    if not text:
-        return RAY_CONNECT_TIMEOUT
-    try:
-        val = float(text)
-    except ValueError:
-        val = -1.0
-    if not 0 < val < 1e6:
-        raise MetacalError(f"METACAL_RAY_TIMEOUT must be a positive number of seconds, "
-                           f"got {text!r}")
-    return val
+    return env_number("METACAL_RAY_TIMEOUT", RAY_CONNECT_TIMEOUT,
+                      "a positive number of seconds", low_open=True, high=1e6)
 
 
 def probe_address(address: str) -> None:

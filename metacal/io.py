@@ -301,13 +301,10 @@ def save_toml(path: str | Path, data: dict) -> None:
 def available_memory() -> int:
     """Bytes of memory available to this process (``METACAL_MAX_BYTES`` overrides;
     ``MemAvailable`` of ``/proc/meminfo`` on Linux; else 8 GiB)."""
-    env = os.environ.get("METACAL_MAX_BYTES")
-    if env:
-        try:
-            return int(float(env))
-        except ValueError:
-            raise MetacalError(f"METACAL_MAX_BYTES must be a number of bytes, got {env!r}"
-                               ) from None
+    from metacal.env import env_number
+
+    if os.environ.get("METACAL_MAX_BYTES"):
+        return int(env_number("METACAL_MAX_BYTES", 0, "a number of bytes"))
     try:
         for line in Path("/proc/meminfo").read_text().splitlines():
             if line.startswith("MemAvailable:"):

@@ -107,16 +107,9 @@ def read_toml(path: str | Path, what: str) -> dict:
 
 def npz_limit() -> int:
     """:data:`NPZ_MAX_BYTES`, or ``METACAL_NPZ_MAX_BYTES`` when set."""
-    env = os.environ.get("METACAL_NPZ_MAX_BYTES")
-    if not env:
-        return NPZ_MAX_BYTES
-    try:
-        value = float(env)
-    except ValueError:
-        value = -1.0
-    if not (math.isfinite(value) and value >= 0):
-        raise MetacalError(f"METACAL_NPZ_MAX_BYTES must be a number of bytes, got {env!r}")
-    return int(value)
+    from metacal.env import env_number
+
+    return int(env_number("METACAL_NPZ_MAX_BYTES", NPZ_MAX_BYTES, "a number of bytes"))
 
 
 def _member_header(zf: zipfile.ZipFile, info: zipfile.ZipInfo, where: str

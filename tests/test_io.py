@@ -160,3 +160,20 @@ def test_save_toml_round_trips_and_refuses_unwritable_values(tmp_path):
         save_toml(path, {"dt": None})
     assert read_toml(path, "test file") == data          # the old file is untouched
     assert [p.name for p in tmp_path.iterdir()] == ["g.toml"]
+
+
+@pytest.mark.parametrize("text", ["lots", "inf", "nan", "-1"])
+def test_environment_numbers_are_refused_in_one_line(monkeypatch, text):
+    """METACAL_* overrides that are not finite numbers in range are one MetacalError each
+    (METACAL_MAX_BYTES=inf used to end in an OverflowError)."""
+    from metacal.backend import connect_timeout
+    from metacal.io import available_memory
+    from metacal.readers import npz_limit
+
+    for name, read in (("METACAL_MAX_BYTES", available_memory),
+                       ("METACAL_NPZ_MAX_BYTES", npz_limit),
+                       ("METACAL_RAY_TIMEOUT", connect_timeout)):
+        monkeypatch.setenv(name, text)
+        with pytest.raises(MetacalError, match=f"{name} must be"):
+            read()
+        monkeypatch.delenv(name)

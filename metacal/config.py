@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import typing
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -77,3 +77,16 @@ def to_mapping(obj: Any) -> Any:
     if isinstance(obj, Mapping):
         return {str(k): to_mapping(v) for k, v in obj.items()}
     return obj
+
+
+def names_from_list(text: str, choices: Iterable[str], what: str) -> list[str]:
+    """The names of a comma-separated list (``--estimators a,b``), each one of ``choices``;
+    an unknown name, or none at all, is the one-line error ``unknown {what}(s) ...; choose
+    from ...``."""
+    choices = list(choices)
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    bad = [n for n in names if n not in choices]
+    if bad or not names:
+        raise MetacalError(f"unknown {what}(s) {', '.join(bad) or repr(text)}; choose from "
+                           f"{', '.join(choices)}")
+    return names

@@ -39,3 +39,12 @@ def test_rejects_with_one_line(data, fragment):
         from_mapping(Outer, data, "test config")
     msg = str(exc.value)
     assert fragment in msg and len(msg.splitlines()) == 1
+
+
+def test_names_from_list_refuses_unknown_and_empty_lists():
+    from metacal.config import names_from_list
+
+    assert names_from_list(" a, b ,", ["a", "b", "c"], "method") == ["a", "b"]
+    for text in ("a,zz", ",,"):
+        with pytest.raises(MetacalError, match=r"unknown method\(s\) .*choose from a, b, c"):
+            names_from_list(text, ["a", "b", "c"], "method")

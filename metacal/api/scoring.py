@@ -26,12 +26,9 @@ def method_names(spec: str, table: Iterable[str]) -> list[str]:
     table = list(table)
     if spec == "all":
         return [m for m in table if m not in UNTUNED]
-    names = [s.strip() for s in spec.split(",") if s.strip()]
-    bad = [n for n in names if n not in table]
-    if bad or not names:
-        raise MetacalError(f"unknown estimator(s) {', '.join(bad) or spec!r}; choose from "
-                           f"{', '.join(table)}")
-    return names
+    from metacal.config import names_from_list
+
+    return names_from_list(spec, table, "estimator")
 
 
 def scored(d_hat: np.ndarray, ref: np.ndarray) -> float:

@@ -151,14 +151,11 @@ def save_gains(out: Path, method: str, gains: Gains) -> str:
 def parse_methods(text: str | None) -> tuple:
     """Method names from a comma-separated list (empty or None: :data:`METHODS`); an unknown
     name is a one-line error."""
+    from metacal.config import names_from_list
+
     if not text:
         return METHODS
-    names = tuple(s.strip() for s in text.split(",") if s.strip())
-    bad = [n for n in names if n not in registry.NAMES]
-    if bad:
-        raise MetacalError(f"unknown method(s) {', '.join(bad)}; choose from "
-                           f"{', '.join(registry.NAMES)}")
-    return names
+    return tuple(names_from_list(text, registry.NAMES, "method"))
 
 
 def representation_fit(rep, log, b: int = 0) -> dict:

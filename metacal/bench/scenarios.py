@@ -26,7 +26,6 @@ import os
 
 import numpy as np
 
-from metacal import MetacalError
 from metacal.bench.provenance import save_results
 from metacal.io import save_text
 from metacal.sim.runner import RunConfig, run_closed_loop
@@ -116,14 +115,10 @@ def paired_differences(methods: dict) -> dict:
 
 def scenario_names(text: str) -> list[str]:
     """Scene names from a comma-separated list; unknown ones are a one-line error."""
+    from metacal.config import names_from_list
     from metacal.sim.mujoco_scenarios import SCENE_SCENARIOS
 
-    names = [s.strip() for s in text.split(",") if s.strip()]
-    bad = [s for s in names if s not in SCENE_SCENARIOS]
-    if bad or not names:
-        raise MetacalError(f"unknown scenario(s) {', '.join(bad) or '(none)'}; choose from "
-                           f"{', '.join(SCENE_SCENARIOS)}")
-    return names
+    return names_from_list(text, SCENE_SCENARIOS, "scenario")
 
 
 def run_scenarios(params, names, *, models, methods, out, track: str = "imu",

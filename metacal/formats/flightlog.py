@@ -62,6 +62,7 @@ quaternion order with a one-line hint; the reader refuses an implausible log unl
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -220,6 +221,20 @@ def read_arrays(path: str | Path) -> dict:
     return log
 
 
+def _json_object(raw: Mapping, key: str, where: str) -> dict | None:
+    """The JSON object stored under ``key`` (None when absent); anything else is a one-line
+    error."""
+    if key not in raw:
+        return None
+    try:
+        value = json.loads(str(raw[key]))
+    except json.JSONDecodeError:
+        raise MetacalError(f"{where}: {key!r} is not valid JSON") from None
+    if not isinstance(value, dict):
+        raise MetacalError(f"{where}: {key!r} must be a JSON object")
+    return value
+
+
 def load_flight_log(path: str | Path, *, rate: float | None = None, check: bool = True
                     ) -> FlightLog:
     """Read a flight log onto a uniform grid (module docstring).
@@ -288,25 +303,11 @@ def load_flight_log(path: str | Path, *, rate: float | None = None, check: bool 
     info["dt"] = dt
     info["invalid_samples"] = int((~valid).sum())
     info["gaps"] = [list(g) for g in gaps_of(arrays["t"], valid)]
-    vehicle = None
-    if "vehicle" in raw:
-        try:
-            vehicle = json.loads(str(raw["vehicle"]))
-        except json.JSONDecodeError:
-            raise MetacalError(f"{where}: 'vehicle' is not valid JSON") from None
-        if not isinstance(vehicle, dict):
-            raise MetacalError(f"{where}: 'vehicle' must be a JSON object")
+    vehicle = _json_object(raw, "vehicle", where)
     events = []
     if "event_t" in raw:
         events = [(float(a), str(b)) for a, b in zip(raw["event_t"], raw["event_name"])]
-    provenance = {}
-    if "provenance" in raw:
-        try:
-            provenance = json.loads(str(raw["provenance"]))
-        except json.JSONDecodeError:
-            raise MetacalError(f"{where}: 'provenance' is not valid JSON") from None
-        if not isinstance(provenance, dict):
-            raise MetacalError(f"{where}: 'provenance' must be a JSON object")
+    provenance = _json_object(raw, "provenance", where) or {}
     in_air = np.asarray(raw["in_air"], dtype=bool) if "in_air" in raw else None
     log = FlightLog(arrays, valid, dt, float(np.ravel(raw["mass"])[0]), vehicle,
                     str(raw["vehicle_file"]) if "vehicle_file" in raw else None, events,

@@ -27,6 +27,10 @@ thrust_acceleration` -- it lets the representation express mass and thrust error
 zero at the first sample and after a gap -- strictly past measurements, so a basis of them
 is a predictor of ``d_k`` and the online fit to ``d_meas_k`` is not a pass-through).
 
+Physics features (``physics`` in the architecture, ``p_mean``/``p_std`` in ``weights.npz``):
+the rotor-plane velocity, its product with the thrust and the thrust of the newest sample
+(:mod:`metacal.symbolic.physics_features`), after the linear block and before the constant.
+
 With ``constant_feature`` (``meta.json`` architecture) the basis is ``[MLP(z); 1]``: the last
 feature is the constant 1, so the base learner can always represent a constant force.
 
@@ -84,6 +88,7 @@ import numpy as np
 
 from metacal import MetacalError, __version__
 from metacal.io import atomic_dir, read_npz, save_json
+from metacal.symbolic import physics_features as pf
 from metacal.symbolic.types import Expr
 
 ARTIFACT_FORMAT = "metacal-model"
@@ -136,6 +141,11 @@ def default_model_dir() -> Path:
 def default_drag_dir() -> Path:
     """The shipped default drag model (package data ``metacal/models/drag``)."""
     return shipped_model_dir("drag")
+
+
+def physics_at(signals: Sequence[str], history: int) -> tuple[list[int], list[int]]:
+    """Window indices of the newest ``v`` and ``thrust_acc`` (the physics features' inputs)."""
+    return pf.physics_indices(signals, signal_dim, history)
 
 
 def signal_dim(signals: Sequence[str]) -> int:
@@ -201,12 +211,16 @@ def _centered(h: ca.MX, length: int) -> ca.MX:
 
 def build_phi(weights: dict, *, activation: str = "tanh", output_activation: str = "tanh",
               constant_feature: bool = False, axes: list[list[int]] | None = None,
-              center: int = 0, name: str = "phi") -> ca.Function:
+              center: int = 0, physics: Sequence[str] = (),
+              physics_at: tuple[list[int], list[int]] | None = None,
+              name: str = "phi") -> ca.Function:
     """``phi(z (n_z,)) -> phi (k,)`` from the weights (module docstring); ``z`` raw, unnormalized.
     With ``constant_feature`` the network's outputs are followed by a constant 1; with
     ``axes`` (:func:`axis_indices`) the network is the per-axis encoder ``psi``; an ``L0``
     in the weights adds the linear block; ``center`` (M + 1, or 0) centers the network's
-    windows (module docstring)."""
+    windows (module docstring); ``physics`` (groups of :mod:`metacal.symbolic.physics_features`,
+    with ``physics_at`` the window indices of the newest ``v`` and ``thrust_acc`` and
+    ``p_mean``/``p_std`` in the weights) adds the physics features after the linear block."""
     n_z = np.asarray(weights["x_mean"]).shape[0]
     k = np.asarray(weights[f"W{n_layers(weights) - 1}"]).shape[0]
     z = ca.MX.sym("z", n_z)
@@ -225,6 +239,9 @@ def build_phi(weights: dict, *, activation: str = "tanh", output_activation: str
         out = ca.vertcat(*[net(h[idx]) for idx in axes])
         lin = [] if L0 is None else [ca.mtimes(ca.DM(L0), h[idx]) for idx in axes]
     out = ca.vertcat(out, *lin)
+    if physics:
+        raw = pf.physics_raw(z[physics_at[0]], z[physics_at[1]], physics)
+        out = ca.vertcat(out, (raw - ca.DM(weights["p_mean"])) / ca.DM(weights["p_std"]))
     if constant_feature:
         out = ca.vertcat(out, 1)
     return ca.Function(name, [z], [out], ["z"], ["phi"])
@@ -421,7 +438,8 @@ def _read_artifact(path: str | Path, kind: str):
         raise MetacalError(f"{meta_path}: architecture constant_feature must be true or false")
     # sizes checked from the headers before anything is decompressed (metacal.readers)
     arrays = read_npz(w_path, "model weights", max_bytes=8 * MAX_PARAMETERS)
-    unknown = [n for n in arrays if not (n in ("x_mean", "x_std", "theta0", "L0")
+    unknown = [n for n in arrays if not (n in ("x_mean", "x_std", "theta0", "L0", "p_mean",
+                                               "p_std")
                                          or (n[:1] in "Wb" and n[1:].isdigit()))]
     if unknown:
         raise MetacalError(f"{w_path}: unexpected array(s) {unknown[:3]}")
@@ -465,17 +483,32 @@ def load_representation(path: str | Path) -> Representation:
     centered = arch.get("centered", False)
     if not isinstance(centered, bool):
         raise MetacalError(f"{where}: architecture centered must be true or false")
-    axes = None
+    physics = arch.get("physics", [])
+    if not isinstance(physics, list) or not all(isinstance(g, str) for g in physics):
+        raise MetacalError(f"{where}: architecture physics must be a list of group names")
+    p_stats = [weights.pop(key, None) for key in ("p_mean", "p_std")]
+    axes, at = None, None
     try:
+        physics = pf.check_groups(physics)
+        n_phys = pf.n_physics(physics)
+        if physics:
+            at = physics_at(signals, history)
+            if any(p is None or p.shape != (n_phys,) or not np.all(np.isfinite(p))
+                   for p in p_stats) or np.any(p_stats[1] <= 0):
+                raise MetacalError(f"physics features need p_mean and p_std of {n_phys} "
+                                   "finite numbers (p_std > 0)")
+            weights["p_mean"], weights["p_std"] = p_stats
+        elif any(p is not None for p in p_stats):
+            raise MetacalError("p_mean/p_std without physics features")
+        n_net = k - constant - n_phys
         if per_axis:
             axes = axis_indices(signals, history)
-            if (k - constant) % 3:
-                raise MetacalError(f"per-axis basis size k - constant = {k - constant} is not "
-                                   "a multiple of 3")
-            sizes = check_weights(weights, len(axes[0]), (k - constant) // 3 - n_lin,
-                                  n_norm=n_z)
+            if n_net % 3 or n_net < 3:
+                raise MetacalError(f"per-axis basis size k - constant - physics = {n_net} is "
+                                   "not a positive multiple of 3")
+            sizes = check_weights(weights, len(axes[0]), n_net // 3 - n_lin, n_norm=n_z)
         else:
-            sizes = check_weights(weights, n_z, k - constant - n_lin)
+            sizes = check_weights(weights, n_z, n_net - n_lin)
         if (L0 is None) != (n_lin == 0) or (L0 is not None and L0.shape != (n_lin, sizes[0])):
             raise MetacalError(f"linear block L0 must have shape ({n_lin}, {sizes[0]})")
         if L0 is not None:
@@ -485,7 +518,8 @@ def load_representation(path: str | Path) -> Representation:
     if list(arch.get("layers", sizes)) != sizes:
         raise MetacalError(f"{path}: layer sizes {sizes} differ from meta.json {arch['layers']}")
     fn = build_phi(weights, activation=act, output_activation=out_act,
-                   constant_feature=constant, axes=axes, center=(history + 1) * centered)
+                   constant_feature=constant, axes=axes, center=(history + 1) * centered,
+                   physics=physics, physics_at=at)
     return Representation(fn, history, signals, n_s, k, meta, theta0, per_axis)
 
 

@@ -138,3 +138,23 @@ def test_in_air_test_known_segments():
     az = np.full(t.shape, GRAVITY)
     mask, how = inair.detect_in_air(t, z, throttle=u, accel_z=az, detector=det)
     assert not mask[t < 5].any() and mask[(t >= 5.5) & (t < 19.5)].all()
+
+
+def test_auto_map_takes_the_hover_map_when_the_throttle_barely_moves(tmp_path, capsys):
+    """The default ``--thrust-map auto`` fits the quadratic map with enough excitation (the
+    first test) and the hover map with too little for a curvature, and says which; an
+    explicit ``--thrust-map quadratic`` is refused on the same log."""
+    log = _flight(tmp_path / "f.npz", swing=0.04)
+    rc, out = _cal(tmp_path, log)
+    printed = capsys.readouterr().out
+    assert rc == 0
+    cal = Calibration.load(out)
+    assert cal.thrust_map.model == "hover" and "auto: hover" in cal.fit["model_choice"]
+    assert "thrust-map auto: hover (in-air throttle span" in printed
+    assert cal.thrust_map.hover_throttle == pytest.approx(_hover_u(), abs=0.01)
+    out.unlink()
+    rc, _ = _cal(tmp_path, log, "--thrust-map", "quadratic")
+    assert rc == 2 and "try --thrust-map hover" in capsys.readouterr().err
+    log = _flight(tmp_path / "g.npz")
+    rc, out = _cal(tmp_path, log, "--force")
+    assert rc == 0 and "auto: quadratic" in Calibration.load(out).fit["model_choice"]

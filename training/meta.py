@@ -16,7 +16,20 @@ import numpy as np
 import torch
 from torch import nn
 
+from metacal.symbolic import physics_features as pf
 from metacal.symbolic.representation import theta_vector
+
+
+def physics_raw(z: torch.Tensor, at: tuple[Sequence[int], Sequence[int]],
+                groups: Sequence[str]) -> torch.Tensor:
+    """Torch twin of :func:`metacal.symbolic.physics_features.physics_raw` on raw windows
+    ``z (..., n_z)``; ``at``: window indices of the newest ``v`` and ``thrust_acc``."""
+    v, a = z[..., list(at[0])], z[..., list(at[1])]
+    norm = torch.sqrt((a * a).sum(-1, keepdim=True) + pf.SOFTENING)
+    b3 = a / norm
+    perp = v - (b3 * v).sum(-1, keepdim=True) * b3
+    values = {"drag": perp, "rotor": norm * perp / pf.G0, "thrust": norm / pf.G0}
+    return torch.cat([values[g] for g in pf.check_groups(groups)], dim=-1)
 
 
 class MLP(nn.Module):
@@ -28,18 +41,27 @@ class MLP(nn.Module):
     features); ``linear`` adds that many features ``L h`` linear in the normalized window
     ``h`` (per axis with ``axes``; no bias, no activation), after the network's; ``center``
     (the window length M + 1, or 0) feeds the network the window minus its time mean per
-    signal component (the linear block keeps the window itself); ``prior``
+    signal component (the linear block keeps the window itself); ``physics`` (groups, with
+    ``physics_at`` and the normalization ``p_mean``/``p_std``) appends the physics features
+    (:mod:`metacal.symbolic.physics_features`) after the linear block; ``prior``
     adds a learned ``theta0`` (k, 3) the ridge base learner pulls toward."""
 
     def __init__(self, sizes: Sequence[int], x_mean: np.ndarray, x_std: np.ndarray,
                  output_activation: str = "tanh", constant_feature: bool = False,
                  axes: Sequence[Sequence[int]] | None = None, prior: bool = False,
-                 linear: int = 0, center: int = 0):
+                 linear: int = 0, center: int = 0, physics: Sequence[str] = (),
+                 physics_at: tuple | None = None, p_mean: np.ndarray | None = None,
+                 p_std: np.ndarray | None = None):
         super().__init__()
         self.center = center
         self.constant_feature = constant_feature
         self.axes = None if axes is None else torch.as_tensor(np.asarray(axes), dtype=torch.long)
-        n_feat = (sizes[-1] + linear) * (3 if axes is not None else 1) + int(constant_feature)
+        self.physics, self.physics_at = pf.check_groups(physics), physics_at
+        n_feat = ((sizes[-1] + linear) * (3 if axes is not None else 1) + int(constant_feature)
+                  + pf.n_physics(self.physics))
+        if self.physics:
+            self.register_buffer("p_mean", torch.as_tensor(np.asarray(p_mean), dtype=torch.float64))
+            self.register_buffer("p_std", torch.as_tensor(np.asarray(p_std), dtype=torch.float64))
         self.linear = (nn.Linear(sizes[0], linear, bias=False, dtype=torch.float64) if linear
                        else None)
         self.theta0 = (nn.Parameter(torch.zeros(n_feat, 3, dtype=torch.float64)) if prior
@@ -60,6 +82,8 @@ class MLP(nn.Module):
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
         """Features ``(..., k)`` of raw windows ``z (..., n_z)``."""
+        phys = (None if not self.physics else
+                (physics_raw(z, self.physics_at, self.physics) - self.p_mean) / self.p_std)
         h = (z - self.x_mean) / self.x_std
         if self.axes is not None:
             h = h[..., self.axes]                       # (..., 3, n_in): one row per axis
@@ -76,6 +100,8 @@ class MLP(nn.Module):
         if lin is not None:                              # [...; L h^x; L h^y; L h^z]
             h = torch.cat([h, lin.reshape(lin.shape[:-2] + (-1,)) if self.axes is not None
                            else lin], dim=-1)
+        if phys is not None:
+            h = torch.cat([h, phys], dim=-1)
         if self.constant_feature:
             h = torch.cat([h, torch.ones(h.shape[:-1] + (1,), dtype=h.dtype)], dim=-1)
         return h
@@ -90,6 +116,9 @@ class MLP(nn.Module):
             out["L0"] = self.linear.weight.detach().cpu().double().numpy().copy()
         out["x_mean"] = self.x_mean.cpu().numpy().copy()
         out["x_std"] = self.x_std.cpu().numpy().copy()
+        if self.physics:
+            out["p_mean"] = self.p_mean.cpu().numpy().copy()
+            out["p_std"] = self.p_std.cpu().numpy().copy()
         if self.theta0 is not None:
             out["theta0"] = theta_vector(self.theta0.detach().cpu().double().numpy())
         return out

@@ -27,9 +27,10 @@ import torch
 from metacal import MetacalError
 from metacal.formats.dataset import Dataset, load_dataset
 from metacal.io import atomic_path
+from metacal.symbolic import physics_features as pf
 from metacal.symbolic import representation as rep
 from metacal.training import dataset as ds
-from metacal.training.meta import MLP, meta_predict, outer_loss
+from metacal.training.meta import MLP, meta_predict, outer_loss, physics_raw
 
 LOSSES = ("l1", "mse")
 
@@ -49,6 +50,7 @@ class TrainConfig:
     per_axis: bool = False       # one encoder shared by the axes (representation docstring)
     linear: int = 0              # linear-block features (per axis with per_axis), within k
     centered: bool = False       # the network sees the window minus its time mean
+    physics: tuple = ()          # physics feature groups (symbolic/physics_features.py), within k
     offset: float = 0.0          # random constant offsets per training segment (see shift)
     prior: bool = False          # learn the prior theta0 the base learner pulls toward
     lam: float = 0.01            # ridge lambda of the base learner
@@ -75,14 +77,18 @@ class TrainConfig:
             raise MetacalError(f"offset must be in [0, 1000), got {self.offset}")
         if not 0 < self.val_fraction < 1:
             raise MetacalError("val_fraction must be in (0, 1)")
-        n = self.k - self.constant_feature
+        n = self.k - self.constant_feature - pf.n_physics(self.physics)
+        if self.physics:
+            rep.physics_at(self.signals, self.history)
         if self.linear < 0:
             raise MetacalError(f"linear must be >= 0, got {self.linear}")
         if self.per_axis:
             rep.axis_indices(self.signals, self.history)
             if n < 3 or n % 3 or n // 3 <= self.linear:
                 raise MetacalError(f"the per-axis encoder needs k{' - 1' * self.constant_feature}"
-                                   f" to be a positive multiple of 3 (features per axis) with "
+                                   + (f" - {pf.n_physics(self.physics)} (physics)"
+                                      if self.physics else "")
+                                   + " to be a positive multiple of 3 (features per axis) with "
                                    f"more than {self.linear} linear feature(s) per axis, "
                                    f"got k = {self.k}")
         elif n <= self.linear:
@@ -134,6 +140,21 @@ def normalization(seg: Segments, data: Dataset, cfg: TrainConfig, rollouts: np.n
     mean, std = s[valid].mean(axis=0), s[valid].std(axis=0)
     std = np.where(std > 1e-6, std, 1.0)
     return np.tile(mean, cfg.history + 1), np.tile(std, cfg.history + 1)
+
+
+def physics_normalization(seg: Segments, data: Dataset, cfg: TrainConfig,
+                          rollouts: np.ndarray, at: tuple | None
+                          ) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Mean/std of the physics features' raw values over the valid windows (None, None
+    without physics features)."""
+    if not cfg.physics:
+        return None, None
+    L = data["length"][rollouts]
+    valid = np.arange(seg.Z.shape[1])[None] < L[:, None]
+    with torch.no_grad():
+        raw = physics_raw(torch.from_numpy(seg.Z[valid]), at, cfg.physics).numpy()
+    std = raw.std(axis=0)
+    return raw.mean(axis=0), np.where(std > 1e-6, std, 1.0)
 
 
 def offset_shift(cfg: TrainConfig, scale: np.ndarray, rng: np.random.Generator,
@@ -257,14 +278,17 @@ def train(cfg: TrainConfig, data_path: str | Path, val_path: str | Path | None =
     label_rms = np.sqrt(np.mean(tr_seg.d_true ** 2, axis=(0, 1)))
     n_z = rep.signal_dim(cfg.signals) * (cfg.history + 1)
     axes = rep.axis_indices(cfg.signals, cfg.history) if cfg.per_axis else None
-    n_out = cfg.k - cfg.constant_feature
+    n_out = cfg.k - cfg.constant_feature - pf.n_physics(cfg.physics)
+    at = rep.physics_at(cfg.signals, cfg.history) if cfg.physics else None
+    p_mean, p_std = physics_normalization(tr_seg, data, cfg, train_roll, at)
     sizes = ([len(axes[0]), *cfg.hidden, n_out // 3 - cfg.linear] if axes
              else [n_z, *cfg.hidden, n_out - cfg.linear])
 
     def make_net() -> MLP:
         return MLP(sizes, x_mean, x_std, "tanh", constant_feature=cfg.constant_feature,
                    axes=axes, prior=cfg.prior, linear=cfg.linear,
-                   center=(cfg.history + 1) * cfg.centered)
+                   center=(cfg.history + 1) * cfg.centered, physics=cfg.physics,
+                   physics_at=at, p_mean=p_mean, p_std=p_std)
 
     net = make_net()
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
@@ -337,7 +361,8 @@ def train(cfg: TrainConfig, data_path: str | Path, val_path: str | Path | None =
     val = evaluate_segments(_torch_predictor(net, cfg), va_seg, spec)
     weights = net.weights()
     fn = rep.build_phi(weights, constant_feature=cfg.constant_feature, axes=axes,
-                       center=(cfg.history + 1) * cfg.centered)
+                       center=(cfg.history + 1) * cfg.centered, physics=cfg.physics,
+                       physics_at=at)
     check = _export_check(net, fn, va_seg, rng)
     meta = {
         "kind": "phi", "signals": list(cfg.signals), "signal_dim": rep.signal_dim(cfg.signals),
@@ -345,7 +370,8 @@ def train(cfg: TrainConfig, data_path: str | Path, val_path: str | Path | None =
         "window": rep.WINDOW_CONVENTION, "theta_order": rep.THETA_ORDER,
         "architecture": {"layers": sizes, "activation": "tanh", "output_activation": "tanh",
                          "constant_feature": cfg.constant_feature, "per_axis": cfg.per_axis,
-                         "linear": cfg.linear, "centered": cfg.centered},
+                         "linear": cfg.linear, "centered": cfg.centered,
+                         "physics": list(pf.check_groups(cfg.physics))},
         "normalization": "phi sees (z - x_mean) / x_std (weights.npz), baked into phi",
         "base_learner": {"type": "ridge", "lambda": float(torch.as_tensor(
                              net.base_lambda(cfg.lam)).detach()),

@@ -21,9 +21,10 @@ from metacal import MetacalError
 def add_arguments(p) -> None:
     p.add_argument("--logs", type=Path, nargs="+", required=True, help="flight logs .npz")
     p.add_argument("--vehicle", required=True, help="preset or vehicle TOML (mass)")
-    p.add_argument("--thrust-map", choices=("hover", "quadratic"), default="quadratic",
-                   help="thrust-map model: hover throttle only, or quadratic in throttle "
-                        "(default: quadratic)")
+    p.add_argument("--thrust-map", choices=("auto", "hover", "quadratic"), default="auto",
+                   help="thrust-map model: hover throttle only, quadratic in throttle, or auto "
+                        "(default: quadratic when the in-air throttle spans at least 0.1, else "
+                        "hover; the choice is printed and recorded)")
     p.add_argument("--no-voltage", action="store_true", help="no battery compensation")
     p.add_argument("--max-delay", type=float, default=0.2, help="delay search range, s")
     p.add_argument("--out", type=Path, default=None,
@@ -75,6 +76,8 @@ def run(args) -> int:
           f"{fit['residual_rms']:.4f} N rms ({100 * fit['residual_rel']:.2f}% of m g, "
           f"{fit['samples']} in-air samples, {fit['in_air_s']:.1f} s in the air, throttle "
           f"span {fit['throttle_span']:.3f}, target {fit['target']}) -> {out}")
+    if "model_choice" in fit:
+        print(f"  thrust-map {fit['model_choice']}")
     for msg in failures:
         print(f"  FORCED: {msg}")
     return 0

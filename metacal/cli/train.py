@@ -84,6 +84,12 @@ def add_arguments(p) -> None:
                    help="features linear in the normalized window beside the network's, per "
                         "axis with --per-axis, counted in --k (default 0; with --logs "
                         f"{LOG_RECIPE.get('linear', 0)})")
+    p.add_argument("--physics", default=None,
+                   help="comma-separated physics feature groups beside the network's, counted "
+                        "in --k: drag (rotor-plane velocity, 3), rotor (its product with the "
+                        "thrust, 3), thrust (1); none for no group (needs the signals v and "
+                        "thrust_acc; default none; with --logs "
+                        f"{','.join(LOG_RECIPE.get('physics', ())) or 'none'})")
     p.add_argument("--centered", action=BooleanOptionalAction, default=None,
                    help="feed the network the window minus its time mean (the linear block "
                         "keeps the level; default off; with --logs "
@@ -176,6 +182,14 @@ def run(args) -> int:
                         "lam", "epochs", "linear", "centered", "offset")}
     if args.signals is not None:
         arch["signals"] = tuple(s.strip() for s in args.signals.split(",") if s.strip())
+    if args.physics is not None:
+        from metacal.config import names_from_list
+        from metacal.symbolic.physics_features import PHYSICS_GROUPS
+
+        arch["physics"] = (() if args.physics.strip() == "none" else tuple(names_from_list(
+            args.physics, PHYSICS_GROUPS, "physics feature group")))
+    elif recipe.get("physics"):
+        arch["physics"] = tuple(recipe["physics"])
     arch = {key: val for key, val in arch.items() if val is not None}
     cfg = TrainConfig(support=args.support, horizon=args.horizon, stride=args.stride,
                       loss=args.loss, seed=args.seed, **{**opt, **arch})

@@ -15,6 +15,11 @@ Fit: for every delay on the grid ``0 .. max_delay`` (one sample steps) the map i
 of ``m g``: a gust or a touch-down costs linearly, not quadratically); the delay with the
 smallest robust cost wins.
 
+Model ``auto`` (the default of ``metacal calibrate``): the quadratic map when the in-air
+throttle spans at least ``MIN_SPAN["quadratic"]`` (enough climbs and descents to fix its
+curvature), else the hover map; the choice and its reason are recorded in ``fit``
+(``model_choice``) and printed.
+
 Gates (:data:`GATES`; a failed gate refuses the fit unless forced):
 
 - ``in_air_s``: at least :data:`MIN_IN_AIR_S` s in the air over all logs;
@@ -97,8 +102,8 @@ def fit_thrust_map(logs: list[FlightLog], mass: float, model: str = "quadratic",
     (empty: all passed)."""
     from metacal.formats.loglabels import reference_disturbance
 
-    if model not in MODELS:
-        raise MetacalError(f"model must be one of {MODELS}")
+    if model not in (*MODELS, "auto"):
+        raise MetacalError(f"model must be one of {MODELS} or auto")
     if not logs:
         raise MetacalError("calibration needs at least one log")
     mg = mass * GRAVITY
@@ -120,6 +125,11 @@ def fit_thrust_map(logs: list[FlightLog], mass: float, model: str = "quadratic",
                            f"{len(logs)} log(s) (at least {MIN_IN_AIR_S:g} s needed): the "
                            "logs barely flew")
     u_lo, u_hi = (float(x) for x in np.percentile(u_air, [5, 95]))
+    choice = None
+    if model == "auto":
+        model = "quadratic" if u_hi - u_lo >= MIN_SPAN["quadratic"] else "hover"
+        choice = (f"auto: {model} (in-air throttle span {u_hi - u_lo:.3f} "
+                  f"{'>=' if model == 'quadratic' else '<'} {MIN_SPAN['quadratic']:g})")
     dt = logs[0].dt
     delays = np.arange(0.0, max_delay + 1e-9, dt)
     scan = []
@@ -186,7 +196,7 @@ def fit_thrust_map(logs: list[FlightLog], mass: float, model: str = "quadratic",
            "delay_grid_s": [float(d) for d in delays],
            "delay_residual_rms": [s[1] for s in scan],
            "target": "accelerometer" if all(log.has_accel for log in logs) else "velocity",
-           "cutoff_hz": cutoff,
+           "cutoff_hz": cutoff, **({"model_choice": choice} if choice else {}),
            "gates": {k: {"value": float(g[0]), "limit": float(g[1]), "passed": bool(g[2])}
                      for k, g in gates.items()}}
     return Calibration(tm, fit), failures

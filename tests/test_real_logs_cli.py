@@ -313,3 +313,24 @@ def test_loco_example_takes_track_and_references_from_existing_logs(tmp_path):
     save_flight_log(tmp_path / "sim.npz", sim)
     assert mod.track_and_references(str(tmp_path / "sim.npz"), False) == (
         "velocity", ("d_ref", "d_true"))
+
+
+def test_refine_extends_the_forgetting_factor_toward_one_not_past_it():
+    """0.995 is the grid's top: the refinement goes on to 0.99875, ... (the distance to 1
+    shrinking at the grid's last ratio), never to a factor above 1, and stops at the optimum."""
+    from metacal.bench import tuning
+    from metacal.symbolic.gains import DEFAULT_GAINS
+
+    assert tuning._beyond([0.98, 0.995], True, 1.0) == pytest.approx(0.99875)
+    assert tuning._beyond([0.9, 0.95], True, None) > 1       # what the plain ratio would do
+
+    def run_batch(est, gains_list, seeds):
+        sc = [np.log((1 - g.ls.forgetting) / 3e-4) ** 2 + np.log(g.observer.L[0][0] / 2.0) ** 2
+              for g in gains_list]
+        return {"d_hat": np.array(sc)[:, None, None], "d_true": np.zeros((len(sc), 1, 1))}
+
+    res = tuning.tune_refined("meta-ls-fc", lambda m, g: None, run_batch, [0],
+                              DEFAULT_GAINS.replace(dt=0.02), k=4)
+    f = res.best_values["forgetting"]
+    assert 0.9995 < f < 1 and "forgetting" not in res.bounds
+    assert all(c["values"]["forgetting"] <= 1 for c in res.table)

@@ -27,7 +27,8 @@ every other grid value (used by ``metacal demo --quick``).
 ``search="refine"`` (what ``metacal tune`` uses; :func:`tune_refined`) evaluates only
 certified candidates: the coarse grid first, then the full-grid neighbours of the best until
 it stops moving, then, while the best value of a gain is at an end of its range, one more
-step beyond that end (the ratio of the grid's last two values) -- until the step leaves the
+step beyond that end (the ratio of the grid's last two values; for a gain bounded above,
+:data:`CEILINGS`, the ratio of their distances to the bound) -- until the step leaves the
 certified region (or the gain's admissible values), or after :data:`MAX_EXTEND` steps. Each
 gain where that happened is reported in ``bounds`` with the reason, so no tuned gain stops at
 a grid edge unsaid.
@@ -183,11 +184,21 @@ MAX_EXTEND = 4
 """Steps the refinement may take beyond either end of a gain's grid."""
 
 
-def _beyond(vals: list, up: bool):
-    """The next value past the end of the sorted ``vals`` (same ratio as the last step);
-    None when it cannot be formed."""
+CEILINGS = {"forgetting": 1.0}
+"""Gains bounded above (the forgetting factor is at most 1): the refinement steps toward the
+ceiling geometrically in the distance to it (0.98, 0.995 -> 0.99875, ...), never past it."""
+
+
+def _beyond(vals: list, up: bool, ceiling: float | None = None):
+    """The next value past the end of the sorted ``vals`` (same ratio as the last step, or,
+    with a ``ceiling``, the same ratio of the distances to it); None when it cannot be
+    formed."""
     a, b = (vals[-2], vals[-1]) if up else (vals[1], vals[0])
-    if a == 0 or len(vals) < 2:
+    if len(vals) < 2:
+        return None
+    if ceiling is not None and a < ceiling and b < ceiling:
+        return ceiling - (ceiling - b) ** 2 / (ceiling - a)
+    if a == 0:
         return None
     nxt = b * (b / a)
     if isinstance(b, int):
@@ -262,7 +273,7 @@ def tune_refined(method: str, make_estimator, run_batch, seeds, base: Gains = DE
                 if len(vals) < 2:
                     continue
                 side = "above" if up else "below"
-                nxt = _beyond(vals, up)
+                nxt = _beyond(vals, up, CEILINGS.get(q))
                 if nxt is None or steps[q][up] >= MAX_EXTEND:
                     bounds[q] = (f"search limit {side} {b[j]:g}" if nxt is not None
                                  else f"no admissible value {side} {b[j]:g}")

@@ -148,12 +148,12 @@ def test_train_cli_refuses_per_axis_with_a_non_axis_signal(tmp_path, capsys):
 def test_verify_feature_bounds_cover_the_whole_per_axis_basis(tmp_path):
     """metacal verify --model: one bound per feature of the basis (three per-axis blocks and
     the constant), each holding on random windows; the Lipschitz bound holds too."""
-    from metacal.cli.verify import load_model_bounds
+    from metacal.symbolic.network_bounds import model_bounds
 
     net, axes = _per_axis_net()
     d = _save(tmp_path, net, axes)
     r = rep.load_representation(d)
-    nb = load_model_bounds(d, signal_rate=1.0)
+    nb = model_bounds(d, signal_rate=1.0)
     assert nb.phi_bar.shape == (r.k,) and nb.phi_bar[-1] == 1.0
     rng = np.random.default_rng(6)
     z = rng.normal(scale=3, size=(2000, r.n_z))
@@ -162,3 +162,42 @@ def test_verify_feature_bounds_cover_the_whole_per_axis_basis(tmp_path):
     z2 = z + rng.normal(scale=1e-3, size=z.shape)
     ratio = np.linalg.norm(r.features(z2) - f, axis=1) / np.linalg.norm(z2 - z, axis=1)
     assert np.max(ratio) <= nb.lipschitz
+
+
+def test_verify_bounds_a_linear_block_inside_the_envelope_only(tmp_path, capsys):
+    """A basis with a linear block: without --envelope verify refuses it in one line; with
+    an envelope of S standard deviations every feature's bound holds on windows inside it
+    (and is reached near its corners), and so does the Lipschitz bound."""
+    from metacal.cli import main
+    from metacal.symbolic.network_bounds import model_bounds
+
+    torch.manual_seed(1)
+    rng = np.random.default_rng(1)
+    axes = rep.axis_indices(SIGNALS, M)
+    n_z = rep.signal_dim(SIGNALS) * (M + 1)
+    x_mean, x_std = rng.normal(size=n_z), rng.uniform(0.5, 2, n_z)
+    net = MLP([len(axes[0]), 8, 1], x_mean, x_std, "tanh", constant_feature=True, axes=axes,
+              prior=True, linear=1)
+    meta = {"kind": "phi", "signals": list(SIGNALS), "history": M, "k": 7,
+            "architecture": {"layers": net.sizes, "activation": "tanh",
+                             "output_activation": "tanh", "constant_feature": True,
+                             "per_axis": True, "linear": 1}}
+    rep.save_artifact(tmp_path / "lin", net.weights(), meta)
+    d = tmp_path / "lin"
+    assert main(["verify", "--model", str(d)]) == 2
+    assert "pass --envelope S" in capsys.readouterr().err
+    S = 3.0
+    nb = model_bounds(d, signal_rate=1.0, envelope=S)
+    r = rep.load_representation(d)
+    assert nb.phi_bar.shape == (r.k,)
+    h = rng.uniform(-S, S, size=(3000, n_z))
+    h[:1000] = S * np.sign(h[:1000])                         # corners of the envelope
+    z = x_mean + x_std * h
+    f = r.features(z)
+    assert np.all(np.abs(f) <= nb.phi_bar + 1e-9)
+    assert np.max(np.abs(f[:, 3:6]) / nb.phi_bar[3:6]) > 0.5  # the linear bound is not loose
+    z2 = z + rng.normal(scale=1e-3, size=z.shape)
+    ratio = np.linalg.norm(r.features(z2) - f, axis=1) / np.linalg.norm(z2 - z, axis=1)
+    assert np.max(ratio) <= nb.lipschitz
+    assert main(["verify", "--model", str(d), "--envelope", "3", "--json"]) in (0, 1)
+    assert json.loads(capsys.readouterr().out)["assumptions"]["envelope_std"] == 3.0

@@ -19,7 +19,7 @@ from metacal.cli.common import positive_float
 from metacal.mpc.dfbc import DFBCGains
 from metacal.symbolic import stability as st
 from metacal.symbolic.gains import DEFAULT_GAINS, Gains
-from metacal.symbolic.network_bounds import NetworkBounds, network_bounds
+from metacal.symbolic.network_bounds import model_bounds
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -49,6 +49,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a.add_argument("--input-rate", type=float, default=10.0, metavar="X",
                    help="with --model: bound on the rate of one window sample ||s_dot|| "
                         "(acceleration for a velocity window, m/s^2) [10]")
+    a.add_argument("--envelope", type=float, default=None, metavar="S",
+                   help="with --model: the window stays within S training standard deviations "
+                        "of the training mean (required by a linear block, whose features are "
+                        "bounded only on a bounded window; the report states it)")
     a.add_argument("--excitation", type=float, default=1.0, metavar="S_MIN",
                    help="assumed excitation: sum_i phi_i phi_i^T >= S_MIN I over the buffer [1]")
     a.add_argument("--s-max", type=float, metavar="X",
@@ -93,50 +97,6 @@ def _check_nonneg(args) -> None:
                                f"got {getattr(args, name)}")
 
 
-MAX_FEATURE_RATE = 1e12
-"""Largest feature-rate bound (1/s) of a model that is certified: beyond it the LMI's numbers
-are not representable (the bound of a network with weights scaled by 1e300 is infinite)."""
-
-
-def load_model_bounds(model_dir: str | Path, signal_rate: float) -> NetworkBounds:
-    """Feature bounds of a trained artifact (validated by ``load_representation``).
-
-    ``signal_rate``: bound on ``||s_dot||`` of one window sample (e.g. acceleration, m/s^2,
-    for a velocity window); the window of ``M + 1`` samples moves at most
-    ``sqrt(M + 1) signal_rate`` and the network sees ``(z - x_mean) / x_std``.
-    """
-    try:
-        from metacal.symbolic import representation as rp
-    except ImportError:
-        raise MetacalError("--model: loading trained artifacts is not available "
-                           "(metacal.symbolic.representation is missing)") from None
-    rep = rp.load_representation(model_dir)
-    arch = rep.meta["architecture"]
-    if arch["activation"] != "tanh":
-        raise MetacalError(f"--model: feature bounds need tanh hidden layers, "
-                           f"got {arch['activation']!r}")
-    with np.load(Path(model_dir) / "weights.npz", allow_pickle=False) as f:
-        w = {k: np.asarray(f[k], dtype=float) for k in f.files}
-    layers = [(w[f"W{i}"], w[f"b{i}"]) for i in range(rp.n_layers(w))]
-    nb = network_bounds(layers, math.sqrt(rep.history + 1) * signal_rate,
-                        output_activation=arch["output_activation"], input_scale=w["x_std"])
-    # the whole basis: the per-axis encoder's three blocks (each sees its own disjoint part of
-    # z, so the Jacobian's 2-norm is the largest block's: the Lipschitz bound is unchanged)
-    # and the constant feature (|1| <= 1, rate 0)
-    phi_bar = np.tile(nb.phi_bar, 3) if rep.per_axis else nb.phi_bar
-    if arch.get("constant_feature", False):
-        phi_bar = np.append(phi_bar, 1.0)
-    if not (np.all(np.isfinite(phi_bar)) and np.isfinite(nb.lipschitz)
-            and np.isfinite(nb.phi_rate_bar) and nb.phi_rate_bar < MAX_FEATURE_RATE):
-        raise MetacalError(f"--model: the weights give no finite feature-rate bound (Lipschitz "
-                           f"{nb.lipschitz:.3g}, rate {nb.phi_rate_bar:.3g} 1/s, limit "
-                           f"{MAX_FEATURE_RATE:g}): the network cannot be certified")
-    if phi_bar.size != rep.k:
-        raise MetacalError(f"--model: feature bounds for {phi_bar.size} features, the basis "
-                           f"has {rep.k}")
-    return NetworkBounds(phi_bar, nb.lipschitz, nb.phi_rate_bar)
-
-
 def run(args) -> int:
     _check_nonneg(args)
     ctrl = DFBCGains(kp=args.kp, kv=args.kv)    # validated like the controller's own gains
@@ -144,7 +104,7 @@ def run(args) -> int:
     if args.dt is not None:
         gains = gains.replace(dt=args.dt)
     if args.model:
-        nb = load_model_bounds(args.model, args.input_rate)
+        nb = model_bounds(args.model, args.input_rate, args.envelope)
         phi_bar, phi_rate = nb.phi_bar, nb.phi_rate_bar
     else:
         phi_bar, phi_rate = np.full(args.basis, args.phi_bar), args.phi_rate
@@ -167,12 +127,18 @@ def run(args) -> int:
                         adaptive=adaptive, joint_lmi=not args.no_joint_lmi)
     d = report.to_dict()
     d["gains"] = gains.to_dict()
+    envelope = args.envelope if args.model else None
+    if envelope is not None:
+        d["assumptions"]["envelope_std"] = envelope
     if args.synthesize:
         d["written"] = str(out)
     if args.json:
         print(json.dumps(d, indent=2, allow_nan=False))
     else:
         print(format_report(report))
+        if envelope is not None:
+            print(f"  assumed: the window within {envelope:g} training standard deviations of "
+                  "the training mean (--envelope)")
         if args.synthesize:
             print(f"wrote {out}")
     return 0 if report.certified else 1

@@ -2,6 +2,7 @@
 torch and CasADi agree, axis structure, ridge toward the prior in all three base learners
 (torch, numpy, CasADi), the online laws start at the prior, and artifacts round-trip."""
 
+import dataclasses
 import json
 
 import casadi as ca
@@ -201,3 +202,39 @@ def test_verify_bounds_a_linear_block_inside_the_envelope_only(tmp_path, capsys)
     assert np.max(ratio) <= nb.lipschitz
     assert main(["verify", "--model", str(d), "--envelope", "3", "--json"]) in (0, 1)
     assert json.loads(capsys.readouterr().out)["assumptions"]["envelope_std"] == 3.0
+
+
+def test_meta_laws_fit_the_raw_velocity_difference_like_the_training(tmp_path):
+    """On the velocity track the meta-* laws fit theta to the raw velocity difference, the
+    support label the representation is trained with (metacal.training.logs, sim.datagen),
+    not to its low-passed version. A basis of the constant alone (the network's outputs
+    zeroed): meta-ls-window's estimate is then the ridge mean of the last n_c raw labels
+    (meta-adapt and meta-ls-fc take the same label, symbolic/observers.py)."""
+    from metacal.symbolic import dmeas
+
+    net, axes = _per_axis_net()
+    with torch.no_grad():
+        net.layers[-1].weight.zero_()
+        net.layers[-1].bias.zero_()
+    r = rep.load_representation(_save(tmp_path, net, axes))
+    params, dt, n_c, lam = QuadParams(), 0.02, 4, 0.5
+    gains = DEFAULT_GAINS.replace(dt=dt, adaptive=AdaptiveGains(P=0.1, n_c=n_c),
+                                  ls=LSGains(lam=lam))
+    gains = gains.replace(observer=dataclasses.replace(gains.observer, L=[1e-9] * 3))
+    est = Estimator("meta-ls-window", params, gains, "velocity", representation=r)
+    est.reset(1)
+    rng = np.random.default_rng(7)
+    u = np.full((1, 4), params.hover_thrust)
+    q = np.array([[1.0, 0, 0, 0]])
+    v = np.cumsum(rng.normal(scale=0.05, size=(40, 3)), axis=0)
+    raw, out = [], []
+    for k in range(40):
+        out.append(est.step(Measurement(k * dt, np.zeros((1, 3)), v[k:k + 1], q,
+                                        np.zeros((1, 3)), np.zeros((1, 3))), u)[0])
+        if k:
+            raw.append(np.asarray(dmeas.from_velocity(v[k - 1], v[k], q[0], u[0].sum(), params,
+                                                      dt)).ravel())
+    raw, out = np.array(raw), np.array(out)
+    theta0_c = r.prior.reshape(3, r.k)[:, -1]
+    expect = (raw[-n_c:].sum(0) + lam * theta0_c) / (n_c + lam)
+    np.testing.assert_allclose(out[-1], expect, rtol=1e-6, atol=1e-9)

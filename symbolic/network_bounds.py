@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -83,7 +84,8 @@ def network_bounds(weights: Sequence[tuple[np.ndarray, np.ndarray]], input_rate:
     return NetworkBounds(hidden_bar, lip, lip * float(input_rate))
 
 
-def model_bounds(model_dir, signal_rate: float, envelope: float | None = None) -> NetworkBounds:
+def model_bounds(model_dir: str | Path, signal_rate: float, envelope: float | None = None
+                 ) -> NetworkBounds:
     """Feature bounds of a trained representation artifact (validated by
     :func:`metacal.symbolic.representation.load_representation`; module docstring).
 
@@ -94,7 +96,6 @@ def model_bounds(model_dir, signal_rate: float, envelope: float | None = None) -
     linear block (a one-line error names it), unused otherwise. Physics features are not
     bounded here (a one-line error).
     """
-    from pathlib import Path
 
     from metacal.symbolic import representation as rp
 

@@ -31,7 +31,7 @@ the two on validation windows.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import casadi as ca
 
@@ -59,7 +59,8 @@ def n_physics(groups: Sequence[str]) -> int:
     return sum(PHYSICS_GROUPS[g] for g in check_groups(groups))
 
 
-def physics_indices(signals: Sequence[str], signal_dim_of, history: int
+def physics_indices(signals: Sequence[str], signal_dim_of: Callable[[Sequence[str]], int],
+                    history: int
                     ) -> tuple[list[int], list[int]]:
     """Indices into the flat window of the newest sample's ``v`` and ``thrust_acc``."""
     missing = [s for s in ("v", "thrust_acc") if s not in signals]

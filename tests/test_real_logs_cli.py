@@ -334,3 +334,19 @@ def test_refine_extends_the_forgetting_factor_toward_one_not_past_it():
     f = res.best_values["forgetting"]
     assert 0.9995 < f < 1 and "forgetting" not in res.bounds
     assert all(c["values"]["forgetting"] <= 1 for c in res.table)
+
+
+def test_refine_from_the_full_grid_is_the_grid_result_or_better():
+    """The simulated benchmarks refine from the whole full grid (``start="full"``): every
+    grid candidate is scored, so the result is the exhaustive grid's best or, past an edge,
+    better than it; beyond the edge it reports the bound like ``metacal tune``."""
+    from metacal.bench import tuning
+
+    inner = _fake_tune("do", {"L": 8.0}, start="full")
+    assert inner.best_values == {"L": 8.0} and inner.bounds == {}
+    assert len(inner.table) >= len(tuning.GRIDS["do"]["L"])
+    far = _fake_tune("do", {"L": 500.0}, start="full")
+    assert far.best_values["L"] > max(tuning.GRIDS["do"]["L"])
+    assert "L" in far.bounds and far.at_edge == ("L",)
+    with pytest.raises(MetacalError, match="start must be"):
+        _fake_tune("do", {"L": 8.0}, start="middle")

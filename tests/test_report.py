@@ -164,3 +164,15 @@ def test_report_paths_are_relative_to_the_output_dir(tmp_path):
     model = tmp_path / "models" / "default"
     assert provenance.relative_path(model, out) == str(Path("..") / ".." / "models" / "default")
     assert provenance.relative_path(None, out) == "none"
+
+
+def test_a_refined_tuning_names_the_bound_it_reached_not_the_grid_edge():
+    r = _row([1.0], {"lam": 1.0, "forgetting": 0.99998, "L": 4.0})
+    r["gains"].update(at_grid_edge=["forgetting"],
+                      bounds_reached={"forgetting": "search limit above 0.99998"})
+    res = _push_res({"meta-ls-fc": r})
+    text = report.push_markdown(res)
+    assert "forgetting=0.99998 (bound)" in text and "lam=1 |" not in text.replace(", ", "|")
+    note = report.edge_note(res)
+    assert "stopped at a bound: meta-ls-fc (forgetting: search limit above 0.99998)" in note
+    assert "edge of the grid" not in note          # lam = 1 is a grid end, but was searched past

@@ -115,14 +115,25 @@ def select_gains(method: str, models: Models, track: str, run_batch, *, source: 
         return g, {"source": "paper (docs/paper.md section 4)", "values": vals}
     t0 = time.perf_counter()
     rep = getattr(models, "representation", None)
-    res = tuning.tune(method, lambda m, g: models.make_estimator(m, g, track), run_batch, seeds,
-                      DEFAULT_GAINS, grid, k=rep.k if rep is not None else None, score=score)
+    make = (lambda m, g: models.make_estimator(m, g, track))
+    k = rep.k if rep is not None else None
+    if grid == "full":          # the full grid, then past its edges (tuning.tune_refined)
+        res = tuning.tune_refined(method, make, run_batch, seeds, DEFAULT_GAINS, k=k,
+                                  score=score, start="full")
+    else:                       # the quick coarse grid (demo --quick)
+        res = tuning.tune(method, make, run_batch, seeds, DEFAULT_GAINS, grid, k=k,
+                          score=score)
     n = len(res.table)
     if n > 1:
+        where = (f" [bound reached: {'; '.join(f'{q} {w}' for q, w in res.bounds.items())}]"
+                 if res.bounds else
+                 f" [at grid edge: {', '.join(res.at_edge)}]" if res.at_edge else "")
         log(f"  tuned {method:14s} {n:3d} candidates in {time.perf_counter() - t0:5.1f} s: "
-            f"{res.best_values} (score {res.best_score:.3f})"
-            + (f" [at grid edge: {', '.join(res.at_edge)}]" if res.at_edge else ""))
-    return res.best, {"source": f"tuned ({grid} grid)", "values": res.best_values,
+            f"{res.best_values} (score {res.best_score:.3f}){where}")
+    source = "tuned (full grid, refined past its edges)" if grid == "full" else \
+        f"tuned ({grid} grid)"
+    return res.best, {"source": source, "values": res.best_values,
+                      "at_grid_edge": list(res.at_edge), "bounds_reached": dict(res.bounds),
                       "tuning": res.to_dict()}
 
 
@@ -146,6 +157,18 @@ def save_gains(out: Path, method: str, gains: Gains) -> str:
     path = out / "gains" / f"{method}.toml"
     gains.save_toml(path)   # atomic; creates the directory (one-line error under a file)
     return str(path.relative_to(out))
+
+
+def gains_entry(out: Path, method: str, gains: Gains, record: dict) -> dict:
+    """The ``gains`` entry of a method's row in results.json: the saved file, the source,
+    the values and, for a tuned record, where the search stopped (``at_grid_edge``,
+    ``bounds_reached``; :func:`select_gains`)."""
+    entry = {"file": save_gains(out, method, gains), "source": record["source"],
+             "values": record["values"]}
+    for key in ("at_grid_edge", "bounds_reached"):
+        if key in record:
+            entry[key] = record[key]
+    return entry
 
 
 def parse_methods(text: str | None) -> tuple:

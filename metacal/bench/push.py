@@ -140,8 +140,7 @@ def run_push(params, *, force_file=None, force_dt: float | None = None, seeds=10
                 e, metrics.PAPER_N_ESTIMATION))),
             "estimation_rmse_axes": np.mean(metrics.rmse_axes(e), axis=0).tolist(),
             "estimation_rmse_seeds": per_seed.tolist(), "status": "ok",
-            "gains": {"file": common.save_gains(out, method, gains), "source": record["source"],
-                      "values": record["values"]}}
+            "gains": common.gains_entry(out, method, gains, record)}
         shown[method] = lg["d_hat"][0]
         d_true0, t0_log = lg["d_true"][0], lg.t
         r = results[method]

@@ -92,22 +92,35 @@ def grid_edges(method: str, r: dict, grid: str | None) -> list[str]:
 
 
 def _gains_cell_flagged(name: str, r: dict, grid: str | None) -> str:
-    vals = r.get("gains", {}).get("values") or {}
+    g = r.get("gains", {})
+    vals = g.get("values") or {}
     edges = set(grid_edges(name, r, grid))
-    return ", ".join(f"{k}={v:g}" + (" (grid edge)" if k in edges else "")
+    tag = " (bound)" if "bounds_reached" in g else " (grid edge)"
+    return ", ".join(f"{k}={v:g}" + (tag if k in edges else "")
                      for k, v in vals.items()) or "–"
 
 
 def edge_note(res: dict) -> str:
-    """One line naming every method whose tuned gains ended at an end of the grid."""
+    """One line naming every method whose tuned gains ended at an end of the grid (plain
+    grid search) or where the refined search reached a bound (with the reason)."""
     grid = res.get("config", {}).get("grid")
-    hits = {n: grid_edges(n, r, grid) for n, r in res["methods"].items()}
+    refined = {n: (r.get("gains") or {}).get("bounds_reached") for n, r in res["methods"].items()}
+    bounds = {n: b for n, b in refined.items() if b}
+    hits = {n: grid_edges(n, r, grid) for n, r in res["methods"].items()
+            if refined.get(n) is None}
     hits = {n: e for n, e in hits.items() if e}
-    if not hits:
-        return ""
-    names = "; ".join(f"{n} ({', '.join(e)})" for n, e in hits.items())
-    return (f"Tuned at the edge of the grid: {names}. The best value may lie outside the "
-            f"grid, so these methods may be under-tuned.\n")
+    out = ""
+    if bounds:
+        names = "; ".join(f"{n} ({', '.join(f'{q}: {w}' for q, w in b.items())})"
+                          for n, b in bounds.items())
+        out += (f"Tuning refined past the grid stopped at a bound: {names}. A certified-region "
+                f"bound is the best these gains may be; a search limit means the optimum may "
+                f"lie further.\n")
+    if hits:
+        names = "; ".join(f"{n} ({', '.join(e)})" for n, e in hits.items())
+        out += (f"Tuned at the edge of the grid: {names}. The best value may lie outside the "
+                f"grid, so these methods may be under-tuned.\n")
+    return out
 
 
 # ----------------------------------------------------------------------------------- goal
@@ -273,7 +286,10 @@ def table1_report(res: dict, figures: bool = True, prefix: str = "") -> str:
 def protocol_text(cfg: dict, runs: str | None = None) -> str:
     src = cfg["gains_source"]
     gains = (f"Gains: tuned by one procedure for every method (metacal.bench.tuning): a grid over "
-             f"each method's own gains ({cfg['grid']} grid), every candidate run as one batch on "
+             f"each method's own gains ({cfg['grid']} grid"
+             + ("; then extended past its edges until a certified-region bound or a search "
+                "limit, reported" if cfg["grid"] == "full" else "")
+             + "), every candidate run as one batch on "
              f"tuning seeds {cfg['tuning_seeds']} (distinct from the evaluation seeds), scored "
              f"by {cfg['tuning_score']}; saved in gains/*.toml, the full record in tuning.json."
              if src == "tuned" else

@@ -167,8 +167,7 @@ def run_table1(params, *, track="imu", seeds=10, tuning_seeds=2, duration=DEFAUL
                            tracking_rmse={"mean": None, "std": None}, tracking_rmse_paper=None)
         if log_ctl is not None:
             row.update(_metrics_trk(log_ctl))
-        row["gains"] = {"file": common.save_gains(out, method, gains),
-                        "source": record["source"], "values": record["values"]}
+        row["gains"] = common.gains_entry(out, method, gains, record)
         results[method] = row
         series[method] = {
             "d_hat": log_est["d_hat"][0], "d_true": log_est["d_true"][0],

@@ -24,8 +24,9 @@ Procedure (the same for every method and benchmark):
 Methods without gains (``none``, ``hold``) have a single candidate. ``grid="coarse"`` keeps
 every other grid value (used by ``metacal demo --quick``).
 
-``search="refine"`` (what ``metacal tune`` uses; :func:`tune_refined`) evaluates only
-certified candidates: the coarse grid first, then the full-grid neighbours of the best until
+``search="refine"`` (what ``metacal tune`` and, from the full grid, the simulated benchmarks
+use; :func:`tune_refined`) evaluates only certified candidates: the coarse grid (or the full
+grid) first, then the full-grid neighbours of the best until
 it stops moving, then, while the best value of a gain is at an end of its range, one more
 step beyond that end (the ratio of the grid's last two values; for a gain bounded above,
 :data:`CEILINGS`, the ratio of their distances to the bound) -- until the step leaves the
@@ -210,9 +211,13 @@ def _beyond(vals: list, up: bool, ceiling: float | None = None):
 
 def tune_refined(method: str, make_estimator, run_batch, seeds, base: Gains = DEFAULT_GAINS,
                  k: int | None = None, score: str = "estimation",
-                 on_stage=None) -> TuningResult:
+                 on_stage=None, start: str = "coarse") -> TuningResult:
     """The ``refine`` search of the module docstring (the arguments of :func:`tune`);
-    ``on_stage(text)`` is told each stage (progress)."""
+    ``on_stage(text)`` is told each stage (progress). ``start``: ``"coarse"`` (the coarse
+    grid, then the full grid's neighbours of the best) or ``"full"`` (the whole full grid
+    first, so the result is never worse than :func:`tune` on it; the simulated benchmarks)."""
+    if start not in ("coarse", "full"):
+        raise MetacalError(f"start must be 'coarse' or 'full', got {start!r}")
     seeds = tuple(int(s) for s in seeds)
     if method not in GRIDS:
         raise MetacalError(f"no tuning grid for method {method!r}")
@@ -254,8 +259,9 @@ def tune_refined(method: str, make_estimator, run_batch, seeds, base: Gains = DE
 
     coarse = [v[::2] + ([v[-1]] if len(v) % 2 == 0 else []) for v in (axes[q] for q in keys)]
     if on_stage:
-        on_stage("coarse grid")
-    evaluate(list(itertools.product(*coarse)))
+        on_stage(f"{start} grid")
+    evaluate(list(itertools.product(*(coarse if start == "coarse" else
+                                      [axes[q] for q in keys]))))
     if best() is None:       # nothing certified on the coarse grid: the full grid
         evaluate(list(itertools.product(*(axes[q] for q in keys))))
     if best() is None:

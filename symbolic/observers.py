@@ -31,13 +31,15 @@ and filters hold for that one sample.
 Disturbance measurement (``d_meas``, :mod:`metacal.symbolic.dmeas`): on the IMU track from the
 specific force (no delay); on the velocity track from velocity differences through a first-order
 low-pass with cutoff :data:`~metacal.symbolic.builder.VELOCITY_DMEAS_CUTOFF` (rad/s) -- lag
-about 1/cutoff + h/2. The ``meta-*`` estimators fit theta to the *raw* measurement instead
-(:meth:`~metacal.symbolic.builder.Builder.raw_d_meas`, the unfiltered velocity difference on
-the velocity track; the same as ``d_meas`` on the IMU track): the representation is trained
-with the raw measurement as its support labels (:mod:`metacal.training.logs`), so the online
-fit sees what the base learner saw, and the low-pass's lag does not enter the model's
-estimate (their least squares and buffers average the noise). The FC observer on top and the
-other estimators keep the filtered ``d_meas``.
+about 1/cutoff + h/2. The ``meta-*`` estimators fit theta to the label their representation's
+base learner was trained with: a representation trained on the velocity track (``meta.json``
+``support_labels``, :attr:`~metacal.symbolic.representation.Representation.raw_velocity_labels`,
+e.g. ``train --logs --track velocity``) saw the *raw* velocity difference, so online they fit
+the raw measurement (:meth:`~metacal.symbolic.builder.Builder.raw_d_meas`) and the low-pass's
+lag does not enter the model's estimate (their least squares and buffers average the noise);
+one trained on the IMU track's much cleaner labels (or a mix) fits the filtered ``d_meas``,
+the closer of the two to what it saw. On the IMU track the two are the same. The FC observer
+on top and the other estimators use the filtered ``d_meas``.
 
 Equations (h the sample time, ``K`` the discrete observer gain, ``h L`` for "euler" or
 ``I - expm(-h L)`` for "exact", ``Phi_k = blockdiag(phi_k^T, phi_k^T, phi_k^T)``, theta ordered
@@ -56,8 +58,8 @@ axis-major):
   piecewise-constant adaptation ``sigma_k = -a_s e^{a_s h} / (e^{a_s h} - 1) (v^_k - v_k)``,
   output ``d_hat`` = first-order low-pass of ``sigma`` with bandwidth ``cutoff``.
 - ``meta-adapt``: ``d_hat_k = Phi(z_k) theta_k`` with the concurrent-learning law (correct sign,
-  docs/paper.md 8.6) over a buffer of the last ``n_c`` pairs ``(phi_i, d_meas_i)`` (raw
-  ``d_meas``, the current one included):
+  docs/paper.md 8.6) over a buffer of the last ``n_c`` pairs ``(phi_i, d_meas_i)`` (the label
+  above, the current one included):
   ``theta_k = Proj(theta_{k-1} + h [P sum_i Phi_i^T (d_meas_i - Phi_i theta_{k-1})
   - sigma theta_{k-1}])``, ``Proj`` scaling onto ``||theta|| <= theta_max``.
 - ``meta-adapt-fc``: the same, then the FC observer with ``d_model_k = Phi_k theta_k``.
@@ -318,15 +320,15 @@ def build_estimator_step(name: str, params: QuadParams, dt: float, track: str, *
         return b.build(d_k)
     # meta-* estimators
     phi = _phi_window(b, representation)
+    # the label the base learner was trained with (module docstring)
+    dm = b.raw_d_meas() if representation.raw_velocity_labels else b.d_meas()
     if name in ("meta-adapt", "meta-adapt-fc"):
-        dm = b.raw_d_meas()
         theta = _cl_theta(b, representation, phi, dm)
         d_model = ca.mtimes(blockdiag_phi(phi), theta)
         if name == "meta-adapt":
             return b.build(d_model)
         return b.build(_observer(b, d_model, form="accelerometer" if track != "velocity"
                                  else form))
-    dm = b.raw_d_meas()
     theta = (_rls_theta if name == "meta-ls-fc" else _window_ls_theta)(b, representation, phi, dm)
     d_model = ca.mtimes(blockdiag_phi(phi), theta)
     return b.build(_observer(b, d_model, form="accelerometer" if track != "velocity" else form))

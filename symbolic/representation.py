@@ -294,6 +294,15 @@ class Representation:
         return np.zeros(3 * self.k) if self.theta0 is None else np.asarray(self.theta0, float)
 
     @property
+    def raw_velocity_labels(self) -> bool:
+        """True when the base learner was trained on the velocity track's raw velocity
+        differences (``meta.json`` ``support_labels.track == "velocity"``): the online laws
+        then fit the raw measurement too (:mod:`metacal.symbolic.observers`). False for a
+        model trained on the IMU track, on a mix of tracks, or that does not say."""
+        labels = self.meta.get("support_labels")
+        return isinstance(labels, dict) and labels.get("track") == "velocity"
+
+    @property
     def n_theta(self) -> int:
         """Number of adapted parameters ``3 k``."""
         return 3 * self.k

@@ -204,19 +204,29 @@ def test_verify_bounds_a_linear_block_inside_the_envelope_only(tmp_path, capsys)
     assert json.loads(capsys.readouterr().out)["assumptions"]["envelope_std"] == 3.0
 
 
-def test_meta_laws_fit_the_raw_velocity_difference_like_the_training(tmp_path):
-    """On the velocity track the meta-* laws fit theta to the raw velocity difference, the
-    support label the representation is trained with (metacal.training.logs, sim.datagen),
-    not to its low-passed version. A basis of the constant alone (the network's outputs
-    zeroed): meta-ls-window's estimate is then the ridge mean of the last n_c raw labels
+@pytest.mark.parametrize("trained_on", ["velocity", "imu", None])
+def test_meta_laws_fit_the_label_their_representation_was_trained_with(trained_on, tmp_path):
+    """On the velocity track the meta-* laws fit theta to the raw velocity difference when the
+    representation was trained on velocity-track data (its support labels were raw velocity
+    differences: metacal.training.logs, sim.datagen), and to its 20 rad/s low-pass when it was
+    trained on the IMU track or does not say. A basis of the constant alone (the network's
+    outputs zeroed): meta-ls-window's estimate is then the ridge mean of the last n_c labels
     (meta-adapt and meta-ls-fc take the same label, symbolic/observers.py)."""
-    from metacal.symbolic import dmeas
+    from metacal.symbolic import builder, dmeas
 
     net, axes = _per_axis_net()
     with torch.no_grad():
         net.layers[-1].weight.zero_()
         net.layers[-1].bias.zero_()
-    r = rep.load_representation(_save(tmp_path, net, axes))
+    d = _save(tmp_path, net, axes)
+    if trained_on is not None:
+        meta = json.loads((d / "meta.json").read_text())
+        meta["support_labels"] = {"track": trained_on}
+        rep.save_artifact(d, net.weights(), {k: v for k, v in meta.items()
+                                             if k not in ("weights_sha256", "format",
+                                                          "version", "metacal_version")})
+    r = rep.load_representation(d)
+    assert r.raw_velocity_labels == (trained_on == "velocity")
     params, dt, n_c, lam = QuadParams(), 0.02, 4, 0.5
     gains = DEFAULT_GAINS.replace(dt=dt, adaptive=AdaptiveGains(P=0.1, n_c=n_c),
                                   ls=LSGains(lam=lam))
@@ -227,14 +237,18 @@ def test_meta_laws_fit_the_raw_velocity_difference_like_the_training(tmp_path):
     u = np.full((1, 4), params.hover_thrust)
     q = np.array([[1.0, 0, 0, 0]])
     v = np.cumsum(rng.normal(scale=0.05, size=(40, 3)), axis=0)
-    raw, out = [], []
+    labels, out = [], []
+    alpha = 1 - np.exp(-builder.VELOCITY_DMEAS_CUTOFF * dt)
+    filt = np.zeros(3)
     for k in range(40):
         out.append(est.step(Measurement(k * dt, np.zeros((1, 3)), v[k:k + 1], q,
                                         np.zeros((1, 3)), np.zeros((1, 3))), u)[0])
         if k:
-            raw.append(np.asarray(dmeas.from_velocity(v[k - 1], v[k], q[0], u[0].sum(), params,
-                                                      dt)).ravel())
-    raw, out = np.array(raw), np.array(out)
+            raw = np.asarray(dmeas.from_velocity(v[k - 1], v[k], q[0], u[0].sum(), params,
+                                                 dt)).ravel()
+            filt = filt + alpha * (raw - filt)
+            labels.append(raw if trained_on == "velocity" else filt.copy())
+    labels, out = np.array(labels), np.array(out)
     theta0_c = r.prior.reshape(3, r.k)[:, -1]
-    expect = (raw[-n_c:].sum(0) + lam * theta0_c) / (n_c + lam)
+    expect = (labels[-n_c:].sum(0) + lam * theta0_c) / (n_c + lam)
     np.testing.assert_allclose(out[-1], expect, rtol=1e-6, atol=1e-9)

@@ -373,6 +373,9 @@ def train(cfg: TrainConfig, data_path: str | Path, val_path: str | Path | None =
                          "linear": cfg.linear, "centered": cfg.centered,
                          "physics": list(pf.check_groups(cfg.physics))},
         "normalization": "phi sees (z - x_mean) / x_std (weights.npz), baked into phi",
+        "support_labels": {"track": str(data["track"]),
+                           "d_meas": "raw (unfiltered velocity difference on the velocity "
+                                     "track, the accelerometer's on the imu track)"},
         "base_learner": {"type": "ridge", "lambda": float(torch.as_tensor(
                              net.base_lambda(cfg.lam)).detach()),
                          "support": cfg.support,
@@ -393,7 +396,8 @@ def train(cfg: TrainConfig, data_path: str | Path, val_path: str | Path | None =
 
 def _data_info(data: Dataset, path: str | Path) -> dict:
     return {"path": str(path), "sha256": rep.file_sha256(path), "rollouts": data.rollouts,
-            "preset": data.config.get("preset"), "seed": data.config.get("seed")}
+            "preset": data.config.get("preset"), "seed": data.config.get("seed"),
+            "track": str(data["track"])}
 
 
 def _export_check(net: MLP, fn: object, seg: Segments, rng: np.random.Generator,

@@ -35,6 +35,11 @@ class BatchFunction:
         for i, a in enumerate(self._out):
             self._buf.set_res(i, memoryview(a))
 
+    def evaluate_buffers(self) -> None:
+        """Evaluate on the inputs already in the buffers (those of the last call), writing
+        the output buffers: the bare compiled call, for timing it."""
+        self._eval()
+
     def __call__(self, *args) -> list[np.ndarray]:
         """args: arrays broadcastable to (B, nnz_in(i)); returns copies (B, nnz_out(i))."""
         for dst, src in zip(self._in, args, strict=True):
@@ -50,10 +55,13 @@ class BatchCache:
     def __init__(self, fn: ca.Function, compiled: bool | None = None):
         self.fn, self.compiled, self._by_batch = fn, compiled, {}
 
+    def for_batch(self, B: int) -> BatchFunction:
+        """The BatchFunction of batch size ``B`` (made on first use)."""
+        if B not in self._by_batch:
+            self._by_batch[B] = BatchFunction(self.fn, B, self.compiled)
+        return self._by_batch[B]
+
     def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
         """As :meth:`BatchFunction.__call__` at the batch size ``B`` of the first argument
         (B, ...)."""
-        B = np.shape(args[0])[0]
-        if B not in self._by_batch:
-            self._by_batch[B] = BatchFunction(self.fn, B, self.compiled)
-        return self._by_batch[B](*args)
+        return self.for_batch(np.shape(args[0])[0])(*args)

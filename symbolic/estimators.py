@@ -18,7 +18,7 @@ import numpy as np
 from metacal import MetacalError
 from metacal.symbolic import observers as obs
 from metacal.symbolic import registry
-from metacal.symbolic.batch import BatchCache
+from metacal.symbolic.batch import BatchCache, BatchFunction
 from metacal.symbolic.gains import DEFAULT_GAINS, Gains, check_period
 from metacal.symbolic.params import QuadParams
 
@@ -106,6 +106,11 @@ class Estimator:
         """Concurrent-learning buffer length of the gains, samples."""
         g = self.gains[0] if isinstance(self.gains, list) else self.gains
         return g.adaptive.n_c
+
+    def batch_function(self, B: int) -> BatchFunction:
+        """The (compiled when enabled) step Function at batch size ``B`` that :meth:`step`
+        calls (:class:`metacal.symbolic.batch.BatchFunction`)."""
+        return self._step.for_batch(B)
 
     def step(self, meas: Measurement, u_prev: np.ndarray) -> np.ndarray:
         """meas: :class:`~metacal.symbolic.measurement.Measurement` (B rows); u_prev (B,4) N.

@@ -184,10 +184,10 @@ def bench_estimators(*, repeat: int = 2000, out: Path) -> dict:
                                               0.1, 0, 9.8]), ca.DM(u[0]), ca.DM(est.pvec[0]), 1]
         fn(*dm)
         est.step(meas, u)
-        bf = est._step._by_batch[1]
+        bf = est.batch_function(1)
         rows[name] = {
             "casadi_call_us": _median_us(lambda f=fn, a=dm: f(*a), repeat),
-            "compiled_buffer_us": _median_us(bf._eval, repeat),
+            "compiled_buffer_us": _median_us(bf.evaluate_buffers, repeat),
             "wrapper_step_us": _median_us(lambda e=est: e.step(meas, u), repeat),
             "n_state": est.spec.n_state, "instructions": int(fn.n_instructions()),
         }

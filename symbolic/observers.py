@@ -37,9 +37,10 @@ base learner was trained with: a representation trained on the velocity track (`
 e.g. ``train --logs --track velocity``) saw the *raw* velocity difference, so online they fit
 the raw measurement (:meth:`~metacal.symbolic.builder.Builder.raw_d_meas`) and the low-pass's
 lag does not enter the model's estimate (their least squares and buffers average the noise);
-one trained on the IMU track's much cleaner labels (or a mix) fits the filtered ``d_meas``,
-the closer of the two to what it saw. On the IMU track the two are the same. The FC observer
-on top and the other estimators use the filtered ``d_meas``.
+one trained on the IMU track's much cleaner labels (or a mix), or a representation object
+without that attribute, fits the filtered ``d_meas``, the closer of the two to what it saw.
+On the IMU track the two are the same. The FC observer on top and the other estimators use
+the filtered ``d_meas``.
 
 Equations (h the sample time, ``K`` the discrete observer gain, ``h L`` for "euler" or
 ``I - expm(-h L)`` for "exact", ``Phi_k = blockdiag(phi_k^T, phi_k^T, phi_k^T)``, theta ordered
@@ -321,7 +322,8 @@ def build_estimator_step(name: str, params: QuadParams, dt: float, track: str, *
     # meta-* estimators
     phi = _phi_window(b, representation)
     # the label the base learner was trained with (module docstring)
-    dm = b.raw_d_meas() if representation.raw_velocity_labels else b.d_meas()
+    dm = (b.raw_d_meas() if getattr(representation, "raw_velocity_labels", False)
+          else b.d_meas())
     if name in ("meta-adapt", "meta-adapt-fc"):
         theta = _cl_theta(b, representation, phi, dm)
         d_model = ca.mtimes(blockdiag_phi(phi), theta)

@@ -243,3 +243,15 @@ def test_theta_vector_is_the_inverse_of_the_layout_reader():
     for s in range(5):
         np.testing.assert_array_equal(rep.theta_matrix(v[s], 4), Theta[s])
         np.testing.assert_array_equal(v[s, 4:8], Theta[s, :, 1])   # axis-major: theta_y
+
+
+@pytest.mark.parametrize("flag", [["--physics", "drag"], ["--linear", "1"], ["--k", "4"],
+                                  ["--prior"], ["--lam", "0.1"]])
+def test_drag_model_refuses_representation_options(tmp_path, capsys, flag):
+    """``--drag`` trains the state -> disturbance network: an option that shapes the
+    representation would be ignored, so it is refused in one line instead."""
+    rc = cli_main(["train", "--data", str(tmp_path / "none.npz"), "--drag", *flag,
+                   "--out", str(tmp_path / "d")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and flag[0] in err and "not of the drag model" in err
+    assert len(err.splitlines()) == 1 and not (tmp_path / "d").exists()

@@ -122,6 +122,10 @@ def add_arguments(p) -> None:
     add_log_arguments(p)
 
 
+REPRESENTATION_ONLY = ("lam", "prior", "per_axis", "physics", "linear", "centered", "offset",
+                       "k", "signals", "constant_feature")
+"""Options that shape the representation and mean nothing to the drag model (``--drag``)."""
+
 BYTES_PER_WEIGHT = 16   # float32 weight, gradient and the two Adam moments
 MAX_LAYER_INPUTS = 256  # bound on a first layer's inputs and a last layer's outputs
 
@@ -167,9 +171,11 @@ def run(args) -> int:
     if args.hidden is not None:
         check_network_size(args.hidden)
     if args.drag:
-        if args.lam is not None or args.prior or args.per_axis:
-            raise MetacalError("--lam, --prior and --per-axis are options of the representation, "
-                               "not of the drag model (--drag)")
+        given = [f"--{name.replace('_', '-')}" for name in REPRESENTATION_ONLY
+                 if getattr(args, name) not in (None, False)]
+        if given:
+            raise MetacalError(f"{', '.join(given)}: option(s) of the representation, not of "
+                               "the drag model (--drag)")
         res = train_drag(DragConfig(seed=args.seed, **opt), args.data, args.out,
                          progress=show_progress(args))
         m = res["meta"]["metrics"]

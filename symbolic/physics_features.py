@@ -31,7 +31,7 @@ the two on validation windows.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import casadi as ca
 
@@ -57,22 +57,6 @@ def check_groups(groups: Sequence[str]) -> tuple[str, ...]:
 def n_physics(groups: Sequence[str]) -> int:
     """Number of physics features of ``groups``."""
     return sum(PHYSICS_GROUPS[g] for g in check_groups(groups))
-
-
-def physics_indices(signals: Sequence[str], signal_dim_of: Callable[[Sequence[str]], int],
-                    history: int
-                    ) -> tuple[list[int], list[int]]:
-    """Indices into the flat window of the newest sample's ``v`` and ``thrust_acc``."""
-    missing = [s for s in ("v", "thrust_acc") if s not in signals]
-    if missing:
-        raise MetacalError(f"physics features need the signals v and thrust_acc in the "
-                           f"window, missing {', '.join(missing)}")
-    n_s = signal_dim_of(signals)
-    at = {s: signal_dim_of(signals[:signals.index(s)]) if signals.index(s) else 0
-          for s in ("v", "thrust_acc")}
-    base = history * n_s
-    return ([base + at["v"] + i for i in range(3)],
-            [base + at["thrust_acc"] + i for i in range(3)])
 
 
 def physics_raw(v: ca.MX, a: ca.MX, groups: Sequence[str]) -> ca.MX:

@@ -143,9 +143,21 @@ def default_drag_dir() -> Path:
     return shipped_model_dir("drag")
 
 
+def signal_offset(signals: Sequence[str], name: str) -> int:
+    """Where signal ``name`` starts inside one window sample of ``signals``."""
+    i = list(signals).index(name)
+    return signal_dim(signals[:i]) if i else 0
+
+
 def physics_at(signals: Sequence[str], history: int) -> tuple[list[int], list[int]]:
     """Window indices of the newest ``v`` and ``thrust_acc`` (the physics features' inputs)."""
-    return pf.physics_indices(signals, signal_dim, history)
+    missing = [s for s in ("v", "thrust_acc") if s not in signals]
+    if missing:
+        raise MetacalError(f"physics features need the signals v and thrust_acc in the "
+                           f"window, missing {', '.join(missing)}")
+    base = history * signal_dim(signals)
+    return tuple([base + signal_offset(signals, s) + i for i in range(3)]
+                 for s in ("v", "thrust_acc"))
 
 
 def signal_dim(signals: Sequence[str]) -> int:

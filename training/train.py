@@ -174,8 +174,7 @@ def offset_shift(cfg: TrainConfig, scale: np.ndarray, rng: np.random.Generator,
     n_s = rep.signal_dim(cfg.signals)
     for name, sign in (("d_meas_prev", 1.0), ("thrust_acc", -1.0)):
         if name in cfg.signals:
-            i = cfg.signals.index(name)
-            at = rep.signal_dim(cfg.signals[:i]) if i else 0
+            at = rep.signal_offset(cfg.signals, name)
             for j in range(cfg.history + 1):
                 z[..., j * n_s + at:j * n_s + at + 3] += sign * c
     return z, y_s + c, y_q + c
@@ -396,8 +395,7 @@ def train(cfg: TrainConfig, data_path: str | Path, val_path: str | Path | None =
 
 def _data_info(data: Dataset, path: str | Path) -> dict:
     return {"path": str(path), "sha256": rep.file_sha256(path), "rollouts": data.rollouts,
-            "preset": data.config.get("preset"), "seed": data.config.get("seed"),
-            "track": str(data["track"])}
+            "preset": data.config.get("preset"), "seed": data.config.get("seed")}
 
 
 def _export_check(net: MLP, fn: object, seg: Segments, rng: np.random.Generator,

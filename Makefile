@@ -44,7 +44,7 @@ model: setup
 model-broad: setup
 	$(VENV)/bin/metacal datagen --preset broad --seed 0 --out $(MODEL_DATA)/broad-train.npz
 	$(VENV)/bin/metacal datagen --preset broad --rollouts 200 --seed 1 --out $(MODEL_DATA)/broad-val.npz
-	$(VENV)/bin/metacal train --data $(MODEL_DATA)/broad-train.npz --val $(MODEL_DATA)/broad-val.npz --signals v,thrust_acc,d_meas_prev --history 10 --k 13 --linear 1 --offset 1 --constant-feature --per-axis --prior --lam 1 --support 10 --stride 5 --epochs 40 --seed 0 --no-progress --force --out metacal/models/broad
+	$(VENV)/bin/metacal train --data $(MODEL_DATA)/broad-train.npz --val $(MODEL_DATA)/broad-val.npz --signals v,thrust_acc,d_meas_prev --history 10 --k 13 --linear 1 --offset 1 --constant-feature --per-axis --prior --lam 1 --support 10 --stride 5 --epochs 100 --seed 0 --no-progress --force --out metacal/models/broad
 	rm -f metacal/models/broad/checkpoint.pt
 
 # The notebooks: examples/verify_*.ipynb (gain verification) and

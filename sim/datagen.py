@@ -28,8 +28,10 @@ each) on the MuJoCo scenes of :mod:`metacal.sim.mujoco_scenarios` (``plant = "mu
 the same trajectories, mismatch and Fourier forces, with the payload body on its cable or
 the fan/turbulence wind field, and motor lag, instead of the pendulum and gust force models.
 The plant is recorded in ``config``. ``broad`` (1000 rollouts) is a mixture
-(:mod:`metacal.sim.datamix`) of wider ranges (Fourier bounds [2, 2, 1, 0.6, 0.4] N at 0.1,
-0.3, 0.7, 1.5 Hz; gusts 0.2-0.8 N, 0.2-1.5 Hz) on the batch plant with the ``paper``,
+(:mod:`metacal.sim.datamix`) whose constant force, frequency band and gusts reach those of
+``shifted`` (Fourier bounds [3, 3, 1.5, 1, 0.75] N at 0.1, 0.3, 0.9, 2 Hz; gusts 0.2-1 N,
+0.2-2 Hz; smaller amplitudes than ``shifted``'s at 0.3 and 0.9 Hz) on the batch plant with
+the ``paper``,
 ``crazyflie`` and ``large`` vehicles (forces scaled by mass) and on both scenes with the
 ``paper`` vehicle, each on both sensing tracks: 10 components, 166 rollouts each on the IMU
 track and 34 on the velocity track, a per-rollout ``mass`` and ``track = "mixed"``.
@@ -199,13 +201,14 @@ PRESETS: dict[str, dict] = {
     # wind a field acting through the aerodynamics, instead of the force models; motor lag on
     "payload": dict(rollouts=200, plant="mujoco", scene="payload", p_payload=0.0, p_gust=0.0),
     "wind": dict(rollouts=200, plant="mujoco", scene="wind", p_payload=0.0, p_gust=0.0),
-    # broad randomization (metacal.sim.datamix): faster Fourier forces and gusts than
-    # meta-learn, on three vehicle sizes (forces scaled by mass) on the batch plant and on
+    # broad randomization (metacal.sim.datamix): a constant force, frequency band and gusts
+    # reaching meta-learn's and shifted's (lower amplitudes than shifted's at 0.3, 0.9 Hz), on
+    # three vehicle sizes (forces scaled by mass) on the batch plant and on
     # both MuJoCo scenes (sized for the paper vehicle); each on both tracks, the velocity
     # track with a fifth of the IMU's weight
-    "broad": dict(rollouts=1000, track="mixed", fourier_bounds=(2.0, 2.0, 1.0, 0.6, 0.4),
-                  fourier_freqs=(0.1, 0.3, 0.7, 1.5), gust_std=(0.2, 0.8),
-                  gust_cutoff=(0.2, 1.5), mix=tuple(
+    "broad": dict(rollouts=1000, track="mixed", fourier_bounds=(3.0, 3.0, 1.5, 1.0, 0.75),
+                  fourier_freqs=(0.1, 0.3, 0.9, 2.0), gust_std=(0.2, 1.0),
+                  gust_cutoff=(0.2, 2.0), mix=tuple(
         f"{v}:{s}:{t}" for t in ("imu", "velocity:0.2")
         for v, s in (("paper", "batch"), ("crazyflie", "batch"), ("large", "batch"),
                      ("paper", "payload"), ("paper", "wind")))),

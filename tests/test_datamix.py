@@ -134,3 +134,20 @@ def test_dataset_mass_of_wrong_shape_is_refused(mixed, tmp_path):
         save_dataset(tmp_path / "m.npz", {**arrays, "mass": bad})
         with pytest.raises(MetacalError, match="mass must be a positive number"):
             load_dataset(tmp_path / "m.npz")
+
+
+def test_broad_preset_reaches_the_force_ranges_of_the_benchmark_presets():
+    """The shipped broad model's data reaches every simulated preset's constant force, highest
+    frequency and gust range (docs/simulation.md), so that the `shifted` check of that model
+    (tests/test_shipped_model.py) is one of held-out draws, not of a band it never saw."""
+    broad = preset_config("broad")
+    for name in ("meta-learn", "shifted"):
+        other = preset_config(name)
+        assert broad.fourier_bounds[0] >= other.fourier_bounds[0], name     # constant force
+        assert max(broad.fourier_freqs) >= max(other.fourier_freqs), name
+        assert min(broad.fourier_freqs) <= min(other.fourier_freqs), name
+        top = broad.fourier_bounds[1 + int(np.argmax(broad.fourier_freqs))]
+        assert top >= other.fourier_bounds[1 + int(np.argmax(other.fourier_freqs))], name
+        assert broad.gust_std[0] <= other.gust_std[0] and broad.gust_std[1] >= other.gust_std[1]
+        assert (broad.gust_cutoff[0] <= other.gust_cutoff[0]
+                and broad.gust_cutoff[1] >= other.gust_cutoff[1]), name

@@ -49,14 +49,11 @@ def test_beats_mean_n_on_unseen_shifted_data(shifted):
     assert r["model_mse"] < r["mean_n_mse"], (track, r)
 
 
-# On the IMU track the accelerometer gives the disturbance almost directly every sample, and
-# holding the last measurement is a strong one-step predictor of the shifted set's fast forces:
-# the broad model beats hold on the velocity track but not on the IMU track (query MSE 0.048
-# vs 0.042 on 200 rollouts of seed 3). A strict expected failure, so that a model that wins
-# turns it into a pass to be recorded.
-def test_beats_hold_on_unseen_shifted_data(shifted, request):
+# On the IMU track the accelerometer measures the disturbance almost directly every sample, so
+# holding the last measurement is a strong predictor of the shifted set's fast forces: the
+# broad model trained on slower forces lost to it (query MSE 0.048 vs 0.042 on 200 rollouts of
+# seed 3). Trained on forces reaching shifted's band (tests/test_datamix.py) it wins on both
+# tracks; a model that loses to hold fails here.
+def test_beats_hold_on_unseen_shifted_data(shifted):
     track, r = shifted
-    if track == "imu":
-        request.applymarker(pytest.mark.xfail(strict=True, reason="the broad model loses "
-                                              "to hold on the IMU track of the shifted set"))
     assert r["model_mse"] < r["hold_mse"], (track, r)

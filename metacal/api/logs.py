@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from metacal import MetacalError
+from metacal.api.vehicles import basis_size, require_certified  # noqa: F401 (re-exported)
 from metacal.formats.flightlog import FlightLog, load_flight_log
 from metacal.formats.thrustmap import apply_calibration, load_calibration
 from metacal.symbolic.gains import Gains
@@ -92,30 +93,20 @@ def run_estimator_on_logs(est: Estimator, logs: Sequence[FlightLog], params: Qua
     return out
 
 
-def basis_size(method: str, model_dir: PathLike | None) -> int | None:
-    """The representation's k for the methods that need one (their certificates need it);
-    None for the others."""
-    from metacal.symbolic import registry
-
-    if not registry.needs(method, registry.REPRESENTATION):
-        return None
-    from metacal.symbolic import representation as rp
-
-    return rp.load_representation(model_dir or rp.default_model_dir()).k
-
-
 def gains_at_rate(gains: Gains | None, dt: float, method: str, k: int | None,
                   where: str = "") -> tuple[Gains, str]:
     """``gains`` (or the defaults) at the log's sample time ``dt``. Gains made for another
     rate are re-derived at ``dt`` on purpose (the continuous-time gains kept) by
     :func:`metacal.symbolic.period.rederive_at_period`, which re-runs every sample-time
     certificate of ``method``: an uncertified result is a one-line error. Returns
-    (gains, note or "")."""
+    (gains, note or ""). Gains already at ``dt`` have the same certificates run there
+    (:func:`require_certified`)."""
     from metacal.symbolic.gains import DEFAULT_GAINS
     from metacal.symbolic.period import rederive_at_period
 
     base = gains or DEFAULT_GAINS
     if abs(base.dt - dt) <= 1e-9 * max(dt, 1.0):
+        require_certified(method, base, k, where)
         return base, ""
     try:
         r = rederive_at_period(base, dt, where="the log's", method=method, k=k)

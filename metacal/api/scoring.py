@@ -121,11 +121,13 @@ def score_methods_on_logs(methods: Sequence[str], logs: Sequence[FlightLog], par
     tunable = {m: bool(registry.info(m).grid) for m in methods}
     files = {m: gains_file(gains_dir, m) if gains_dir is not None and tunable[m] else None
              for m in methods}                  # every file found before anything runs
+    at_rate = {m: lg.gains_at_rate(load_gains(files[m]), logs[0].dt, m, lg.basis_size(m, model),
+                                   f"{files[m]}: " if files[m] else "")
+               for m in methods}                # and every certificate passed
     for i, m in enumerate(methods):
         progress(f"evaluate {m} ({i + 1}/{len(methods)}) on {len(logs)} log(s)")
         path = files[m]
-        g, note = lg.gains_at_rate(load_gains(path), logs[0].dt, m,
-                                   lg.basis_size(m, model), f"{path}: " if path else "")
+        g, note = at_rate[m]
         gains_used[m] = ((str(path) if path else "defaults" if tunable[m] else "none to tune")
                          + (f" ({note})" if note else ""))
         est = build_estimator(m, params, track, g, model, drag_model)

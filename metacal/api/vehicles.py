@@ -62,3 +62,33 @@ def controller(name: str, params: QuadParams, cfg: RunConfig,
 
         return BatchMPC(params, trajectory=trajectory, fallback=DFBC(params, cfg.dt_inner))
     raise MetacalError(f"unknown controller {name!r}; choose from {', '.join(CONTROLLERS)}")
+
+
+def basis_size(method: str, model_dir: str | Path | None) -> int | None:
+    """The representation's k for the methods that need one (their certificates need it);
+    None for the others."""
+    from metacal.symbolic import registry
+
+    if not registry.needs(method, registry.REPRESENTATION):
+        return None
+    from metacal.symbolic import representation as rp
+
+    return rp.load_representation(model_dir or rp.default_model_dir()).k
+
+
+def require_certified(method: str, gains: Gains | None, k: int | None, where: str = "") -> None:
+    """A one-line error when ``gains`` (or the defaults) fail a sample-time certificate of
+    estimator ``method`` at their own ``dt`` (:func:`metacal.symbolic.registry.
+    sample_time_certified`, ``k`` the representation's basis size): e.g. the default
+    adaptive gain ``P = 1`` with a basis of 13 features, whose concurrent-learning step
+    overshoots and diverges in closed loop."""
+    from metacal.symbolic import registry
+    from metacal.symbolic.gains import DEFAULT_GAINS
+
+    g = gains or DEFAULT_GAINS
+    ok, why = registry.sample_time_certified(method, g, k)
+    if not ok:
+        which = "the default gains" if gains is None else "these gains"
+        raise MetacalError(f"{where}{method}: {which} are not certified at dt = {g.dt:g} s"
+                           + (f" for a basis of k = {k}" if k is not None else "")
+                           + f" ({why}); pass --gains, e.g. from `metacal tune`")

@@ -91,4 +91,4 @@ def require_certified(method: str, gains: Gains | None, k: int | None, where: st
         which = "the default gains" if gains is None else "these gains"
         raise MetacalError(f"{where}{method}: {which} are not certified at dt = {g.dt:g} s"
                            + (f" for a basis of k = {k}" if k is not None else "")
-                           + f" ({why}); pass --gains, e.g. from `metacal tune`")
+                           + f" ({why}); tune gains for it (`metacal tune`) and pass them")

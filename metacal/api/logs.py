@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from metacal import MetacalError
-from metacal.api.vehicles import basis_size, require_certified  # noqa: F401 (re-exported)
+from metacal.api.vehicles import require_certified
 from metacal.formats.flightlog import FlightLog, load_flight_log
 from metacal.formats.thrustmap import apply_calibration, load_calibration
 from metacal.symbolic.gains import Gains
@@ -106,7 +106,7 @@ def gains_at_rate(gains: Gains | None, dt: float, method: str, k: int | None,
 
     base = gains or DEFAULT_GAINS
     if abs(base.dt - dt) <= 1e-9 * max(dt, 1.0):
-        require_certified(method, base, k, where)
+        require_certified(method, gains, k, where)
         return base, ""
     try:
         r = rederive_at_period(base, dt, where="the log's", method=method, k=k)

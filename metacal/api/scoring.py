@@ -113,6 +113,7 @@ def score_methods_on_logs(methods: Sequence[str], logs: Sequence[FlightLog], par
     Returns (method -> per-log RMSE array, method -> the gains file used (or ``defaults``,
     ``none to tune``) and any re-derivation note, method -> [d_hat (T, 3) per log])."""
     from metacal.api.progress import progress
+    from metacal.api.vehicles import basis_size
     from metacal.api.vehicles import gains as load_gains
     from metacal.symbolic import registry
     from metacal.symbolic.estimators import build_estimator
@@ -121,7 +122,7 @@ def score_methods_on_logs(methods: Sequence[str], logs: Sequence[FlightLog], par
     tunable = {m: bool(registry.info(m).grid) for m in methods}
     files = {m: gains_file(gains_dir, m) if gains_dir is not None and tunable[m] else None
              for m in methods}                  # every file found before anything runs
-    at_rate = {m: lg.gains_at_rate(load_gains(files[m]), logs[0].dt, m, lg.basis_size(m, model),
+    at_rate = {m: lg.gains_at_rate(load_gains(files[m]), logs[0].dt, m, basis_size(m, model),
                                    f"{files[m]}: " if files[m] else "")
                for m in methods}                # and every certificate passed
     for i, m in enumerate(methods):

@@ -13,8 +13,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from metacal.api.logs import basis_size, run_estimator_on_log, run_estimator_on_logs
+from metacal.api.logs import run_estimator_on_log, run_estimator_on_logs
 from metacal.api.scoring import scored
+from metacal.api.vehicles import basis_size
 from metacal.bench import tuning
 
 

@@ -20,7 +20,6 @@ from pathlib import Path
 import numpy as np
 
 from metacal.api.logs import (
-    basis_size,
     gains_at_rate,
     load_logs,
     log_track,
@@ -28,6 +27,7 @@ from metacal.api.logs import (
     run_estimator_on_log,
 )
 from metacal.api.progress import progress
+from metacal.api.vehicles import basis_size
 from metacal.api.vehicles import gains as load_gains
 from metacal.cli.common import (
     LOG_TRACKS,

@@ -109,6 +109,13 @@ class TuningResult:
                 "at_grid_edge": list(self.at_edge), "search": self.search,
                 "bounds_reached": dict(self.bounds), "candidates": self.table}
 
+    def stop_note(self) -> str:
+        """Where the search stopped, for a progress line: ``bound reached: gain: why; ...``
+        (refined search), ``at grid edge: gain, ...`` (grid search) or empty."""
+        if self.bounds:
+            return "bound reached: " + "; ".join(f"{q}: {why}" for q, why in self.bounds.items())
+        return f"at grid edge: {', '.join(self.at_edge)}" if self.at_edge else ""
+
 
 SCORES = ("estimation", "tracking")
 """Tuning scores: the estimation RMSE of the estimation run (m/s^2; the default) or the

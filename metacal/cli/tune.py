@@ -80,11 +80,7 @@ def run(args) -> int:
         with atomic_path(args.out / "gains" / f"{m}.toml") as tmp:
             res.best.save_toml(tmp)
         out["methods"][m] = res.to_dict()
-        if res.bounds:
-            edge = "; ".join(f"{k}: {why}" for k, why in res.bounds.items())
-            edge = f" (bound reached: {edge})"
-        else:
-            edge = f" (at grid edge: {', '.join(res.at_edge)})" if res.at_edge else ""
+        edge = f" ({res.stop_note()})" if res.stop_note() else ""
         print(f"{m:15s} {res.best_score:.4f} m/s^2 with {res.best_values}{edge}")
     save_json(args.out / "tuning.json", out)
     print(f"tuned {len(methods)} method(s) on {len(logs)} log(s) against {out['reference']} "

@@ -18,8 +18,9 @@ held-out condition, against ``d_ref`` (what a user without truth has) and ``d_tr
 
     python examples/real_logs_loco.py OUT [--set wind|tunnel] [--split loco|extrapolate]
         [--train C1,C2] [--signals S] [--k K] [--history M] [--support N] [--epochs E]
-        [--horizon H] [--lam L] [--linear N] [--offset A] [--[no-]constant-feature]
-        [--[no-]per-axis] [--[no-]prior] [--[no-]centered] [--loss l1] [--labels d_ref]
+        [--horizon H] [--lam L] [--linear N] [--offset A] [--stride S] [--hidden H1,H2]
+        [--[no-]constant-feature] [--[no-]per-axis] [--[no-]prior] [--[no-]centered]
+        [--loss l1] [--labels d_ref]
         [--vehicle paper|crazyflie|tunnel] [--logs-dir DIR] [--existing]
 
 Architecture flags that are not given are left to ``metacal train --logs`` (its recipe).
@@ -47,7 +48,8 @@ from metacal.sim.windtunnel import (
 )
 
 METHODS = "hold,mean-n,do,l1,meta-ls-fc,meta-adapt-fc,meta-ls-window"
-ARCH_FLAGS = ("signals", "k", "history", "support", "epochs", "horizon", "lam", "linear", "offset")
+ARCH_FLAGS = ("signals", "k", "history", "support", "epochs", "horizon", "lam", "linear", "offset",
+              "stride", "hidden")
 BOOL_FLAGS = ("constant_feature", "per_axis", "prior", "centered")
 
 

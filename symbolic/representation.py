@@ -393,6 +393,9 @@ MAX_FILE_BYTES = 64 << 20      # refuse larger meta.json / weights.npz (a model 
 MAX_PARAMETERS = 10_000_000
 ARTIFACT_FILES = ("weights.npz", "meta.json")
 STALE_EXPORTS = ("phi.casadi", "drag_model.casadi")   # removed on save, never read
+MODEL_GAINS = "gains"
+"""The folder of a model directory holding gains tuned for it (``gains/<track>/<method>.toml``,
+read by :func:`metacal.api.vehicles.model_gains`); dropped when the model is retrained."""
 
 
 def save_artifact(out: str | Path, weights: dict, meta: dict) -> None:
@@ -400,9 +403,10 @@ def save_artifact(out: str | Path, weights: dict, meta: dict) -> None:
     weights' SHA-256). The complete directory is built beside ``out`` and swapped in
     atomically (:func:`metacal.io.atomic_dir`): a failed or killed run leaves an existing
     model directory untouched. Other files already in ``out`` (e.g. ``checkpoint.pt``) are
-    kept; stale ``.casadi`` exports are dropped. The loaders rebuild the CasADi Functions
+    kept; stale ``.casadi`` exports and the gains tuned for the old weights
+    (:data:`MODEL_GAINS`) are dropped. The loaders rebuild the CasADi Functions
     from the weights."""
-    with atomic_dir(out, drop=STALE_EXPORTS) as tmp:
+    with atomic_dir(out, drop=(*STALE_EXPORTS, MODEL_GAINS)) as tmp:
         np.savez(tmp / "weights.npz", **{k: np.asarray(v, dtype=float) for k, v in weights.items()})
         digest = file_sha256(tmp / "weights.npz")
         meta = {"format": ARTIFACT_FORMAT, "version": ARTIFACT_VERSION,

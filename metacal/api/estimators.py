@@ -95,9 +95,12 @@ def estimator(name: str = "meta-adapt-fc", vehicle: str | Path | QuadParams = "p
     """A :class:`SampleEstimator` by name (:data:`ESTIMATORS`) for ``vehicle`` (preset, TOML
     file or :class:`QuadParams`). ``track``: ``"imu"`` (IMU specific force) or
     ``"velocity"`` (differentiated velocity); ``gains``: :class:`Gains` or a gains TOML file
-    (default: the built-in gains); ``model_dir``: a trained representation (default: the
-    shipped model, for the ``meta-*`` estimators)."""
+    (default: the gains the model carries for ``name`` and ``track``, else the built-in
+    gains; :func:`metacal.api.vehicles.estimator_gains`); ``model_dir``: a trained
+    representation (default: the shipped model, for the ``meta-*`` estimators). Gains that
+    fail the estimator's sample-time certificate for the model are a one-line error."""
     params = vehicles.vehicle(vehicle)
-    est = build_estimator(name, params, track, vehicles.gains(gains),
-                          None if model_dir is None else Path(model_dir))
+    g, _ = vehicles.estimator_gains(name, track, gains, model_dir)
+    vehicles.require_certified(name, g, vehicles.basis_size(name, model_dir))
+    est = build_estimator(name, params, track, g, None if model_dir is None else Path(model_dir))
     return SampleEstimator(est)

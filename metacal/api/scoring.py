@@ -109,18 +109,21 @@ def score_methods_on_logs(methods: Sequence[str], logs: Sequence[FlightLog], par
                           drag_model: lg.PathLike | None = None) -> tuple[dict, dict, dict]:
     """Each method run over every log (all logs as one batch) with its gains file of
     ``gains_dir`` (:func:`gains_file`; methods without tunable gains need none), else the
-    defaults; re-derived at the logs' sample time (:func:`metacal.api.logs.gains_at_rate`).
+    gains the model carries for the method and track
+    (:func:`metacal.api.vehicles.model_gains`), else the defaults; re-derived at the logs'
+    sample time (:func:`metacal.api.logs.gains_at_rate`).
     Returns (method -> per-log RMSE array, method -> the gains file used (or ``defaults``,
     ``none to tune``) and any re-derivation note, method -> [d_hat (T, 3) per log])."""
     from metacal.api.progress import progress
-    from metacal.api.vehicles import basis_size
+    from metacal.api.vehicles import basis_size, model_gains
     from metacal.api.vehicles import gains as load_gains
     from metacal.symbolic import registry
     from metacal.symbolic.estimators import build_estimator
 
     per, gains_used, estimates = {}, {}, {}
     tunable = {m: bool(registry.info(m).grid) for m in methods}
-    files = {m: gains_file(gains_dir, m) if gains_dir is not None and tunable[m] else None
+    files = {m: (gains_file(gains_dir, m) if gains_dir is not None
+                 else model_gains(m, track, model)) if tunable[m] else None
              for m in methods}                  # every file found before anything runs
     at_rate = {m: lg.gains_at_rate(load_gains(files[m]), logs[0].dt, m, basis_size(m, model),
                                    f"{files[m]}: " if files[m] else "")
@@ -129,7 +132,8 @@ def score_methods_on_logs(methods: Sequence[str], logs: Sequence[FlightLog], par
         progress(f"evaluate {m} ({i + 1}/{len(methods)}) on {len(logs)} log(s)")
         path = files[m]
         g, note = at_rate[m]
-        gains_used[m] = ((str(path) if path else "defaults" if tunable[m] else "none to tune")
+        own = " (the model's own)" if path and gains_dir is None else ""
+        gains_used[m] = ((f"{path}{own}" if path else "defaults" if tunable[m] else "none to tune")
                          + (f" ({note})" if note else ""))
         est = build_estimator(m, params, track, g, model, drag_model)
         d_hat = lg.run_estimator_on_logs(est, logs, params, range(len(logs)), [g] * len(logs))

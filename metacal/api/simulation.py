@@ -44,7 +44,8 @@ def check_duration(cfg: RunConfig) -> None:
 @dataclass
 class Flight:
     """One closed-loop flight (:func:`fly`): its log, the vehicle, estimator and controller
-    flown, the loop timing, the sensor settings and the wall time of the run, s."""
+    flown, the loop timing, the sensor settings, the wall time of the run, s, and where the
+    estimator's gains came from (:func:`metacal.api.vehicles.estimator_gains`)."""
 
     log: RunLog
     params: QuadParams
@@ -53,6 +54,7 @@ class Flight:
     config: RunConfig
     sensors: SensorConfig
     wall_time_s: float
+    gains_source: str = "defaults"
 
     def metrics(self) -> dict:
         """Tracking (and, with an estimator, estimation) figures of the flight
@@ -94,8 +96,9 @@ def fly(scenario: str = "lemniscate", estimator: str = "none", *,
     (:data:`metacal.sim.sensors.IMU_REALISM`); ``controller`` ``dfbc`` or ``mpc``;
     ``feedforward`` feeds ``d_hat`` to it (default: whenever an estimator is chosen,
     :func:`feeds_forward`); ``gains``: a gains TOML or :class:`Gains` made for the loop period
-    (default: the built-in gains); ``model_dir`` / ``drag_model``: the learned artifacts
-    (default: the shipped models)."""
+    (default: the gains the model carries for the estimator and track, else the built-in
+    gains; :func:`metacal.api.vehicles.estimator_gains`); ``model_dir`` / ``drag_model``:
+    the learned artifacts (default: the shipped models)."""
     from metacal.sim import scenarios
     from metacal.sim.mujoco_scenarios import SCENE_SCENARIOS, build_scene_scenario
     from metacal.sim.runner import run_closed_loop
@@ -112,7 +115,7 @@ def fly(scenario: str = "lemniscate", estimator: str = "none", *,
     check_duration(cfg)
     sensor_cfg = SensorConfig(track=track, **(imu or {}))
     ctrl = vehicles.controller(controller, params, cfg, sc.trajectory)
-    g = vehicles.gains(gains)
+    g, source = vehicles.estimator_gains(estimator, track, gains, model_dir)
     vehicles.require_certified(estimator, g, vehicles.basis_size(estimator, model_dir))
     est = build_estimator(estimator, params, track, g, model_dir, drag_model, period=cfg.dt)
     if plant == "mujoco" and true_plant is None:
@@ -123,7 +126,7 @@ def fly(scenario: str = "lemniscate", estimator: str = "none", *,
     log = run_closed_loop(params, sc.trajectory, ctrl, est, x0=sc.x0, config=cfg,
                           mismatch=sc.mismatch, force=sc.force, sensors=Sensors(sensor_cfg),
                           seeds=np.array([seed]), plant=true_plant)
-    return Flight(log, params, est, ctrl, cfg, sensor_cfg, time.perf_counter() - t0)
+    return Flight(log, params, est, ctrl, cfg, sensor_cfg, time.perf_counter() - t0, source)
 
 
 def simulate(scenario: str = "lemniscate", estimator: str = "none", *,

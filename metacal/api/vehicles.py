@@ -48,6 +48,34 @@ def gains(spec: Gains | str | Path | None, period: float | None = None) -> Gains
     return g
 
 
+def model_gains(method: str, track: str, model_dir: str | Path | None) -> Path | None:
+    """The gains file the representation ``model_dir`` (default: the shipped default model)
+    carries for ``method`` on ``track`` (``<model>/gains/<track>/<method>.toml``, tuned for
+    that model), or None when it carries none or ``method`` needs no representation."""
+    from metacal.symbolic import registry
+
+    if not registry.needs(method, registry.REPRESENTATION):
+        return None
+    from metacal.symbolic import representation as rp
+
+    path = Path(model_dir or rp.default_model_dir()) / rp.MODEL_GAINS / track / f"{method}.toml"
+    return path if path.is_file() else None
+
+
+def estimator_gains(method: str, track: str, spec: Gains | str | Path | None,
+                    model_dir: str | Path | None = None) -> tuple[Gains | None, str]:
+    """The gains ``method`` runs with on ``track`` and where they come from: ``spec`` (a
+    :class:`Gains` or a gains TOML) when given; else the gains the representation carries for
+    the method and track (:func:`model_gains`); else None, the built-in defaults. Returns
+    (gains or None, the source: the file, ``given`` or ``defaults``)."""
+    if spec is not None:
+        return gains(spec), "given" if isinstance(spec, Gains) else str(spec)
+    path = model_gains(method, track, model_dir)
+    if path is not None:
+        return gains(path), f"{path} (the model's own)"
+    return None, "defaults"
+
+
 def controller(name: str, params: QuadParams, cfg: RunConfig,
                trajectory: Trajectory | None = None) -> DFBC | BatchMPC:
     """The controller ``name`` (:data:`CONTROLLERS`) for ``params`` at the loop periods of

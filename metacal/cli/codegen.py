@@ -14,7 +14,8 @@ def add_arguments(p) -> None:
     add_model_flags(p)
     p.add_argument("--gains", type=Path, default=None,
                    help="estimator gains TOML; its dt is the sample time of the whole "
-                        "library (estimator, DFBC, MPC) (default: the built-in defaults)")
+                        "library (estimator, DFBC, MPC) (default: the gains the model carries "
+                        "for the estimator and track, else the built-in defaults)")
     p.add_argument("--track", choices=LOG_TRACKS, default="imu",
                    help="measurement track of the vehicle (default: imu)")
     p.add_argument("--vehicle", default="paper")
@@ -35,7 +36,7 @@ def add_arguments(p) -> None:
 
 @saves_config()
 def run(args) -> int:
-    from metacal.api.vehicles import gains as load_gains
+    from metacal.api.vehicles import basis_size, estimator_gains, require_certified
     from metacal.api.vehicles import vehicle as load_vehicle
     from metacal.clib import generate
     from metacal.symbolic.estimators import build_estimator
@@ -46,7 +47,9 @@ def run(args) -> int:
         cross_tool("gcc")      # fail before writing anything when the toolchain is absent
 
     params = load_vehicle(args.vehicle)
-    est = build_estimator(args.estimator, params, args.track, load_gains(args.gains),
+    gains, source = estimator_gains(args.estimator, args.track, args.gains, args.model)
+    require_certified(args.estimator, gains, basis_size(args.estimator, args.model))
+    est = build_estimator(args.estimator, params, args.track, gains,
                           args.model, args.drag_model)   # the gains' dt: the library's period
     mpc = None
     if args.controller == "mpc":
@@ -60,7 +63,7 @@ def run(args) -> int:
     print(f"C library ({args.precision}, dt = {est.gains.dt} s) for '{args.estimator}' + DFBC"
           f"{' + MPC' if mpc else ''} "
           f"(symbols {prefix}*) -> {final_out(args)} "
-          f"(metacal_gen.c/.h, metacal_config.h, example_main.c)")
+          f"(metacal_gen.c/.h, metacal_config.h, example_main.c); gains: {source}")
     if args.target != "host":
         from metacal.clib import cortex_m_report
         from metacal.io import save_json

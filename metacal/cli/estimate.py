@@ -27,8 +27,7 @@ from metacal.api.logs import (
     run_estimator_on_log,
 )
 from metacal.api.progress import progress
-from metacal.api.vehicles import basis_size
-from metacal.api.vehicles import gains as load_gains
+from metacal.api.vehicles import basis_size, estimator_gains
 from metacal.cli.common import (
     LOG_TRACKS,
     add_log_arguments,
@@ -49,7 +48,8 @@ def add_arguments(p) -> None:
     p.add_argument("--estimator", required=True, help=f"one of {estimator_names()}")
     add_model_flags(p)
     p.add_argument("--gains", type=Path, default=None,
-                   help="estimator gains TOML (default: the built-in defaults)")
+                   help="estimator gains TOML (default: the gains the model carries for the "
+                        "estimator and track, else the built-in defaults)")
     p.add_argument("--vehicle", default=None,
                    help="preset or vehicle TOML (mass from the log; default: the log's "
                         "embedded vehicle, else paper; a conflict with it is an error)")
@@ -68,14 +68,17 @@ def run(args) -> int:
                                          not args.no_checks), args.vehicle)
     log = logs[0]
     track = log_track([log], args.track)
-    gains, note = gains_at_rate(load_gains(args.gains), log.dt, args.estimator,
+    given, source = estimator_gains(args.estimator, track, args.gains, args.model)
+    gains, note = gains_at_rate(given, log.dt, args.estimator,
                                 basis_size(args.estimator, args.model))
+    if args.gains is None and given is not None:
+        progress(f"gains: {source}")
     if note:
         progress(note)
     est = build_estimator(args.estimator, params, track, gains, args.model, args.drag_model)
     d_hat = run_estimator_on_log(est, log, params)
     result = {"estimator": args.estimator, "track": track, "samples": int(len(d_hat)),
-              "missing_samples": int(est.missing[0]), "invalid_log_samples":
+              "gains": source, "missing_samples": int(est.missing[0]), "invalid_log_samples":
               int((~log.valid).sum()), "log": str(args.log)}
     msg = f"{args.estimator} on {args.log} ({track} track, {est.missing[0]} missing samples)"
     ref_name, ref = scoring_reference(log, args.reference)

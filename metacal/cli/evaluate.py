@@ -5,7 +5,8 @@
   (``d_true`` when every log has it, else ``d_ref``; :func:`scoring_reference`). Gains: with
   ``--gains-dir`` (the output directory of ``metacal tune`` or its ``gains/`` folder) each
   tunable method's file there (:func:`metacal.api.scoring.gains_file`: a missing one is an
-  error), else the defaults; gains for another sample time are re-derived and re-certified.
+  error), else the gains the model carries for the method and track, else the defaults;
+  gains for another sample time are re-derived and re-certified.
   Writes ``DIR/results.json``::
 
       {"reference": "d_true" | "d_ref", "track": ..., "baseline": "tuned do" | ...,
@@ -57,7 +58,8 @@ def add_arguments(p) -> None:
                    help="flight logs .npz (one of --data or --logs)")
     p.add_argument("--gains-dir", type=Path, default=None,
                    help="output directory of `metacal tune` or its gains/ folder; a method "
-                        "with no gains file there is an error (default: the default gains)")
+                        "with no gains file there is an error (default: the gains the model "
+                        "carries for the method and track, else the default gains)")
     p.add_argument("--estimators", default="all",
                    help=f"'all' or comma-separated names of {estimator_names()} (default: all)")
     p.add_argument("--vehicle", default=None,

@@ -36,7 +36,8 @@ def add_arguments(p) -> None:
                    help=f"disturbance estimator, one of {estimator_names()} (default: none)")
     add_model_flags(p)
     p.add_argument("--gains", type=Path, default=None,
-                   help="estimator gains TOML (default: the built-in defaults)")
+                   help="estimator gains TOML (default: the gains the model carries for the "
+                        "estimator and track, else the built-in defaults)")
     p.add_argument("--feedforward", action=argparse.BooleanOptionalAction, default=None,
                    help="feed d_hat to the controller (default: yes whenever an --estimator "
                         "is chosen; --no-feedforward only observes)")
@@ -95,6 +96,7 @@ def run(args) -> int:
                         "estimator": args.estimator, "feedforward": feedforward,
                         "track": args.track, "seed": args.seed, "duration": cfg.duration,
                         "dt": cfg.dt, "inner_substeps": cfg.inner_substeps,
+                        "gains": flight.gains_source,
                         "vehicle": params.to_dict(),
                         "imu": {k: getattr(flight.sensors, k) for k in IMU_REALISM}}
     fl = flight.log.flight_log(0)

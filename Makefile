@@ -9,7 +9,7 @@ TORCH_PIN ?= torch==2.13.0
 export MPLBACKEND ?= Agg
 export MUJOCO_GL ?= egl
 
-.PHONY: setup demo test test-fast lint docs wheel-check clean model model-broad notebooks cortex-m acados qemu
+.PHONY: setup demo test test-fast lint docs wheel-check clean model model-default model-meta-learn notebooks cortex-m acados qemu
 
 setup: $(STAMP)
 
@@ -25,27 +25,39 @@ demo: setup
 
 # The shipped models, trained from freshly generated data (seeded: `make model` reproduces
 # the shipped weights; their meta.json records data SHA-256s, presets, seeds and every
-# training setting). metacal/models/default: the real-log recipe (per-axis encoder of velocity,
-# thrust acceleration and the previous disturbance measurement, M = 10, k = 10 with a constant,
-# learned prior theta0) on broad randomization (datagen --preset broad: three vehicle sizes,
-# the batch plant and both MuJoCo scenes, both sensing tracks), used by every meta-* estimator
-# on both tracks; metacal/models/drag: the vanilla-nn drag model, on the meta-learn preset.
-# About 12 min on 2 shared cores (datagen 1 min, training 10 min).
+# training setting; docs/science.md).
+# - metacal/models/default (`make model-default`, about 20 min on 2 shared cores): the
+#   real-log recipe (per-axis encoder of velocity, thrust acceleration and the previous
+#   disturbance measurement, M = 10, k = 13 with a linear block and a constant, learned prior
+#   theta0) on broad randomization (datagen --preset broad: three vehicle sizes, the batch
+#   plant and both MuJoCo scenes, both sensing tracks), with the gains tuned for it by Table
+#   I's tuning procedure on each track in gains/<track>/ (docs/formats.md): the built-in
+#   P = 1 diverges on its 13 features.
+# - metacal/models/meta-learn and metacal/models/drag (`make model-meta-learn`, about 12 min):
+#   the paper's setting, trained on the meta-learn preset alone (v, thrust_acc, M = 3, k = 8),
+#   and the vanilla-nn drag model.
 MODEL_DATA ?= results/model-data
-model: setup
+DEFAULT_MODEL = metacal/models/default
+model: model-default model-meta-learn
+
+model-meta-learn: setup
 	$(VENV)/bin/metacal datagen --preset meta-learn --seed 0 --out $(MODEL_DATA)/train.npz
 	$(VENV)/bin/metacal datagen --preset meta-learn --rollouts 100 --seed 1 --out $(MODEL_DATA)/val.npz
-	$(VENV)/bin/metacal train --data $(MODEL_DATA)/train.npz --val $(MODEL_DATA)/val.npz --signals v,thrust_acc --k 8 --constant-feature --support 25 --epochs 30 --no-progress --force --out metacal/models/default
+	$(VENV)/bin/metacal train --data $(MODEL_DATA)/train.npz --val $(MODEL_DATA)/val.npz --signals v,thrust_acc --k 8 --constant-feature --support 25 --epochs 30 --no-progress --force --out metacal/models/meta-learn
 	$(VENV)/bin/metacal train --data $(MODEL_DATA)/train.npz --drag --no-progress --force --out metacal/models/drag
-	rm -f metacal/models/default/checkpoint.pt metacal/models/drag/checkpoint.pt
+	rm -f metacal/models/meta-learn/checkpoint.pt metacal/models/drag/checkpoint.pt
 
-# The broad-randomization candidate (metacal/models/broad; docs/science.md): not the default,
-# because the default adaptive gain P = 1 is not stable with it (use tuned gains, P <= 0.3).
-model-broad: setup
+model-default: setup
 	$(VENV)/bin/metacal datagen --preset broad --seed 0 --out $(MODEL_DATA)/broad-train.npz
 	$(VENV)/bin/metacal datagen --preset broad --rollouts 200 --seed 1 --out $(MODEL_DATA)/broad-val.npz
-	$(VENV)/bin/metacal train --data $(MODEL_DATA)/broad-train.npz --val $(MODEL_DATA)/broad-val.npz --signals v,thrust_acc,d_meas_prev --history 10 --k 13 --linear 1 --offset 1 --constant-feature --per-axis --prior --lam 1 --support 10 --stride 5 --epochs 100 --seed 0 --no-progress --force --out metacal/models/broad
-	rm -f metacal/models/broad/checkpoint.pt
+	$(VENV)/bin/metacal train --data $(MODEL_DATA)/broad-train.npz --val $(MODEL_DATA)/broad-val.npz --signals v,thrust_acc,d_meas_prev --history 10 --k 13 --linear 1 --offset 1 --constant-feature --per-axis --prior --lam 1 --support 10 --stride 5 --epochs 100 --seed 0 --no-progress --force --out $(DEFAULT_MODEL)
+	rm -f $(DEFAULT_MODEL)/checkpoint.pt
+	for t in imu velocity; do \
+	  $(VENV)/bin/metacal bench table1 --track $$t --model $(DEFAULT_MODEL) --out $(MODEL_DATA)/table1-$$t --force && \
+	  mkdir -p $(DEFAULT_MODEL)/gains/$$t && \
+	  cp $(MODEL_DATA)/table1-$$t/gains/meta-adapt.toml $(MODEL_DATA)/table1-$$t/gains/meta-adapt-fc.toml \
+	     $(MODEL_DATA)/table1-$$t/gains/meta-ls-fc.toml $(DEFAULT_MODEL)/gains/$$t/ || exit 1; \
+	done
 
 # The notebooks: examples/verify_*.ipynb (gain verification) and
 # examples/mpc_compare_estimators.ipynb (plain Jupyter, no outputs) are generated from their

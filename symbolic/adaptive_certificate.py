@@ -151,6 +151,19 @@ def certificate_bytes(k: int, joint_lmi: bool = True) -> float:
     return dense + 2 * corners * 8.0 * (3.0 * (1 + k)) ** 2
 
 
+MAX_JOINT_VERTICES = 2048
+"""The most vertices the joint LMI is attempted with. Its polytope has ``2^k`` sign corners
+per Gram level (``4^k`` with a diagonal, non-scalar ``P``), so the SDP grows exponentially with
+the basis: a basis of 8 features (512 vertices) takes about a minute here, one of 13 (16 384)
+did not finish in 10 minutes and took 9 GB. Above the limit the certificate is refused in one
+line instead of hanging; the cascade result (``joint_lmi=False``) stays available."""
+
+
+def joint_vertex_count(k: int, scalar_P: bool, levels: int = 2) -> float:
+    """The joint LMI's vertex count for a basis of ``k`` features (:func:`joint_vertices`)."""
+    return levels * (2.0 if scalar_P else 4.0) ** min(k, 1000)
+
+
 def certify_adaptive(gains: Gains, assumptions: AdaptiveAssumptions, *, h: float | None = None,
                      joint_lmi: bool = True) -> Certificate:
     """Theorem 2 at sample time ``h`` (default ``gains.dt``): FC observer + concurrent learning.
@@ -219,6 +232,13 @@ def certify_adaptive(gains: Gains, assumptions: AdaptiveAssumptions, *, h: float
     lyap = None
     if joint_lmi:
         s_vals = sorted({s_min, s_max})
+        n_vert = joint_vertex_count(k, bool(np.allclose(Pm, Pm[0, 0] * np.eye(n))), len(s_vals))
+        if n_vert > MAX_JOINT_VERTICES:
+            raise MetacalError(
+                f"the cascade certificate holds, but the joint LMI of a basis of {k} features "
+                f"has {n_vert:.4g} vertices (limit {MAX_JOINT_VERTICES}), an SDP that does not "
+                "finish: certify without it (`metacal verify --no-joint-lmi`, the cascade "
+                "certificate alone)")
         dphi = h * a.phi_rate_bar
         if np.count_nonzero(K - np.diag(np.diag(K))) == 0:  # decoupled axes: (1+k) per axis
             rho_joint, n_v = 0.0, 0

@@ -132,8 +132,11 @@ def build_estimator(name: str, params: QuadParams, track: str = "imu", gains: Ga
                     model_dir: str | Path | None = None, drag_dir: str | Path | None = None,
                     **kwargs: object) -> Estimator:
     """An :class:`Estimator` by name (:mod:`metacal.symbolic.registry`). The meta-* estimators
-    load the representation artifact ``model_dir`` (default: the shipped ``models/default``),
-    ``vanilla-nn`` the learned drag model ``drag_dir`` (default ``models/drag``). ``kwargs`` go to
+    load the representation artifact ``model_dir`` (default: the shipped ``models/default``)
+    and, without ``gains``, run with the gains it carries for them and ``track``
+    (:func:`metacal.symbolic.representation.carried_gains`) when it carries some;
+    ``vanilla-nn`` the learned drag model ``drag_dir`` (default ``models/drag``). Otherwise
+    ``gains`` default to :data:`~metacal.symbolic.gains.DEFAULT_GAINS`. ``kwargs`` go to
     :class:`Estimator` (e.g. ``period``, the loop period in s)."""
     needs = registry.info(name).needs
     rep = drag = None
@@ -144,5 +147,7 @@ def build_estimator(name: str, params: QuadParams, track: str = "imu", gains: Ga
             drag = rp.load_drag_model(drag_dir or rp.default_drag_dir())
         else:
             rep = rp.load_representation(model_dir or rp.default_model_dir())
+            own = rp.carried_gains(model_dir, name, track) if gains is None else None
+            gains = Gains.load_toml(own) if own is not None else gains
     return Estimator(name, params, gains or DEFAULT_GAINS, track, representation=rep,
                      drag_model=drag, **kwargs)

@@ -395,7 +395,15 @@ ARTIFACT_FILES = ("weights.npz", "meta.json")
 STALE_EXPORTS = ("phi.casadi", "drag_model.casadi")   # removed on save, never read
 MODEL_GAINS = "gains"
 """The folder of a model directory holding gains tuned for it (``gains/<track>/<method>.toml``,
-read by :func:`metacal.api.vehicles.model_gains`); dropped when the model is retrained."""
+:func:`carried_gains`); dropped when the model is retrained."""
+
+
+def carried_gains(model_dir: str | Path | None, method: str, track: str) -> Path | None:
+    """The gains file the model directory ``model_dir`` (default: the shipped default model)
+    carries for estimator ``method`` on ``track`` (``gains/<track>/<method>.toml``, tuned for
+    that model; docs/formats.md), or None when it carries none."""
+    path = Path(model_dir or default_model_dir()) / MODEL_GAINS / track / f"{method}.toml"
+    return path if path.is_file() else None
 
 
 def save_artifact(out: str | Path, weights: dict, meta: dict) -> None:

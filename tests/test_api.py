@@ -103,10 +103,16 @@ def test_sample_estimator_measures_a_specific_force_offset():
 
 def test_sample_estimator_matches_the_batched_estimator():
     """Same samples, same answers as symbolic.estimators.Estimator (scalar thrust = four
-    equal rotor thrusts); NaN samples are counted as missing and the estimate held."""
+    equal rotor thrusts) with the gains the shipped model carries (the ones
+    metacal.estimator takes without gains); NaN samples are counted as missing and the
+    estimate held."""
+    from metacal.api.vehicles import estimator_gains
+
     quad = metacal.vehicle("paper")
     one = metacal.estimator("meta-adapt-fc", quad)
-    batched = build_estimator("meta-adapt-fc", quad, "imu")
+    gains, source = estimator_gains("meta-adapt-fc", "imu", None)
+    assert gains is not None and source.endswith("(the model's own)")
+    batched = build_estimator("meta-adapt-fc", quad, "imu", gains)
     batched.reset(1)
     rng = np.random.default_rng(0)
     for k in range(30):

@@ -496,7 +496,8 @@ def _cases() -> list[Case]:
           Case("import-csv-vehicle-mass-text", ["import", "csv", "{csv}", "--columns",
                                                 "{cols_mass}", "--out", "{tmp}/imp.npz"], 2,
                "mass must be a positive number"),
-          Case("verify-model-weights-1e300", ["verify", "--model", "{model_big}"], 2,
+          Case("verify-model-weights-1e300", ["verify", "--model", "{model_big}",
+                                                "--envelope", "5"], 2,
                "feature-rate bound"),
           # silently accepted before
           Case("estimate-log-2-samples", [*EST, "{log_2}", "--out", _out("e")], 2,

@@ -301,16 +301,23 @@ def test_estimate_cli_bad_logs_one_line(tmp_path, kind):
 
 @pytest.mark.parametrize("name", ESTIMATOR_NAMES)
 def test_build_estimator_with_shipped_models(name):
+    from metacal.symbolic import representation as rp
     from metacal.symbolic.estimators import build_estimator
 
-    est = build_estimator(name, P, "imu")
     m = Measurement(0.0, np.zeros((2, 3)), np.zeros((2, 3)), np.tile([1.0, 0, 0, 0], (2, 1)),
                     np.zeros((2, 3)), np.tile([0.0, 0, 9.81], (2, 1)))
+    # the shipped default carries a learned prior theta0: its first estimate at rest is the
+    # prior's prediction, the same for both rows and below 1 m/s^2
+    est = build_estimator(name, P, "imu")
     est.reset(2)
     d = est.step(m, np.full((2, 4), P.hover_thrust))
-    # at rest with the hover thrust the measured disturbance is zero; every estimate starts
-    # at zero except vanilla-nn's: its model d_m of the measured state, after one observer
-    # step w = K (0 - d_m), d_hat = d_m + w = (1 - h L) d_m
+    assert np.all(np.isfinite(d)) and np.allclose(d[0], d[1]) and np.abs(d).max() < 1.0
+    # the meta-learn model has no prior: at rest with the hover thrust the measured
+    # disturbance is zero; every estimate starts at zero except vanilla-nn's: its model d_m
+    # of the measured state, after one observer step w = K (0 - d_m), d_hat = (1 - h L) d_m
+    est = build_estimator(name, P, "imu", model_dir=rp.default_model_dir().parent / "meta-learn")
+    est.reset(2)
+    d = est.step(m, np.full((2, 4), P.hover_thrust))
     expected = np.zeros((2, 3))
     if name == "vanilla-nn":
         from metacal.symbolic import representation as rp
@@ -328,7 +335,7 @@ def test_online_window_matches_offline_signals():
     from metacal.symbolic import quadrotor as quad
     from metacal.symbolic import representation as rp
 
-    rep = rp.load_representation(rp.default_model_dir().parent / "broad")
+    rep = rp.load_representation(rp.default_model_dir())
     assert {"thrust_acc", "d_meas_prev"} <= set(rep.signals)
     sc = scenarios.build_scenario("lemniscate", P, "paper")
     cfg = RunConfig(duration=1.0, feedforward=True)

@@ -76,9 +76,9 @@ def test_shipped_models_are_package_data():
     assert rp.default_model_dir() == pkg / "models" / "default"
     assert rp.default_drag_dir() == pkg / "models" / "drag"
     rep = rp.load_representation(rp.default_model_dir())
-    assert (rep.history, rep.signals, rep.k) == (3, ("v", "thrust_acc"), 8)
-    broad = rp.load_representation(pkg / "models" / "broad")
-    assert (broad.history, broad.signals, broad.k) == (10, ("v", "thrust_acc", "d_meas_prev"), 13)
+    assert (rep.history, rep.signals, rep.k) == (10, ("v", "thrust_acc", "d_meas_prev"), 13)
+    paper = rp.load_representation(pkg / "models" / "meta-learn")
+    assert (paper.history, paper.signals, paper.k) == (3, ("v", "thrust_acc"), 8)
     assert not (ROOT / "models").exists()
 
 
@@ -107,8 +107,10 @@ def test_wheel_holds_every_package_and_the_models(wheel):
         assert dotted.replace(".", "/") + "/__init__.py" in names, dotted
     models = sorted((ROOT / "metacal" / "models").rglob("*"))
     data = [m.relative_to(ROOT).as_posix() for m in models if m.is_file()]
-    assert set(data) == {f"metacal/models/{m}/{f}" for m in ("default", "drag", "broad")
-                         for f in ("meta.json", "weights.npz")}
+    gains = {f"metacal/models/default/gains/{t}/{m}.toml" for t in ("imu", "velocity")
+             for m in ("meta-adapt", "meta-adapt-fc", "meta-ls-fc")}
+    assert set(data) == {f"metacal/models/{m}/{f}" for m in ("default", "drag", "meta-learn")
+                         for f in ("meta.json", "weights.npz")} | gains
     assert not set(data) - names
     meta = next(n for n in names if n.endswith(".dist-info/METADATA"))
     requires = [line for line in zipfile.ZipFile(wheel).read(meta).decode().splitlines()

@@ -1,6 +1,6 @@
-"""The broad-randomization representation shipped beside the default (metacal/models/broad,
-`make model-broad`): how it was trained, and how it does offline on held-out shifted data on
-both tracks."""
+"""The shipped default representation (metacal/models/default, `make model-default`, trained
+on broad randomization): how it was trained, the gains it carries, and how it does offline on
+held-out shifted data on both tracks."""
 
 import numpy as np
 import pytest
@@ -10,13 +10,13 @@ from metacal.sim.datagen import generate, preset_config
 from metacal.symbolic import representation as rp
 from metacal.training.evaluate import evaluate
 
-# a seed of the shifted preset that no training set of `make model-broad` uses (broad 0, 1)
+# a seed of the shifted preset that no training set of `make model-default` uses (broad 0, 1)
 SHIFTED_SEED = 3
 
 
 @pytest.fixture(scope="module")
 def model():
-    return rp.load_representation(rp.default_model_dir().parent / "broad")
+    return rp.load_representation(rp.default_model_dir())
 
 
 def test_meta_records_the_recipe_and_the_broad_training_data(model):

@@ -27,17 +27,18 @@ def bare_copy(model: Path, to: Path) -> Path:
     return to
 
 
-BROAD = Path(__file__).resolve().parents[1] / "metacal" / "models" / "broad"
+SHIPPED = Path(__file__).resolve().parents[1] / "metacal" / "models" / "default"
 ARGS = ["--estimator", "meta-adapt-fc"]
 SIM = ["simulate", "--scenario", "hover", *ARGS, "--duration", "0.2"]
 
 
 def test_simulate_refuses_gains_uncertified_for_the_model(tmp_path, capsys):
-    """The default adaptive gain P = 1 is certified for the default basis (k = 8) but its
-    concurrent-learning step overshoots on a 13-feature basis (the broad model's: it diverges
-    in closed loop, docs/science.md): refused in one line, nothing written; the same run with
-    the default model flies. The C library of `codegen` is refused the same way."""
-    bare = bare_copy(BROAD, tmp_path / "bare")
+    """The built-in adaptive gain P = 1 is certified for an 8-feature basis (models/meta-learn)
+    but its concurrent-learning step overshoots on the shipped default's 13 features (it
+    diverges in closed loop, docs/science.md): without the gains the model carries, refused in
+    one line, nothing written; the same run with the shipped model (its own gains) flies, and
+    so does the 8-feature model at the built-in gains. `codegen` is refused the same way."""
+    bare = bare_copy(SHIPPED, tmp_path / "bare")
     out = tmp_path / "out"
     for cmd in (SIM, ["codegen", *ARGS]):
         assert cli_main([*cmd, "--model", str(bare), "--out", str(out)]) == 2
@@ -45,6 +46,12 @@ def test_simulate_refuses_gains_uncertified_for_the_model(tmp_path, capsys):
         assert "not certified" in err and "k = 13" in err and len(err.splitlines()) == 1
         assert not out.exists()
     assert cli_main([*SIM, "--out", str(out)]) == 0 and (out / "metrics.json").is_file()
+    cfg = json.loads((out / "metrics.json").read_text())["config"]
+    assert cfg["gains"].endswith("gains/imu/meta-adapt-fc.toml (the model's own)")
+    paper = SHIPPED.parent / "meta-learn"
+    assert cli_main([*SIM, "--model", str(paper), "--out", str(tmp_path / "p")]) == 0
+    assert json.loads((tmp_path / "p" / "metrics.json").read_text())["config"]["gains"] \
+        == "defaults"
 
 
 def test_a_model_carrying_gains_runs_with_them_and_says_so(tmp_path, capsys):
@@ -53,7 +60,7 @@ def test_a_model_carrying_gains_runs_with_them_and_says_so(tmp_path, capsys):
     win; a track the model has no gains for falls back to the defaults (here refused)."""
     from metacal.symbolic.gains import Gains
 
-    model = bare_copy(BROAD, tmp_path / "model")
+    model = bare_copy(SHIPPED, tmp_path / "model")
     own = model / "gains" / "imu" / "meta-adapt-fc.toml"
     own.parent.mkdir(parents=True)
     Gains().with_values(P=0.3).save_toml(own)

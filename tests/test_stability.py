@@ -498,3 +498,21 @@ def test_casadi_do_estimator_error_stays_inside_the_certificate():
             assert np.all(e <= env + 1e-9) and e[T // 2] > 0.5 * cert.bounds["e_ultimate_m_s2"]
         else:
             assert e.max() > 50.0  # diverges until the estimator's clip
+
+
+def test_joint_lmi_too_large_for_the_solver_is_refused_not_run(capsys):
+    """The joint LMI has 2^k vertices per Gram level: with the shipped 13-feature basis and
+    the gains it carries (whose cascade certificate holds) it used to run for over 10 minutes
+    at 9 GB. It is refused in one line (exit 2), and --no-joint-lmi certifies the cascade."""
+    from metacal.cli import main as cli_main
+    from metacal.symbolic import representation as rp
+
+    model = rp.default_model_dir()
+    args = ["verify", "--model", str(model), "--envelope", "5",
+            "--gains", str(model / "gains" / "imu" / "meta-adapt-fc.toml")]
+    assert cli_main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert "1.638e+04 vertices" in err
+    assert "--no-joint-lmi" in err and len(err.splitlines()) == 1
+    assert cli_main([*args, "--no-joint-lmi"]) == 0
+    assert "CERTIFIED" in capsys.readouterr().out

@@ -56,10 +56,9 @@ def model_gains(method: str, track: str, model_dir: str | Path | None) -> Path |
 
     if not registry.needs(method, registry.REPRESENTATION):
         return None
-    from metacal.symbolic import representation as rp
+    from metacal.symbolic.representation import carried_gains
 
-    path = Path(model_dir or rp.default_model_dir()) / rp.MODEL_GAINS / track / f"{method}.toml"
-    return path if path.is_file() else None
+    return carried_gains(model_dir, method, track)
 
 
 def estimator_gains(method: str, track: str, spec: Gains | str | Path | None,

@@ -7,7 +7,10 @@ constant external force, the estimator estimating it, driven entirely by C: esti
 and estimator + DFBC (outer loop at 50 Hz, inner at 200 Hz). Stated tolerances of the float
 build against the double build: rotor thrusts within 2e-3 N at every step (the first, cold
 MPC step included; measured 4.1e-4 N over 3 s), positions within 5e-5 m, disturbance
-estimates within 1e-4 m/s^2 (measured 2e-6 m and 9e-7 m/s^2).
+estimates within 1e-3 m/s^2: the thrust tolerance over the mass, 2.4e-3 m/s^2, bounds what
+thrust differences feed into the measured disturbance (measured 2e-6 m and 9e-7 m/s^2 with
+the former 8-feature default model; with the shipped 13-feature one and its carried gains
+the MPC loop's estimates differ by up to 1.4e-4 m/s^2).
 """
 
 import re
@@ -110,7 +113,7 @@ def test_single_precision_closed_loop_matches_double(libs, controller):
     assert np.linalg.norm(d_d[-1] - F_EXT / P.mass) < 0.1   # the force is estimated
     np.testing.assert_allclose(u_s, u_d, atol=2e-3)
     np.testing.assert_allclose(p_s, p_d, atol=5e-5)
-    np.testing.assert_allclose(d_s, d_d, atol=1e-4)
+    np.testing.assert_allclose(d_s, d_d, atol=1e-3)
 
 
 def test_single_precision_source_is_float_throughout(libs, tmp_path):

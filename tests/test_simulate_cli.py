@@ -105,3 +105,22 @@ def test_retraining_a_model_drops_the_gains_tuned_for_its_old_weights(tmp_path):
     (out / "checkpoint.pt").write_bytes(b"x")
     save_artifact(out, {"w": [2.0]}, {"kind": "phi"})
     assert {p.name for p in out.iterdir()} == {"weights.npz", "meta.json", "checkpoint.pt"}
+
+
+def test_evaluate_and_estimate_on_a_log_use_the_gains_the_model_carries(tmp_path, capsys):
+    """On a flight log without --gains / --gains-dir, `estimate` and `evaluate --logs` take the
+    shipped model's own gains (re-certified at the log's rate) and name them."""
+    log, cal = tmp_path / "flight.npz", tmp_path / "cal.toml"
+    assert cli_main(["simulate", "--scenario", "lemniscate", "--duration", "6", "--export-log",
+                     str(log), "--out", str(tmp_path / "sim")]) == 0
+    assert cli_main(["calibrate", "--logs", str(log), "--vehicle", "paper", "--out",
+                     str(cal)]) == 0     # the exported log has throttle, not thrust
+    c = ["--calibration", str(cal)]
+    assert cli_main(["estimate", "--log", str(log), *ARGS, *c, "--out",
+                     str(tmp_path / "e")]) == 0
+    own = "gains/imu/meta-adapt-fc.toml (the model's own)"
+    assert json.loads((tmp_path / "e" / "metrics.json").read_text())["gains"].endswith(own)
+    assert cli_main(["evaluate", "--logs", str(log), "--estimators", "do,meta-adapt-fc", *c,
+                     "--out", str(tmp_path / "ev")]) == 0
+    res = json.loads((tmp_path / "ev" / "results.json").read_text())["methods"]
+    assert res["meta-adapt-fc"]["gains"].endswith(own) and res["do"]["gains"] == "defaults"

@@ -100,7 +100,6 @@ def estimator(name: str = "meta-adapt-fc", vehicle: str | Path | QuadParams = "p
     representation (default: the shipped model, for the ``meta-*`` estimators). Gains that
     fail the estimator's sample-time certificate for the model are a one-line error."""
     params = vehicles.vehicle(vehicle)
-    g, _ = vehicles.estimator_gains(name, track, gains, model_dir)
-    vehicles.require_certified(name, g, vehicles.basis_size(name, model_dir))
+    g, _ = vehicles.certified_gains(name, track, gains, model_dir)
     est = build_estimator(name, params, track, g, None if model_dir is None else Path(model_dir))
     return SampleEstimator(est)

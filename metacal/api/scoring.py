@@ -14,6 +14,7 @@ from metacal.api import logs as lg
 from metacal.formats.flightlog import FlightLog, scoring_reference
 
 if TYPE_CHECKING:
+    from metacal.symbolic.gains import Gains
     from metacal.symbolic.params import QuadParams
 
 UNTUNED = ("none", "vanilla-nn")
@@ -110,31 +111,34 @@ def score_methods_on_logs(methods: Sequence[str], logs: Sequence[FlightLog], par
     """Each method run over every log (all logs as one batch) with its gains file of
     ``gains_dir`` (:func:`gains_file`; methods without tunable gains need none), else the
     gains the model carries for the method and track
-    (:func:`metacal.api.vehicles.model_gains`), else the defaults; re-derived at the logs'
+    (:func:`metacal.api.vehicles.estimator_gains`), else the defaults; re-derived at the logs'
     sample time (:func:`metacal.api.logs.gains_at_rate`).
     Returns (method -> per-log RMSE array, method -> the gains file used (or ``defaults``,
     ``none to tune``) and any re-derivation note, method -> [d_hat (T, 3) per log])."""
     from metacal.api.progress import progress
-    from metacal.api.vehicles import basis_size, model_gains
+    from metacal.api.vehicles import basis_size, estimator_gains
     from metacal.api.vehicles import gains as load_gains
     from metacal.symbolic import registry
     from metacal.symbolic.estimators import build_estimator
 
     per, gains_used, estimates = {}, {}, {}
     tunable = {m: bool(registry.info(m).grid) for m in methods}
-    files = {m: (gains_file(gains_dir, m) if gains_dir is not None
-                 else model_gains(m, track, model)) if tunable[m] else None
-             for m in methods}                  # every file found before anything runs
-    at_rate = {m: lg.gains_at_rate(load_gains(files[m]), logs[0].dt, m, basis_size(m, model),
-                                   f"{files[m]}: " if files[m] else "")
-               for m in methods}                # and every certificate passed
+    def chosen(m: str) -> tuple[Gains | None, str]:
+        if not tunable[m]:
+            return None, "none to tune"
+        if gains_dir is None:
+            return estimator_gains(m, track, None, model)
+        path = gains_file(gains_dir, m)
+        return load_gains(path), str(path)
+
+    given = {m: chosen(m) for m in methods}     # every file found before anything runs
+    at_rate = {m: lg.gains_at_rate(g, logs[0].dt, m, basis_size(m, model),
+                                   f"{source}: " if g is not None else "")
+               for m, (g, source) in given.items()}   # and every certificate passed
     for i, m in enumerate(methods):
         progress(f"evaluate {m} ({i + 1}/{len(methods)}) on {len(logs)} log(s)")
-        path = files[m]
         g, note = at_rate[m]
-        own = " (the model's own)" if path and gains_dir is None else ""
-        gains_used[m] = ((f"{path}{own}" if path else "defaults" if tunable[m] else "none to tune")
-                         + (f" ({note})" if note else ""))
+        gains_used[m] = given[m][1] + (f" ({note})" if note else "")
         est = build_estimator(m, params, track, g, model, drag_model)
         d_hat = lg.run_estimator_on_logs(est, logs, params, range(len(logs)), [g] * len(logs))
         estimates[m] = [d[:log.samples] for d, log in zip(d_hat, logs, strict=True)]

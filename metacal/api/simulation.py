@@ -115,8 +115,7 @@ def fly(scenario: str = "lemniscate", estimator: str = "none", *,
     check_duration(cfg)
     sensor_cfg = SensorConfig(track=track, **(imu or {}))
     ctrl = vehicles.controller(controller, params, cfg, sc.trajectory)
-    g, source = vehicles.estimator_gains(estimator, track, gains, model_dir)
-    vehicles.require_certified(estimator, g, vehicles.basis_size(estimator, model_dir))
+    g, source = vehicles.certified_gains(estimator, track, gains, model_dir)
     est = build_estimator(estimator, params, track, g, model_dir, drag_model, period=cfg.dt)
     if plant == "mujoco" and true_plant is None:
         from metacal.sim.mujoco_plant import MujocoPlant  # the only module that imports mujoco

@@ -75,6 +75,15 @@ def estimator_gains(method: str, track: str, spec: Gains | str | Path | None,
     return None, "defaults"
 
 
+def certified_gains(method: str, track: str, spec: Gains | str | Path | None,
+                    model_dir: str | Path | None = None) -> tuple[Gains | None, str]:
+    """:func:`estimator_gains`, after the sample-time certificates of ``method`` for the
+    model's basis size passed at the gains' own ``dt`` (:func:`require_certified`)."""
+    g, source = estimator_gains(method, track, spec, model_dir)
+    require_certified(method, g, basis_size(method, model_dir))
+    return g, source
+
+
 def controller(name: str, params: QuadParams, cfg: RunConfig,
                trajectory: Trajectory | None = None) -> DFBC | BatchMPC:
     """The controller ``name`` (:data:`CONTROLLERS`) for ``params`` at the loop periods of

@@ -125,7 +125,8 @@ def select_gains(method: str, models: Models, track: str, run_batch, *, source: 
                           score=score)
     n = len(res.table)
     if n > 1:
-        where = f" [{res.stop_note()}]" if res.stop_note() else ""
+        note = res.stop_note()
+        where = f" [{note}]" if note else ""
         log(f"  tuned {method:14s} {n:3d} candidates in {time.perf_counter() - t0:5.1f} s: "
             f"{res.best_values} (score {res.best_score:.3f}){where}")
     source = "tuned (full grid, refined past its edges)" if grid == "full" else \

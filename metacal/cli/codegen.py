@@ -36,7 +36,7 @@ def add_arguments(p) -> None:
 
 @saves_config()
 def run(args) -> int:
-    from metacal.api.vehicles import basis_size, estimator_gains, require_certified
+    from metacal.api.vehicles import certified_gains
     from metacal.api.vehicles import vehicle as load_vehicle
     from metacal.clib import generate
     from metacal.symbolic.estimators import build_estimator
@@ -47,8 +47,7 @@ def run(args) -> int:
         cross_tool("gcc")      # fail before writing anything when the toolchain is absent
 
     params = load_vehicle(args.vehicle)
-    gains, source = estimator_gains(args.estimator, args.track, args.gains, args.model)
-    require_certified(args.estimator, gains, basis_size(args.estimator, args.model))
+    gains, source = certified_gains(args.estimator, args.track, args.gains, args.model)
     est = build_estimator(args.estimator, params, args.track, gains,
                           args.model, args.drag_model)   # the gains' dt: the library's period
     mpc = None

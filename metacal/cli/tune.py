@@ -80,7 +80,8 @@ def run(args) -> int:
         with atomic_path(args.out / "gains" / f"{m}.toml") as tmp:
             res.best.save_toml(tmp)
         out["methods"][m] = res.to_dict()
-        edge = f" ({res.stop_note()})" if res.stop_note() else ""
+        note = res.stop_note()
+        edge = f" ({note})" if note else ""
         print(f"{m:15s} {res.best_score:.4f} m/s^2 with {res.best_values}{edge}")
     save_json(args.out / "tuning.json", out)
     print(f"tuned {len(methods)} method(s) on {len(logs)} log(s) against {out['reference']} "

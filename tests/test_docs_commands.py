@@ -197,6 +197,10 @@ def test_every_documented_command_runs(tmp_path, monkeypatch):
     :data:`OWN_TESTS` and :data:`OWN_TEST_COMMANDS` are left to their own tests."""
     from metacal.cli import main
 
+    # interpreted Functions: on a cold compile cache (a fresh CI machine) building the ~20
+    # native steps these commands use took 130 s of the test's time against 50 s
+    # interpreted; the compiled paths are checked by the codegen and C tests
+    monkeypatch.setenv("METACAL_NO_COMPILE", "1")
     monkeypatch.chdir(tmp_path)
     _sandbox(tmp_path)
     failures, ran = [], 0

@@ -3,7 +3,11 @@ bad samples.
 
 Cost, per estimator: the plain ``casadi.Function`` call (interpreted, DM arguments), the
 compiled Function through a bound buffer, and the batched Python wrapper
-:meth:`Estimator.step` for a batch of one, in microseconds (median of repeated calls).
+:meth:`Estimator.step` for a batch of one, in microseconds (median of repeated calls);
+``compiled`` says whether the compiled Function was native code (false when
+``METACAL_NO_COMPILE`` is set or no C compiler works: then it is the interpreted one). Every
+estimator runs with the gains the shipped model carries for it and the track when it carries
+some, else the built-in gains; ``gains`` names which.
 
 Recovery, per estimator (:func:`recovery_metrics`): one closed-loop hover flight with the
 paper's plant mismatch (DFBC, :data:`RECOVERY_DURATION` s) is logged once per measurement track
@@ -48,10 +52,12 @@ def _median_us(fn, repeat: int) -> float:
 
 
 def _representation():
+    """(representation, its name, its directory or None for the synthetic fallback)."""
     try:
         from metacal.symbolic import representation as rp
 
-        return rp.load_representation(rp.default_model_dir()), "shipped model"
+        path = rp.default_model_dir()
+        return rp.load_representation(path), "shipped model", path
     except Exception:  # noqa: BLE001 - fall back to a synthetic basis of the same size
         class Synthetic:
             signals, history, k = ("v",), 3, 3
@@ -60,7 +66,16 @@ def _representation():
             phi = ca.Function("phi", [z], [ca.tanh(ca.mtimes(
                 ca.DM(np.random.default_rng(1).normal(size=(3, 32))),
                 ca.tanh(ca.mtimes(ca.DM(W), z))))])
-        return Synthetic(), "synthetic 12-32-3 tanh MLP"
+        return Synthetic(), "synthetic 12-32-3 tanh MLP", None
+
+
+def _gains(name: str, track: str, model_dir) -> tuple:
+    """The gains ``name`` runs with on ``track``: the shipped model's own for it when it
+    carries some (:func:`metacal.api.vehicles.estimator_gains`), else the built-in ones."""
+    from metacal.api.vehicles import estimator_gains
+
+    g, source = estimator_gains(name, track, None, model_dir) if model_dir else (None, "defaults")
+    return (g or DEFAULT_GAINS), source
 
 
 TRACKS = ("imu", "velocity")
@@ -168,7 +183,7 @@ def bench_estimators(*, repeat: int = 2000, out: Path) -> dict:
 
     check_output_dir(out)
     params = preset("paper")
-    rep, rep_name = _representation()
+    rep, rep_name, rep_dir = _representation()
     rows = {}
     meas = Measurement(0.0, np.zeros((1, 3)), np.full((1, 3), 0.1), np.array([[1.0, 0, 0, 0]]),
                        np.zeros((1, 3)), np.array([[0.1, 0.0, 9.8]]))
@@ -176,7 +191,8 @@ def bench_estimators(*, repeat: int = 2000, out: Path) -> dict:
     for name in ESTIMATOR_NAMES:
         if name == "vanilla-nn":
             continue
-        est = Estimator(name, params, DEFAULT_GAINS, "imu",
+        g, source = _gains(name, "imu", rep_dir)
+        est = Estimator(name, params, g, "imu",
                         representation=rep if name in NEEDS_MODEL else None)
         est.reset(1)
         fn = est.spec.step
@@ -190,11 +206,13 @@ def bench_estimators(*, repeat: int = 2000, out: Path) -> dict:
             "compiled_buffer_us": _median_us(bf.evaluate_buffers, repeat),
             "wrapper_step_us": _median_us(lambda e=est: e.step(meas, u), repeat),
             "n_state": est.spec.n_state, "instructions": int(fn.n_instructions()),
+            "compiled": bool(bf.compiled), "gains": source,
         }
         r = rows[name]
         print(f"{name:15s} casadi {r['casadi_call_us']:7.1f} us  "
               f"compiled {r['compiled_buffer_us']:6.2f} us  "
-              f"wrapper {r['wrapper_step_us']:6.1f} us  (state {r['n_state']})")
+              f"wrapper {r['wrapper_step_us']:6.1f} us  (state {r['n_state']})"
+              + ("" if bf.compiled else "  [not compiled]"))
     recovery = {}
     for track in TRACKS:
         print(f"recovery ({track} track; hover, paper mismatch, event at {EVENT_TIME:g} s): "
@@ -202,9 +220,11 @@ def bench_estimators(*, repeat: int = 2000, out: Path) -> dict:
         log = recovery_log(params, track)
         recovery[track] = {}
         for name in rows:
-            est = Estimator(name, params, DEFAULT_GAINS, track,
+            g, source = _gains(name, track, rep_dir)
+            est = Estimator(name, params, g, track,
                             representation=rep if name in NEEDS_MODEL else None)
             r = recovery[track][name] = recovery_metrics(est, params, log)
+            r["gains"] = source
             cells = "  ".join(f"{ev} {_fmt_recovery(r[ev])}" for ev in EVENTS)
             print(f"  {name:15s} clean RMSE {r['clean_rmse']:.3f}  {cells}")
     res = {

@@ -17,6 +17,17 @@ CONDITIONS = {"circle-nominal": ("circle", "none"), "circle-wind": ("circle", "p
 HELD_OUT = "lemniscate-wind"
 
 
+def _example(name: str):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "examples" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
 @pytest.mark.slow
 def test_simulate_calibrate_train_tune_evaluate_loco(tmp_path):
     logs = {}
@@ -53,7 +64,7 @@ def test_simulate_calibrate_train_tune_evaluate_loco(tmp_path):
     assert meta["architecture"]["linear"] == 1 and meta["training"]["offset"] == 1.0
     with np.load(model / "weights.npz") as w:
         assert w["theta0"].shape == (21,) and w["L0"].shape == (1, 9)
-    estimators = "do,hold,mean-n,meta-ls-fc"
+    estimators = "do,hold,mean-n,meta-ls-fc,meta-ls-window"
     assert main(["tune", "--logs", *train, "--estimators", estimators, "--model", str(model),
                  "--grid", "coarse", "--reference", "d_ref", "--out", str(tmp_path / "tune"),
                  *common]) == 0
@@ -88,3 +99,12 @@ def test_simulate_calibrate_train_tune_evaluate_loco(tmp_path):
     off = json.loads((tmp_path / "offline" / "results.json").read_text())
     assert off["filter_mse"] < off["hold_mse"] and off["filter_L"] in (
         1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 48.0)
+    # the offline combination screen on this fold: every row scored on every condition, and
+    # its least-squares mix no worse on the training logs than the combinations it spans
+    screen = _example("stacking_screen").screen(tmp_path, tmp_path, [
+        c for c in CONDITIONS if c != HELD_OUT])
+    rows = ("meta-ls-fc", "meta-ls-window", "mean", "mix+taps")
+    assert set(screen["ratio_to_do"]) == set(rows)
+    assert all(set(screen["ratio_to_do"][m]) == set(CONDITIONS) for m in rows)
+    mse = screen["train_mse"]
+    assert mse["mix+taps"] <= min(mse[m] for m in rows[:3]) * (1 + 1e-9)

@@ -61,8 +61,11 @@ axis-major):
 - ``meta-adapt``: ``d_hat_k = Phi(z_k) theta_k`` with the concurrent-learning law (correct sign,
   docs/paper.md 8.6) over a buffer of the last ``n_c`` pairs ``(phi_i, d_meas_i)`` (the label
   above, the current one included):
-  ``theta_k = Proj(theta_{k-1} + h [P sum_i Phi_i^T (d_meas_i - Phi_i theta_{k-1})
-  - sigma theta_{k-1}])``, ``Proj`` scaling onto ``||theta|| <= theta_max``.
+  ``theta_k = Proj(theta_{k-1} + h [c_k P sum_i Phi_i^T (d_meas_i - Phi_i theta_{k-1})
+  - sigma theta_{k-1}])``, ``Proj`` scaling onto ``||theta|| <= theta_max``, with
+  ``c_k = min(1, n_c k / sum_i ||phi_i||^2)``: 1 while the features are within the
+  ``|phi_j| <= 1`` the sample-time certificate assumes (any tanh basis), less when a linear
+  feature carries the buffer's excitation beyond ``n_c k``.
 - ``meta-adapt-fc``: the same, then the FC observer with ``d_model_k = Phi_k theta_k``.
 - ``meta-ls-fc``: theta from exponentially weighted ridge least squares with forgetting
   ``lambda_f`` toward the prior ``theta0`` (zero without one), in information form with a
@@ -179,7 +182,13 @@ def _cl_theta(b: Builder, rep: Representation, phi: CasadiExpr, dm: CasadiExpr) 
     Theta = ca.reshape(theta, k, 3)
     resid = (D_s - ca.mtimes(Phi_s, Theta)) * ca.repmat(mask, 1, 3)
     grad = ca.reshape(ca.mtimes(Phi_s.T, resid), 3 * k, 1)
-    theta_new = _project(theta + b.dt * (P * grad - sigma * (theta - theta0)), theta_max)
+    # the sample-time certificate bounds the buffer's excitation by s_max = n_c k (features
+    # |phi_j| <= 1); a feature beyond it (a linear block in a stronger wind) scales the step
+    # back to that excitation, so the certified contraction holds for any feature value
+    power = ca.sumsqr(Phi_s * ca.repmat(mask, 1, k))
+    scale = ca.fmin(1, (n_c * k) / ca.fmax(power, 1e-300))
+    theta_new = _project(theta + b.dt * (scale * P * grad - sigma * (theta - theta0)),
+                         theta_max)
     b.set_next(buf, buf_k)
     b.set_next(count, count_k)
     b.set_next(theta, theta_new)

@@ -353,3 +353,30 @@ def test_online_window_matches_offline_signals():
     z_offline = np.concatenate([s[-1 - lag] for lag in range(rep.history, -1, -1)])
     np.testing.assert_allclose(est.state[0, est.spec.state_slices["z"]], z_offline, atol=1e-12)
     np.testing.assert_allclose(window.newest(z_offline, rep.signal_dim), s[-1])
+
+
+class LinearRep:
+    """One feature linear in the newest velocity's x component: unbounded, as a linear block."""
+
+    signals, history, k = ("v",), 0, 1
+
+    def __init__(self):
+        z = ca.SX.sym("z", 3)
+        self.phi = ca.Function("phi", [z], [z[0]])
+
+
+def test_cl_step_stays_a_contraction_when_a_linear_feature_exceeds_the_certified_bound():
+    """The sample-time certificate (dt P n_c k < 2) assumes |phi_j| <= 1. At phi = 3 the
+    unguarded Euler step (dt P n_c phi^2 = 14.4) would overshoot and diverge to the projection
+    radius; the law's excitation scaling keeps it a contraction and theta converges."""
+    from metacal.symbolic.registry import sample_time_certified
+
+    gains = DEFAULT_GAINS.replace(adaptive=AdaptiveGains(P=8.0, n_c=10))
+    assert sample_time_certified("meta-adapt", gains, 1)[0]      # 0.02 * 8 * 10 * 1 = 1.6
+    T = 300
+    d = np.tile([1.5, -0.6, 0.9], (T, 1))
+    meas, u = _imu_stream(np.tile([3.0, 0.0, 0.0], (T, 1)), d)
+    est = Estimator("meta-adapt", P, gains, "imu", representation=LinearRep())
+    d_hat = _replay(est, meas, u)
+    assert np.all(np.isfinite(d_hat))
+    np.testing.assert_allclose(d_hat[-50:], d[-50:], atol=1e-6)

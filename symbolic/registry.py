@@ -31,7 +31,8 @@ Certificate kinds (:func:`sample_time_certified`): ``observer`` -- the observer 
 ``cl`` -- the Euler step of the concurrent-learning law is a contraction for every admissible
 feature value, ``dt (P s_max + sigma) < 2`` with ``s_max = n_c k`` (tanh features,
 ``|phi_j| <= 1``; the law scales its step back to that excitation when a feature exceeds the
-bound, :mod:`metacal.symbolic.observers`, so it holds for a linear block too). Estimators without gains, or whose laws are contractions by construction
+bound, :mod:`metacal.symbolic.observers`, so it holds for a linear block too). Estimators
+without gains, or whose laws are contractions by construction
 (``mean-n``, the L1 predictor with ``a_s < 0``, RLS with forgetting), have none.
 """
 

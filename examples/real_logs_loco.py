@@ -21,7 +21,7 @@ held-out condition, against ``d_ref`` (what a user without truth has) and ``d_tr
         [--horizon H] [--lam L] [--linear N] [--offset A] [--stride S] [--hidden H1,H2]
         [--[no-]constant-feature] [--[no-]per-axis] [--[no-]prior] [--[no-]centered]
         [--loss l1] [--labels d_ref]
-        [--vehicle paper|crazyflie|tunnel] [--logs-dir DIR] [--existing]
+        [--vehicle paper|crazyflie|tunnel] [--vel-noise S] [--logs-dir DIR] [--existing]
 
 Architecture flags that are not given are left to ``metacal train --logs`` (its recipe).
 Prints, per held-out condition, each method's RMSE and its paired ratio to the tuned ``do``
@@ -53,9 +53,10 @@ ARCH_FLAGS = ("signals", "k", "history", "support", "epochs", "horizon", "lam", 
 BOOL_FLAGS = ("constant_feature", "per_axis", "prior", "centered")
 
 
-def make_logs(out: Path, flights: int, duration: float, vehicle: str, kind: str
-              ) -> dict[str, list[str]]:
-    """Simulate (or reuse) ``flights`` logs per condition of the set ``kind``."""
+def make_logs(out: Path, flights: int, duration: float, vehicle: str, kind: str,
+              vel_noise: float | None = None) -> dict[str, list[str]]:
+    """Simulate (or reuse) ``flights`` logs per condition of the set ``kind`` (``vel_noise``:
+    the tunnel's motion-capture velocity noise, m/s; default the sensor model's)."""
     params = tunnel_vehicle(vehicle)
     conditions = TUNNEL_CONDITIONS if kind == "tunnel" else WIND_CONDITIONS
     out.mkdir(parents=True, exist_ok=True)
@@ -64,7 +65,8 @@ def make_logs(out: Path, flights: int, duration: float, vehicle: str, kind: str
         seeds = [100 * ci + s for s in range(flights)]
         paths = [out / f"{cond}-{seed}.npz" for seed in seeds]
         if not all(p.is_file() for p in paths):
-            sims = (simulate_tunnel(params, cond, seeds, duration) if kind == "tunnel"
+            sims = (simulate_tunnel(params, cond, seeds, duration, vel_noise=vel_noise)
+                    if kind == "tunnel"
                     else simulate_condition(params, cond, seeds, duration))
             for seed, path, sim in zip(seeds, paths, sims):
                 arrays, _ = export_log(sim, params, seed=seed, source=f"sim:{cond}")
@@ -149,6 +151,10 @@ def main() -> None:
                     help="use the logs already in --logs-dir, named CONDITION-N.npz (one "
                          "condition per name prefix), instead of simulating them")
     ap.add_argument("--flights", type=int, default=3)
+    ap.add_argument("--vel-noise", type=float, default=None,
+                    help="tunnel set: motion-capture velocity noise, m/s, of the logs it "
+                         "simulates (default: the sensor model's 0.03; real motion capture "
+                         "is often far smoother); logs already in the folder are reused")
     ap.add_argument("--duration", type=float, default=None,
                     help="s per simulated flight (default 30 tunnel, 20 wind)")
     ap.add_argument("--methods", default=METHODS)
@@ -160,6 +166,8 @@ def main() -> None:
     if a.existing:
         if a.logs_dir is None:
             raise SystemExit("--existing needs --logs-dir")
+        if a.vel_noise is not None:
+            raise SystemExit("--vel-noise: --existing simulates nothing")
         logs = {}
         for path in sorted(a.logs_dir.glob("*-*.npz")):
             logs.setdefault(path.stem.rsplit("-", 1)[0], []).append(str(path))
@@ -167,7 +175,10 @@ def main() -> None:
             raise SystemExit(f"--existing: need logs of at least 2 conditions in {a.logs_dir}")
     else:
         duration = a.duration or (30.0 if a.set == "tunnel" else 20.0)
-        logs = make_logs(a.logs_dir or a.out / "logs", a.flights, duration, vehicle, a.set)
+        if a.vel_noise is not None and a.set != "tunnel":
+            raise SystemExit("--vel-noise: only the tunnel set simulates motion capture")
+        logs = make_logs(a.logs_dir or a.out / "logs", a.flights, duration, vehicle, a.set,
+                         a.vel_noise)
     if vehicle == "tunnel":   # not a preset: the commands get it as a vehicle file
         a.out.mkdir(parents=True, exist_ok=True)
         tunnel_vehicle("tunnel").save_toml(a.out / "tunnel.toml")

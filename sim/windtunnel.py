@@ -136,11 +136,13 @@ def figure_eight(batch: int = 1) -> SinusoidTrajectory:
 def simulate_tunnel(params: QuadParams, condition: str, seeds: Seeds, duration: float = 30.0,
                     k_rotor: float = 0.025, cda: Sequence[float] | None = None,
                     intensity: float = 0.08, floor: float = 0.1, cutoff: float = 1.0,
-                    mass_ratio: float = 1.0) -> list[dict]:
+                    mass_ratio: float = 1.0, vel_noise: float | None = None) -> list[dict]:
     """Flights of one tunnel condition (:data:`TUNNEL_CONDITIONS`), one per seed: the
     figure-eight under DFBC without disturbance feed-forward, motion-capture sensing (velocity
     track), the aerodynamics of :class:`AeroPlant`, the true mass ``mass_ratio`` times the
-    nominal, the rotors lagging by ``params.motor_tau``. Returns the rollouts' flight-log
+    nominal, the rotors lagging by ``params.motor_tau``, the motion-capture velocity's white
+    noise ``vel_noise`` m/s (default: :class:`~metacal.sim.sensors.SensorConfig`'s). Returns
+    the rollouts' flight-log
     dicts (uniform, before :func:`~metacal.sim.logexport.export_log`)."""
     from metacal.mpc.dfbc import DFBC
     from metacal.sim.runner import PlantSim, RunConfig, run_closed_loop
@@ -153,6 +155,7 @@ def simulate_tunnel(params: QuadParams, condition: str, seeds: Seeds, duration: 
         raise MetacalError(f"unknown tunnel condition {condition!r}; choose from "
                            f"{', '.join(TUNNEL_CONDITIONS)}")
     speed, amp, freq = TUNNEL_CONDITIONS[condition]
+    noise = {} if vel_noise is None else {"vel_noise": float(vel_noise)}
     seeds = [int(s) for s in seeds]
     B = len(seeds)
     rng = np.random.default_rng([17, list(TUNNEL_CONDITIONS).index(condition), *seeds])
@@ -167,5 +170,6 @@ def simulate_tunnel(params: QuadParams, condition: str, seeds: Seeds, duration: 
     log = run_closed_loop(params, traj, DFBC(params, cfg.dt_inner),
                           build_estimator("none", params, "velocity"), x0=initial_states(traj),
                           config=cfg, mismatch=mm, force=wind, plant=plant,
-                          sensors=Sensors(SensorConfig(track="velocity")), seeds=np.array(seeds))
+                          sensors=Sensors(SensorConfig(track="velocity", **noise)),
+                          seeds=np.array(seeds))
     return [log.flight_log(b) for b in range(B)]

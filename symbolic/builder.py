@@ -65,6 +65,9 @@ class Builder:
         self.gap = ca.SX.sym("gap")           # 1 when the last sample was not used
         self.has_prev = self.init * (1 - self.gap)   # the previous sample was used
         self.d_last = ca.SX.sym("d_last", 3)
+        # the last estimate an observer restarts from after a gap: d_last, unless the output
+        # is blended with the measurement (then the unblended one, a state of the law)
+        self.estimate_last: ca.SX | None = None
         self.innovation_from = "velocity" if track == "velocity" else "accel"
         self._prev: dict[str, ca.SX] = {}
 

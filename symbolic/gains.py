@@ -7,6 +7,7 @@ and keys take the defaults shown; unknown keys are rejected)::
     [observer]                   # FC observer and first-order DO
     L = [4.0, 4.0, 4.0]          # diagonal (1/s) or a 3x3 nested list (general matrix gain)
     discretization = "euler"     # "euler": K = h L ; "exact": K = I - expm(-h L)
+    blend = 0.0                  # meta-*: output d_hat + blend (d_meas - d_hat), in [0, 1]
     [adaptive]                   # concurrent-learning law (meta-adapt*)
     P = 1.0                      # scalar, or list of length 3k (diagonal); units 1/(s (m/s^2)^0)
     n_c = 10                     # buffer length, samples
@@ -120,14 +121,21 @@ def _gain_matrix(value: object) -> np.ndarray:
 class ObserverGains:
     """FC observer / first-order DO gain. ``L``: (3, 3) array, 1/s (read-only copy).
 
-    Accepts a scalar, 3 diagonal entries or a 3x3 matrix for ``L``.
+    Accepts a scalar, 3 diagonal entries or a 3x3 matrix for ``L``. ``blend`` (in [0, 1],
+    dimensionless; the ``meta-*`` estimators only): the share of the latest raw disturbance
+    measurement in the output, ``d_hat + blend (d_meas - d_hat)`` (0: none).
     """
 
     L: np.ndarray = field(default_factory=lambda: np.diag([4.0, 4.0, 4.0]))
     discretization: str = "euler"
+    blend: float = 0.0
 
     def __post_init__(self):
         object.__setattr__(self, "L", _gain_matrix(self.L))
+        b = _finite("observer.blend", self.blend)
+        if not 0 <= b <= 1:
+            raise MetacalError(f"observer.blend must be in [0, 1], got {b}")
+        object.__setattr__(self, "blend", b)
         if self.discretization not in DISCRETIZATIONS:
             raise MetacalError(f"observer.discretization must be one of {list(DISCRETIZATIONS)}, "
                                f"got {self.discretization!r}")
@@ -148,18 +156,19 @@ class ObserverGains:
 
     def __eq__(self, other: object) -> bool:
         return (isinstance(other, ObserverGains) and self.discretization == other.discretization
-                and np.array_equal(self.L, other.L))
+                and np.array_equal(self.L, other.L) and self.blend == other.blend)
 
     def __hash__(self):
-        return hash((self.L.tobytes(), self.discretization))
+        return hash((self.L.tobytes(), self.discretization, self.blend))
 
     def __repr__(self):
-        return f"ObserverGains(L={self.to_dict()['L']!r}, discretization={self.discretization!r})"
+        return (f"ObserverGains(L={self.to_dict()['L']!r}, discretization={self.discretization!r}, "
+                f"blend={self.blend!r})")
 
     def to_dict(self) -> dict:
         """This section as a plain mapping (the keys of its TOML table)."""
         L = [float(v) for v in np.diag(self.L)] if self.is_diagonal else self.L.tolist()
-        return {"L": L, "discretization": self.discretization}
+        return {"L": L, "discretization": self.discretization, "blend": self.blend}
 
 
 @dataclass(frozen=True)
@@ -292,13 +301,16 @@ class Gains:
 
     def with_values(self, **values: float) -> Gains:
         """These gains with named gains replaced (the names of the tuning grids): ``L``
-        (observer, one scalar for the diagonal, 1/s), ``P``, ``n_c``, ``leakage``,
-        ``theta_max`` (adaptive), ``a_s``, ``cutoff`` (l1), ``lam``, ``forgetting``,
+        (observer, one scalar for the diagonal, 1/s), ``blend`` (observer), ``P``, ``n_c``,
+        ``leakage``, ``theta_max`` (adaptive), ``a_s``, ``cutoff`` (l1), ``lam``, ``forgetting``,
         ``cov_bound`` (ls)."""
         sections = {"observer": {}, "adaptive": {}, "l1": {}, "ls": {}}
         for key, val in values.items():
             if key == "L":
                 sections["observer"]["L"] = [float(val)] * 3
+                continue
+            if key == "blend":
+                sections["observer"]["blend"] = float(val)
                 continue
             for name, cls in _SECTIONS.items():
                 if name != "observer" and key in {f.name for f in dataclasses.fields(cls)}:

@@ -75,6 +75,12 @@ axis-major):
   ``meta-ls-window`` is the naive per-step ridge solve over the last ``n_c`` samples (the
   authors' variant, docs/paper.md 8.4), kept for comparison.
 - ``vanilla-nn``: the DO on top of a fixed learned model ``d_model = drag_model(x_meas)``.
+
+Every ``meta-*`` output is then blended with the latest raw disturbance measurement,
+``d_hat + beta (d_meas_k - d_hat)`` with ``beta = observer.blend`` in [0, 1] (0 by default:
+no blend; ``metacal tune --logs`` fits it). A static share with no state: it adds the fresh
+sample's information where the measurement is clean (motion capture without much noise)
+and the model's prediction lags or errs, and leaves every stability property unchanged.
 """
 
 from __future__ import annotations
@@ -112,8 +118,8 @@ def _observer(b: Builder, d_model: CasadiExpr, d_model_prev: CasadiExpr | None =
         v, v_prev, q_prev = b.sig("v"), b.prev("v"), b.prev("q")
         dm_prev = b.state("fc_dmodel_prev", 3, d_model, d_model)
         # after a gap xi restarts so that w = d_hat - d_model continues from the last estimate
-        xi = b.state("xi", 3, -ca.mtimes(K, v) / b.dt,
-                     b.d_last - dm_prev - ca.mtimes(K, v) / b.dt)
+        last = b.d_last if b.estimate_last is None else b.estimate_last
+        xi = b.state("xi", 3, -ca.mtimes(K, v) / b.dt, last - dm_prev - ca.mtimes(K, v) / b.dt)
         # u_prev is the thrust applied over [t_{k-1}, t_k): a_nom_{k-1} uses it with R_{k-1}
         xi_k = xi - b.has_prev * ca.mtimes(K, xi + dm_prev + ca.mtimes(K, v_prev) / b.dt
                                            + b.a_nominal(q_prev, v_prev))
@@ -333,13 +339,22 @@ def build_estimator_step(name: str, params: QuadParams, dt: float, track: str, *
     # the label the base learner was trained with (module docstring)
     dm = (b.raw_d_meas() if getattr(representation, "raw_velocity_labels", False)
           else b.d_meas())
+    form = "accelerometer" if track != "velocity" else form
+    unblended = None
+    if name != "meta-adapt" and form == "auxiliary":   # the FC observer restarts from it
+        unblended = b.estimate_last = b.state("d_unblended", 3, ca.DM.zeros(3))
     if name in ("meta-adapt", "meta-adapt-fc"):
         theta = _cl_theta(b, representation, phi, dm)
         d_model = ca.mtimes(blockdiag_phi(phi), theta)
-        if name == "meta-adapt":
-            return b.build(d_model)
-        return b.build(_observer(b, d_model, form="accelerometer" if track != "velocity"
-                                 else form))
-    theta = (_rls_theta if name == "meta-ls-fc" else _window_ls_theta)(b, representation, phi, dm)
-    d_model = ca.mtimes(blockdiag_phi(phi), theta)
-    return b.build(_observer(b, d_model, form="accelerometer" if track != "velocity" else form))
+        d_hat = d_model if name == "meta-adapt" else _observer(b, d_model, form=form)
+    else:
+        theta = (_rls_theta if name == "meta-ls-fc" else _window_ls_theta)(
+            b, representation, phi, dm)
+        d_hat = _observer(b, ca.mtimes(blockdiag_phi(phi), theta), form=form)
+    # the share of the latest raw measurement in the output (observer.blend; none at 0): the
+    # fresh sample where the measurement is clean and the model's prediction lags or errs
+    if unblended is not None:
+        b.set_next(unblended, d_hat)
+    # (no velocity difference exists at the first sample or after a gap: no blend there)
+    blend = b.param("blend") * b.has_prev
+    return b.build(d_hat + blend * (b.raw_d_meas() - d_hat))

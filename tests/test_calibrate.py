@@ -158,3 +158,31 @@ def test_auto_map_takes_the_hover_map_when_the_throttle_barely_moves(tmp_path, c
     log = _flight(tmp_path / "g.npz")
     rc, out = _cal(tmp_path, log, "--force")
     assert rc == 0 and "auto: quadratic" in Calibration.load(out).fit["model_choice"]
+
+
+def test_a_gap_in_the_throttle_gives_no_thrust_instead_of_zero():
+    """A missing command (NaN throttle, a gap of the log) is no thrust on the grid -- there
+    and where the delayed time reaches it -- never a zero thrust that reads as a free fall."""
+    from metacal.formats.thrustmap import ThrustMap
+
+    tm = ThrustMap(model="hover", hover_throttle=0.5, mass=1.0, delay=0.05)
+    t = np.arange(100) * 0.02
+    thr = np.full(100, 0.5)
+    thr[40:45] = np.nan
+    T = tm.thrust_on_grid(t, thr)
+    gap = np.isnan(T)
+    # the delayed time t - 0.05 lies in [t_39, t_45] for the samples 42 .. 47
+    assert np.array_equal(np.flatnonzero(gap), np.arange(42, 48))
+    np.testing.assert_allclose(T[~gap], GRAVITY)
+    assert np.all(np.isnan(tm.thrust_on_grid(t, np.full(100, np.nan))))
+    no_delay = ThrustMap(model="hover", hover_throttle=0.5, mass=1.0)
+    assert np.array_equal(np.flatnonzero(np.isnan(no_delay.thrust_on_grid(t, thr))),
+                          np.arange(40, 45))
+    # what the log commands apply: the calibrated log carries the same gaps
+    from metacal.formats.flightlog import FlightLog
+    from metacal.formats.thrustmap import apply_calibration
+
+    arrays = {"t": t, "throttle": thr, "v": np.zeros((100, 3))}
+    log = apply_calibration(FlightLog(arrays, np.isfinite(thr), 0.02, 1.0),
+                            Calibration(thrust_map=tm))
+    assert np.array_equal(np.isnan(log["thrust"]), gap)

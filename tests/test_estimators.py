@@ -380,3 +380,24 @@ def test_cl_step_stays_a_contraction_when_a_linear_feature_exceeds_the_certified
     d_hat = _replay(est, meas, u)
     assert np.all(np.isfinite(d_hat))
     np.testing.assert_allclose(d_hat[-50:], d[-50:], atol=1e-6)
+
+
+@pytest.mark.parametrize("name", ["meta-adapt", "meta-adapt-fc", "meta-ls-fc", "meta-ls-window"])
+def test_output_blend_mixes_in_the_latest_raw_measurement(name):
+    """observer.blend = beta: the output is (1 - beta) times the unblended one plus beta times
+    the raw measurement (hold's output), sample by sample; the laws' states are untouched."""
+    rng = np.random.default_rng(3)
+    T = 120
+    t = np.arange(T) * DT
+    v = np.stack([np.sin(t), np.cos(0.7 * t), 0.2 * t], axis=1)
+    d = np.stack([0.5 + 0.3 * np.sin(2 * t), -0.2 + 0 * t, 0.1 * np.cos(t)], axis=1)
+    meas, u = _imu_stream(v, d + rng.normal(0, 0.3, (T, 3)))
+    out = {}
+    for beta in (0.0, 0.35, 1.0):
+        gains = SAFE_GAINS.replace(observer=ObserverGains(L=SAFE_GAINS.observer.L, blend=beta))
+        out[beta] = _replay(Estimator(name, P, gains, "imu", representation=SyntheticRep()),
+                            meas, u)
+    hold = _replay(Estimator("hold", P, SAFE_GAINS, "imu"), meas, u)
+    np.testing.assert_allclose(out[1.0][1:], hold[1:], atol=1e-9)
+    np.testing.assert_allclose(out[0.35][1:], 0.65 * out[0.0][1:] + 0.35 * hold[1:], atol=1e-9)
+    assert np.max(np.abs(out[0.0] - hold)) > 0.1

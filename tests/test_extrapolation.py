@@ -116,6 +116,18 @@ def test_tunnel_flights_push_downstream_harder_in_stronger_wind():
         simulate_tunnel(TUNNEL_VEHICLE, "hurricane", [0])
 
 
+def test_tunnel_motion_capture_velocity_noise_is_a_parameter():
+    from metacal.sim.windtunnel import TUNNEL_VEHICLE, simulate_tunnel
+
+    def roughness(**kw):   # the second difference of the logged velocity: its white noise
+        log = simulate_tunnel(TUNNEL_VEHICLE, "wind0", [0], duration=3.0, **kw)[0]
+        return np.std(np.diff(log["v"][50:], 2, axis=0))
+
+    default, smooth = roughness(), roughness(vel_noise=0.003)
+    assert default == pytest.approx(roughness(vel_noise=0.03))
+    assert smooth < 0.2 * default
+
+
 @pytest.mark.parametrize("per_axis", [True, False])
 def test_centered_network_sees_only_the_window_shape_torch_equals_casadi(per_axis):
     torch.manual_seed(4)

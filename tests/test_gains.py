@@ -15,6 +15,7 @@ def test_defaults_match_schema():
     assert g.adaptive.theta_max == 50.0
     assert (g.l1.a_s, g.l1.cutoff, g.ls.lam, g.ls.forgetting) == (-2.0, 5.0, 0.01, 0.98)
     assert g.ls.cov_bound == 10.0
+    assert g.observer.blend == 0.0
 
 
 def test_shipped_example_file_equals_the_defaults():
@@ -68,6 +69,8 @@ def test_missing_sections_take_defaults(tmp_path):
     ("[observer]\nL = [[-4.0, 0.0, 0.0], [0.0, -4.0, 0.0], [0.0, 0.0, -4.0]]", "positive real"),
     ("[observer]\nL = [[0.0, 4.0, 0.0], [-4.0, 0.0, 0.0], [0.0, 0.0, 4.0]]", "positive real"),
     ("[observer]\ngain = 2.0", "unknown key"),
+    ("[observer]\nblend = 1.5", "observer.blend must be in"),
+    ("[observer]\nblend = -0.1", "observer.blend must be in"),
     ("[adaptive]\nn_c = 0", "n_c"),
     ("[adaptive]\nP = [1.0, 2.0]", "3k"),
     ("[adaptive]\nleakage = -1.0", "leakage"),
@@ -173,3 +176,10 @@ def test_verify_certifies_the_controller_gains_and_refuses_nan(capsys):
     assert cli_main(["verify", "--kp", "nan", "nan", "nan", "--no-adaptive"]) == 2
     assert "--kp must be 3 finite positive gains" in capsys.readouterr().err
 
+
+
+def test_blend_round_trips_and_is_a_named_gain(tmp_path):
+    g = DEFAULT_GAINS.with_values(blend=0.4, L=8.0)
+    assert g.observer.blend == 0.4 and g.observer.L[0, 0] == 8.0
+    g.save_toml(tmp_path / "g.toml")
+    assert Gains.load_toml(tmp_path / "g.toml") == g != DEFAULT_GAINS

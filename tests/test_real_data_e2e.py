@@ -88,10 +88,11 @@ def test_simulate_calibrate_train_tune_evaluate_loco(tmp_path):
     r = res["methods"]["do"]["paired_vs_do"]
     assert (r["mean"], r["low"], r["high"]) == (1.0, 1.0, 1.0)
     # on the velocity track the tuned filter beats the raw velocity difference on the logs it
-    # was tuned on; on three 6 s held-out flights it stays within the noise of it
+    # was tuned on (circles); on the held-out lemniscate, faster, it lags, and the learned
+    # estimator, which predicts from the state, beats it
     assert tuning["methods"]["do"]["best_score"] < tuning["methods"]["hold"]["best_score"]
-    assert (res["methods"]["do"]["estimation_rmse"]["mean"]
-            < 1.1 * res["methods"]["hold"]["estimation_rmse"]["mean"])
+    assert (res["methods"]["meta-ls-fc"]["estimation_rmse"]["mean"]
+            < 0.9 * res["methods"]["do"]["estimation_rmse"]["mean"])
     assert "| do |" in (out / "results.md").read_text()
     # the offline dataset evaluation compares with the tuned filter, not only hold
     assert main(["evaluate", "--data", str(model / "data" / "val.npz"), "--model",

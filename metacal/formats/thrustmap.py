@@ -97,11 +97,22 @@ class ThrustMap:
     def thrust_on_grid(self, t: np.ndarray, throttle: np.ndarray,
                        voltage: np.ndarray | None = None) -> np.ndarray:
         """(T,) thrust at the sample times ``t`` (uniform, s) with the delay applied: the
-        command at ``t - delay`` by linear interpolation (the first command before it)."""
+        command at ``t - delay`` by linear interpolation (the first command before it). A
+        missing command (NaN throttle: a gap in the log) gives NaN thrust, also where the
+        delayed time falls next to it: no command is invented for a gap."""
         T = self.thrust(throttle, voltage)
         if self.delay == 0:
             return T
-        return np.interp(t - self.delay, t, T)
+        t = np.asarray(t, dtype=float)
+        ok = np.isfinite(T)
+        if not ok.any():
+            return np.full_like(T, np.nan)
+        tq = t - self.delay
+        out = np.interp(tq, t[ok], T[ok])
+        right = np.clip(np.searchsorted(t, tq), 0, len(t) - 1)
+        left = np.clip(right - 1, 0, len(t) - 1)
+        out[~ok[left] | ~ok[right]] = np.nan      # an end of the interpolation is missing
+        return out
 
 
 @dataclass(frozen=True)
@@ -144,8 +155,8 @@ def apply_calibration(log: FlightLog, calibration: Calibration | None) -> Flight
     if calibration is None:
         raise MetacalError(f"{log.path}: has throttle but no thrust in N; pass --calibration "
                            "(written by `metacal calibrate`)")
-    thr = np.where(np.isfinite(log["throttle"]), log["throttle"], 0.0)
-    log.arrays["thrust"] = calibration.thrust_map.thrust_on_grid(log.t, thr, log.get("voltage"))
+    log.arrays["thrust"] = calibration.thrust_map.thrust_on_grid(
+        log.t, np.asarray(log["throttle"], dtype=float), log.get("voltage"))
     return log
 
 

@@ -66,7 +66,7 @@ class Builder:
         self.has_prev = self.init * (1 - self.gap)   # the previous sample was used
         self.d_last = ca.SX.sym("d_last", 3)
         # the last estimate an observer restarts from after a gap: d_last, unless the output
-        # is blended with the measurement (then the unblended one, a state of the law)
+        # takes a share of the measurement (then the estimate without it, a state of the law)
         self.estimate_last: ca.SX | None = None
         self.innovation_from = "velocity" if track == "velocity" else "accel"
         self._prev: dict[str, ca.SX] = {}
@@ -118,14 +118,18 @@ class Builder:
                                    self.params, self.dt)
 
     def d_meas(self) -> CasadiExpr:
-        """The disturbance measurement of this track (see module docstring)."""
+        """The disturbance measurement of this track (see module docstring); one filter
+        state however often it is asked for."""
         if self.track in ("imu", "ideal"):
             return self.raw_d_meas()
+        if getattr(self, "_d_meas", None) is not None:
+            return self._d_meas
         filt = self.state("dm_filt", 3, ca.DM.zeros(3))
         alpha = 1 - np.exp(-VELOCITY_DMEAS_CUTOFF * self.dt)
         # no velocity difference exists at the first sample or after a gap: the filter holds
         filt_next = filt + alpha * self.has_prev * (self.velocity_difference() - filt)
         self.set_next(filt, filt_next)
+        self._d_meas = filt_next
         return filt_next
 
     def raw_d_meas(self) -> CasadiExpr:

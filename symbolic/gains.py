@@ -7,7 +7,8 @@ and keys take the defaults shown; unknown keys are rejected)::
     [observer]                   # FC observer and first-order DO
     L = [4.0, 4.0, 4.0]          # diagonal (1/s) or a 3x3 nested list (general matrix gain)
     discretization = "euler"     # "euler": K = h L ; "exact": K = I - expm(-h L)
-    blend = 0.0                  # meta-*: output d_hat + blend (d_meas - d_hat), in [0, 1]
+    share_noise = 0.0            # meta-*: noise variance of d_meas, (m/s^2)^2; 0 = no share
+    share_tau = 2.0              # meta-*: averaging time of the residual variance, s
     [adaptive]                   # concurrent-learning law (meta-adapt*)
     P = 1.0                      # scalar, or list of length 3k (diagonal); units 1/(s (m/s^2)^0)
     n_c = 10                     # buffer length, samples
@@ -121,21 +122,28 @@ def _gain_matrix(value: object) -> np.ndarray:
 class ObserverGains:
     """FC observer / first-order DO gain. ``L``: (3, 3) array, 1/s (read-only copy).
 
-    Accepts a scalar, 3 diagonal entries or a 3x3 matrix for ``L``. ``blend`` (in [0, 1],
-    dimensionless; the ``meta-*`` estimators only): the share of the latest raw disturbance
-    measurement in the output, ``d_hat + blend (d_meas - d_hat)`` (0: none).
+    Accepts a scalar, 3 diagonal entries or a 3x3 matrix for ``L``. ``share_noise``
+    ((m/s^2)^2, >= 0; 0: off) and ``share_tau`` (s, > 0), the ``meta-*`` estimators only: the
+    variance of the disturbance measurement's noise and the averaging time of the residual's
+    variance that set the measurement's share in the output
+    (:mod:`metacal.symbolic.observers`).
     """
 
     L: np.ndarray = field(default_factory=lambda: np.diag([4.0, 4.0, 4.0]))
     discretization: str = "euler"
-    blend: float = 0.0
+    share_noise: float = 0.0
+    share_tau: float = 2.0
 
     def __post_init__(self):
         object.__setattr__(self, "L", _gain_matrix(self.L))
-        b = _finite("observer.blend", self.blend)
-        if not 0 <= b <= 1:
-            raise MetacalError(f"observer.blend must be in [0, 1], got {b}")
-        object.__setattr__(self, "blend", b)
+        n = _finite("observer.share_noise", self.share_noise)
+        if n < 0:
+            raise MetacalError(f"observer.share_noise must be >= 0, got {n}")
+        tau = _finite("observer.share_tau", self.share_tau)
+        if tau <= 0:
+            raise MetacalError(f"observer.share_tau must be positive, got {tau}")
+        object.__setattr__(self, "share_noise", n)
+        object.__setattr__(self, "share_tau", tau)
         if self.discretization not in DISCRETIZATIONS:
             raise MetacalError(f"observer.discretization must be one of {list(DISCRETIZATIONS)}, "
                                f"got {self.discretization!r}")
@@ -156,19 +164,21 @@ class ObserverGains:
 
     def __eq__(self, other: object) -> bool:
         return (isinstance(other, ObserverGains) and self.discretization == other.discretization
-                and np.array_equal(self.L, other.L) and self.blend == other.blend)
+                and np.array_equal(self.L, other.L) and self.share_noise == other.share_noise
+                and self.share_tau == other.share_tau)
 
     def __hash__(self):
-        return hash((self.L.tobytes(), self.discretization, self.blend))
+        return hash((self.L.tobytes(), self.discretization, self.share_noise, self.share_tau))
 
     def __repr__(self):
         return (f"ObserverGains(L={self.to_dict()['L']!r}, discretization={self.discretization!r}, "
-                f"blend={self.blend!r})")
+                f"share_noise={self.share_noise!r}, share_tau={self.share_tau!r})")
 
     def to_dict(self) -> dict:
         """This section as a plain mapping (the keys of its TOML table)."""
         L = [float(v) for v in np.diag(self.L)] if self.is_diagonal else self.L.tolist()
-        return {"L": L, "discretization": self.discretization, "blend": self.blend}
+        return {"L": L, "discretization": self.discretization, "share_noise": self.share_noise,
+                "share_tau": self.share_tau}
 
 
 @dataclass(frozen=True)
@@ -301,16 +311,16 @@ class Gains:
 
     def with_values(self, **values: float) -> Gains:
         """These gains with named gains replaced (the names of the tuning grids): ``L``
-        (observer, one scalar for the diagonal, 1/s), ``blend`` (observer), ``P``, ``n_c``,
-        ``leakage``, ``theta_max`` (adaptive), ``a_s``, ``cutoff`` (l1), ``lam``, ``forgetting``,
-        ``cov_bound`` (ls)."""
+        (observer, one scalar for the diagonal, 1/s), ``share_noise``, ``share_tau``
+        (observer), ``P``, ``n_c``, ``leakage``, ``theta_max`` (adaptive), ``a_s``,
+        ``cutoff`` (l1), ``lam``, ``forgetting``, ``cov_bound`` (ls)."""
         sections = {"observer": {}, "adaptive": {}, "l1": {}, "ls": {}}
         for key, val in values.items():
             if key == "L":
                 sections["observer"]["L"] = [float(val)] * 3
                 continue
-            if key == "blend":
-                sections["observer"]["blend"] = float(val)
+            if key in ("share_noise", "share_tau"):
+                sections["observer"][key] = float(val)
                 continue
             for name, cls in _SECTIONS.items():
                 if name != "observer" and key in {f.name for f in dataclasses.fields(cls)}:

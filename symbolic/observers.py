@@ -76,11 +76,16 @@ axis-major):
   authors' variant, docs/paper.md 8.4), kept for comparison.
 - ``vanilla-nn``: the DO on top of a fixed learned model ``d_model = drag_model(x_meas)``.
 
-Every ``meta-*`` output is then blended with the latest raw disturbance measurement,
-``d_hat + beta (d_meas_k - d_hat)`` with ``beta = observer.blend`` in [0, 1] (0 by default:
-no blend; ``metacal tune --logs`` fits it). A static share with no state: it adds the fresh
-sample's information where the measurement is clean (motion capture without much noise)
-and the model's prediction lags or errs, and leaves every stability property unchanged.
+Every ``meta-*`` output then takes a share of the disturbance measurement (``d_meas`` of the
+track, the one ``hold`` outputs), set by how far the model's recent residual exceeds the
+measurement's noise: with ``r_k = d_meas_k - d_hat_k`` per axis,
+``s_k = s_{k-1} + a (r_k^2 - s_{k-1})`` (``a = min(1, h / share_tau)``, ``s_0 = n``),
+``m = max(s_{k-1} - n, 0)``, ``beta_k = m / (m + n)`` and the output
+``d_hat_k + beta_k r_k``, where ``n = observer.share_noise`` is the measurement's noise
+variance (0 by default: no share; ``metacal tune --logs`` measures it on the logs). Where the
+model explains the measurement up to its noise the share is 0; where the model's error grows
+beyond it (a wind stronger than in training) the output moves toward the measurement, as a
+Kalman gain between the two would. The share feeds no law: every stability property holds.
 """
 
 from __future__ import annotations
@@ -192,7 +197,7 @@ def _cl_theta(b: Builder, rep: Representation, phi: CasadiExpr, dm: CasadiExpr) 
     # |phi_j| <= 1); a feature beyond it (a linear block in a stronger wind) scales the step
     # back to that excitation, so the certified contraction holds for any feature value
     power = ca.sumsqr(Phi_s * ca.repmat(mask, 1, k))
-    scale = ca.fmin(1, (n_c * k) / ca.fmax(power, 1e-300))
+    scale = ca.fmin(1, (n_c * k) / ca.fmax(power, 1e-12))
     theta_new = _project(theta + b.dt * (scale * P * grad - sigma * (theta - theta0)),
                          theta_max)
     b.set_next(buf, buf_k)
@@ -340,9 +345,9 @@ def build_estimator_step(name: str, params: QuadParams, dt: float, track: str, *
     dm = (b.raw_d_meas() if getattr(representation, "raw_velocity_labels", False)
           else b.d_meas())
     form = "accelerometer" if track != "velocity" else form
-    unblended = None
+    unshared = None
     if name != "meta-adapt" and form == "auxiliary":   # the FC observer restarts from it
-        unblended = b.estimate_last = b.state("d_unblended", 3, ca.DM.zeros(3))
+        unshared = b.estimate_last = b.state("d_unshared", 3, ca.DM.zeros(3))
     if name in ("meta-adapt", "meta-adapt-fc"):
         theta = _cl_theta(b, representation, phi, dm)
         d_model = ca.mtimes(blockdiag_phi(phi), theta)
@@ -351,10 +356,15 @@ def build_estimator_step(name: str, params: QuadParams, dt: float, track: str, *
         theta = (_rls_theta if name == "meta-ls-fc" else _window_ls_theta)(
             b, representation, phi, dm)
         d_hat = _observer(b, ca.mtimes(blockdiag_phi(phi), theta), form=form)
-    # the share of the latest raw measurement in the output (observer.blend; none at 0): the
-    # fresh sample where the measurement is clean and the model's prediction lags or errs
-    if unblended is not None:
-        b.set_next(unblended, d_hat)
-    # (no velocity difference exists at the first sample or after a gap: no blend there)
-    blend = b.param("blend") * b.has_prev
-    return b.build(d_hat + blend * (b.raw_d_meas() - d_hat))
+    if unshared is not None:
+        b.set_next(unshared, d_hat)
+    # the measurement's share in the output (module docstring; none at share_noise = 0), from
+    # the residual's variance beyond the measurement noise; no velocity difference exists at
+    # the first sample or after a gap: no share and no update there
+    noise, alpha = b.param("share_noise"), b.param("share_alpha")
+    var = b.state("share_var", 3, noise * ca.DM.ones(3))
+    r = b.d_meas() - d_hat
+    excess = ca.fmax(var - noise, 0)
+    beta = ca.if_else(noise > 0, excess / (excess + noise + 1e-30), 0) * b.has_prev
+    b.set_next(var, var + alpha * b.has_prev * (r * r - var))
+    return b.build(d_hat + beta * r)

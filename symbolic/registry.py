@@ -24,8 +24,10 @@ lam           1       ridge regularisation ``ls.lam``; the RLS covariance starts
 forgetting    1       RLS forgetting factor per sample
 p_max         1       RLS covariance trace bound ``ls.cov_bound / lam`` (``cov_bound`` = 10 by
                       default: ten times the initial per-feature variance ``1 / lam``)
-blend         1       share of the latest raw ``d_meas`` in a ``meta-*`` output,
-                      ``observer.blend`` (0 by default; fitted by ``metacal tune --logs``)
+share_noise   1       noise variance of ``d_meas`` that sets its share in a ``meta-*`` output,
+                      ``observer.share_noise`` ((m/s^2)^2; 0 by default: no share; measured
+                      by ``metacal tune --logs``)
+share_alpha   1       the residual variance's averaging step ``min(1, dt / share_tau)``
 ============= ======= ==========================================================================
 
 Certificate kinds (:func:`sample_time_certified`): ``observer`` -- the observer map
@@ -89,8 +91,10 @@ BLOCKS: dict[str, GainBlock] = {b.name: b for b in (
               _one(lambda g: g.ls.forgetting)),
     GainBlock("p_max", "RLS covariance trace bound ls.cov_bound / lam", lambda k: 1,
               _one(lambda g: g.ls.cov_bound / g.ls.lam)),
-    GainBlock("blend", "share of the raw d_meas in the output observer.blend, in [0, 1]",
-              lambda k: 1, _one(lambda g: g.observer.blend)),
+    GainBlock("share_noise", "noise variance of d_meas for its share in the output, (m/s^2)^2",
+              lambda k: 1, _one(lambda g: g.observer.share_noise)),
+    GainBlock("share_alpha", "averaging step of the residual variance min(1, dt / share_tau)",
+              lambda k: 1, _one(lambda g: min(1.0, g.dt / g.observer.share_tau))),
 )}
 
 
@@ -120,6 +124,7 @@ _P = (0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0)     # adaptation gain
 _NC = (2, 5, 20)                                      # concurrent-learning buffer, samples
 _CL = ("P", "leakage", "theta_max")
 _RLS = ("lam", "forgetting", "p_max", "theta_max")
+_SHARE = ("share_noise", "share_alpha")
 
 
 def _paper(table1: dict, push: dict) -> dict:
@@ -142,19 +147,19 @@ REGISTRY: dict[str, EstimatorInfo] = {e.name: e for e in (
                   grid={"a_s": (-1.0, -2.0, -5.0, -10.0, -20.0, -40.0),
                         "cutoff": (1.0, 2.0, 5.0, 10.0, 20.0, 40.0)},
                   paper=_paper({"a_s": -2.0, "cutoff": 0.25}, {"a_s": -4.0, "cutoff": 0.25})),
-    EstimatorInfo("meta-adapt", "meta-adapt", REPRESENTATION, (*_CL, "blend"),
+    EstimatorInfo("meta-adapt", "meta-adapt", REPRESENTATION, (*_CL, *_SHARE),
                   {"P": _P, "n_c": _NC},
                   _paper({"P": 4.0, "n_c": 10}, {"P": 2.0, "n_c": 5}), ("cl",)),
-    EstimatorInfo("meta-adapt-fc", "meta-adapt-FC", REPRESENTATION, (*_CL, "K", "blend"),
+    EstimatorInfo("meta-adapt-fc", "meta-adapt-FC", REPRESENTATION, (*_CL, "K", *_SHARE),
                   {"P": _P, "n_c": _NC, "L": _L},
                   _paper({"P": 4.0, "n_c": 10, "L": 2.0}, {"P": 2.0, "n_c": 5, "L": 2.0}),
                   ("observer", "cl")),
-    EstimatorInfo("meta-ls-fc", "meta-LS-FC", REPRESENTATION, (*_RLS, "K", "blend"),
+    EstimatorInfo("meta-ls-fc", "meta-LS-FC", REPRESENTATION, (*_RLS, "K", *_SHARE),
                   {"lam": (0.001, 0.01, 0.1, 1.0), "forgetting": (0.8, 0.9, 0.95, 0.98, 0.995),
                    "L": _L},
                   _paper({"lam": 0.01, "forgetting": 0.9, "L": 2.0},
                          {"lam": 0.01, "forgetting": 0.8, "L": 2.0}), ("observer",)),
-    EstimatorInfo("meta-ls-window", "meta-LS-window", REPRESENTATION, ("lam", "K", "blend"),
+    EstimatorInfo("meta-ls-window", "meta-LS-window", REPRESENTATION, ("lam", "K", *_SHARE),
                   {"lam": (0.01, 0.1, 1.0, 10.0), "n_c": (10, 30), "L": (1.0, 2.0, 8.0, 32.0)},
                   _paper({"lam": 0.01, "n_c": 10, "L": 2.0}, {"lam": 0.01, "n_c": 5, "L": 2.0}),
                   ("observer",), benchmark=False),

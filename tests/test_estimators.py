@@ -382,22 +382,43 @@ def test_cl_step_stays_a_contraction_when_a_linear_feature_exceeds_the_certified
     np.testing.assert_allclose(d_hat[-50:], d[-50:], atol=1e-6)
 
 
+@pytest.mark.parametrize("track", ["imu", "velocity"])
 @pytest.mark.parametrize("name", ["meta-adapt", "meta-adapt-fc", "meta-ls-fc", "meta-ls-window"])
-def test_output_blend_mixes_in_the_latest_raw_measurement(name):
-    """observer.blend = beta: the output is (1 - beta) times the unblended one plus beta times
-    the raw measurement (hold's output), sample by sample; the laws' states are untouched."""
+def test_measurement_share_follows_the_residual_variance_beyond_the_noise(name, track):
+    """observer.share_noise = n: the output is d_hat + beta r, r = d_meas - d_hat (d_meas =
+    hold's output), beta = m / (m + n), m = max(s - n, 0), s the residual variance averaged at
+    a = dt / share_tau -- sample by sample against a numpy twin, with a gap in the stream; the
+    laws' states are untouched (d_hat is the output without the share)."""
     rng = np.random.default_rng(3)
-    T = 120
+    T = 160
     t = np.arange(T) * DT
     v = np.stack([np.sin(t), np.cos(0.7 * t), 0.2 * t], axis=1)
-    d = np.stack([0.5 + 0.3 * np.sin(2 * t), -0.2 + 0 * t, 0.1 * np.cos(t)], axis=1)
+    d = np.stack([0.5 + 2.0 * np.sin(3 * t), -0.2 + 0 * t, 0.1 * np.cos(t)], axis=1)
     meas, u = _imu_stream(v, d + rng.normal(0, 0.3, (T, 3)))
-    out = {}
-    for beta in (0.0, 0.35, 1.0):
-        gains = SAFE_GAINS.replace(observer=ObserverGains(L=SAFE_GAINS.observer.L, blend=beta))
-        out[beta] = _replay(Estimator(name, P, gains, "imu", representation=SyntheticRep()),
-                            meas, u)
-    hold = _replay(Estimator("hold", P, SAFE_GAINS, "imu"), meas, u)
-    np.testing.assert_allclose(out[1.0][1:], hold[1:], atol=1e-9)
-    np.testing.assert_allclose(out[0.35][1:], 0.65 * out[0.0][1:] + 0.35 * hold[1:], atol=1e-9)
-    assert np.max(np.abs(out[0.0] - hold)) > 0.1
+    for k in range(70, 75):                               # a gap: nothing measured
+        meas[k] = Measurement(meas[k].t, *(np.full_like(x, np.nan) for x in (
+            meas[k].p, meas[k].v, meas[k].q, meas[k].omega, meas[k].accel)))
+    if track == "velocity":
+        meas = [Measurement(m.t, m.p, m.v, m.q, m.omega, None) for m in meas]
+    n, tau = (0.05 if track == "imu" else 0.001), 0.5
+    shared = SAFE_GAINS.replace(observer=ObserverGains(L=SAFE_GAINS.observer.L,
+                                                       share_noise=n, share_tau=tau))
+    est0 = Estimator(name, P, SAFE_GAINS, track, representation=SyntheticRep())
+    d0 = _replay(est0, meas, u)
+    out = _replay(Estimator(name, P, shared, track, representation=SyntheticRep()), meas, u)
+    hold = _replay(Estimator("hold", P, SAFE_GAINS, track), meas, u)
+    a, s, expect = DT / tau, np.full(3, n), d0.copy()
+    used = [np.isfinite(m.v).all() for m in meas]
+    for k in range(T):
+        prev_used = k > 0 and used[k - 1] and used[k]
+        if not used[k]:
+            expect[k] = expect[k - 1]                    # held, as every output is
+            continue
+        if not prev_used:
+            continue                        # the first sample, or the first after the gap
+        r = hold[k] - d0[k]
+        m = np.maximum(s - n, 0)
+        expect[k] = d0[k] + m / (m + n) * r
+        s = s + a * (r * r - s)
+    np.testing.assert_allclose(out, expect, atol=1e-9)
+    assert np.max(np.abs(out - d0)) > 0.05                # the share acted

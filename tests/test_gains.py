@@ -15,7 +15,7 @@ def test_defaults_match_schema():
     assert g.adaptive.theta_max == 50.0
     assert (g.l1.a_s, g.l1.cutoff, g.ls.lam, g.ls.forgetting) == (-2.0, 5.0, 0.01, 0.98)
     assert g.ls.cov_bound == 10.0
-    assert g.observer.blend == 0.0
+    assert (g.observer.share_noise, g.observer.share_tau) == (0.0, 2.0)
 
 
 def test_shipped_example_file_equals_the_defaults():
@@ -69,8 +69,8 @@ def test_missing_sections_take_defaults(tmp_path):
     ("[observer]\nL = [[-4.0, 0.0, 0.0], [0.0, -4.0, 0.0], [0.0, 0.0, -4.0]]", "positive real"),
     ("[observer]\nL = [[0.0, 4.0, 0.0], [-4.0, 0.0, 0.0], [0.0, 0.0, 4.0]]", "positive real"),
     ("[observer]\ngain = 2.0", "unknown key"),
-    ("[observer]\nblend = 1.5", "observer.blend must be in"),
-    ("[observer]\nblend = -0.1", "observer.blend must be in"),
+    ("[observer]\nshare_noise = -0.1", "observer.share_noise must be >= 0"),
+    ("[observer]\nshare_tau = 0.0", "observer.share_tau must be positive"),
     ("[adaptive]\nn_c = 0", "n_c"),
     ("[adaptive]\nP = [1.0, 2.0]", "3k"),
     ("[adaptive]\nleakage = -1.0", "leakage"),
@@ -178,8 +178,8 @@ def test_verify_certifies_the_controller_gains_and_refuses_nan(capsys):
 
 
 
-def test_blend_round_trips_and_is_a_named_gain(tmp_path):
-    g = DEFAULT_GAINS.with_values(blend=0.4, L=8.0)
-    assert g.observer.blend == 0.4 and g.observer.L[0, 0] == 8.0
+def test_share_gains_round_trip_and_are_named_gains(tmp_path):
+    g = DEFAULT_GAINS.with_values(share_noise=0.4, share_tau=1.5, L=8.0)
+    assert (g.observer.share_noise, g.observer.share_tau, g.observer.L[0, 0]) == (0.4, 1.5, 8.0)
     g.save_toml(tmp_path / "g.toml")
     assert Gains.load_toml(tmp_path / "g.toml") == g != DEFAULT_GAINS

@@ -352,34 +352,36 @@ def test_refine_from_the_full_grid_is_the_grid_result_or_better():
         _fake_tune("do", {"L": 8.0}, start="middle")
 
 
-def test_fit_blend_finds_the_measurement_share_and_keeps_it_only_when_it_helps(monkeypatch):
-    """fit_blend on logs whose reference is 0.6 model + 0.4 measurement: beta = 0.4, the score
-    falls and is recorded; a reference equal to the model leaves the result unchanged."""
+def test_fit_share_measures_the_noise_and_keeps_it_only_when_it_helps(monkeypatch):
+    """fit_share sets share_noise to the variance of hold's output about the reference and
+    keeps it only when the score falls (faked runs: the share's effect is given)."""
     import types
 
-    import metacal.formats.loglabels as loglabels
     from metacal.bench import logtuning
     from metacal.bench.tuning import TuningResult
     from metacal.symbolic.gains import DEFAULT_GAINS
 
     rng = np.random.default_rng(0)
     logs = [types.SimpleNamespace(samples=200) for _ in range(3)]
-    model = [rng.normal(size=(200, 3)) for _ in logs]
-    meas = [m + rng.normal(size=(200, 3)) for m in model]
-    by_log = {id(lg): i for i, lg in enumerate(logs)}
+    refs = [rng.normal(size=(200, 3)) for _ in logs]
+    noise = [0.5 * rng.normal(size=(200, 3)) for _ in logs]
 
-    def run(est, logs_, params, index, gains):      # the blend law on the fake model
-        return np.stack([(1 - g.observer.blend) * model[i] + g.observer.blend * meas[i]
-                         for i, g in zip(index, gains)])
+    def runs(helps):
+        def run(est, logs_, params, index, gains):
+            if est == "hold":
+                return np.stack([refs[i] + noise[i] for i in index])
+            shared = gains[0].observer.share_noise > 0
+            err = 0.1 if shared == helps else 0.2
+            return np.stack([refs[i] + err for i in index])
+        return run
 
-    monkeypatch.setattr(logtuning, "run_estimator_on_logs", run)
-    monkeypatch.setattr(loglabels, "disturbance_measurement",
-                        lambda log, track, params=None: meas[by_log[id(log)]])
-    res = TuningResult("meta-ls-fc", {"L": 2.0}, DEFAULT_GAINS, 1.0, (0, 1, 2))
-    refs = [0.6 * m + 0.4 * d for m, d in zip(model, meas)]
-    fitted = logtuning.fit_blend(res, lambda m, g: None, logs, refs, None, "velocity")
-    assert fitted.best.observer.blend == pytest.approx(0.4)
-    assert fitted.best_values == {"L": 2.0, "blend": pytest.approx(0.4)}
-    assert fitted.best_score < 1e-9 and fitted.table[-1]["score"] == fitted.best_score
-    same = logtuning.fit_blend(res, lambda m, g: None, logs, model, None, "velocity")
-    assert same is res
+    res = TuningResult("meta-ls-fc", {"L": 2.0}, DEFAULT_GAINS, 0.2, (0, 1, 2))
+    monkeypatch.setattr(logtuning, "run_estimator_on_logs", runs(True))
+    fitted = logtuning.fit_share(res, lambda m, g: m, logs, refs, None)
+    want = float(np.mean(np.concatenate(noise) ** 2))
+    assert fitted.best.observer.share_noise == pytest.approx(want)
+    assert fitted.best_values == {"L": 2.0, "share_noise": pytest.approx(want)}
+    assert fitted.best_score == pytest.approx(0.1)
+    assert fitted.table[-1]["score"] == fitted.best_score
+    monkeypatch.setattr(logtuning, "run_estimator_on_logs", runs(False))
+    assert logtuning.fit_share(res, lambda m, g: m, logs, refs, None) is res

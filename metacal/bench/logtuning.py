@@ -8,10 +8,10 @@ samples (valid, reference finite) against the reference (``d_true``, else ``d_re
 The base gains are the defaults at the logs' sample time, so every certificate is checked at
 that sample time.
 
-Then, for the estimators with an output blend (``observer.blend``, the ``meta-*`` ones;
-:mod:`metacal.symbolic.observers`), :func:`fit_blend` fits the share of the raw measurement
-in the output on the same logs: the least-squares ``beta`` in [0, 1] of
-``d_hat + beta (d_meas - d_hat)`` against the reference, kept when it lowers the score.
+Then, for the estimators whose output takes a share of the measurement (``observer.share_noise``,
+the ``meta-*`` ones; :mod:`metacal.symbolic.observers`), :func:`fit_share` measures the
+measurement's noise variance on the same logs (``hold``'s output about the reference) and
+keeps it when it lowers the score.
 """
 
 from __future__ import annotations
@@ -76,42 +76,32 @@ def tune_on_logs(method: str, logs, refs, params, track: str, model, grid: str =
                           basis_size(method, model))
     from metacal.symbolic import registry
 
-    if "blend" in registry.info(method).blocks and np.isfinite(res.best_score):
-        res = fit_blend(res, make, logs, refs, params, track)
+    if "share_noise" in registry.info(method).blocks and np.isfinite(res.best_score):
+        res = fit_share(res, make, logs, refs, params)
     return res
 
 
-def fit_blend(res: tuning.TuningResult, make, logs, refs, params, track: str
-              ) -> tuning.TuningResult:
-    """``res`` with its best gains' ``observer.blend`` fitted on ``logs`` (module docstring):
-    the least-squares share ``beta`` of the raw measurement over every log's scored samples,
-    clipped to [0, 1]; kept (a row added to the table, ``bounds`` noting a share of 1) when
-    the mean RMSE over the logs falls, else ``res`` unchanged."""
-    from metacal.formats.loglabels import disturbance_measurement
+def fit_share(res: tuning.TuningResult, make, logs, refs, params) -> tuning.TuningResult:
+    """``res`` with its best gains' ``observer.share_noise`` set to the variance of the
+    disturbance measurement about the reference over every log's scored samples (the ``hold``
+    estimator's output, all axes; module docstring), kept (a row added to the table) when the
+    mean RMSE over the logs falls, else ``res`` unchanged."""
 
-    def estimates(gains):
-        est = make(res.method, gains)
+    def estimates(method, gains):
+        est = make(method, gains)
         d = run_estimator_on_logs(est, logs, params, range(len(logs)), [gains] * len(logs))
         return [x[:log.samples] for x, log in zip(d, logs, strict=True)]
 
-    num = den = 0.0
-    for d, log, ref in zip(estimates(res.best), logs, refs, strict=True):
-        r = disturbance_measurement(log, track, params=params) - d
-        y = ref - d
-        ok = np.isfinite(r).all(axis=1) & np.isfinite(y).all(axis=1)
-        num, den = num + float(np.sum(r[ok] * y[ok])), den + float(np.sum(r[ok] ** 2))
-    beta = float(np.clip(num / den, 0.0, 1.0)) if den > 0 else 0.0
-    if beta <= 0:
+    sq = [((d - ref) ** 2)[np.isfinite(ref).all(axis=1) & np.isfinite(d).all(axis=1)]
+          for d, ref in zip(estimates("hold", res.best), refs, strict=True)]
+    noise = float(np.mean(np.concatenate(sq))) if sum(x.size for x in sq) else 0.0
+    if not noise > 0:
         return res
-    gains = res.best.with_values(blend=beta)
-    score = float(np.mean([scored(d, ref) for d, ref in zip(estimates(gains), refs,
-                                                           strict=True)]))
+    gains = res.best.with_values(share_noise=noise)
+    score = float(np.mean([scored(d, ref) for d, ref in
+                           zip(estimates(res.method, gains), refs, strict=True)]))
     if not score < res.best_score:
         return res
-    values = {**res.best_values, "blend": beta}
-    bounds = dict(res.bounds)
-    if beta >= 1:
-        bounds["blend"] = "the raw measurement's share reached 1 (the output is the measurement)"
+    values = {**res.best_values, "share_noise": noise}
     return dataclasses.replace(res, best=gains, best_values=values, best_score=score,
-                               table=[*res.table, {"values": values, "score": score}],
-                               bounds=bounds)
+                               table=[*res.table, {"values": values, "score": score}])

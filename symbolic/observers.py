@@ -359,12 +359,12 @@ def build_estimator_step(name: str, params: QuadParams, dt: float, track: str, *
     if unshared is not None:
         b.set_next(unshared, d_hat)
     # the measurement's share in the output (module docstring; none at share_noise = 0), from
-    # the residual's variance beyond the measurement noise; no velocity difference exists at
-    # the first sample or after a gap: no share and no update there
+    # the residual's variance beyond the measurement noise; d_meas holds over a gap, and no
+    # new velocity difference exists at the first sample after one: no update there
     noise, alpha = b.param("share_noise"), b.param("share_alpha")
     var = b.state("share_var", 3, noise * ca.DM.ones(3))
     r = b.d_meas() - d_hat
     excess = ca.fmax(var - noise, 0)
-    beta = ca.if_else(noise > 0, excess / (excess + noise + 1e-30), 0) * b.has_prev
+    beta = ca.if_else(noise > 0, excess / (excess + noise + 1e-30), 0)
     b.set_next(var, var + alpha * b.has_prev * (r * r - var))
     return b.build(d_hat + beta * r)

@@ -414,11 +414,10 @@ def test_measurement_share_follows_the_residual_variance_beyond_the_noise(name, 
         if not used[k]:
             expect[k] = expect[k - 1]                    # held, as every output is
             continue
-        if not prev_used:
-            continue                        # the first sample, or the first after the gap
         r = hold[k] - d0[k]
         m = np.maximum(s - n, 0)
         expect[k] = d0[k] + m / (m + n) * r
-        s = s + a * (r * r - s)
+        if prev_used:                       # no fresh measurement after the gap: no update
+            s = s + a * (r * r - s)
     np.testing.assert_allclose(out, expect, atol=1e-9)
     assert np.max(np.abs(out - d0)) > 0.05                # the share acted

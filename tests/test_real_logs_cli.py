@@ -382,6 +382,6 @@ def test_fit_share_measures_the_noise_and_keeps_it_only_when_it_helps(monkeypatc
     assert fitted.best.observer.share_noise == pytest.approx(want)
     assert fitted.best_values == {"L": 2.0, "share_noise": pytest.approx(want)}
     assert fitted.best_score == pytest.approx(0.1)
-    assert fitted.table[-1]["score"] == fitted.best_score
+    assert fitted.table[-1]["score"] == fitted.best_score and fitted.table[-1]["certified"]
     monkeypatch.setattr(logtuning, "run_estimator_on_logs", runs(False))
     assert logtuning.fit_share(res, lambda m, g: m, logs, refs, None) is res

@@ -77,15 +77,17 @@ def tune_on_logs(method: str, logs, refs, params, track: str, model, grid: str =
     from metacal.symbolic import registry
 
     if "share_noise" in registry.info(method).blocks and np.isfinite(res.best_score):
-        res = fit_share(res, make, logs, refs, params)
+        res = fit_share(res, make, logs, refs, params, basis_size(method, model))
     return res
 
 
-def fit_share(res: tuning.TuningResult, make, logs, refs, params) -> tuning.TuningResult:
+def fit_share(res: tuning.TuningResult, make, logs, refs, params, k: int | None = None
+              ) -> tuning.TuningResult:
     """``res`` with its best gains' ``observer.share_noise`` set to the variance of the
     disturbance measurement about the reference over every log's scored samples (the ``hold``
-    estimator's output, all axes; module docstring), kept (a row added to the table) when the
-    mean RMSE over the logs falls, else ``res`` unchanged."""
+    estimator's output, all axes; module docstring), kept (a row added to the table, with its
+    certificate for the basis size ``k``) when the mean RMSE over the logs falls, else
+    ``res`` unchanged."""
 
     def estimates(method, gains):
         est = make(method, gains)
@@ -103,5 +105,7 @@ def fit_share(res: tuning.TuningResult, make, logs, refs, params) -> tuning.Tuni
     if not score < res.best_score:
         return res
     values = {**res.best_values, "share_noise": noise}
+    row = {"values": values, "score": score,
+           "certified": tuning.certified(res.method, gains, k)}
     return dataclasses.replace(res, best=gains, best_values=values, best_score=score,
-                               table=[*res.table, {"values": values, "score": score}])
+                               table=[*res.table, row])

@@ -70,6 +70,7 @@ class Builder:
         self.estimate_last: ca.SX | None = None
         self.innovation_from = "velocity" if track == "velocity" else "accel"
         self._prev: dict[str, ca.SX] = {}
+        self._d_meas: CasadiExpr | None = None     # the velocity track's filtered d_meas, once
 
     def state(self, name: str, n: int, init_value: CasadiExpr,
               reinit: CasadiExpr | None = None) -> ca.SX:
@@ -122,7 +123,7 @@ class Builder:
         state however often it is asked for."""
         if self.track in ("imu", "ideal"):
             return self.raw_d_meas()
-        if getattr(self, "_d_meas", None) is not None:
+        if self._d_meas is not None:
             return self._d_meas
         filt = self.state("dm_filt", 3, ca.DM.zeros(3))
         alpha = 1 - np.exp(-VELOCITY_DMEAS_CUTOFF * self.dt)

@@ -319,11 +319,8 @@ class Gains:
             if key == "L":
                 sections["observer"]["L"] = [float(val)] * 3
                 continue
-            if key in ("share_noise", "share_tau"):
-                sections["observer"][key] = float(val)
-                continue
             for name, cls in _SECTIONS.items():
-                if name != "observer" and key in {f.name for f in dataclasses.fields(cls)}:
+                if key in {f.name for f in dataclasses.fields(cls)}:
                     sections[name][key] = val
                     break
             else:

@@ -49,7 +49,7 @@ from metacal.sim.windtunnel import (
 
 METHODS = "hold,mean-n,do,l1,meta-ls-fc,meta-adapt-fc,meta-ls-window"
 ARCH_FLAGS = ("signals", "k", "history", "support", "epochs", "horizon", "lam", "linear", "offset",
-              "stride", "hidden")
+              "stride", "hidden", "physics")
 BOOL_FLAGS = ("constant_feature", "per_axis", "prior", "centered")
 
 

@@ -71,6 +71,7 @@ class Builder:
         self.innovation_from = "velocity" if track == "velocity" else "accel"
         self._prev: dict[str, ca.SX] = {}
         self._d_meas: CasadiExpr | None = None     # the velocity track's filtered d_meas, once
+        self._dm_filt: ca.SX | None = None         # and its state
 
     def state(self, name: str, n: int, init_value: CasadiExpr,
               reinit: CasadiExpr | None = None) -> ca.SX:
@@ -125,13 +126,23 @@ class Builder:
             return self.raw_d_meas()
         if self._d_meas is not None:
             return self._d_meas
-        filt = self.state("dm_filt", 3, ca.DM.zeros(3))
+        filt = self._dm_filt = self.state("dm_filt", 3, ca.DM.zeros(3))
         alpha = 1 - np.exp(-VELOCITY_DMEAS_CUTOFF * self.dt)
         # no velocity difference exists at the first sample or after a gap: the filter holds
         filt_next = filt + alpha * self.has_prev * (self.velocity_difference() - filt)
         self.set_next(filt, filt_next)
         self._d_meas = filt_next
         return filt_next
+
+    def held_d_meas(self) -> CasadiExpr:
+        """The disturbance measurement known at this sample without a fresh velocity
+        difference: on the velocity track the filtered ``d_meas`` as it stood before this
+        sample (the filter holds over a gap), on the ``imu``/``ideal`` track this sample's
+        own. A state reference: for a block's re-initialization value after a gap."""
+        if self.track in ("imu", "ideal"):
+            return self.raw_d_meas()
+        self.d_meas()
+        return self._dm_filt
 
     def raw_d_meas(self) -> CasadiExpr:
         """The unfiltered disturbance measurement of this sample (m/s^2 world; the

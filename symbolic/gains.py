@@ -9,6 +9,8 @@ and keys take the defaults shown; unknown keys are rejected)::
     discretization = "euler"     # "euler": K = h L ; "exact": K = I - expm(-h L)
     share_noise = 0.0            # meta-*: noise variance of d_meas, (m/s^2)^2; 0 = no share
     share_tau = 2.0              # meta-*: averaging time of the residual variance, s
+    share_corr = 0.0             # meta-*: correlation time of the model's residual, s (0: none)
+    share_source = "filtered"    # meta-*: the measurement shared, "filtered" d_meas or "raw"
     [adaptive]                   # concurrent-learning law (meta-adapt*)
     P = 1.0                      # scalar, or list of length 3k (diagonal); units 1/(s (m/s^2)^0)
     n_c = 10                     # buffer length, samples
@@ -43,6 +45,10 @@ from metacal import MetacalError
 from metacal.io import read_toml, save_toml
 
 DISCRETIZATIONS = ("euler", "exact")
+SHARE_SOURCES = ("filtered", "raw")
+"""The disturbance measurements a ``meta-*`` output can take a share of (``observer.share_source``):
+the track's ``d_meas`` (filtered on the velocity track) or the raw one (the velocity difference
+itself; on the IMU track both are the accelerometer's)."""
 DEFAULT_PERIOD = 0.02
 """Default loop period (estimator and control sample time), s: 50 Hz."""
 
@@ -123,9 +129,12 @@ class ObserverGains:
     """FC observer / first-order DO gain. ``L``: (3, 3) array, 1/s (read-only copy).
 
     Accepts a scalar, 3 diagonal entries or a 3x3 matrix for ``L``. ``share_noise``
-    ((m/s^2)^2, >= 0; 0: off) and ``share_tau`` (s, > 0), the ``meta-*`` estimators only: the
-    variance of the disturbance measurement's noise and the averaging time of the residual's
-    variance that set the measurement's share in the output
+    ((m/s^2)^2, >= 0; 0: off), ``share_tau`` (s, > 0), ``share_corr`` (s, >= 0) and
+    ``share_source`` (:data:`SHARE_SOURCES`), the ``meta-*`` estimators only: the variance of
+    the shared measurement's noise, the averaging time of the residual's variance, the
+    correlation time of the model's residual (0: uncorrelated, a share of this sample's
+    residual only) and which disturbance measurement is shared (the velocity track's filtered
+    ``d_meas`` or its raw velocity difference) -- the measurement's share in the output
     (:mod:`metacal.symbolic.observers`).
     """
 
@@ -133,6 +142,8 @@ class ObserverGains:
     discretization: str = "euler"
     share_noise: float = 0.0
     share_tau: float = 2.0
+    share_corr: float = 0.0
+    share_source: str = "filtered"
 
     def __post_init__(self):
         object.__setattr__(self, "L", _gain_matrix(self.L))
@@ -142,8 +153,15 @@ class ObserverGains:
         tau = _finite("observer.share_tau", self.share_tau)
         if tau <= 0:
             raise MetacalError(f"observer.share_tau must be positive, got {tau}")
+        corr = _finite("observer.share_corr", self.share_corr)
+        if corr < 0:
+            raise MetacalError(f"observer.share_corr must be >= 0, got {corr}")
+        if self.share_source not in SHARE_SOURCES:
+            raise MetacalError(f"observer.share_source must be one of {list(SHARE_SOURCES)}, "
+                               f"got {self.share_source!r}")
         object.__setattr__(self, "share_noise", n)
         object.__setattr__(self, "share_tau", tau)
+        object.__setattr__(self, "share_corr", corr)
         if self.discretization not in DISCRETIZATIONS:
             raise MetacalError(f"observer.discretization must be one of {list(DISCRETIZATIONS)}, "
                                f"got {self.discretization!r}")
@@ -164,21 +182,26 @@ class ObserverGains:
 
     def __eq__(self, other: object) -> bool:
         return (isinstance(other, ObserverGains) and self.discretization == other.discretization
-                and np.array_equal(self.L, other.L) and self.share_noise == other.share_noise
-                and self.share_tau == other.share_tau)
+                and np.array_equal(self.L, other.L) and self._share() == other._share())
+
+    def _share(self) -> tuple:
+        return self.share_noise, self.share_tau, self.share_corr, self.share_source
 
     def __hash__(self):
-        return hash((self.L.tobytes(), self.discretization, self.share_noise, self.share_tau))
+        return hash((self.L.tobytes(), self.discretization, self._share()))
 
     def __repr__(self):
+        share = ", ".join(f"{k}={v!r}" for k, v in self.to_dict().items()
+                          if k.startswith("share_"))
         return (f"ObserverGains(L={self.to_dict()['L']!r}, discretization={self.discretization!r}, "
-                f"share_noise={self.share_noise!r}, share_tau={self.share_tau!r})")
+                f"{share})")
 
     def to_dict(self) -> dict:
         """This section as a plain mapping (the keys of its TOML table)."""
         L = [float(v) for v in np.diag(self.L)] if self.is_diagonal else self.L.tolist()
         return {"L": L, "discretization": self.discretization, "share_noise": self.share_noise,
-                "share_tau": self.share_tau}
+                "share_tau": self.share_tau, "share_corr": self.share_corr,
+                "share_source": self.share_source}
 
 
 @dataclass(frozen=True)
@@ -311,9 +334,10 @@ class Gains:
 
     def with_values(self, **values: float) -> Gains:
         """These gains with named gains replaced (the names of the tuning grids): ``L``
-        (observer, one scalar for the diagonal, 1/s), ``share_noise``, ``share_tau``
-        (observer), ``P``, ``n_c``, ``leakage``, ``theta_max`` (adaptive), ``a_s``,
-        ``cutoff`` (l1), ``lam``, ``forgetting``, ``cov_bound`` (ls)."""
+        (observer, one scalar for the diagonal, 1/s), ``share_noise``, ``share_tau``,
+        ``share_corr``, ``share_source`` (observer), ``P``, ``n_c``, ``leakage``,
+        ``theta_max`` (adaptive), ``a_s``, ``cutoff`` (l1), ``lam``, ``forgetting``,
+        ``cov_bound`` (ls)."""
         sections = {"observer": {}, "adaptive": {}, "l1": {}, "ls": {}}
         for key, val in values.items():
             if key == "L":

@@ -76,16 +76,26 @@ axis-major):
   authors' variant, docs/paper.md 8.4), kept for comparison.
 - ``vanilla-nn``: the DO on top of a fixed learned model ``d_model = drag_model(x_meas)``.
 
-Every ``meta-*`` output then takes a share of the disturbance measurement (``d_meas`` of the
-track, the one ``hold`` outputs), set by how far the model's recent residual exceeds the
-measurement's noise: with ``r_k = d_meas_k - d_hat_k`` per axis,
-``s_k = s_{k-1} + a (r_k^2 - s_{k-1})`` (``a = min(1, h / share_tau)``, ``s_0 = n``),
-``m = max(s_{k-1} - n, 0)``, ``beta_k = m / (m + n)`` and the output
-``d_hat_k + beta_k r_k``, where ``n = observer.share_noise`` is the measurement's noise
-variance (0 by default: no share; ``metacal tune --logs`` measures it on the logs). Where the
-model explains the measurement up to its noise the share is 0; where the model's error grows
-beyond it (a wind stronger than in training) the output moves toward the measurement, as a
-Kalman gain between the two would. The share feeds no law: every stability property holds.
+Every ``meta-*`` output then takes a share of a disturbance measurement ``y`` (``d_meas`` of the
+track, the one ``hold`` outputs, or with ``observer.share_source = "raw"`` the raw velocity
+difference without its low-pass and its lag), set by how far the model's recent residual
+exceeds the measurement's noise: a scalar Kalman filter per axis of the model's residual
+``e`` as a first-order autoregression (correlation ``phi = exp(-h / share_corr)`` per sample,
+0 at ``share_corr = 0``) seen through white noise of variance ``n = observer.share_noise``.
+With ``r_k = y_k - d_hat_k``, ``s_k = s_{k-1} + a (r_k^2 - s_{k-1})`` (``a = min(1, h /
+share_tau)``, ``s_0 = n``), ``m = max(s_{k-1} - n, 0)`` the residual's variance beyond the
+noise, ``Q = m (1 - phi^2)``:
+``e^-_k = phi e_{k-1}``, ``P^-_k = phi^2 P_{k-1} + Q``, ``g_k = P^-_k / (P^-_k + n)``,
+``e_k = e^-_k + g_k (r_k - e^-_k)``, ``P_k = (1 - g_k) P^-_k``, and the output is
+``d_hat_k + e_k``. At ``share_corr = 0`` that is ``d_hat_k + beta_k r_k`` with ``beta_k = m /
+(m + n)``. Where no fresh velocity difference exists (the first sample, the first after a
+gap) ``s`` is not updated, and the raw measurement's place is taken by the filtered
+``d_meas``, which holds its last value there. ``n = 0`` (the default) is no share;
+``metacal tune --logs`` measures ``n`` on the logs and chooses ``share_corr`` and
+``share_source``. Where the model
+explains the measurement up to its noise the share is 0; where the model's error grows beyond
+it (a wind stronger than in training) the output moves toward the measurement, as the Kalman
+gain between the two says. The share feeds no law: every stability property holds.
 """
 
 from __future__ import annotations
@@ -141,22 +151,34 @@ def _observer(b: Builder, d_model: CasadiExpr, d_model_prev: CasadiExpr | None =
 
 def _phi_window(b: Builder, rep: Representation) -> CasadiExpr:
     """Push the newest representation sample into the z window; return phi(z_k) (k,)."""
-    parts = []
+    parts, first, restart = [], [], []     # this sample; as the window starts, restarts
     for name in rep.signals:
         if name == "thrust_acc":
-            parts.append(thrust_acceleration(b.sig("q"), b.thrust, b.params.mass))
+            part = thrust_acceleration(b.sig("q"), b.thrust, b.params.mass)
         elif name == "d_meas_prev":
-            prev = b.state("phi_dmeas_prev", 3, ca.DM.zeros(3), ca.DM.zeros(3))
-            b.set_next(prev, b.raw_d_meas())
-            parts.append(prev)
+            # no velocity difference at the first sample: zero; after a gap the window
+            # restarts from the measurement held over it, not from zero (training never sees
+            # a window of zeros: its tasks are runs of usable samples)
+            held = b.held_d_meas()
+            start = held if b.track in ("imu", "ideal") else ca.DM.zeros(3)
+            part = b.state("phi_dmeas_prev", 3, start, held)
+            b.set_next(part, ca.if_else(b.has_prev, b.raw_d_meas(), held))
+            first.append(start)
+            restart.append(held)
+            parts.append(part)
+            continue
         elif name in Y:
-            parts.append(b.sig(name))
+            part = b.sig(name)
         else:
             raise MetacalError(f"representation signal {name!r} is not measured; "
                                f"available: {', '.join([*Y, 'thrust_acc', 'd_meas_prev'])}")
+        parts.append(part)
+        first.append(part)
+        restart.append(part)
     s_k = ca.vertcat(*parts)
     L = rep.history + 1
-    z = b.state("z", s_k.shape[0] * L, window.fill(s_k, L), window.fill(s_k, L))
+    z = b.state("z", s_k.shape[0] * L, window.fill(ca.vertcat(*first), L),
+                window.fill(ca.vertcat(*restart), L))
     z_k = window.push(z, s_k)
     b.set_next(z, z_k)
     return rep.phi(z_k)
@@ -358,13 +380,21 @@ def build_estimator_step(name: str, params: QuadParams, dt: float, track: str, *
         d_hat = _observer(b, ca.mtimes(blockdiag_phi(phi), theta), form=form)
     if unshared is not None:
         b.set_next(unshared, d_hat)
-    # the measurement's share in the output (module docstring; none at share_noise = 0), from
-    # the residual's variance beyond the measurement noise; d_meas holds over a gap, and no
-    # new velocity difference exists at the first sample after one: no update there
-    noise, alpha = b.param("share_noise"), b.param("share_alpha")
+    # the measurement's share in the output (module docstring; none at share_noise = 0): a
+    # Kalman filter of the model's residual, whose variance s is updated only where a fresh
+    # velocity difference exists
+    noise, alpha, phi, raw = (b.param(n) for n in registry.SHARE_BLOCKS)
     var = b.state("share_var", 3, noise * ca.DM.ones(3))
-    r = b.d_meas() - d_hat
-    excess = ca.fmax(var - noise, 0)
-    beta = ca.if_else(noise > 0, excess / (excess + noise + 1e-30), 0)
+    e = b.state("share_e", 3, ca.DM.zeros(3))
+    cov = b.state("share_p", 3, ca.DM.zeros(3))
+    # no raw velocity difference exists at the first sample or after a gap, where the filtered
+    # d_meas holds its last value: that one stands in
+    r = ca.if_else(raw * b.has_prev > 0.5, b.raw_d_meas(), b.d_meas()) - d_hat
+    e_pred = phi * e
+    p_pred = phi * phi * cov + ca.fmax(var - noise, 0) * (1 - phi * phi)
+    gain = ca.if_else(noise > 0, p_pred / (p_pred + noise + 1e-30), ca.DM.zeros(3))
+    e_next = e_pred + gain * (r - e_pred)
+    b.set_next(e, e_next)
+    b.set_next(cov, p_pred - gain * p_pred)
     b.set_next(var, var + alpha * b.has_prev * (r * r - var))
-    return b.build(d_hat + beta * r)
+    return b.build(d_hat + e_next)

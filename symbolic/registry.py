@@ -28,6 +28,10 @@ share_noise   1       noise variance of ``d_meas`` that sets its share in a ``me
                       ``observer.share_noise`` ((m/s^2)^2; 0 by default: no share; measured
                       by ``metacal tune --logs``)
 share_alpha   1       the residual variance's averaging step ``min(1, dt / share_tau)``
+share_phi     1       the residual's correlation per sample ``exp(-dt / share_corr)`` (0 at
+                      ``share_corr = 0``: uncorrelated)
+share_raw     1       1 when the shared measurement is the raw one (``share_source = "raw"``),
+                      else 0
 ============= ======= ==========================================================================
 
 Certificate kinds (:func:`sample_time_certified`): ``observer`` -- the observer map
@@ -95,6 +99,11 @@ BLOCKS: dict[str, GainBlock] = {b.name: b for b in (
               lambda k: 1, _one(lambda g: g.observer.share_noise)),
     GainBlock("share_alpha", "averaging step of the residual variance min(1, dt / share_tau)",
               lambda k: 1, _one(lambda g: min(1.0, g.dt / g.observer.share_tau))),
+    GainBlock("share_phi", "residual correlation per sample exp(-dt / share_corr), 0 at 0",
+              lambda k: 1, _one(lambda g: float(np.exp(-g.dt / g.observer.share_corr))
+                                if g.observer.share_corr > 0 else 0.0)),
+    GainBlock("share_raw", "1: the raw disturbance measurement is shared, 0: the filtered one",
+              lambda k: 1, _one(lambda g: float(g.observer.share_source == "raw"))),
 )}
 
 
@@ -124,7 +133,8 @@ _P = (0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0)     # adaptation gain
 _NC = (2, 5, 20)                                      # concurrent-learning buffer, samples
 _CL = ("P", "leakage", "theta_max")
 _RLS = ("lam", "forgetting", "p_max", "theta_max")
-_SHARE = ("share_noise", "share_alpha")
+SHARE_BLOCKS = ("share_noise", "share_alpha", "share_phi", "share_raw")
+"""The gain blocks of the measurement share of every ``meta-*`` output, in this order."""
 
 
 def _paper(table1: dict, push: dict) -> dict:
@@ -147,19 +157,19 @@ REGISTRY: dict[str, EstimatorInfo] = {e.name: e for e in (
                   grid={"a_s": (-1.0, -2.0, -5.0, -10.0, -20.0, -40.0),
                         "cutoff": (1.0, 2.0, 5.0, 10.0, 20.0, 40.0)},
                   paper=_paper({"a_s": -2.0, "cutoff": 0.25}, {"a_s": -4.0, "cutoff": 0.25})),
-    EstimatorInfo("meta-adapt", "meta-adapt", REPRESENTATION, (*_CL, *_SHARE),
+    EstimatorInfo("meta-adapt", "meta-adapt", REPRESENTATION, (*_CL, *SHARE_BLOCKS),
                   {"P": _P, "n_c": _NC},
                   _paper({"P": 4.0, "n_c": 10}, {"P": 2.0, "n_c": 5}), ("cl",)),
-    EstimatorInfo("meta-adapt-fc", "meta-adapt-FC", REPRESENTATION, (*_CL, "K", *_SHARE),
+    EstimatorInfo("meta-adapt-fc", "meta-adapt-FC", REPRESENTATION, (*_CL, "K", *SHARE_BLOCKS),
                   {"P": _P, "n_c": _NC, "L": _L},
                   _paper({"P": 4.0, "n_c": 10, "L": 2.0}, {"P": 2.0, "n_c": 5, "L": 2.0}),
                   ("observer", "cl")),
-    EstimatorInfo("meta-ls-fc", "meta-LS-FC", REPRESENTATION, (*_RLS, "K", *_SHARE),
+    EstimatorInfo("meta-ls-fc", "meta-LS-FC", REPRESENTATION, (*_RLS, "K", *SHARE_BLOCKS),
                   {"lam": (0.001, 0.01, 0.1, 1.0), "forgetting": (0.8, 0.9, 0.95, 0.98, 0.995),
                    "L": _L},
                   _paper({"lam": 0.01, "forgetting": 0.9, "L": 2.0},
                          {"lam": 0.01, "forgetting": 0.8, "L": 2.0}), ("observer",)),
-    EstimatorInfo("meta-ls-window", "meta-LS-window", REPRESENTATION, ("lam", "K", *_SHARE),
+    EstimatorInfo("meta-ls-window", "meta-LS-window", REPRESENTATION, ("lam", "K", *SHARE_BLOCKS),
                   {"lam": (0.01, 0.1, 1.0, 10.0), "n_c": (10, 30), "L": (1.0, 2.0, 8.0, 32.0)},
                   _paper({"lam": 0.01, "n_c": 10, "L": 2.0}, {"lam": 0.01, "n_c": 5, "L": 2.0}),
                   ("observer",), benchmark=False),

@@ -24,8 +24,10 @@ acceleration of the input applied over the last interval, :func:`metacal.symboli
 thrust_acceleration` -- it lets the representation express mass and thrust errors),
 ``d_meas_prev`` (3, m/s^2 world: the previous sample's raw disturbance measurement
 ``d_meas_{k-1}`` of the sensing track, :meth:`metacal.symbolic.builder.Builder.raw_d_meas`;
-zero at the first sample and after a gap -- strictly past measurements, so a basis of them
-is a predictor of ``d_k`` and the online fit to ``d_meas_k`` is not a pass-through).
+on the velocity track zero at the first sample, and after a gap the measurement held over it
+(:meth:`~metacal.symbolic.builder.Builder.held_d_meas`: the whole window restarts from it, as
+it does from the IMU track's own measurement) -- strictly past measurements, so a basis of
+them is a predictor of ``d_k`` and the online fit to ``d_meas_k`` is not a pass-through).
 
 Physics features (``physics`` in the architecture, ``p_mean``/``p_std`` in ``weights.npz``):
 the rotor-plane velocity, its product with the thrust and the thrust of the newest sample

@@ -71,3 +71,45 @@ def test_d_meas_prev_is_three_components_and_validated():
     rep = _rep(("d_meas_prev",), history=0)
     with pytest.raises(MetacalError, match="must have 3 components"):
         rep.sample({"d_meas_prev": np.zeros(4)})
+
+
+@pytest.mark.parametrize("track", ["velocity", "imu"])
+def test_window_restarts_from_the_held_measurement_after_a_gap(track):
+    """After a gap the d_meas_prev window restarts from the measurement held over it (the
+    velocity track's filtered d_meas as it stood, hold's last output; the IMU track's own
+    d_meas of that sample), not from zero, and fresh differences follow."""
+    params, v, q, thrust = _flight(seed=1)
+    T, dt = v.shape[0], DEFAULT_GAINS.dt
+    gap = range(12, 15)
+    zero3 = np.zeros((1, 3))
+    accel = np.tile([[0.0, 0.0, 9.81]], (T, 1)) + 0.1 * np.random.default_rng(2).normal(size=(T, 3))
+
+    def stream():
+        for k in range(T):
+            vk = np.full((1, 3), np.nan) if k in gap else v[k:k + 1]
+            acc = accel[k:k + 1] if track == "imu" else None
+            u_prev = np.full((1, 4), thrust[k - 1] / 4 if k else thrust[0] / 4)
+            yield Measurement(k * dt, zero3, vk, q[k:k + 1], zero3, acc), u_prev
+
+    est = Estimator("meta-ls-fc", params, DEFAULT_GAINS, track,
+                    representation=_rep(("v", "d_meas_prev")))
+    hold = Estimator("hold", params, DEFAULT_GAINS, track)
+    z_slice = est.spec.state_slices["z"]
+    windows, held = [], []
+    for meas, u_prev in stream():
+        est.step(meas, u_prev)
+        held.append(np.asarray(hold.step(meas, u_prev)).reshape(3))
+        windows.append(np.asarray(est.state)[0, z_slice].reshape(3, 6)[:, 3:].copy())
+    k0 = gap[-1] + 1
+    if track == "velocity":
+        want = held[gap[0] - 1]                       # hold's output before the gap
+        np.testing.assert_allclose(windows[k0], np.tile(want, (3, 1)), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(windows[k0 + 1][-1], want, rtol=1e-12, atol=1e-12)
+        fresh = dmeas.from_velocity(v[k0:k0 + 1], v[k0 + 1:k0 + 2], q[k0:k0 + 1],
+                                    thrust[k0:k0 + 1], params, dt)[0]
+        np.testing.assert_allclose(windows[k0 + 2][-1], fresh, rtol=1e-9, atol=1e-9)
+    else:
+        np.testing.assert_allclose(windows[k0], np.tile(held[k0], (3, 1)), rtol=1e-12,
+                                   atol=1e-12)
+        np.testing.assert_allclose(windows[k0 + 1][-1], held[k0], rtol=1e-12, atol=1e-12)
+    assert np.abs(windows[k0]).min() > 1e-3                     # not the old zero restart

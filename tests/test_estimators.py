@@ -382,13 +382,21 @@ def test_cl_step_stays_a_contraction_when_a_linear_feature_exceeds_the_certified
     np.testing.assert_allclose(d_hat[-50:], d[-50:], atol=1e-6)
 
 
+@pytest.mark.parametrize("share", [(0.0, "filtered"), (0.1, "filtered"), (0.1, "raw")])
 @pytest.mark.parametrize("track", ["imu", "velocity"])
 @pytest.mark.parametrize("name", ["meta-adapt", "meta-adapt-fc", "meta-ls-fc", "meta-ls-window"])
-def test_measurement_share_follows_the_residual_variance_beyond_the_noise(name, track):
-    """observer.share_noise = n: the output is d_hat + beta r, r = d_meas - d_hat (d_meas =
-    hold's output), beta = m / (m + n), m = max(s - n, 0), s the residual variance averaged at
-    a = dt / share_tau -- sample by sample against a numpy twin, with a gap in the stream; the
-    laws' states are untouched (d_hat is the output without the share)."""
+def test_measurement_share_is_a_kalman_filter_of_the_model_residual(name, track, share):
+    """observer.share_noise = n, share_corr = c, share_source: the output is d_hat + e, e the
+    scalar Kalman estimate per axis of the residual r = y - d_hat as an AR(1) of correlation
+    phi = exp(-dt / c) (0 at c = 0: d_hat + beta r, beta = m / (m + n)) with process variance
+    m (1 - phi^2), m = max(s - n, 0), s the residual variance averaged at a = dt / share_tau;
+    y = hold's output, or the raw velocity difference (recovered from hold's low-pass) -- sample
+    by sample against a numpy twin, with a gap in the stream (where no fresh velocity difference
+    exists, s holds and the held d_meas stands in for the raw one); the laws' states are
+    untouched (d_hat is the output without the share)."""
+    from metacal.symbolic.builder import VELOCITY_DMEAS_CUTOFF
+
+    corr, source = share
     rng = np.random.default_rng(3)
     T = 160
     t = np.arange(T) * DT
@@ -401,23 +409,31 @@ def test_measurement_share_follows_the_residual_variance_beyond_the_noise(name, 
     if track == "velocity":
         meas = [Measurement(m.t, m.p, m.v, m.q, m.omega, None) for m in meas]
     n, tau = (0.05 if track == "imu" else 0.001), 0.5
-    shared = SAFE_GAINS.replace(observer=ObserverGains(L=SAFE_GAINS.observer.L,
-                                                       share_noise=n, share_tau=tau))
+    shared = SAFE_GAINS.replace(observer=ObserverGains(
+        L=SAFE_GAINS.observer.L, share_noise=n, share_tau=tau, share_corr=corr,
+        share_source=source))
     est0 = Estimator(name, P, SAFE_GAINS, track, representation=SyntheticRep())
     d0 = _replay(est0, meas, u)
     out = _replay(Estimator(name, P, shared, track, representation=SyntheticRep()), meas, u)
     hold = _replay(Estimator("hold", P, SAFE_GAINS, track), meas, u)
-    a, s, expect = DT / tau, np.full(3, n), d0.copy()
+    y = hold.copy()
+    if source == "raw" and track == "velocity":          # undo hold's first-order low-pass
+        lp = 1 - np.exp(-VELOCITY_DMEAS_CUTOFF * DT)
+        y[1:] = hold[:-1] + (hold[1:] - hold[:-1]) / lp
+    phi = np.exp(-DT / corr) if corr > 0 else 0.0
+    a, s, e, cov, expect = DT / tau, np.full(3, n), np.zeros(3), np.zeros(3), d0.copy()
     used = [np.isfinite(m.v).all() for m in meas]
     for k in range(T):
-        prev_used = k > 0 and used[k - 1] and used[k]
+        fresh = k > 0 and used[k - 1] and used[k]
         if not used[k]:
             expect[k] = expect[k - 1]                    # held, as every output is
             continue
-        r = hold[k] - d0[k]
-        m = np.maximum(s - n, 0)
-        expect[k] = d0[k] + m / (m + n) * r
-        if prev_used:                       # no fresh measurement after the gap: no update
+        e_pred, p_pred = phi * e, phi * phi * cov + np.maximum(s - n, 0) * (1 - phi * phi)
+        r = (y[k] if fresh else hold[k]) - d0[k]    # no raw difference: the held d_meas
+        g = p_pred / (p_pred + n)
+        e, cov = e_pred + g * (r - e_pred), (1 - g) * p_pred
+        if fresh:                           # no fresh measurement after the gap: s holds
             s = s + a * (r * r - s)
+        expect[k] = d0[k] + e
     np.testing.assert_allclose(out, expect, atol=1e-9)
     assert np.max(np.abs(out - d0)) > 0.05                # the share acted

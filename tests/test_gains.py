@@ -16,6 +16,7 @@ def test_defaults_match_schema():
     assert (g.l1.a_s, g.l1.cutoff, g.ls.lam, g.ls.forgetting) == (-2.0, 5.0, 0.01, 0.98)
     assert g.ls.cov_bound == 10.0
     assert (g.observer.share_noise, g.observer.share_tau) == (0.0, 2.0)
+    assert (g.observer.share_corr, g.observer.share_source) == (0.0, "filtered")
 
 
 def test_shipped_example_file_equals_the_defaults():
@@ -71,6 +72,8 @@ def test_missing_sections_take_defaults(tmp_path):
     ("[observer]\ngain = 2.0", "unknown key"),
     ("[observer]\nshare_noise = -0.1", "observer.share_noise must be >= 0"),
     ("[observer]\nshare_tau = 0.0", "observer.share_tau must be positive"),
+    ("[observer]\nshare_corr = -0.1", "observer.share_corr must be >= 0"),
+    ("[observer]\nshare_source = 'accel'", "observer.share_source must be one of"),
     ("[adaptive]\nn_c = 0", "n_c"),
     ("[adaptive]\nP = [1.0, 2.0]", "3k"),
     ("[adaptive]\nleakage = -1.0", "leakage"),
@@ -179,7 +182,10 @@ def test_verify_certifies_the_controller_gains_and_refuses_nan(capsys):
 
 
 def test_share_gains_round_trip_and_are_named_gains(tmp_path):
-    g = DEFAULT_GAINS.with_values(share_noise=0.4, share_tau=1.5, L=8.0)
+    g = DEFAULT_GAINS.with_values(share_noise=0.4, share_tau=1.5, L=8.0, share_corr=0.2,
+                                  share_source="raw")
     assert (g.observer.share_noise, g.observer.share_tau, g.observer.L[0, 0]) == (0.4, 1.5, 8.0)
+    assert (g.observer.share_corr, g.observer.share_source) == (0.2, "raw")
     g.save_toml(tmp_path / "g.toml")
     assert Gains.load_toml(tmp_path / "g.toml") == g != DEFAULT_GAINS
+    assert g != g.with_values(share_corr=0.1) and g != g.with_values(share_source="filtered")

@@ -352,9 +352,20 @@ def test_refine_from_the_full_grid_is_the_grid_result_or_better():
         _fake_tune("do", {"L": 8.0}, start="middle")
 
 
+def _share_runs(refs, noise, err_of):
+    """A fake run_estimator_on_logs: hold returns reference + noise, any other estimator
+    reference + err_of(its gains) (the share's effect is given)."""
+    def run(est, logs_, params, index, gains):
+        if est == "hold":
+            return np.stack([refs[i] + noise[i] for i in index])
+        return np.stack([refs[i] + err_of(g.observer) for i, g in zip(index, gains)])
+    return run
+
+
 def test_fit_share_measures_the_noise_and_keeps_it_only_when_it_helps(monkeypatch):
-    """fit_share sets share_noise to the variance of hold's output about the reference and
-    keeps it only when the score falls (faked runs: the share's effect is given)."""
+    """fit_share sets share_noise to the variance of hold's output about the reference, scores
+    every share_corr and keeps the best only when the score falls (faked runs: the share's
+    effect is given); without the velocity track no raw measurement is tried."""
     import types
 
     from metacal.bench import logtuning
@@ -365,23 +376,59 @@ def test_fit_share_measures_the_noise_and_keeps_it_only_when_it_helps(monkeypatc
     logs = [types.SimpleNamespace(samples=200) for _ in range(3)]
     refs = [rng.normal(size=(200, 3)) for _ in logs]
     noise = [0.5 * rng.normal(size=(200, 3)) for _ in logs]
-
-    def runs(helps):
-        def run(est, logs_, params, index, gains):
-            if est == "hold":
-                return np.stack([refs[i] + noise[i] for i in index])
-            shared = gains[0].observer.share_noise > 0
-            err = 0.1 if shared == helps else 0.2
-            return np.stack([refs[i] + err for i in index])
-        return run
-
     res = TuningResult("meta-ls-fc", {"L": 2.0}, DEFAULT_GAINS, 0.2, (0, 1, 2))
-    monkeypatch.setattr(logtuning, "run_estimator_on_logs", runs(True))
+    # best at share_corr 0.1 s: 0.1 + |corr - 0.1|
+    monkeypatch.setattr(logtuning, "run_estimator_on_logs", _share_runs(
+        refs, noise, lambda o: 0.2 if o.share_noise == 0 else 0.1 + abs(o.share_corr - 0.1)))
     fitted = logtuning.fit_share(res, lambda m, g: m, logs, refs, None)
     want = float(np.mean(np.concatenate(noise) ** 2))
     assert fitted.best.observer.share_noise == pytest.approx(want)
-    assert fitted.best_values == {"L": 2.0, "share_noise": pytest.approx(want)}
+    assert (fitted.best.observer.share_corr, fitted.best.observer.share_source) == (0.1, "filtered")
+    assert fitted.best_values == {"L": 2.0, "share_noise": pytest.approx(want), "share_corr": 0.1,
+                                  "share_source": "filtered"}
     assert fitted.best_score == pytest.approx(0.1)
-    assert fitted.table[-1]["score"] == fitted.best_score and fitted.table[-1]["certified"]
-    monkeypatch.setattr(logtuning, "run_estimator_on_logs", runs(False))
+    assert [r["values"]["share_corr"] for r in fitted.table] == list(logtuning.SHARE_CORR)
+    assert all(r["certified"] for r in fitted.table) and not fitted.bounds
+    monkeypatch.setattr(logtuning, "run_estimator_on_logs", _share_runs(
+        refs, noise, lambda o: 0.2 if o.share_noise == 0 else 0.3))
     assert logtuning.fit_share(res, lambda m, g: m, logs, refs, None) is res
+
+
+def test_fit_share_tries_the_raw_measurement_and_extends_the_correlation_grid(monkeypatch):
+    """On the velocity track the raw velocity difference is a candidate too, with its own noise
+    variance; a best share_corr at the grid's end doubles it until it is inside, and one at
+    SHARE_CORR_MAX is reported as a bound."""
+    import types
+
+    from metacal.bench import logtuning
+    from metacal.bench.tuning import TuningResult
+    from metacal.formats import loglabels
+    from metacal.symbolic.gains import DEFAULT_GAINS
+
+    rng = np.random.default_rng(1)
+    logs = [types.SimpleNamespace(samples=100) for _ in range(2)]
+    refs = [rng.normal(size=(100, 3)) for _ in logs]
+    noise = [0.3 * rng.normal(size=(100, 3)) for _ in logs]
+    raw = {id(log): r + 2.0 * rng.normal(size=(100, 3)) for log, r in zip(logs, refs)}
+    monkeypatch.setattr(loglabels, "disturbance_measurement",
+                        lambda log, track, params=None: raw[id(log)])
+    res = TuningResult("meta-ls-fc", {"L": 2.0}, DEFAULT_GAINS, 0.5, (0, 1))
+
+    def err(target):   # best with the raw measurement at share_corr = target
+        return lambda o: (0.5 if o.share_noise == 0 else
+                          0.1 + abs(o.share_corr - target) + (o.share_source != "raw"))
+
+    monkeypatch.setattr(logtuning, "run_estimator_on_logs", _share_runs(refs, noise, err(1.6)))
+    fitted = logtuning.fit_share(res, lambda m, g: m, logs, refs, None, track="velocity")
+    o = fitted.best.observer
+    assert (o.share_source, o.share_corr) == ("raw", 1.6) and not fitted.bounds
+    want = float(np.mean(np.concatenate([raw[id(log)] - r for log, r in zip(logs, refs)]) ** 2))
+    assert o.share_noise == pytest.approx(want)
+    assert sorted({r["values"]["share_corr"] for r in fitted.table
+                   if r["values"]["share_source"] == "raw"}) == [0.0, 0.03, 0.1, 0.2, 0.4, 0.8,
+                                                                1.6, 3.2]
+    monkeypatch.setattr(logtuning, "run_estimator_on_logs", _share_runs(   # better ever longer
+        refs, noise, lambda o: 0.5 if o.share_noise == 0 else 0.4 - 0.01 * o.share_corr))
+    edge = logtuning.fit_share(res, lambda m, g: m, logs, refs, None, track="velocity")
+    assert edge.best.observer.share_corr == logtuning.SHARE_CORR_MAX
+    assert "share_corr" in edge.bounds

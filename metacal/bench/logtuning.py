@@ -10,8 +10,8 @@ that sample time.
 
 Then, for the estimators whose output takes a share of the measurement (``observer.share_noise``,
 the ``meta-*`` ones; :mod:`metacal.symbolic.observers`), :func:`fit_share` measures the
-measurement's noise variance on the same logs (``hold``'s output about the reference) and
-keeps it when it lowers the score.
+noise variance of each measurement that can be shared on the same logs (about the reference),
+scores the residual's correlation times and keeps the best when it lowers the score.
 """
 
 from __future__ import annotations
@@ -77,35 +77,81 @@ def tune_on_logs(method: str, logs, refs, params, track: str, model, grid: str =
     from metacal.symbolic import registry
 
     if "share_noise" in registry.info(method).blocks and np.isfinite(res.best_score):
-        res = fit_share(res, make, logs, refs, params, basis_size(method, model))
+        res = fit_share(res, make, logs, refs, params, basis_size(method, model), track)
     return res
 
 
-def fit_share(res: tuning.TuningResult, make, logs, refs, params, k: int | None = None
-              ) -> tuning.TuningResult:
-    """``res`` with its best gains' ``observer.share_noise`` set to the variance of the
-    disturbance measurement about the reference over every log's scored samples (the ``hold``
-    estimator's output, all axes; module docstring), kept (a row added to the table, with its
-    certificate for the basis size ``k``) when the mean RMSE over the logs falls, else
-    ``res`` unchanged."""
+SHARE_CORR = (0.0, 0.03, 0.1, 0.2, 0.4)
+"""``observer.share_corr`` values (s) :func:`fit_share` tries first; doubled past the largest
+while the largest is the best, up to :data:`SHARE_CORR_MAX`."""
+SHARE_CORR_MAX = 6.4
 
-    def estimates(method, gains):
-        est = make(method, gains)
-        d = run_estimator_on_logs(est, logs, params, range(len(logs)), [gains] * len(logs))
-        return [x[:log.samples] for x, log in zip(d, logs, strict=True)]
 
-    sq = [((d - ref) ** 2)[np.isfinite(ref).all(axis=1) & np.isfinite(d).all(axis=1)]
-          for d, ref in zip(estimates("hold", res.best), refs, strict=True)]
-    noise = float(np.mean(np.concatenate(sq))) if sum(x.size for x in sq) else 0.0
-    if not noise > 0:
+def fit_share(res: tuning.TuningResult, make, logs, refs, params, k: int | None = None,
+              track: str | None = None) -> tuning.TuningResult:
+    """``res`` with its best gains' measurement share fitted (:mod:`metacal.symbolic.observers`)
+    when that lowers the mean RMSE over the logs, else ``res`` unchanged.
+
+    Per shared measurement -- the track's ``d_meas`` (``hold``'s output) and, on the velocity
+    track, the raw velocity difference (:func:`metacal.formats.loglabels.disturbance_measurement`)
+    -- ``share_noise`` is that measurement's variance about the reference over every log's
+    scored samples (all axes), and each ``share_corr`` of :data:`SHARE_CORR` is scored (the
+    grid extended while its largest value is the best; ``bounds`` says so when it stops at
+    :data:`SHARE_CORR_MAX`). Every candidate is a table row with its certificate for the basis
+    size ``k``; the best is kept when it beats ``res``."""
+    from metacal.formats.loglabels import disturbance_measurement
+
+    def estimates(method, gains_list):
+        est = make(method, gains_list[0])
+        index = [i for _ in gains_list for i in range(len(logs))]
+        d = run_estimator_on_logs(est, logs, params, index,
+                                  [g for g in gains_list for _ in logs])
+        return [x[:logs[i].samples] for x, i in zip(d, index, strict=True)]
+
+    def variance(meas):
+        sq = [((d - ref) ** 2)[np.isfinite(ref).all(axis=1) & np.isfinite(d).all(axis=1)]
+              for d, ref in zip(meas, refs, strict=True)]
+        return float(np.mean(np.concatenate(sq))) if sum(x.size for x in sq) else 0.0
+
+    def score_all(gains_list):
+        d = estimates(res.method, gains_list)
+        n = len(logs)
+        return [float(np.mean([scored(x, ref) for x, ref in
+                               zip(d[j * n:(j + 1) * n], refs, strict=True)]))
+                for j in range(len(gains_list))]
+
+    sources = {"filtered": estimates("hold", [res.best])}
+    if track == "velocity":
+        sources["raw"] = [disturbance_measurement(log, "velocity", params=params) for log in logs]
+    rows, best, bounds = [], None, {}
+    for source, meas in sources.items():
+        noise = variance(meas)
+        if not noise > 0:
+            continue
+        corrs = list(SHARE_CORR)
+        while True:
+            todo = [c for c in corrs if not any(r["values"]["share_corr"] == c and
+                                                 r["values"]["share_source"] == source
+                                                 for r in rows)]
+            cands = [res.best.with_values(share_noise=noise, share_corr=c, share_source=source)
+                     for c in todo]
+            for c, g, sc in zip(todo, cands, score_all(cands) if cands else [], strict=True):
+                values = {**res.best_values, "share_noise": noise, "share_corr": c,
+                          "share_source": source}
+                rows.append({"values": values, "score": sc,
+                             "certified": tuning.certified(res.method, g, k)})
+                if sc < res.best_score and (best is None or sc < best[2]):
+                    best = (g, values, sc)
+            top = max(corrs)
+            mine = [r for r in rows if r["values"]["share_source"] == source]
+            if min(mine, key=lambda r: r["score"])["values"]["share_corr"] != top:
+                break
+            if 2 * top > SHARE_CORR_MAX:
+                bounds["share_corr"] = f"largest tried ({top:g} s)"
+                break
+            corrs.append(2 * top)
+    if best is None:
         return res
-    gains = res.best.with_values(share_noise=noise)
-    score = float(np.mean([scored(d, ref) for d, ref in
-                           zip(estimates(res.method, gains), refs, strict=True)]))
-    if not score < res.best_score:
-        return res
-    values = {**res.best_values, "share_noise": noise}
-    row = {"values": values, "score": score,
-           "certified": tuning.certified(res.method, gains, k)}
+    gains, values, score = best
     return dataclasses.replace(res, best=gains, best_values=values, best_score=score,
-                               table=[*res.table, row])
+                               table=[*res.table, *rows], bounds={**res.bounds, **bounds})

@@ -24,6 +24,7 @@ from metacal.api.logs import run_estimator_on_log, run_estimator_on_logs
 from metacal.api.scoring import scored
 from metacal.api.vehicles import basis_size
 from metacal.bench import tuning
+from metacal.symbolic import registry
 
 
 def tune_on_logs(method: str, logs, refs, params, track: str, model, grid: str = "full",
@@ -74,8 +75,6 @@ def tune_on_logs(method: str, logs, refs, params, track: str, model, grid: str =
     else:
         res = tuning.tune(method, make, run_batch, range(len(logs)), base, grid,
                           basis_size(method, model))
-    from metacal.symbolic import registry
-
     if "share_noise" in registry.info(method).blocks and np.isfinite(res.best_score):
         res = fit_share(res, make, logs, refs, params, basis_size(method, model), track)
     return res
@@ -128,28 +127,23 @@ def fit_share(res: tuning.TuningResult, make, logs, refs, params, k: int | None 
         noise = variance(meas)
         if not noise > 0:
             continue
-        corrs = list(SHARE_CORR)
-        while True:
-            todo = [c for c in corrs if not any(r["values"]["share_corr"] == c and
-                                                 r["values"]["share_source"] == source
-                                                 for r in rows)]
+        scores, corrs = {}, list(SHARE_CORR)
+        while corrs:
             cands = [res.best.with_values(share_noise=noise, share_corr=c, share_source=source)
-                     for c in todo]
-            for c, g, sc in zip(todo, cands, score_all(cands) if cands else [], strict=True):
+                     for c in corrs]
+            for c, g, sc in zip(corrs, cands, score_all(cands), strict=True):
+                scores[c] = sc
                 values = {**res.best_values, "share_noise": noise, "share_corr": c,
                           "share_source": source}
                 rows.append({"values": values, "score": sc,
                              "certified": tuning.certified(res.method, g, k)})
                 if sc < res.best_score and (best is None or sc < best[2]):
                     best = (g, values, sc)
-            top = max(corrs)
-            mine = [r for r in rows if r["values"]["share_source"] == source]
-            if min(mine, key=lambda r: r["score"])["values"]["share_corr"] != top:
-                break
-            if 2 * top > SHARE_CORR_MAX:
+            top = max(scores)
+            corrs = [2 * top] if min(scores, key=scores.get) == top else []
+            if corrs and corrs[0] > SHARE_CORR_MAX:
                 bounds["share_corr"] = f"largest tried ({top:g} s)"
-                break
-            corrs.append(2 * top)
+                corrs = []
     if best is None:
         return res
     gains, values, score = best

@@ -387,7 +387,12 @@ def test_fit_share_measures_the_noise_and_keeps_it_only_when_it_helps(monkeypatc
     assert fitted.best_values == {"L": 2.0, "share_noise": pytest.approx(want), "share_corr": 0.1,
                                   "share_source": "filtered"}
     assert fitted.best_score == pytest.approx(0.1)
-    assert [r["values"]["share_corr"] for r in fitted.table] == list(logtuning.SHARE_CORR)
+    # the correlation times at the measured variance, then the noise scales at the best time
+    at_n = [r["values"]["share_corr"] for r in fitted.table
+            if r["values"]["share_noise"] == pytest.approx(want)]
+    assert at_n == list(logtuning.SHARE_CORR)
+    assert sorted(r["values"]["share_noise"] / want for r in fitted.table
+                  if r["values"]["share_corr"] == 0.1) == pytest.approx(logtuning.SHARE_SCALE)
     assert all(r["certified"] for r in fitted.table) and not fitted.bounds
     monkeypatch.setattr(logtuning, "run_estimator_on_logs", _share_runs(
         refs, noise, lambda o: 0.2 if o.share_noise == 0 else 0.3))
@@ -432,3 +437,46 @@ def test_fit_share_tries_the_raw_measurement_and_extends_the_correlation_grid(mo
     edge = logtuning.fit_share(res, lambda m, g: m, logs, refs, None, track="velocity")
     assert edge.best.observer.share_corr == logtuning.SHARE_CORR_MAX
     assert "share_corr" in edge.bounds
+    # a bound reached by the measurement not kept is not reported
+    monkeypatch.setattr(logtuning, "run_estimator_on_logs", _share_runs(
+        refs, noise, lambda o: 0.5 if o.share_noise == 0 else
+        (0.4 - 0.01 * o.share_corr if o.share_source == "raw" else 0.1 + abs(o.share_corr - 0.2))))
+    kept = logtuning.fit_share(res, lambda m, g: m, logs, refs, None, track="velocity")
+    assert (kept.best.observer.share_source, kept.best.observer.share_corr) == ("filtered", 0.2)
+    assert not kept.bounds
+
+
+def test_fit_share_scales_the_measured_noise_and_searches_the_correlation_again(monkeypatch):
+    """share_noise is searched as a multiple of the measured variance at the best correlation
+    time (halved while the smallest wins), then share_corr again at the best scale; a best
+    scale at the smallest allowed is reported as a bound."""
+    import types
+
+    from metacal.bench import logtuning
+    from metacal.bench.tuning import TuningResult
+    from metacal.symbolic.gains import DEFAULT_GAINS
+
+    rng = np.random.default_rng(2)
+    logs = [types.SimpleNamespace(samples=100) for _ in range(2)]
+    refs = [rng.normal(size=(100, 3)) for _ in logs]
+    noise = [0.4 * rng.normal(size=(100, 3)) for _ in logs]
+    n = float(np.mean(np.concatenate(noise) ** 2))
+    res = TuningResult("meta-ls-fc", {"L": 2.0}, DEFAULT_GAINS, 0.5, (0,))
+
+    def err(o):   # best at scale 1/8; the best correlation time moves with the scale
+        if o.share_noise == 0:
+            return 0.5
+        scale = o.share_noise / n
+        return (0.1 + 0.05 * abs(np.log2(scale / 0.125))
+                + 0.1 * abs(o.share_corr - (0.03 if scale > 0.3 else 0.4)))
+
+    monkeypatch.setattr(logtuning, "run_estimator_on_logs", _share_runs(refs, noise, err))
+    fitted = logtuning.fit_share(res, lambda m, g: m, logs, refs, None)
+    o = fitted.best.observer
+    assert o.share_noise / n == pytest.approx(0.125) and o.share_corr == 0.4
+    assert fitted.best_score == pytest.approx(0.1) and not fitted.bounds
+    monkeypatch.setattr(logtuning, "run_estimator_on_logs", _share_runs(   # ever less noise
+        refs, noise, lambda o: 0.5 if o.share_noise == 0 else 0.2 + o.share_noise))
+    edge = logtuning.fit_share(res, lambda m, g: m, logs, refs, None)
+    assert edge.best.observer.share_noise / n == pytest.approx(logtuning.SHARE_SCALE_RANGE[0])
+    assert edge.bounds["share_noise"].startswith("smallest tried")

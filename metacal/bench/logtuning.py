@@ -84,6 +84,11 @@ SHARE_CORR = (0.0, 0.03, 0.1, 0.2, 0.4)
 """``observer.share_corr`` values (s) :func:`fit_share` tries first; doubled past the largest
 while the largest is the best, up to :data:`SHARE_CORR_MAX`."""
 SHARE_CORR_MAX = 6.4
+SHARE_SCALE = (0.25, 0.5, 1.0, 2.0)
+"""Multiples of a measurement's noise variance (about the reference) :func:`fit_share` tries as
+``observer.share_noise``; halved below the smallest or doubled past the largest while that end
+is the best, within :data:`SHARE_SCALE_RANGE`."""
+SHARE_SCALE_RANGE = (1 / 64, 16.0)
 
 
 def fit_share(res: tuning.TuningResult, make, logs, refs, params, k: int | None = None,
@@ -93,11 +98,15 @@ def fit_share(res: tuning.TuningResult, make, logs, refs, params, k: int | None 
 
     Per shared measurement -- the track's ``d_meas`` (``hold``'s output) and, on the velocity
     track, the raw velocity difference (:func:`metacal.formats.loglabels.disturbance_measurement`)
-    -- ``share_noise`` is that measurement's variance about the reference over every log's
-    scored samples (all axes), and each ``share_corr`` of :data:`SHARE_CORR` is scored (the
-    grid extended while its largest value is the best; ``bounds`` says so when it stops at
-    :data:`SHARE_CORR_MAX`). Every candidate is a table row with its certificate for the basis
-    size ``k``; the best is kept when it beats ``res``."""
+    -- ``n`` is that measurement's variance about the reference over every log's scored samples
+    (all axes). The search is by coordinates: ``share_corr`` over :data:`SHARE_CORR` with
+    ``share_noise = n``, then ``share_noise`` over :data:`SHARE_SCALE` times ``n`` at the best
+    correlation time, then ``share_corr`` again at the best noise (each grid extended while
+    its end is the best; ``bounds`` says where that stopped at a limit, for the measurement
+    kept). The measured variance is a starting point, not the answer: the filtered ``d_meas``
+    is low-passed, so its error is not the white noise the filter models. Every candidate is
+    a table row with its certificate for the basis size ``k``; the best is kept when it beats
+    ``res``."""
     from metacal.formats.loglabels import disturbance_measurement
 
     def estimates(method, gains_list):
@@ -122,30 +131,64 @@ def fit_share(res: tuning.TuningResult, make, logs, refs, params, k: int | None 
     sources = {"filtered": estimates("hold", [res.best])}
     if track == "velocity":
         sources["raw"] = [disturbance_measurement(log, "velocity", params=params) for log in logs]
-    rows, best, bounds = [], None, {}
+    rows, best, best_bounds = [], None, {}
     for source, meas in sources.items():
         noise = variance(meas)
         if not noise > 0:
             continue
-        scores, corrs = {}, list(SHARE_CORR)
-        while corrs:
-            cands = [res.best.with_values(share_noise=noise, share_corr=c, share_source=source)
-                     for c in corrs]
-            for c, g, sc in zip(corrs, cands, score_all(cands), strict=True):
-                scores[c] = sc
-                values = {**res.best_values, "share_noise": noise, "share_corr": c,
+        scores, bounds = {}, {}   # (share_corr, noise scale) -> mean RMSE
+
+        def score_points(points, source=source, noise=noise, scores=scores):
+            todo = [p for p in points if p not in scores]
+            cands = [res.best.with_values(share_noise=noise * s, share_corr=c,
+                                          share_source=source) for c, s in todo]
+            for (c, s), g, sc in zip(todo, cands, score_all(cands) if cands else [],
+                                     strict=True):
+                scores[(c, s)] = sc
+                values = {**res.best_values, "share_noise": noise * s, "share_corr": c,
                           "share_source": source}
                 rows.append({"values": values, "score": sc,
                              "certified": tuning.certified(res.method, g, k)})
-                if sc < res.best_score and (best is None or sc < best[2]):
-                    best = (g, values, sc)
-            top = max(scores)
-            corrs = [2 * top] if min(scores, key=scores.get) == top else []
-            if corrs and corrs[0] > SHARE_CORR_MAX:
-                bounds["share_corr"] = f"largest tried ({top:g} s)"
-                corrs = []
+
+        def line(axis, values, fixed, lo, hi, name, scores=scores, bounds=bounds):
+            """Best value along one axis (0: share_corr, 1: noise scale) with the other fixed;
+            the grid doubled past its largest value while that is the best, and halved below
+            its smallest while that is the best (when ``lo > 0``), within ``[lo, hi]``."""
+            def point(v):
+                return (v, fixed) if axis == 0 else (fixed, v)
+
+            values = list(values)
+            while True:
+                score_points([point(v) for v in values])
+                # on a tie the value nearest the start (scale 1: the measured variance)
+                top = min(values, key=lambda v: (scores[point(v)],
+                                                 abs(np.log2(v)) if axis == 1 else 0.0))
+                step = (2 * top if top == max(values) else
+                        top / 2 if top == min(values) and lo > 0 else None)
+                if step is not None and lo <= step <= hi:
+                    values.append(step)
+                    continue
+                if step is None:
+                    bounds.pop(name, None)
+                else:
+                    unit = " s" if axis == 0 else " x the measured variance"
+                    bounds[name] = (f"largest tried ({top:g}{unit})" if step > top
+                                    else f"smallest tried ({top:g}{unit})")
+                return top
+
+        corr = line(0, SHARE_CORR, 1.0, 0.0, SHARE_CORR_MAX, "share_corr")
+        scale = line(1, SHARE_SCALE, corr, *SHARE_SCALE_RANGE, "share_noise")
+        if scale != 1.0:
+            corr = line(0, SHARE_CORR, scale, 0.0, SHARE_CORR_MAX, "share_corr")
+        sc = scores[(corr, scale)]
+        if sc < res.best_score and (best is None or sc < best[2]):
+            g = res.best.with_values(share_noise=noise * scale, share_corr=corr,
+                                     share_source=source)
+            best = (g, {**res.best_values, "share_noise": noise * scale, "share_corr": corr,
+                        "share_source": source}, sc)
+            best_bounds = dict(bounds)
     if best is None:
         return res
     gains, values, score = best
     return dataclasses.replace(res, best=gains, best_values=values, best_score=score,
-                               table=[*res.table, *rows], bounds={**res.bounds, **bounds})
+                               table=[*res.table, *rows], bounds={**res.bounds, **best_bounds})

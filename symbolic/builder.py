@@ -25,7 +25,8 @@ Y = {"p": slice(0, 3), "v": slice(3, 6), "q": slice(6, 10), "omega": slice(10, 1
      "accel": slice(13, 16)}
 VELOCITY_DMEAS_CUTOFF = 20.0   # rad/s
 D_MAX = 100.0                  # m/s^2: every estimate and observer state is clipped to this
-STATE_TAIL = ("gate_s2", "gate_streak", "n_gated", "n_invalid", "gap", "d_last", "initialized")
+STATE_TAIL = ("gate_s2", "gate_streak", "n_gated", "n_invalid", "gap", "prev_ok", "d_last",
+              "initialized")
 """The blocks every estimator state ends with (see :mod:`metacal.symbolic.observers`)."""
 
 
@@ -63,7 +64,11 @@ class Builder:
         self.states, self.names, self.next, self.init_vals, self.reinit_vals = [], [], [], [], []
         self.init = ca.SX.sym("initialized")  # 0 at the first valid sample, then 1
         self.gap = ca.SX.sym("gap")           # 1 when the last sample was not used
-        self.has_prev = self.init * (1 - self.gap)   # the previous sample was used
+        # 1 when the last sample's measurement is stored in the previous-sample blocks: it was
+        # used, or only its thrust was missing (a delayed throttle after a gap), so a velocity
+        # difference over the last interval exists even where the laws restart after a gap
+        self.prev_ok = ca.SX.sym("prev_ok")
+        self.has_prev = self.init * self.prev_ok
         self.d_last = ca.SX.sym("d_last", 3)
         # the last estimate an observer restarts from after a gap: d_last, unless the output
         # takes a share of the measurement (then the estimate without it, a state of the law)
@@ -100,13 +105,21 @@ class Builder:
         return self.y[Y[key]]
 
     def prev(self, key: str) -> ca.SX:
-        """The previous used sample of signal ``key`` (one state block per signal, shared by
-        every law; re-initialized to the current sample after a gap)."""
+        """The previous sample of signal ``key`` (one state block per signal, shared by every
+        law): the last used sample's, or the last one whose measurement was usable but not its
+        thrust (``prev_ok``); re-initialized to the current sample after a gap without one."""
         if key not in self._prev:
-            s = self.state(f"prev_{key}", self.sig(key).shape[0], self.sig(key), self.sig(key))
+            s = self.state(f"prev_{key}", self.sig(key).shape[0], self.sig(key))
+            self.reinit_vals[-1] = ca.if_else(self.prev_ok, s, self.sig(key))
             self.set_next(s, self.sig(key))
             self._prev[key] = s
         return self._prev[key]
+
+    def measured(self) -> CasadiExpr:
+        """1 where this sample has a disturbance measurement of its own: always on the
+        ``imu``/``ideal`` track, where a velocity difference exists (``has_prev``) on the
+        ``velocity`` track -- where a law may learn from ``d_meas``."""
+        return ca.SX(1) if self.track in ("imu", "ideal") else self.has_prev
 
     def a_nominal(self, q: CasadiExpr, v: CasadiExpr) -> CasadiExpr:
         """The nominal model ``g + (T/m) R(q) e3 + a_drag(q, v)`` with the last applied
@@ -163,6 +176,12 @@ class Builder:
                                   self.sig("v")) - self.d_last
         return self.has_prev * (self.velocity_difference() - self.d_last)
 
+    def _measurement_usable(self, valid: ca.SX) -> CasadiExpr:
+        """1 when the sample's measurement (not its thrust) is usable: flagged valid, finite
+        in the signals this estimator uses, a physically possible quaternion."""
+        used = self.y if self.innovation_from == "accel" else self.y[:13]
+        return valid * guard.all_finite(used) * guard.plausible_quaternion(self.sig("q"))
+
     def _guards(self, valid: ca.SX) -> CasadiExpr:
         """1 when the sample is usable: flagged valid, finite in the signals this estimator
         uses and physically possible (:mod:`metacal.symbolic.guard`)."""
@@ -200,12 +219,18 @@ class Builder:
         passed, s2_next = guard.innovation_gate(r, gate_s2, streak, first)
         use = usable * passed
         rejected = usable * (1 - passed)
-        accepted = ca.vertcat(core, s2_next, 0, n_gated, n_invalid, 0, d_hat, 1)
-        held = ca.vertcat(*self.states, gate_s2, streak + rejected, n_gated + rejected,
-                          n_invalid + valid * (1 - usable), 1, d_last, self.init)
+        # a sample whose measurement is usable but not its thrust is not used, but its
+        # measurement is kept as the previous sample's (the next velocity difference exists)
+        partial = self._measurement_usable(valid) * (1 - usable)
+        prev_ids = {id(s): key for key, s in self._prev.items()}
+        held_states = [ca.if_else(partial, self.sig(prev_ids[id(s)]), s) if id(s) in prev_ids
+                       else s for s in self.states]
+        accepted = ca.vertcat(core, s2_next, 0, n_gated, n_invalid, 0, 1, d_hat, 1)
+        held = ca.vertcat(*held_states, gate_s2, streak + rejected, n_gated + rejected,
+                          n_invalid + valid * (1 - usable), 1, partial, d_last, self.init)
         state_next = ca.if_else(use, accepted, held)
         d_out = ca.if_else(use, d_hat, d_last)
-        tail = [gate_s2, streak, n_gated, n_invalid, self.gap, d_last, self.init]
+        tail = [gate_s2, streak, n_gated, n_invalid, self.gap, self.prev_ok, d_last, self.init]
         state = ca.vertcat(*self.states, *tail)
         pvec = ca.vertcat(*self.blocks.values()) if self.blocks else ca.SX.sym("params", 0)
         fn = ca.Function(self.name.replace("-", "_") + "_step",

@@ -120,10 +120,12 @@ class Estimator:
         y = np.concatenate([meas.p, meas.v, meas.q, meas.omega, accel], axis=1)
         u = np.asarray(u_prev, dtype=float)
         needed = y if self._needs_accel else y[:, :13]
-        valid = np.all(np.isfinite(needed), axis=1) & np.all(np.isfinite(u), axis=1)
-        self.missing += ~valid
+        valid = np.all(np.isfinite(needed), axis=1)
+        self.missing += ~(valid & np.all(np.isfinite(u), axis=1))
         y = np.where(np.isfinite(y), y, 0.0)
-        u = np.where(np.isfinite(u), u, 0.0)
+        # a missing thrust stays missing: the step's guard skips the sample but keeps its
+        # usable measurement as the previous sample's (a velocity difference follows)
+        u = np.where(valid[:, None], u, 0.0)
         self.state, d_hat = self._step(self.state, y, u, self.pvec, valid.astype(float))
         return d_hat
 

@@ -15,8 +15,9 @@ Every estimator is one ``casadi.Function``::
 The state always ends with :data:`STATE_TAIL`: the innovation gate's running scale
 ``gate_s2`` and reject streak, the counts ``n_gated`` (samples rejected by the gate) and
 ``n_invalid`` (samples flagged valid but non-finite or physically impossible), the ``gap`` flag
-(1 when the last sample was not used), the last estimate ``d_last`` (3) and an "initialized"
-flag. The first valid sample initializes the windows consistently (filled with that sample) and
+(1 when the last sample was not used), ``prev_ok`` (1 when the last sample's measurement is
+kept as the previous sample: it was used, or only its thrust was unusable), the last estimate
+``d_last`` (3) and an "initialized" flag. The first valid sample initializes the windows consistently (filled with that sample) and
 the estimate starts at ``d_hat = 0``.
 
 Guards (:mod:`metacal.symbolic.guard`, inside the Function, so the generated C has them): a
@@ -26,7 +27,12 @@ disturbance measurement minus the last estimate) fails the gate. After any unuse
 velocity differences restart at the next used one (no difference across a gap: no spike):
 the previous-sample blocks, the L1 predictor and the representation window re-initialize
 from that sample, the auxiliary observer variable restarts where the last estimate left off,
-and filters hold for that one sample.
+and filters hold for that one sample. A sample whose measurement is usable but not its thrust
+(a delayed throttle after a gap) is not used but keeps its measurement as the previous
+sample, so the next used one has a velocity difference (the L1 predictor and the auxiliary
+variable restart from the kept sample). No law learns where no measurement exists: on the
+velocity track the buffers and the least squares skip a used sample without a velocity
+difference.
 
 Disturbance measurement (``d_meas``, :mod:`metacal.symbolic.dmeas`): on the IMU track from the
 specific force (no delay); on the velocity track from velocity differences through a first-order
@@ -134,7 +140,10 @@ def _observer(b: Builder, d_model: CasadiExpr, d_model_prev: CasadiExpr | None =
         dm_prev = b.state("fc_dmodel_prev", 3, d_model, d_model)
         # after a gap xi restarts so that w = d_hat - d_model continues from the last estimate
         last = b.d_last if b.estimate_last is None else b.estimate_last
-        xi = b.state("xi", 3, -ca.mtimes(K, v) / b.dt, last - dm_prev - ca.mtimes(K, v) / b.dt)
+        # (with a stored previous sample the first update runs from it: v_prev, not v)
+        v_from = ca.if_else(b.prev_ok, v_prev, v)
+        xi = b.state("xi", 3, -ca.mtimes(K, v) / b.dt,
+                     last - dm_prev - ca.mtimes(K, v_from) / b.dt)
         # u_prev is the thrust applied over [t_{k-1}, t_k): a_nom_{k-1} uses it with R_{k-1}
         xi_k = xi - b.has_prev * ca.mtimes(K, xi + dm_prev + ca.mtimes(K, v_prev) / b.dt
                                            + b.a_nominal(q_prev, v_prev))
@@ -206,8 +215,11 @@ def _cl_theta(b: Builder, rep: Representation, phi: CasadiExpr, dm: CasadiExpr) 
     count = b.state("cl_count", 1, ca.DM.zeros(1))
     theta0 = ca.DM(_prior(rep))
     theta = b.state("theta", 3 * k, theta0)
-    buf_k = window.push(buf, ca.vertcat(phi, dm))
-    count_k = ca.fmin(count + 1, n_c)
+    # a sample enters the buffer only with a measurement of its own (none right after a gap
+    # on the velocity track: no velocity difference, not a zero one)
+    meas = b.measured()
+    buf_k = ca.if_else(meas, window.push(buf, ca.vertcat(phi, dm)), buf)
+    count_k = ca.if_else(meas, ca.fmin(count + 1, n_c), count)
     samples = ca.reshape(buf_k, k + 3, n_c)           # columns: oldest .. newest
     Phi_s, D_s = samples[:k, :].T, samples[k:, :].T   # (n_c, k), (n_c, 3)
     # only the filled part of the buffer counts: mask older empty slots
@@ -257,9 +269,11 @@ def _rls_theta(b: Builder, rep: Representation, phi: CasadiExpr, dm: CasadiExpr)
     rhs = (forget * ca.mtimes(Rm, Theta) + ca.mtimes(phi, dm.T)
            + (1 - forget) * lam_e * Theta0)
     Theta_new = ca.solve(R_new, rhs)
-    theta_new = _project(ca.reshape(Theta_new, 3 * k, 1), theta_max)
+    # no update without a measurement of its own (no velocity difference after a gap)
+    meas = b.measured()
+    theta_new = ca.if_else(meas, _project(ca.reshape(Theta_new, 3 * k, 1), theta_max), theta)
     b.set_next(theta, theta_new)
-    b.set_next(Rc, ca.reshape(R_new, k * k, 1))
+    b.set_next(Rc, ca.if_else(meas, ca.reshape(R_new, k * k, 1), Rc))
     return theta_new
 
 
@@ -281,7 +295,8 @@ def _window_ls_theta(b: Builder, rep: Representation, phi: CasadiExpr,
     k, n_c = rep.k, b.n_c
     lam = b.param("lam")
     buf = b.state("ls_buffer", (k + 3) * n_c, ca.DM.zeros((k + 3) * n_c))
-    buf_k = window.push(buf, ca.vertcat(phi, dm))
+    # a sample enters the window only with a measurement of its own (as the CL buffer)
+    buf_k = ca.if_else(b.measured(), window.push(buf, ca.vertcat(phi, dm)), buf)
     samples = ca.reshape(buf_k, k + 3, n_c)
     Theta = ridge_window(samples[:k, :].T, samples[k:, :].T, lam, _prior(rep))
     b.set_next(buf, buf_k)
@@ -342,7 +357,7 @@ def build_estimator_step(name: str, params: QuadParams, dt: float, track: str, *
         a_s = b.param("a_s")
         alpha = b.param("lowpass_alpha")
         v, v_prev, q_prev = b.sig("v"), b.prev("v"), b.prev("q")
-        v_hat = b.state("l1_v_hat", 3, v, v)
+        v_hat = b.state("l1_v_hat", 3, v, ca.if_else(b.prev_ok, v_prev, v))
         sig = b.state("l1_sigma", 3, ca.DM.zeros(3))
         d_lp = b.state("l1_d", 3, ca.DM.zeros(3))
         # predictor over the last interval with the input then applied

@@ -109,22 +109,57 @@ def test_checked_step_treats_non_finite_sample_as_missing(tmp_path):
         state = np.asarray(checked(state, y, u, pv, 1)[0]).ravel()
     bad = y.copy()
     bad[4] = np.nan
-    gap = est.spec.state_slices["gap"]
+    gap, n_inv, prev_ok = (est.spec.state_slices[n] for n in ("gap", "n_invalid", "prev_ok"))
     keep = np.ones(state.size, bool)
-    keep[gap] = False
+    keep[gap] = keep[prev_ok] = False
 
     def assert_held(nxt):
-        """Every block held; only the gap flag is raised (a missing sample)."""
+        """Every block held; the gap flag raised and no previous sample kept (a missing
+        sample)."""
         np.testing.assert_array_equal(nxt[keep], state[keep])
-        assert np.all(nxt[gap] == 1.0)
+        assert np.all(nxt[gap] == 1.0) and np.all(nxt[prev_ok] == 0.0)
     for fn, held in ((raw, False), (checked, True)):
         nxt, d = (np.asarray(v).ravel() for v in fn(state, bad, u, pv, 1))
         assert np.all(np.isfinite(nxt)) and np.all(np.isfinite(d))
         if held:
             assert_held(nxt)
-    for bad_u in (np.full(4, np.inf), np.full(4, 1e6)):
-        assert_held(np.asarray(checked(state, y, bad_u, pv, 1)[0]).ravel())
     assert_held(np.asarray(checked(state, y, u, pv, np.nan)[0]).ravel())
+    # a bad thrust alone: not used (held, counted invalid), its measurement kept (prev_ok)
+    part = keep.copy()
+    part[n_inv] = False
+    for bad_u in (np.full(4, np.inf), np.full(4, 1e6)):
+        nxt = np.asarray(checked(state, y, bad_u, pv, 1)[0]).ravel()
+        np.testing.assert_array_equal(nxt[part], state[part])
+        assert nxt[gap][0] == 1.0 and nxt[prev_ok][0] == 1.0
+        assert nxt[n_inv][0] == state[n_inv][0] + 1
+
+
+def test_checked_step_keeps_the_measurement_of_a_sample_without_thrust(tmp_path):
+    """Velocity track: a usable measurement with a non-finite thrust through step_checked gives
+    exactly the state the raw step gives for it with valid = 1 (the Python wrapper's call):
+    nothing updated but the previous-sample blocks, which take the new velocity."""
+    est = build_estimator("meta-adapt-fc", P, "velocity")
+    generate(est, P, tmp_path)
+    lib = tmp_path / "lib.so"
+    subprocess.run(["gcc", "-O0", "-fPIC", "-shared", "-o", str(lib),
+                    str(tmp_path / "metacal_gen.c"), "-lm"], check=True)
+    raw = ca.external("metacal_meta_adapt_fc_step", str(lib))
+    checked = ca.external("metacal_meta_adapt_fc_step_checked", str(lib))
+    y = np.r_[0, 0, 1.5, 0.3, -0.1, 0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+    u, pv = np.full(4, P.hover_thrust), est.pvec[0]
+    state = est.spec.x0
+    for k in range(30):
+        y[3] = 0.3 + 0.01 * k
+        state = np.asarray(checked(state, y, u, pv, 1)[0]).ravel()
+    y2 = y.copy()
+    y2[3:6] = [0.7, 0.2, -0.1]
+    nxt_c = np.asarray(checked(state, y2, np.full(4, np.nan), pv, 1)[0]).ravel()
+    nxt_r = np.asarray(raw(state, y2, np.full(4, np.nan), pv, 1)[0]).ravel()
+    np.testing.assert_array_equal(nxt_c, nxt_r)
+    np.testing.assert_array_equal(nxt_c[est.spec.state_slices["prev_v"]], y2[3:6])
+    assert nxt_c[est.spec.state_slices["prev_ok"]][0] == 1.0
+    d_c = np.asarray(checked(state, y2, np.full(4, np.nan), pv, 1)[1]).ravel()
+    np.testing.assert_array_equal(d_c, state[est.spec.state_slices["d_last"]])
 
 
 CROSS = shutil.which("arm-none-eabi-gcc")

@@ -113,3 +113,67 @@ def test_window_restarts_from_the_held_measurement_after_a_gap(track):
                                    atol=1e-12)
         np.testing.assert_allclose(windows[k0 + 1][-1], held[k0], rtol=1e-12, atol=1e-12)
     assert np.abs(windows[k0]).min() > 1e-3                     # not the old zero restart
+
+
+def _gap_stream(v, q, thrust, gap, partial, dt):
+    """Measurements with the velocity missing over ``gap`` and, at ``partial``, a usable
+    velocity whose thrust is missing (a delayed throttle command after a gap)."""
+    zero3 = np.zeros((1, 3))
+    for k in range(v.shape[0]):
+        vk = np.full((1, 3), np.nan) if k in gap else v[k:k + 1]
+        u_prev = np.full((1, 4), np.nan if k in partial else thrust[k - 1] / 4 if k
+                         else thrust[0] / 4)
+        yield Measurement(k * dt, zero3, vk, q[k:k + 1], zero3, None), u_prev
+
+
+@pytest.mark.parametrize("partial", [True, False])
+def test_a_sample_without_thrust_still_gives_the_next_velocity_difference(partial):
+    """After a gap, samples with a usable velocity but no thrust (a delayed throttle) are not
+    used, but the next sample's velocity difference (from the last of them) exists: hold's
+    filter takes it at once. Without that sample's velocity there is no difference and the
+    filter holds one sample."""
+    from metacal.symbolic.builder import VELOCITY_DMEAS_CUTOFF
+
+    params, v, q, thrust = _flight(seed=3)
+    dt = DEFAULT_GAINS.dt
+    gap, j = (range(12, 15), (15, 16)) if partial else (range(12, 17), ())
+    hold = Estimator("hold", params, DEFAULT_GAINS, "velocity")
+    out, prev_ok = [], []
+    for meas, u_prev in _gap_stream(v, q, thrust, gap, j, dt):
+        out.append(np.asarray(hold.step(meas, u_prev)).reshape(3))
+        prev_ok.append(float(np.asarray(hold.state)[0, hold.spec.state_slices["prev_ok"]][0]))
+    np.testing.assert_array_equal(out[17], out[11]) if not partial else None
+    if partial:
+        assert prev_ok[15] == prev_ok[16] == 1.0 and prev_ok[14] == 0.0
+        np.testing.assert_array_equal(out[16], out[11])      # not used (no thrust): held
+        diff = dmeas.from_velocity(v[16:17], v[17:18], q[16:17], thrust[16:17], params, dt)[0]
+        alpha = 1 - np.exp(-VELOCITY_DMEAS_CUTOFF * dt)
+        np.testing.assert_allclose(out[17], out[11] + alpha * (diff - out[11]), rtol=1e-9,
+                                   atol=1e-9)
+        assert np.abs(out[17] - out[11]).max() > 1e-3
+    else:
+        assert prev_ok[16] == 0.0 and prev_ok[17] == 1.0
+
+
+@pytest.mark.parametrize("name", ["meta-ls-window", "meta-adapt-fc", "meta-ls-fc"])
+def test_no_law_learns_from_a_missing_velocity_difference(name):
+    """On the velocity track the first used sample after a gap has no velocity difference:
+    the window and concurrent-learning buffers take no entry there (not a zero one) and the
+    recursive least squares does not update; the next sample's difference enters."""
+    params, v, q, thrust = _flight(seed=4)
+    dt = DEFAULT_GAINS.dt
+    gains = DEFAULT_GAINS.with_values(P=0.01) if name == "meta-adapt-fc" else DEFAULT_GAINS
+    est = Estimator(name, params, gains, "velocity", representation=_rep(("v",)))
+    block = {"meta-ls-window": "ls_buffer", "meta-adapt-fc": "cl_buffer",
+             "meta-ls-fc": "rls_info"}[name]
+    sl = est.spec.state_slices[block]
+    hold = Estimator("hold", params, DEFAULT_GAINS, "velocity")
+    states, held = [], []
+    for meas, u_prev in _gap_stream(v, q, thrust, range(12, 15), (), dt):
+        est.step(meas, u_prev)
+        held.append(np.asarray(hold.step(meas, u_prev)).reshape(3))
+        states.append(np.asarray(est.state)[0, sl].copy())
+    np.testing.assert_array_equal(states[15], states[11])   # no difference at 15: no entry
+    assert np.abs(states[16] - states[15]).max() > 1e-6     # the next one enters
+    if name != "meta-ls-fc":   # its newest entry: the (filtered) d_meas with that difference
+        np.testing.assert_allclose(states[16][-3:], held[16], rtol=1e-9, atol=1e-9)

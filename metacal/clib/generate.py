@@ -80,7 +80,10 @@ int main(void) {{
 
 GUARD_TEMPLATE = """
 /* ---- hand-written input guard (metacal.clib): a non-finite or physically impossible
-   sample is treated as missing (valid = 0), so it cannot corrupt the estimator state. ---- */
+   sample is treated as missing (valid = 0), so it cannot corrupt the estimator state; a
+   usable measurement with a bad thrust keeps valid and gets an impossible finite thrust
+   (-1 N per rotor): the step skips the sample but keeps its measurement as the previous
+   one, as for a missing thrust in Python. ---- */
 #include <math.h>
 static const casadi_real {prefix}y_limit[16] = {{{y_limits}}};
 
@@ -88,20 +91,22 @@ CASADI_SYMBOL_EXPORT int {prefix}step_checked(const casadi_real** arg, casadi_re
                                               casadi_int* iw, casadi_real* w, int mem) {{
   casadi_real y[16], u[4], valid;
   const casadi_real* a[3];
-  int i, ok = 1;
+  int i, ok = 1, ok_u = 1;
   for (i = 0; i < 16; ++i) {{
     y[i] = arg[1] ? arg[1][i] : 0;
     if ({prefix}y_limit[i] > 0 && !(fabs(y[i]) <= {prefix}y_limit[i])) ok = 0;
   }}
   for (i = 0; i < 4; ++i) {{
     u[i] = arg[2] ? arg[2][i] : 0;
-    if (!(fabs(u[i]) <= {u_limit})) ok = 0;
+    if (!(fabs(u[i]) <= {u_limit})) ok_u = 0;
   }}
   valid = arg[4] ? arg[4][0] : 1;
   valid = (ok && isfinite(valid) && valid != 0) ? 1 : 0;
   if (!valid) {{  /* nothing non-finite enters the arithmetic */
     for (i = 0; i < 16; ++i) y[i] = 0;
     for (i = 0; i < 4; ++i) u[i] = 0;
+  }} else if (!ok_u) {{  /* the thrust alone is bad: an impossible finite one */
+    for (i = 0; i < 4; ++i) u[i] = -1;
   }}
   /* the caller's arg array has the step's full work size: swap the checked inputs in */
   a[0] = arg[1]; a[1] = arg[2]; a[2] = arg[4];

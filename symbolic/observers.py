@@ -17,8 +17,8 @@ The state always ends with :data:`STATE_TAIL`: the innovation gate's running sca
 ``n_invalid`` (samples flagged valid but non-finite or physically impossible), the ``gap`` flag
 (1 when the last sample was not used), ``prev_ok`` (1 when the last sample's measurement is
 kept as the previous sample: it was used, or only its thrust was unusable), the last estimate
-``d_last`` (3) and an "initialized" flag. The first valid sample initializes the windows consistently (filled with that sample) and
-the estimate starts at ``d_hat = 0``.
+``d_last`` (3) and an "initialized" flag. The first valid sample initializes the windows
+consistently (filled with that sample) and the estimate starts at ``d_hat = 0``.
 
 Guards (:mod:`metacal.symbolic.guard`, inside the Function, so the generated C has them): a
 sample flagged valid is still treated as missing when a signal the estimator uses is not

@@ -3,8 +3,11 @@
 :class:`Estimator` implements the runner's estimator interface (``reset(batch)``,
 ``step(meas, u_prev) -> d_hat``), builds the run-time parameter vector from
 :class:`~metacal.symbolic.gains.Gains` (one set for all rollouts, or one per rollout), turns
-missing samples (NaN) into ``valid = 0`` (the state is held, the last estimate repeated and
-``missing`` counts them) and resets consistently: every run starts from ``d_hat = 0``.
+samples with a missing measurement (NaN) into ``valid = 0`` (the state is held, the last
+estimate repeated) and passes a missing thrust on as it is, with ``valid = 1``: the step's
+guard skips that sample (counting it in ``invalid``) but keeps its measurement as the previous
+sample. ``missing`` counts every sample with a missing measurement or thrust. Every run starts
+from ``d_hat = 0``.
 """
 
 from __future__ import annotations

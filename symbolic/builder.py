@@ -65,8 +65,9 @@ class Builder:
         self.init = ca.SX.sym("initialized")  # 0 at the first valid sample, then 1
         self.gap = ca.SX.sym("gap")           # 1 when the last sample was not used
         # 1 when the last sample's measurement is stored in the previous-sample blocks: it was
-        # used, or only its thrust was missing (a delayed throttle after a gap), so a velocity
-        # difference over the last interval exists even where the laws restart after a gap
+        # used, or its measurement was usable though the sample was not (a missing thrust, a
+        # rejected innovation), so a velocity difference over the last interval exists even
+        # where the laws restart after a gap
         self.prev_ok = ca.SX.sym("prev_ok")
         self.has_prev = self.init * self.prev_ok
         self.d_last = ca.SX.sym("d_last", 3)
@@ -106,8 +107,9 @@ class Builder:
 
     def prev(self, key: str) -> ca.SX:
         """The previous sample of signal ``key`` (one state block per signal, shared by every
-        law): the last used sample's, or the last one whose measurement was usable but not its
-        thrust (``prev_ok``); re-initialized to the current sample after a gap without one."""
+        law): the last sample whose measurement was usable, used or not (``prev_ok``: its
+        thrust missing, its innovation rejected); re-initialized to the current sample after a
+        gap without one."""
         if key not in self._prev:
             s = self.state(f"prev_{key}", self.sig(key).shape[0], self.sig(key))
             self.reinit_vals[-1] = ca.if_else(self.prev_ok, s, self.sig(key))
@@ -219,9 +221,12 @@ class Builder:
         passed, s2_next = guard.innovation_gate(r, gate_s2, streak, first)
         use = usable * passed
         rejected = usable * (1 - passed)
-        # a sample whose measurement is usable but not its thrust is not used, but its
-        # measurement is kept as the previous sample's (the next velocity difference exists)
-        partial = self._measurement_usable(valid) * (1 - usable)
+        # a sample not used whose measurement is usable (its thrust missing or impossible, its
+        # innovation rejected) keeps that measurement as the previous sample: the next velocity
+        # difference exists, so after a rejection the next sample is tested too and the gate's
+        # rejection streak can reach its bound (accepting a sample without a difference reset
+        # it: a lasting step beyond the gate was never followed on the velocity track)
+        partial = self._measurement_usable(valid) * (1 - use)
         prev_ids = {id(s): key for key, s in self._prev.items()}
         held_states = [ca.if_else(partial, self.sig(prev_ids[id(s)]), s) if id(s) in prev_ids
                        else s for s in self.states]

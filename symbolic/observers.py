@@ -16,7 +16,7 @@ The state always ends with :data:`STATE_TAIL`: the innovation gate's running sca
 ``gate_s2`` and reject streak, the counts ``n_gated`` (samples rejected by the gate) and
 ``n_invalid`` (samples flagged valid but non-finite or physically impossible), the ``gap`` flag
 (1 when the last sample was not used), ``prev_ok`` (1 when the last sample's measurement is
-kept as the previous sample: it was used, or only its thrust was unusable), the last estimate
+kept as the previous sample: it was used, or its thrust or innovation was not), the last estimate
 ``d_last`` (3) and an "initialized" flag. The first valid sample initializes the windows
 consistently (filled with that sample) and the estimate starts at ``d_hat = 0``.
 
@@ -27,10 +27,12 @@ disturbance measurement minus the last estimate) fails the gate. After any unuse
 velocity differences restart at the next used one (no difference across a gap: no spike):
 the previous-sample blocks, the L1 predictor and the representation window re-initialize
 from that sample, the auxiliary observer variable restarts where the last estimate left off,
-and filters hold for that one sample. A sample whose measurement is usable but not its thrust
-(a delayed throttle after a gap) is not used but keeps its measurement as the previous
-sample, so the next used one has a velocity difference (the L1 predictor and the auxiliary
-variable restart from the kept sample). No law learns where no measurement exists: on the
+and filters hold for that one sample. A sample not used whose measurement is usable (its
+thrust missing, as a delayed throttle after a gap, or its innovation rejected by the gate)
+keeps its measurement as the previous sample, so the next one has a velocity difference (the
+L1 predictor and the auxiliary variable restart from the kept sample) and the gate's
+rejection streak counts on (a lasting step beyond the gate is forced in after the bounded
+streak on the velocity track too). No law learns where no measurement exists: on the
 velocity track the buffers and the least squares skip a used sample without a velocity
 difference.
 

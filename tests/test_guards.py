@@ -216,3 +216,24 @@ def test_generated_c_has_the_guards(monkeypatch):
     u, cs, _, ok = inner(xs, P.mass * 9.81, np.eye(3), np.zeros(3), np.full(6, np.nan), u)
     assert float(ok) == 1 and np.all(np.isfinite(np.array(cs)))
     np.testing.assert_allclose(np.array(u).ravel(), P.hover_thrust, rtol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["hold", "do"])
+def test_innovation_gate_follows_a_step_on_the_velocity_track(name):
+    """A lasting disturbance step beyond the gate on the velocity track is followed: a rejected
+    sample keeps its velocity as the previous sample, so the next one is tested (not accepted
+    without a difference, which reset the rejection streak for ever), and the bounded streak
+    forces the step in. A single velocity spike still costs at most two samples."""
+    s = _stream(track="velocity")
+    est = Estimator(name, P, DEFAULT_GAINS, "velocity")
+    clean = _replay(est, s)
+    v = s["v"].copy()
+    v[150:, 1] += 20.0 * DT * np.arange(1, len(v) - 149)   # a lasting 20 m/s^2 step in y
+    out = _replay(est, s, v=v)
+    assert 1 <= est.gated[0] <= 4 * guard.GATE_MAX_STREAK
+    np.testing.assert_allclose(out[300:, 1] - clean[300:, 1], 20.0, atol=0.5)
+    v = s["v"].copy()
+    v[150, 1] += 0.5                                      # one velocity spike (25 m/s^2 twice)
+    out = _replay(est, s, v=v)
+    # ungated, hold would move by 25 alpha = 8 m/s^2; held, it misses two noisy differences
+    assert est.gated[0] <= 2 and np.max(np.abs(out - clean)) < 1.0

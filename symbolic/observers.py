@@ -344,11 +344,15 @@ def build_estimator_step(name: str, params: QuadParams, dt: float, track: str, *
         dm = b.d_meas()
         buf = b.state("mean_buffer", 3 * b.n_c, ca.DM.zeros(3 * b.n_c))
         count = b.state("mean_count", 1, ca.DM.zeros(1))
-        buf_k, count_k = window.push(buf, dm), ca.fmin(count + 1, b.n_c)
+        # only samples with a measurement of their own enter the mean (as the laws' buffers)
+        meas = b.measured()
+        buf_k = ca.if_else(meas, window.push(buf, dm), buf)
+        count_k = ca.if_else(meas, ca.fmin(count + 1, b.n_c), count)
         b.set_next(buf, buf_k)
         b.set_next(count, count_k)
         total = ca.sum2(ca.reshape(buf_k, 3, b.n_c))
-        return b.build(total / count_k)
+        # before the first measurement: the (held) d_meas itself
+        return b.build(ca.if_else(count_k > 0, total / ca.fmax(count_k, 1), dm))
     if name == "do":
         return b.build(_observer(b, zero, form=form))
     if name == "vanilla-nn":

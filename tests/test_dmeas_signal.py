@@ -155,7 +155,7 @@ def test_a_sample_without_thrust_still_gives_the_next_velocity_difference(partia
         assert prev_ok[16] == 0.0 and prev_ok[17] == 1.0
 
 
-@pytest.mark.parametrize("name", ["meta-ls-window", "meta-adapt-fc", "meta-ls-fc"])
+@pytest.mark.parametrize("name", ["meta-ls-window", "meta-adapt-fc", "meta-ls-fc", "mean-n"])
 def test_no_law_learns_from_a_missing_velocity_difference(name):
     """On the velocity track the first used sample after a gap has no velocity difference:
     the window and concurrent-learning buffers take no entry there (not a zero one) and the
@@ -163,9 +163,10 @@ def test_no_law_learns_from_a_missing_velocity_difference(name):
     params, v, q, thrust = _flight(seed=4)
     dt = DEFAULT_GAINS.dt
     gains = DEFAULT_GAINS.with_values(P=0.01) if name == "meta-adapt-fc" else DEFAULT_GAINS
-    est = Estimator(name, params, gains, "velocity", representation=_rep(("v",)))
+    est = Estimator(name, params, gains, "velocity",
+                    representation=None if name == "mean-n" else _rep(("v",)))
     block = {"meta-ls-window": "ls_buffer", "meta-adapt-fc": "cl_buffer",
-             "meta-ls-fc": "rls_info"}[name]
+             "meta-ls-fc": "rls_info", "mean-n": "mean_buffer"}[name]
     sl = est.spec.state_slices[block]
     hold = Estimator("hold", params, DEFAULT_GAINS, "velocity")
     states, held = [], []

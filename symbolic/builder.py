@@ -184,13 +184,11 @@ class Builder:
         used = self.y if self.innovation_from == "accel" else self.y[:13]
         return valid * guard.all_finite(used) * guard.plausible_quaternion(self.sig("q"))
 
-    def _guards(self, valid: ca.SX) -> CasadiExpr:
-        """1 when the sample is usable: flagged valid, finite in the signals this estimator
-        uses and physically possible (:mod:`metacal.symbolic.guard`)."""
-        used = self.y if self.innovation_from == "accel" else self.y[:13]
-        usable = valid * guard.all_finite(used, self.u_prev) * guard.plausible_thrust(
-            self.thrust, self.params.thrust_max) * guard.plausible_quaternion(self.sig("q"))
-        return usable
+    def _thrust_usable(self) -> CasadiExpr:
+        """1 when the sample's thrust is finite and physically possible; with
+        :meth:`_measurement_usable` the sample is usable (:mod:`metacal.symbolic.guard`)."""
+        return guard.all_finite(self.u_prev) * guard.plausible_thrust(self.thrust,
+                                                                      self.params.thrust_max)
 
     def build(self, d_hat: CasadiExpr) -> EstimatorSpec:
         """Close the law with its estimate ``d_hat`` (3,) m/s^2 world: add the guards, the gate
@@ -217,7 +215,8 @@ class Builder:
             s_init = ca.if_else(first, ca.vertcat(*as_expr),
                                 ca.if_else(self.gap, ca.vertcat(*self.reinit_vals), start))
             core, d_hat, r = ca.substitute([core, d_hat, r], [start], [s_init])
-        usable = self._guards(valid)
+        measurable = self._measurement_usable(valid)
+        usable = measurable * self._thrust_usable()
         passed, s2_next = guard.innovation_gate(r, gate_s2, streak, first)
         use = usable * passed
         rejected = usable * (1 - passed)
@@ -226,7 +225,7 @@ class Builder:
         # difference exists, so after a rejection the next sample is tested too and the gate's
         # rejection streak can reach its bound (accepting a sample without a difference reset
         # it: a lasting step beyond the gate was never followed on the velocity track)
-        partial = self._measurement_usable(valid) * (1 - use)
+        partial = measurable * (1 - use)
         prev_ids = {id(s): key for key, s in self._prev.items()}
         held_states = [ca.if_else(partial, self.sig(prev_ids[id(s)]), s) if id(s) in prev_ids
                        else s for s in self.states]

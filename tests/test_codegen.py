@@ -92,16 +92,22 @@ def test_two_generated_libraries_link_into_one_program(tmp_path):
                           check=True).stdout.split() == ["5", "5"]
 
 
-def test_checked_step_treats_non_finite_sample_as_missing(tmp_path):
-    """One NaN with valid = 1: the checked step holds the state exactly (the step Function's own
-    input guard also keeps it finite, counting the sample as invalid)."""
-    est = build_estimator("meta-adapt-fc", P, "imu")
+def _raw_and_checked(est, tmp_path):
+    """The generated meta-adapt-fc library of ``est``, built as a shared object: its raw and
+    checked step as casadi externals."""
     generate(est, P, tmp_path)
     lib = tmp_path / "lib.so"
     subprocess.run(["gcc", "-O0", "-fPIC", "-shared", "-o", str(lib),
                     str(tmp_path / "metacal_gen.c"), "-lm"], check=True)
-    raw = ca.external("metacal_meta_adapt_fc_step", str(lib))
-    checked = ca.external("metacal_meta_adapt_fc_step_checked", str(lib))
+    return (ca.external("metacal_meta_adapt_fc_step", str(lib)),
+            ca.external("metacal_meta_adapt_fc_step_checked", str(lib)))
+
+
+def test_checked_step_treats_non_finite_sample_as_missing(tmp_path):
+    """One NaN with valid = 1: the checked step holds the state exactly (the step Function's own
+    input guard also keeps it finite, counting the sample as invalid)."""
+    est = build_estimator("meta-adapt-fc", P, "imu")
+    raw, checked = _raw_and_checked(est, tmp_path)
     y = np.r_[0, 0, 1.5, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0.5, -0.2, 10.3]
     u, pv = np.full(4, P.hover_thrust), est.pvec[0]
     state = est.spec.x0
@@ -139,12 +145,7 @@ def test_checked_step_keeps_the_measurement_of_a_sample_without_thrust(tmp_path)
     exactly the state the raw step gives for it with valid = 1 (the Python wrapper's call):
     nothing updated but the previous-sample blocks, which take the new velocity."""
     est = build_estimator("meta-adapt-fc", P, "velocity")
-    generate(est, P, tmp_path)
-    lib = tmp_path / "lib.so"
-    subprocess.run(["gcc", "-O0", "-fPIC", "-shared", "-o", str(lib),
-                    str(tmp_path / "metacal_gen.c"), "-lm"], check=True)
-    raw = ca.external("metacal_meta_adapt_fc_step", str(lib))
-    checked = ca.external("metacal_meta_adapt_fc_step_checked", str(lib))
+    raw, checked = _raw_and_checked(est, tmp_path)
     y = np.r_[0, 0, 1.5, 0.3, -0.1, 0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0]
     u, pv = np.full(4, P.hover_thrust), est.pvec[0]
     state = est.spec.x0
@@ -153,12 +154,11 @@ def test_checked_step_keeps_the_measurement_of_a_sample_without_thrust(tmp_path)
         state = np.asarray(checked(state, y, u, pv, 1)[0]).ravel()
     y2 = y.copy()
     y2[3:6] = [0.7, 0.2, -0.1]
-    nxt_c = np.asarray(checked(state, y2, np.full(4, np.nan), pv, 1)[0]).ravel()
+    nxt_c, d_c = (np.asarray(x).ravel() for x in checked(state, y2, np.full(4, np.nan), pv, 1))
     nxt_r = np.asarray(raw(state, y2, np.full(4, np.nan), pv, 1)[0]).ravel()
     np.testing.assert_array_equal(nxt_c, nxt_r)
     np.testing.assert_array_equal(nxt_c[est.spec.state_slices["prev_v"]], y2[3:6])
     assert nxt_c[est.spec.state_slices["prev_ok"]][0] == 1.0
-    d_c = np.asarray(checked(state, y2, np.full(4, np.nan), pv, 1)[1]).ravel()
     np.testing.assert_array_equal(d_c, state[est.spec.state_slices["d_last"]])
 
 

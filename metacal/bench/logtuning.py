@@ -137,16 +137,19 @@ def fit_share(res: tuning.TuningResult, make, logs, refs, params, k: int | None 
         if not noise > 0:
             continue
         scores, bounds = {}, {}   # (share_corr, noise scale) -> mean RMSE
+        tried = {}                # (share_corr, noise scale) -> (gains, values)
 
-        def score_points(points, source=source, noise=noise, scores=scores):
+        def score_points(points, source=source, noise=noise, scores=scores, tried=tried):
             todo = [p for p in points if p not in scores]
-            cands = [res.best.with_values(share_noise=noise * s, share_corr=c,
-                                          share_source=source) for c, s in todo]
-            for (c, s), g, sc in zip(todo, cands, score_all(cands) if cands else [],
-                                     strict=True):
-                scores[(c, s)] = sc
-                values = {**res.best_values, "share_noise": noise * s, "share_corr": c,
-                          "share_source": source}
+            for c, s in todo:
+                tried[(c, s)] = (res.best.with_values(share_noise=noise * s, share_corr=c,
+                                                      share_source=source),
+                                 {**res.best_values, "share_noise": noise * s,
+                                  "share_corr": c, "share_source": source})
+            cands = [tried[p][0] for p in todo]
+            for p, sc in zip(todo, score_all(cands) if cands else [], strict=True):
+                scores[p] = sc
+                g, values = tried[p]
                 rows.append({"values": values, "score": sc,
                              "certified": tuning.certified(res.method, g, k)})
 
@@ -182,10 +185,7 @@ def fit_share(res: tuning.TuningResult, make, logs, refs, params, k: int | None 
             corr = line(0, SHARE_CORR, scale, 0.0, SHARE_CORR_MAX, "share_corr")
         sc = scores[(corr, scale)]
         if sc < res.best_score and (best is None or sc < best[2]):
-            g = res.best.with_values(share_noise=noise * scale, share_corr=corr,
-                                     share_source=source)
-            best = (g, {**res.best_values, "share_noise": noise * scale, "share_corr": corr,
-                        "share_source": source}, sc)
+            best = (*tried[(corr, scale)], sc)
             best_bounds = dict(bounds)
     if best is None:
         return res
